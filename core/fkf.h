@@ -1,0 +1,207 @@
+/*
+ * fkf.h - Fast Kalman Filter core (Helmert-Wolf blocking), C API.
+ *
+ * Numbers in, numbers and a state out: no I/O, no logging, no globals.
+ * One handle belongs to one thread at a time.  All memory is taken at
+ * creation (one allocation, or a caller-provided arena of fkf_memory_size()
+ * bytes); fkf_step() allocates nothing.  No C++ exception crosses this API.
+ *
+ * The numerical contract is shared/design/fkf-math.md: per block, the
+ * bias-free state x, its covariance C and the sensitivity D (so that
+ * E[s | data, c] = x - D c) are propagated; the calibration c is solved
+ * from the prior plus the information of the blocks in the window.
+ *
+ * Matrices crossing this API are dense, row-major, double precision.
+ */
+#ifndef FKF_H
+#define FKF_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Error codes: 0 is success, negative values are errors. */
+enum fkf_error {
+    FKF_OK = 0,
+    FKF_EINVAL = -1,     /* argument or model invalid (NULL, size 0, bad range) */
+    FKF_ENOMEM = -2,     /* allocation at creation failed */
+    FKF_ESIZE = -3,      /* more rows or terms than the model allows */
+    FKF_ENOTPD = -4,     /* a covariance or information matrix is not positive definite */
+    FKF_ESINGULAR = -5,  /* block states not determined (static model) */
+    FKF_ENUMERIC = -6,   /* a result would not be finite; the step was not applied */
+    FKF_EBUFFER = -7,    /* caller buffer too small */
+    FKF_EFORMAT = -8,    /* checkpoint is not an fkf checkpoint or is corrupt */
+    FKF_EVERSION = -9,   /* checkpoint has another format version */
+    FKF_EMODEL = -10,    /* checkpoint was made by a filter with another model */
+    FKF_EINTERNAL = -11  /* internal error (a bug); the step was not applied */
+};
+
+/* Text for an error code (never NULL). */
+const char *fkf_strerror(int err);
+
+/* How the process states evolve between blocks. */
+enum fkf_dynamics {
+    FKF_DYNAMIC = 0,   /* s_t = A s_(t-1) + w_t: Kalman-type forecast */
+    FKF_STATIC = 1     /* every block's states are new unknowns (classic
+                          Helmert-Wolf blocking; A, Q, x0, P0 unused) */
+};
+
+/* Model: read only at creation.  fkf_model_init() fills the defaults. */
+typedef struct fkf_model {
+    uint32_t n_states;        /* n >= 1 */
+    uint32_t n_cal;           /* m >= 1 calibration parameters */
+    uint32_t n_sensors;       /* k >= 1 sensors, for per-sensor statistics */
+    uint32_t max_rows;        /* most measurement rows in one block */
+    uint32_t max_terms;       /* most calibration terms in one row (default 3) */
+    enum fkf_dynamics dynamics;
+    const double *A;          /* n x n (NULL: identity) */
+    const double *Q;          /* n x n process noise covariance */
+    const double *x0;         /* n initial state mean (NULL: zeros) */
+    const double *P0;         /* n x n initial state covariance */
+    const double *c0;         /* m prior calibration mean (NULL: zeros) */
+    const double *c_sigma;    /* m prior calibration sigmas, each > 0 */
+    uint32_t window;          /* > 0: moving window of this many blocks */
+    double forgetting;        /* used when window == 0: 0 < lambda <= 1 */
+    double snoop_threshold;   /* |w| above this rejects a row (default 3.29); 0: off */
+    uint32_t snoop_max_iter;  /* most rows rejected per block (default 5) */
+    uint32_t fault_blocks;    /* rejected in this many consecutive blocks: faulty (default 10) */
+    int reweight;             /* nonzero: scale each sensor's variance by its
+                                 variance factor, bounded (default 0) */
+    double reweight_min;      /* default 0.25 */
+    double reweight_max;      /* default 16 */
+    double min_redundancy;    /* rows with redundancy below this are not
+                                 tested (default 1e-6) */
+} fkf_model;
+
+void fkf_model_init(fkf_model *model);
+
+/* Kind of a calibration term in a measurement row. */
+enum fkf_term_kind {
+    FKF_TERM_LINEAR = 0,   /* F entry = coef (bias: 1; drift: t - t_ref) */
+    FKF_TERM_GAIN = 1      /* F entry = coef * h' s_forecast, where s_forecast
+                              is the forecast corrected with the current c
+                              (linearised span error; dynamic model only) */
+};
+
+typedef struct fkf_term {
+    uint32_t col;              /* calibration parameter index < m */
+    uint32_t kind;             /* enum fkf_term_kind */
+    double coef;
+} fkf_term;
+
+/* One measurement: value = h' s + sum(F_j c_j) + noise(sigma). */
+typedef struct fkf_row {
+    uint32_t sensor;           /* < n_sensors */
+    double value;
+    double sigma;              /* configured noise sd, > 0 */
+    const double *h;           /* n entries */
+    uint32_t n_terms;          /* <= max_terms */
+    const fkf_term *terms;
+} fkf_row;
+
+/* Why a row was not used. */
+enum fkf_row_reason {
+    FKF_ROW_USED = 0,
+    FKF_ROW_NONFINITE = 1,     /* value, h, sigma or coef is NaN/Inf */
+    FKF_ROW_RANGE = 2,         /* a magnitude is beyond FKF_MAX_MAGNITUDE */
+    FKF_ROW_SIGMA = 3,         /* sigma <= 0 or outside [FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE] */
+    FKF_ROW_OUTLIER = 4,       /* rejected by data snooping (|w| > threshold) */
+    FKF_ROW_REASONS = 5
+};
+#define FKF_MAX_MAGNITUDE 1e12
+#define FKF_MIN_SIGMA 1e-12
+
+/* Outcome of a block. */
+enum fkf_status {
+    FKF_STATUS_OK = 0,            /* all rows used, global test passed */
+    FKF_STATUS_DEGRADED = 1,      /* some rows skipped or rejected */
+    FKF_STATUS_FORECAST_ONLY = 2, /* no usable row: forecast only */
+    FKF_STATUS_INCONSISTENT = 3   /* block global test failed (alpha 0.001) */
+};
+
+typedef struct fkf_summary {
+    uint64_t block;            /* blocks applied so far, this one included */
+    uint32_t status;           /* enum fkf_status */
+    uint32_t rows_in;
+    uint32_t rows_used;
+    uint32_t rows_skipped;     /* bad input */
+    uint32_t rows_rejected;    /* outliers */
+    uint32_t snoop_iterations;
+    double chi2;               /* block: sum of squared whitened residuals */
+    double redundancy;         /* block: trace of Qvv (degrees of freedom) */
+    double chi2_window;        /* window: value of the objective at c */
+    double dof_window;         /* window: measurement rows in the window */
+} fkf_summary;
+
+/* Per input row of the last block, in input order. */
+typedef struct fkf_row_result {
+    uint32_t reason;           /* enum fkf_row_reason */
+    double corrected;          /* value - F c */
+    double corrected_sd;       /* sqrt(sigma^2 + F S F') */
+    double residual;           /* v in engineering units (0 if not used) */
+    double redundancy;         /* r_j = diag(Qvv)_j, in [0, 1] */
+    double w;                  /* Baarda w statistic (0 if not testable) */
+    double mdb;                /* minimal detectable bias, engineering units;
+                                  -1 if not testable */
+} fkf_row_result;
+
+typedef struct fkf_sensor_result {
+    double variance_factor;    /* sigma2_k over the window; 1 if unknown */
+    double redundancy_window;  /* sum of r_j over the window */
+    uint32_t consecutive_rejected;
+    uint32_t faulty;           /* rejected in fault_blocks consecutive blocks */
+    uint64_t rows_used;        /* totals since creation */
+    uint64_t rows_rejected;
+    uint64_t rows_skipped;
+} fkf_sensor_result;
+
+typedef struct fkf_counters {
+    uint64_t blocks;
+    uint64_t rows;
+    uint64_t rows_reason[FKF_ROW_REASONS];
+    uint64_t step_errors;      /* steps refused with an error code */
+    uint64_t resums;           /* exact window re-summations */
+} fkf_counters;
+
+typedef struct fkf fkf;
+
+/* Bytes fkf_create needs for this model (0 if the model is invalid). */
+size_t fkf_memory_size(const fkf_model *model);
+
+/* Validate a model: FKF_OK or the first error found. */
+int fkf_model_check(const fkf_model *model);
+
+/* Create from a model.  arena: NULL to allocate once internally, or at
+ * least fkf_memory_size() bytes, aligned to 64, that outlive the handle. */
+int fkf_create(const fkf_model *model, void *arena, size_t arena_size, fkf **out);
+void fkf_destroy(fkf *f);
+
+/* Apply one block (rows may be 0).  On error the filter is unchanged. */
+int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary);
+
+/* Results of the last applied block.  Any output pointer may be NULL. */
+int fkf_get_state(const fkf *f, double *s, double *cov_s /* n x n */);
+int fkf_get_cal(const fkf *f, double *c, double *cov_c /* m x m */);
+int fkf_get_cal_sd(const fkf *f, double *c_sd /* m */);
+int fkf_get_cross(const fkf *f, double *cov_sc /* n x m: Cov(s, c) */);
+int fkf_get_sensitivity(const fkf *f, double *D /* n x m */);
+int fkf_get_bias_free(const fkf *f, double *x, double *C /* n x n */);
+int fkf_get_rows(const fkf *f, fkf_row_result *rows, uint32_t n_rows);
+int fkf_get_sensors(const fkf *f, fkf_sensor_result *sensors, uint32_t n_sensors);
+int fkf_get_summary(const fkf *f, fkf_summary *summary);
+int fkf_get_counters(const fkf *f, fkf_counters *counters);
+
+/* Checkpoint: the complete filter state, versioned and checksummed. */
+#define FKF_CHECKPOINT_VERSION 1
+size_t fkf_checkpoint_size(const fkf *f);
+int fkf_checkpoint(const fkf *f, void *buf, size_t size, size_t *written);
+int fkf_restore(fkf *f, const void *buf, size_t size);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* FKF_H */

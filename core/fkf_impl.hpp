@@ -1,0 +1,170 @@
+/*
+ * fkf_impl.hpp - the filter's internal layout, shared by the core's files.
+ *
+ * All storage lives in one arena laid out at creation.  The persistent
+ * part (everything a checkpoint must carry) is one contiguous range so
+ * that a checkpoint is a header plus a copy of it.  Matrices are stored
+ * column-major (Eigen's default) and viewed through Eigen::Map.
+ */
+#ifndef FKF_IMPL_HPP
+#define FKF_IMPL_HPP
+
+#include "fkf.h"
+
+#include <Eigen/Dense>
+#include <cstddef>
+#include <cstdint>
+
+namespace fkf_core {
+
+using MatMap = Eigen::Map<Eigen::MatrixXd>;
+using VecMap = Eigen::Map<Eigen::VectorXd>;
+using CMatMap = Eigen::Map<const Eigen::MatrixXd>;
+using CVecMap = Eigen::Map<const Eigen::VectorXd>;
+
+/* Integer part of the persistent state. */
+struct PersistHead {
+    uint64_t block;
+    uint32_t ring_head;      /* next slot to overwrite */
+    uint32_t fresh_count;    /* blocks in the fresh accumulator */
+    fkf_summary summary;
+    fkf_counters counters;
+    uint32_t last_rows;      /* rows of the last block (row results) */
+    uint32_t pad;
+};
+
+struct SensorState {
+    uint32_t consecutive_rejected;
+    uint32_t faulty;
+    uint64_t rows_used;
+    uint64_t rows_rejected;
+    uint64_t rows_skipped;
+};
+
+/* One window accumulator: information, right-hand side, objective and
+ * per-sensor statistics of a set of blocks. */
+struct Accum {
+    double *N;       /* m x m, lower triangle used */
+    double *b;       /* m */
+    double *yy;      /* 1: sum of reduced squared residuals */
+    double *rows;    /* 1: measurement rows */
+    double *sv2;     /* k: sum of squared residuals / configured variance */
+    double *sr;      /* k: sum of redundancy numbers */
+};
+
+/* Per-row scratch for the block being solved. */
+struct RowWork {
+    uint32_t reason;
+    uint32_t n_terms;
+    double sigma_used;   /* configured sigma times sqrt(variance factor) */
+    double w_rejected;   /* w at which snooping rejected the row */
+};
+
+struct fkf_filter {
+    /* model (copied) */
+    uint32_t n, m, k, max_rows, max_terms;
+    enum fkf_dynamics dynamics;
+    uint32_t window;             /* 0: forgetting */
+    double forgetting;
+    double snoop_threshold;
+    uint32_t snoop_max_iter;
+    uint32_t fault_blocks;
+    int reweight;
+    double reweight_min, reweight_max, min_redundancy;
+    uint64_t model_hash;
+
+    bool owns_memory;
+    void *memory;
+    size_t memory_size;
+
+    /* model matrices */
+    double *A, *Q, *x0, *P0, *c0, *pc0inv;   /* pc0inv: m, diagonal */
+
+    /* persistent range */
+    unsigned char *persist;
+    size_t persist_size;
+    PersistHead *head;
+    double *x, *C, *D;           /* bias-free state, n, n x n, n x m */
+    double *c, *S;               /* calibration, m and m x m */
+    double *DS;                  /* D S, n x m (Cov(s,c) = -DS) */
+    double *s, *cov_s;           /* corrected state and covariance */
+    Accum sum;                   /* running window sum (or forgetting sum) */
+    Accum fresh;                 /* window only: exact re-summation */
+    double *ring_N;              /* window only: W packed lower triangles */
+    double *ring_b, *ring_yy, *ring_rows, *ring_sv2, *ring_sr;
+    SensorState *sensors;
+    fkf_row_result *row_results; /* max_rows */
+
+    /* scratch */
+    double *M;                   /* (max_rows + n) x (n + m + 1): [X | G | Y] */
+    double *tau;                 /* n Householder coefficients */
+    double *work;                /* n + m + 1 */
+    double *f, *U, *Pm, *Lf;     /* forecast: n, n x m, n x n, n x n (L^-1) */
+    double *Gf, *Yf;             /* forecast rows L^-1 U (n x m), L^-1 f (n) */
+    double *s_fc;                /* gain linearisation point (n) */
+    double *xn, *Cn, *Dn, *Rinv; /* new bias-free state; Rx^-1 */
+    double *Nt, *bt;             /* block information and right-hand side */
+    double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
+    double *e, *v;               /* p: whitened residual work */
+    double *a;                   /* n */
+    double *term_coef;           /* max_rows x max_terms effective F */
+    uint32_t *term_col;          /* max_rows x max_terms */
+    RowWork *rows;               /* max_rows */
+    fkf_row_result *row_tmp;     /* max_rows: results before commit */
+    uint32_t *used;              /* max_rows: indices of rows in the block */
+    double *vf;                  /* k: variance factor applied this block */
+    double *blk_sv2, *blk_sr;    /* k: this block's sensor statistics */
+    double blk_yy, blk_rows;     /* this block's reduced objective and rows */
+    uint32_t *blk_flags;         /* k: had rows / used / rejected */
+};
+
+/* Bump allocator over the arena; with base == nullptr it only counts. */
+class Arena {
+public:
+    Arena(void *base, size_t size) : base_(static_cast<unsigned char *>(base)), size_(size) {}
+    template <typename T> T *take(size_t count) {
+        used_ = (used_ + 63) & ~static_cast<size_t>(63);
+        size_t bytes = count * sizeof(T);
+        if (count != 0 && bytes / count != sizeof(T)) { overflow_ = true; return nullptr; }
+        T *p = base_ ? reinterpret_cast<T *>(base_ + used_) : nullptr;
+        if (used_ + bytes < used_) overflow_ = true;
+        used_ += bytes;
+        if (base_ && used_ > size_) overflow_ = true;
+        return p;
+    }
+    size_t used() const { return used_; }
+    bool overflow() const { return overflow_; }
+    unsigned char *at(size_t off) const { return base_ ? base_ + off : nullptr; }
+
+private:
+    unsigned char *base_;
+    size_t size_;
+    size_t used_ = 0;
+    bool overflow_ = false;
+};
+
+/* fkf_layout.cpp */
+int model_check(const fkf_model *model);
+void layout(fkf_filter *f, Arena &arena);
+void reset_state(fkf_filter *f, const fkf_model *model);
+
+/* fkf_window.cpp */
+size_t packed_size(uint32_t m);
+void window_info(const fkf_filter *f, double *yy, double *rows);
+void window_commit(fkf_filter *f);
+double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy);
+
+/* fkf_step.cpp */
+int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows);
+
+/* fkf_checkpoint.cpp */
+uint64_t fnv1a(const void *data, size_t len, uint64_t h);
+
+/* Chi-square upper quantile (Wilson-Hilferty), used by the global test. */
+double chi2_quantile_999(double dof);
+
+} // namespace fkf_core
+
+struct fkf : fkf_core::fkf_filter {};
+
+#endif

@@ -1,0 +1,586 @@
+/*
+ * fkf_step.cpp - one block of the exact FKF recursion (fkf-math.md).
+ *
+ * Per block: forecast the bias-free state and its sensitivity, stack the
+ * whitened measurement rows and forecast rows into [X | G | Y], reduce it
+ * with Householder reflections on the n state columns (the orthogonal
+ * factorisation of Helmert-Wolf blocking), read off x, C, D from the top
+ * rows and the block's calibration information N = G~'G~, b = G~'y~ from
+ * the reduced rows, add it to the window and solve for c with a Cholesky
+ * factor of the information (square-root information).  Then residuals,
+ * redundancy numbers and Baarda's w; the largest outlier is removed and
+ * the block solved again, a bounded number of times.
+ *
+ * Everything is computed into scratch first and copied into the
+ * persistent state only at the end, so a step that fails changes nothing.
+ */
+#include "fkf_impl.hpp"
+
+#include <cmath>
+#include <cstring>
+
+namespace fkf_core {
+
+using Eigen::Lower;
+using Eigen::Upper;
+
+#ifdef EIGEN_RUNTIME_NO_MALLOC
+/* Build flavour with Eigen's guard: any heap allocation inside a step
+ * trips an assertion (an internal bug, never input). */
+struct NoMallocScope {
+    NoMallocScope() { Eigen::internal::set_is_malloc_allowed(false); }
+    ~NoMallocScope() { Eigen::internal::set_is_malloc_allowed(true); }
+};
+#else
+struct NoMallocScope {
+    NoMallocScope() {}
+};
+#endif
+
+enum { FLAG_HAD_ROWS = 1, FLAG_USED = 2, FLAG_REJECTED = 4 };
+
+static const double BAARDA_MDB_FACTOR = 4.13; /* alpha 0.001, power 0.80 */
+
+static bool all_finite(const double *p, size_t count)
+{
+    for (size_t i = 0; i < count; i++)
+        if (!std::isfinite(p[i]))
+            return false;
+    return true;
+}
+
+/* Structural errors refuse the whole step: they are the caller's bugs. */
+static int check_rows(const fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
+{
+    if (n_rows > f->max_rows)
+        return FKF_ESIZE;
+    if (n_rows && !rows)
+        return FKF_EINVAL;
+    for (uint32_t i = 0; i < n_rows; i++) {
+        const fkf_row &r = rows[i];
+        if (r.sensor >= f->k || !r.h)
+            return FKF_EINVAL;
+        if (r.n_terms > f->max_terms)
+            return FKF_ESIZE;
+        if (r.n_terms && !r.terms)
+            return FKF_EINVAL;
+        for (uint32_t t = 0; t < r.n_terms; t++) {
+            if (r.terms[t].col >= f->m)
+                return FKF_EINVAL;
+            if (r.terms[t].kind == FKF_TERM_GAIN) {
+                if (f->dynamics != FKF_DYNAMIC)
+                    return FKF_EINVAL;
+            } else if (r.terms[t].kind != FKF_TERM_LINEAR) {
+                return FKF_EINVAL;
+            }
+        }
+    }
+    return FKF_OK;
+}
+
+/* Bad numbers skip the row with a reason. */
+static uint32_t screen_row(const fkf_row &r, uint32_t n)
+{
+    bool finite = std::isfinite(r.value) && std::isfinite(r.sigma);
+    bool in_range = std::fabs(r.value) <= FKF_MAX_MAGNITUDE;
+    for (uint32_t i = 0; i < n; i++) {
+        finite = finite && std::isfinite(r.h[i]);
+        in_range = in_range && std::fabs(r.h[i]) <= FKF_MAX_MAGNITUDE;
+    }
+    for (uint32_t t = 0; t < r.n_terms; t++) {
+        finite = finite && std::isfinite(r.terms[t].coef);
+        in_range = in_range && std::fabs(r.terms[t].coef) <= FKF_MAX_MAGNITUDE;
+    }
+    if (!finite)
+        return FKF_ROW_NONFINITE;
+    if (!(r.sigma >= FKF_MIN_SIGMA) || r.sigma > FKF_MAX_MAGNITUDE)
+        return FKF_ROW_SIGMA;
+    if (!in_range)
+        return FKF_ROW_RANGE;
+    return FKF_ROW_USED;
+}
+
+/* Forecast of the bias-free state: f = A x, U = A D, P- = A C A' + Q,
+ * and the whitened forecast rows L^-1 [I | U | f]. */
+static int forecast(fkf_filter *f)
+{
+    const uint32_t n = f->n, m = f->m;
+    const MatMap A(f->A, n, n);
+    VecMap fx(f->f, n);
+    MatMap U(f->U, n, m), Pm(f->Pm, n, n), L(f->Lf, n, n);
+    MatMap Gf(f->Gf, n, m), Rinv(f->Rinv, n, n);
+    VecMap Yf(f->Yf, n), sfc(f->s_fc, n);
+
+    fx.noalias() = A * VecMap(f->x, n);
+    U.noalias() = A * MatMap(f->D, n, m);
+    Rinv.noalias() = A * MatMap(f->C, n, n); /* Rinv as scratch for A C */
+    Pm.noalias() = Rinv * A.transpose();
+    Pm += MatMap(f->Q, n, n);
+    for (uint32_t j = 0; j < n; j++)
+        for (uint32_t i = j + 1; i < n; i++)
+            Pm(i, j) = Pm(j, i) = 0.5 * (Pm(i, j) + Pm(j, i));
+
+    L = Pm;
+    Eigen::Ref<Eigen::MatrixXd> Lref(L);
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(Lref);
+    if (llt.info() != Eigen::Success)
+        return FKF_ENOTPD;
+    /* L := L^-1 (lower triangular) */
+    Rinv.setIdentity();
+    L.triangularView<Lower>().solveInPlace(Rinv);
+    L = Rinv.triangularView<Lower>();
+    Gf.noalias() = L.triangularView<Lower>() * U;
+    Yf.noalias() = L.triangularView<Lower>() * fx;
+    sfc = fx;
+    sfc.noalias() -= U * VecMap(f->c, m);
+    return FKF_OK;
+}
+
+/* Effective calibration Jacobian of every usable row (gain terms are
+ * linearised at the forecast corrected with the current c). */
+static void effective_terms(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
+{
+    const uint32_t n = f->n, T = f->max_terms;
+    for (uint32_t i = 0; i < n_rows; i++) {
+        const fkf_row &r = rows[i];
+        f->rows[i].n_terms = r.n_terms;
+        for (uint32_t t = 0; t < r.n_terms; t++) {
+            double coef = r.terms[t].coef;
+            if (r.terms[t].kind == FKF_TERM_GAIN) {
+                double hs = 0;
+                for (uint32_t j = 0; j < n; j++)
+                    hs += r.h[j] * f->s_fc[j];
+                coef *= hs;
+            }
+            f->term_coef[size_t(i) * T + t] = coef;
+            f->term_col[size_t(i) * T + t] = r.terms[t].col;
+        }
+    }
+}
+
+/* F_i c for row i (engineering units). */
+static double row_Fc(const fkf_filter *f, uint32_t i, const double *c)
+{
+    const size_t T = f->max_terms;
+    double s = 0;
+    for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+        s += f->term_coef[i * T + t] * c[f->term_col[i * T + t]];
+    return s;
+}
+
+/* F_i S F_i' (engineering units). */
+static double row_FSF(const fkf_filter *f, uint32_t i, const MatMap &S)
+{
+    const size_t T = f->max_terms;
+    double s = 0;
+    for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+        for (uint32_t u = 0; u < f->rows[i].n_terms; u++)
+            s += f->term_coef[i * T + t] * f->term_coef[i * T + u] *
+                 S(f->term_col[i * T + t], f->term_col[i * T + u]);
+    return s;
+}
+
+struct BlockResult {
+    uint32_t r;          /* measurement rows used */
+    uint32_t p;          /* stacked rows */
+    double chi2, redundancy, chi2_window, dof_window;
+};
+
+/* Solve the block with the rows in f->used[0..r). */
+static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResult &out)
+{
+    const uint32_t n = f->n, m = f->m;
+    const bool dyn = f->dynamics == FKF_DYNAMIC;
+    const uint32_t p = r + (dyn ? n : 0);
+    const uint32_t cols = n + m + 1;
+    const size_t T = f->max_terms;
+    out.r = r;
+    out.p = p;
+    if (p < n)
+        return FKF_ESINGULAR;
+
+    MatMap M(f->M, p, cols);
+    M.setZero();
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        const double inv = 1.0 / f->rows[i].sigma_used;
+        for (uint32_t j = 0; j < n; j++)
+            M(q, j) = rows[i].h[j] * inv;
+        for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+            M(q, n + f->term_col[i * T + t]) += f->term_coef[i * T + t] * inv;
+        M(q, n + m) = rows[i].value * inv;
+    }
+    if (dyn) {
+        M.block(r, 0, n, n) = MatMap(f->Lf, n, n);
+        M.block(r, n, n, m) = MatMap(f->Gf, n, m);
+        M.block(r, n + m, n, 1) = VecMap(f->Yf, n);
+    }
+
+    /* Householder reduction of the state columns. */
+    double rmax = 0;
+    for (uint32_t k = 0; k < n; k++) {
+        const uint32_t rem = p - k;
+        double tau, beta;
+        M.col(k).segment(k, rem).makeHouseholderInPlace(tau, beta);
+        M(k, k) = beta;
+        f->tau[k] = tau;
+        if (rem > 1 || tau != 0)
+            M.block(k, k + 1, rem, cols - k - 1)
+                .applyHouseholderOnTheLeft(M.col(k).segment(k + 1, rem - 1), tau, f->work);
+        rmax = std::fmax(rmax, std::fabs(beta));
+    }
+    /* Block states must be determined (static model: H of full rank). */
+    for (uint32_t k = 0; k < n; k++)
+        if (!(std::fabs(M(k, k)) > 1e-10 * rmax))
+            return FKF_ESINGULAR;
+
+    const auto Rx = M.topLeftCorner(n, n).triangularView<Upper>();
+    VecMap xn(f->xn, n);
+    MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), Rinv(f->Rinv, n, n);
+    xn = M.col(n + m).head(n);
+    Rx.solveInPlace(xn);
+    Dn = M.block(0, n, n, m);
+    Rx.solveInPlace(Dn);
+    Rinv.setIdentity();
+    Rx.solveInPlace(Rinv);
+    Cn.noalias() = Rinv.triangularView<Upper>() * Rinv.transpose();
+
+    /* Calibration information of the block from the reduced rows. */
+    MatMap Nt(f->Nt, m, m);
+    VecMap bt(f->bt, m);
+    Nt.setZero();
+    bt.setZero();
+    f->blk_yy = 0;
+    if (p > n) {
+        const auto Gr = M.block(n, n, p - n, m);
+        const auto yr = M.col(n + m).segment(n, p - n);
+        Nt.selfadjointView<Lower>().rankUpdate(Gr.transpose());
+        bt.noalias() = Gr.transpose() * yr;
+        f->blk_yy = yr.squaredNorm();
+    }
+    f->blk_rows = r;
+
+    /* Calibration over the window: square-root information. */
+    double yy_total, rows_total;
+    window_info(f, &yy_total, &rows_total);
+    MatMap info(f->info, m, m), Sn(f->Sn, m, m);
+    VecMap rhs(f->rhs, m), cn(f->cn, m);
+    Eigen::Ref<Eigen::MatrixXd> iref(info);
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(iref);
+    if (llt.info() != Eigen::Success)
+        return FKF_ENOTPD;
+    cn = rhs;
+    llt.solveInPlace(cn);
+    Sn.setIdentity();
+    llt.solveInPlace(Sn);
+    for (uint32_t j = 0; j < m; j++)
+        for (uint32_t i = j + 1; i < m; i++)
+            Sn(i, j) = Sn(j, i) = 0.5 * (Sn(i, j) + Sn(j, i));
+    double prior = 0;
+    for (uint32_t j = 0; j < m; j++)
+        prior += f->pc0inv[j] * f->c0[j] * f->c0[j];
+    out.chi2_window = std::fmax(0.0, yy_total + prior - cn.dot(rhs));
+    out.dof_window = rows_total;
+
+    /* Outputs: s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S. */
+    MatMap DSn(f->DSn, n, m), DSD(f->DSD, n, n), covn(f->covn, n, n);
+    VecMap sn(f->sn, n);
+    DSn.noalias() = Dn * Sn;
+    DSD.noalias() = DSn * Dn.transpose();
+    covn = Cn + DSD;
+    sn = xn;
+    sn.noalias() -= Dn * cn;
+
+    /* Whitened residuals v = Q [0; Q2'(Y - G c)]. */
+    VecMap e(f->e, p), v(f->v, p);
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        e[q] = (rows[i].value - row_Fc(f, i, f->cn)) / f->rows[i].sigma_used;
+    }
+    if (dyn) {
+        e.segment(r, n) = VecMap(f->Yf, n);
+        e.segment(r, n).noalias() -= MatMap(f->Gf, n, m) * cn;
+    }
+    for (uint32_t k = 0; k < n; k++)
+        e.segment(k, p - k).applyHouseholderOnTheLeft(M.col(k).segment(k + 1, p - k - 1), f->tau[k],
+                                                      f->work);
+    out.chi2 = e.tail(p - n).squaredNorm();
+    v.head(n).setZero();
+    v.tail(p - n) = e.tail(p - n);
+    for (uint32_t k = n; k-- > 0;)
+        v.segment(k, p - k).applyHouseholderOnTheLeft(M.col(k).segment(k + 1, p - k - 1), f->tau[k],
+                                                      f->work);
+    /* Redundancy of the block: trace(Qvv) = (p - n) - trace(S N). */
+    double trSN = 0;
+    for (uint32_t j = 0; j < m; j++) {
+        trSN += Sn(j, j) * Nt(j, j);
+        for (uint32_t i = j + 1; i < m; i++)
+            trSN += 2 * Sn(i, j) * Nt(i, j);
+    }
+    out.redundancy = std::fmax(0.0, double(p - n) - trSN);
+
+    /* Per row: Qvv_jj = R_jj - (RG)_j S (RG)_j', with (RG)_j = g_j - x_j' D. */
+    VecMap a(f->a, n);
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        const double sig = f->rows[i].sigma_used;
+        const CVecMap h(rows[i].h, n);
+        a.noalias() = Rinv.transpose() * h;
+        a /= sig;
+        const double Rjj = 1.0 - a.squaredNorm();
+        double gSd = 0;
+        for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+            gSd += f->term_coef[i * T + t] * DSn.col(f->term_col[i * T + t]).dot(h);
+        gSd /= sig * sig;
+        const double gSg = row_FSF(f, i, Sn) / (sig * sig);
+        double dSd = 0;
+        for (uint32_t c = 0; c < n; c++)
+            dSd += h[c] * DSD.col(c).dot(h);
+        dSd /= sig * sig;
+        double qvv = Rjj - (gSg - 2 * gSd + dSd);
+        qvv = std::fmin(1.0, std::fmax(0.0, qvv));
+        fkf_row_result &res = f->row_tmp[i];
+        res.residual = v[q] * sig;
+        res.redundancy = qvv;
+        if (qvv > f->min_redundancy) {
+            res.w = v[q] / std::sqrt(qvv);
+            res.mdb = BAARDA_MDB_FACTOR * sig / std::sqrt(qvv);
+        } else {
+            res.w = 0;
+            res.mdb = -1;
+        }
+    }
+    return FKF_OK;
+}
+
+static void fill_unused_rows(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
+{
+    const MatMap Sn(f->Sn, f->m, f->m);
+    for (uint32_t i = 0; i < n_rows; i++) {
+        fkf_row_result &res = f->row_tmp[i];
+        res.reason = f->rows[i].reason;
+        if (res.reason == FKF_ROW_USED)
+            continue;
+        res.redundancy = 0;
+        res.mdb = -1;
+        res.w = 0;
+        res.residual = 0;
+        res.corrected = 0;
+        res.corrected_sd = 0;
+        if (res.reason == FKF_ROW_OUTLIER) {
+            /* misclosure against the solution without the row */
+            double hs = 0;
+            for (uint32_t j = 0; j < f->n; j++)
+                hs += rows[i].h[j] * f->sn[j];
+            res.w = f->rows[i].w_rejected;
+            res.corrected = rows[i].value - row_Fc(f, i, f->cn);
+            res.residual = res.corrected - hs;
+            const double sig = f->rows[i].sigma_used;
+            res.corrected_sd = std::sqrt(sig * sig + row_FSF(f, i, Sn));
+        }
+    }
+    for (uint32_t i = 0; i < n_rows; i++) {
+        fkf_row_result &res = f->row_tmp[i];
+        if (res.reason != FKF_ROW_USED)
+            continue;
+        const double sig = f->rows[i].sigma_used;
+        res.corrected = rows[i].value - row_Fc(f, i, f->cn);
+        res.corrected_sd = std::sqrt(sig * sig + row_FSF(f, i, Sn));
+    }
+}
+
+static bool results_finite(const fkf_filter *f, uint32_t n_rows)
+{
+    const size_t n = f->n, m = f->m;
+    if (!all_finite(f->xn, n) || !all_finite(f->Cn, n * n) || !all_finite(f->Dn, n * m) ||
+        !all_finite(f->cn, m) || !all_finite(f->Sn, m * m) || !all_finite(f->sn, n) ||
+        !all_finite(f->covn, n * n) || !all_finite(f->DSn, n * m))
+        return false;
+    for (uint32_t i = 0; i < n_rows; i++) {
+        const fkf_row_result &r = f->row_tmp[i];
+        if (!std::isfinite(r.corrected) || !std::isfinite(r.corrected_sd) ||
+            !std::isfinite(r.residual) || !std::isfinite(r.w) || !std::isfinite(r.mdb))
+            return false;
+    }
+    return true;
+}
+
+static void commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, const BlockResult &br,
+                   uint32_t iterations)
+{
+    const size_t n = f->n, m = f->m, k = f->k;
+    PersistHead &h = *f->head;
+
+    /* per-sensor statistics of the block */
+    std::memset(f->blk_flags, 0, k * sizeof(uint32_t));
+    VecMap(f->blk_sv2, k).setZero();
+    VecMap(f->blk_sr, k).setZero();
+    uint32_t skipped = 0, rejected = 0;
+    for (uint32_t i = 0; i < n_rows; i++) {
+        const uint32_t s = rows[i].sensor;
+        const fkf_row_result &res = f->row_tmp[i];
+        SensorState &ss = f->sensors[s];
+        f->blk_flags[s] |= FLAG_HAD_ROWS;
+        h.counters.rows_reason[res.reason]++;
+        if (res.reason == FKF_ROW_USED) {
+            const double z = res.residual / rows[i].sigma;
+            f->blk_sv2[s] += z * z;
+            f->blk_sr[s] += res.redundancy;
+            f->blk_flags[s] |= FLAG_USED;
+            ss.rows_used++;
+        } else if (res.reason == FKF_ROW_OUTLIER) {
+            f->blk_flags[s] |= FLAG_REJECTED;
+            ss.rows_rejected++;
+            rejected++;
+        } else {
+            ss.rows_skipped++;
+            skipped++;
+        }
+    }
+    for (uint32_t s = 0; s < k; s++) {
+        SensorState &ss = f->sensors[s];
+        if (f->blk_flags[s] & FLAG_USED)
+            ss.consecutive_rejected = 0;
+        else if (f->blk_flags[s] & FLAG_REJECTED)
+            ss.consecutive_rejected++;
+        ss.faulty = f->fault_blocks && ss.consecutive_rejected >= f->fault_blocks;
+    }
+
+    window_commit(f);
+
+    std::memcpy(f->x, f->xn, n * sizeof(double));
+    std::memcpy(f->C, f->Cn, n * n * sizeof(double));
+    std::memcpy(f->D, f->Dn, n * m * sizeof(double));
+    std::memcpy(f->c, f->cn, m * sizeof(double));
+    std::memcpy(f->S, f->Sn, m * m * sizeof(double));
+    std::memcpy(f->DS, f->DSn, n * m * sizeof(double));
+    std::memcpy(f->s, f->sn, n * sizeof(double));
+    std::memcpy(f->cov_s, f->covn, n * n * sizeof(double));
+    std::memcpy(f->row_results, f->row_tmp, n_rows * sizeof(fkf_row_result));
+    h.last_rows = n_rows;
+
+    h.block++;
+    h.counters.blocks++;
+    h.counters.rows += n_rows;
+    fkf_summary &sm = h.summary;
+    sm.block = h.block;
+    sm.rows_in = n_rows;
+    sm.rows_used = br.r;
+    sm.rows_skipped = skipped;
+    sm.rows_rejected = rejected;
+    sm.snoop_iterations = iterations;
+    sm.chi2 = br.chi2;
+    sm.redundancy = br.redundancy;
+    sm.chi2_window = br.chi2_window;
+    sm.dof_window = br.dof_window;
+    if (br.r == 0)
+        sm.status = FKF_STATUS_FORECAST_ONLY;
+    else if (br.redundancy >= 0.5 && br.chi2 > chi2_quantile_999(br.redundancy))
+        sm.status = FKF_STATUS_INCONSISTENT;
+    else if (skipped || rejected)
+        sm.status = FKF_STATUS_DEGRADED;
+    else
+        sm.status = FKF_STATUS_OK;
+}
+
+/* Index of the used row with the largest |w| over the threshold, or -1. */
+static int worst_row(const fkf_filter *f, uint32_t r)
+{
+    int worst = -1;
+    double wmax = f->snoop_threshold;
+    for (uint32_t q = 0; q < r; q++) {
+        const double w = std::fabs(f->row_tmp[f->used[q]].w);
+        if (w > wmax) {
+            wmax = w;
+            worst = int(q);
+        }
+    }
+    return worst;
+}
+
+static uint32_t collect_used(fkf_filter *f, uint32_t n_rows)
+{
+    uint32_t r = 0;
+    for (uint32_t i = 0; i < n_rows; i++)
+        if (f->rows[i].reason == FKF_ROW_USED)
+            f->used[r++] = i;
+    return r;
+}
+
+int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
+{
+    NoMallocScope guard;
+    int err = check_rows(f, rows, n_rows);
+    if (err)
+        return err;
+
+    for (uint32_t s = 0; s < f->k; s++) {
+        double vf = 1.0;
+        if (f->reweight)
+            vf = std::fmin(f->reweight_max, std::fmax(f->reweight_min, window_sensor_factor(f, s, nullptr)));
+        f->vf[s] = vf;
+    }
+    for (uint32_t i = 0; i < n_rows; i++) {
+        RowWork &rw = f->rows[i];
+        rw.reason = screen_row(rows[i], f->n);
+        rw.n_terms = 0;
+        rw.w_rejected = 0;
+        rw.sigma_used = rw.reason == FKF_ROW_USED ? rows[i].sigma * std::sqrt(f->vf[rows[i].sensor]) : 0;
+        f->row_tmp[i] = fkf_row_result{};
+        f->row_tmp[i].mdb = -1;
+    }
+
+    if (f->dynamics == FKF_DYNAMIC) {
+        err = forecast(f);
+        if (err)
+            return err;
+    }
+    effective_terms(f, rows, n_rows);
+
+    BlockResult br{};
+    uint32_t iterations = 0;
+    uint32_t r = collect_used(f, n_rows);
+    err = solve_block(f, rows, r, br);
+    if (err)
+        return err;
+    while (f->snoop_threshold > 0 && iterations < f->snoop_max_iter) {
+        const int q = worst_row(f, r);
+        if (q < 0)
+            break;
+        const uint32_t i = f->used[q];
+        const double w = f->row_tmp[i].w;
+        f->rows[i].reason = FKF_ROW_OUTLIER;
+        r = collect_used(f, n_rows);
+        err = solve_block(f, rows, r, br);
+        if (err == FKF_ESINGULAR) {
+            /* without the row the block is not determined: keep it */
+            f->rows[i].reason = FKF_ROW_USED;
+            r = collect_used(f, n_rows);
+            err = solve_block(f, rows, r, br);
+            if (err)
+                return err;
+            break;
+        }
+        if (err)
+            return err;
+        f->rows[i].w_rejected = w;
+        iterations++;
+    }
+    fill_unused_rows(f, rows, n_rows);
+    if (!results_finite(f, n_rows))
+        return FKF_ENUMERIC;
+    commit(f, rows, n_rows, br, iterations);
+    return FKF_OK;
+}
+
+double chi2_quantile_999(double dof)
+{
+    /* Wilson-Hilferty: accurate to a few per cent for dof >= 1, enough
+     * for a status flag. */
+    const double z = 3.090232306167813; /* standard normal 0.999 quantile */
+    const double a = 2.0 / (9.0 * dof);
+    const double t = 1.0 - a + z * std::sqrt(a);
+    return dof * t * t * t;
+}
+
+} // namespace fkf_core

@@ -1,0 +1,178 @@
+/*
+ * fkf_window.cpp - the calibration information over a moving window of W
+ * blocks, or with a forgetting factor.
+ *
+ * Window: a ring of the last W blocks' contributions (information packed
+ * as a lower triangle, right-hand side, objective, rows, per-sensor
+ * statistics) and a running sum updated by adding the new block and
+ * subtracting the one that leaves.  Subtraction accumulates rounding, so a
+ * second accumulator sums the blocks afresh; every W blocks it holds
+ * exactly the window and replaces the running sum.  Cost per block is
+ * O(m^2) whatever W is, with no periodic spike.
+ *
+ * Forgetting: sum <- lambda sum + block.  The prior is never forgotten,
+ * so directions no data reaches keep their prior variance.
+ */
+#include "fkf_impl.hpp"
+
+namespace fkf_core {
+
+size_t packed_size(uint32_t m)
+{
+    return size_t(m) * (size_t(m) + 1) / 2;
+}
+
+static const double *slot_N(const fkf_filter *f, uint32_t slot)
+{
+    return f->ring_N + size_t(slot) * packed_size(f->m);
+}
+
+/* info = P_c0^-1 + data (lower triangle), rhs = P_c0^-1 c0 + b. */
+void window_info(const fkf_filter *f, double *yy, double *rows)
+{
+    const uint32_t m = f->m, k = f->k;
+    (void)k;
+    MatMap info(f->info, m, m);
+    VecMap rhs(f->rhs, m);
+    const MatMap sumN(f->sum.N, m, m);
+    const MatMap Nt(f->Nt, m, m);
+    const VecMap sumb(f->sum.b, m);
+    const VecMap bt(f->bt, m);
+
+    if (f->window) {
+        const uint32_t slot = f->head->ring_head;
+        const double *old = slot_N(f, slot);
+        const double *oldb = f->ring_b + size_t(slot) * m;
+        size_t q = 0;
+        for (uint32_t j = 0; j < m; j++)
+            for (uint32_t i = j; i < m; i++, q++)
+                info(i, j) = sumN(i, j) - old[q] + Nt(i, j);
+        for (uint32_t j = 0; j < m; j++)
+            rhs[j] = sumb[j] - oldb[j] + bt[j];
+        *yy = *f->sum.yy - f->ring_yy[slot] + f->blk_yy;
+        *rows = *f->sum.rows - f->ring_rows[slot] + f->blk_rows;
+    } else {
+        const double lam = f->forgetting;
+        for (uint32_t j = 0; j < m; j++)
+            for (uint32_t i = j; i < m; i++)
+                info(i, j) = lam * sumN(i, j) + Nt(i, j);
+        rhs = lam * sumb + bt;
+        *yy = lam * *f->sum.yy + f->blk_yy;
+        *rows = lam * *f->sum.rows + f->blk_rows;
+    }
+    for (uint32_t j = 0; j < m; j++) {
+        info(j, j) += f->pc0inv[j];
+        rhs[j] += f->pc0inv[j] * f->c0[j];
+    }
+}
+
+static void accum_add(const fkf_filter *f, Accum &acc)
+{
+    const uint32_t m = f->m, k = f->k;
+    MatMap N(acc.N, m, m);
+    const MatMap Nt(f->Nt, m, m);
+    for (uint32_t j = 0; j < m; j++)
+        for (uint32_t i = j; i < m; i++)
+            N(i, j) += Nt(i, j);
+    for (uint32_t j = 0; j < m; j++)
+        acc.b[j] += f->bt[j];
+    *acc.yy += f->blk_yy;
+    *acc.rows += f->blk_rows;
+    for (uint32_t s = 0; s < k; s++) {
+        acc.sv2[s] += f->blk_sv2[s];
+        acc.sr[s] += f->blk_sr[s];
+    }
+}
+
+static void accum_zero(const fkf_filter *f, Accum &acc)
+{
+    const size_t m = f->m, k = f->k;
+    MatMap(acc.N, m, m).setZero();
+    VecMap(acc.b, m).setZero();
+    *acc.yy = 0;
+    *acc.rows = 0;
+    VecMap(acc.sv2, k).setZero();
+    VecMap(acc.sr, k).setZero();
+}
+
+static void accum_copy(const fkf_filter *f, Accum &dst, const Accum &src)
+{
+    const size_t m = f->m, k = f->k;
+    MatMap(dst.N, m, m) = MatMap(src.N, m, m);
+    VecMap(dst.b, m) = VecMap(src.b, m);
+    *dst.yy = *src.yy;
+    *dst.rows = *src.rows;
+    VecMap(dst.sv2, k) = VecMap(src.sv2, k);
+    VecMap(dst.sr, k) = VecMap(src.sr, k);
+}
+
+void window_commit(fkf_filter *f)
+{
+    const uint32_t m = f->m, k = f->k;
+    Accum &sum = f->sum;
+    if (!f->window) {
+        const double lam = f->forgetting;
+        MatMap N(sum.N, m, m);
+        for (uint32_t j = 0; j < m; j++)
+            for (uint32_t i = j; i < m; i++)
+                N(i, j) *= lam;
+        VecMap(sum.b, m) *= lam;
+        *sum.yy *= lam;
+        *sum.rows *= lam;
+        VecMap(sum.sv2, k) *= lam;
+        VecMap(sum.sr, k) *= lam;
+        accum_add(f, sum);
+        return;
+    }
+
+    const uint32_t slot = f->head->ring_head;
+    double *old = f->ring_N + size_t(slot) * packed_size(m);
+    double *oldb = f->ring_b + size_t(slot) * m;
+    double *oldsv2 = f->ring_sv2 + size_t(slot) * k;
+    double *oldsr = f->ring_sr + size_t(slot) * k;
+    MatMap N(sum.N, m, m);
+    const MatMap Nt(f->Nt, m, m);
+    size_t q = 0;
+    for (uint32_t j = 0; j < m; j++)
+        for (uint32_t i = j; i < m; i++, q++) {
+            N(i, j) += Nt(i, j) - old[q];
+            old[q] = Nt(i, j);
+        }
+    for (uint32_t j = 0; j < m; j++) {
+        sum.b[j] += f->bt[j] - oldb[j];
+        oldb[j] = f->bt[j];
+    }
+    *sum.yy += f->blk_yy - f->ring_yy[slot];
+    f->ring_yy[slot] = f->blk_yy;
+    *sum.rows += f->blk_rows - f->ring_rows[slot];
+    f->ring_rows[slot] = f->blk_rows;
+    for (uint32_t s = 0; s < k; s++) {
+        sum.sv2[s] += f->blk_sv2[s] - oldsv2[s];
+        oldsv2[s] = f->blk_sv2[s];
+        sum.sr[s] += f->blk_sr[s] - oldsr[s];
+        oldsr[s] = f->blk_sr[s];
+    }
+    f->head->ring_head = slot + 1 == f->window ? 0 : slot + 1;
+
+    accum_add(f, f->fresh);
+    if (++f->head->fresh_count == f->window) {
+        accum_copy(f, sum, f->fresh);
+        accum_zero(f, f->fresh);
+        f->head->fresh_count = 0;
+        f->head->counters.resums++;
+    }
+}
+
+/* Variance factor of a sensor over the window: sum v^2 / sum r. */
+double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy)
+{
+    double r = f->sum.sr[sensor];
+    if (redundancy)
+        *redundancy = r;
+    if (!(r >= 0.5))
+        return 1.0;
+    double v = f->sum.sv2[sensor] / r;
+    return v >= 0 ? v : 1.0;
+}
+
+} // namespace fkf_core

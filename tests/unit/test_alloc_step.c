@@ -1,0 +1,174 @@
+/*
+ * test_alloc_step.c - fkf_step allocates nothing: this binary interposes
+ * malloc, calloc, realloc, aligned_alloc, posix_memalign and memalign
+ * (C++ operator new ends in malloc too) and counts calls while a step
+ * runs.  Built without sanitizers, which interpose the same symbols; the
+ * sanitized build checks the same with Eigen's EIGEN_RUNTIME_NO_MALLOC.
+ */
+#include "fkf.h"
+#include "scenario.h"
+#include "unit.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+extern void *__libc_malloc(size_t);
+extern void *__libc_calloc(size_t, size_t);
+extern void *__libc_realloc(void *, size_t);
+extern void *__libc_memalign(size_t, size_t);
+
+static volatile int counting;
+static volatile long allocations;
+
+void *malloc(size_t n)
+{
+    if (counting)
+        allocations++;
+    return __libc_malloc(n);
+}
+
+void *calloc(size_t a, size_t b)
+{
+    if (counting)
+        allocations++;
+    return __libc_calloc(a, b);
+}
+
+void *realloc(void *p, size_t n)
+{
+    if (counting)
+        allocations++;
+    return __libc_realloc(p, n);
+}
+
+void *memalign(size_t align, size_t n)
+{
+    if (counting)
+        allocations++;
+    return __libc_memalign(align, n);
+}
+
+void *aligned_alloc(size_t align, size_t n)
+{
+    return memalign(align, n);
+}
+
+int posix_memalign(void **p, size_t align, size_t n)
+{
+    *p = memalign(align, n);
+    return *p ? 0 : 12;
+}
+
+static void test_interposition_works(void)
+{
+    counting = 1;
+    allocations = 0;
+    void *p = malloc(16);
+    counting = 0;
+    free(p);
+    CHECK(allocations == 1);
+}
+
+static long steps_allocations(scenario *sc, int blocks, int spike, int empty_blocks)
+{
+    fkf *f = NULL;
+    if (fkf_create(&sc->model, NULL, 0, &f) != FKF_OK)
+        return -1;
+    long total = 0;
+    for (int b = 0; b < blocks; b++) {
+        uint32_t r = scenario_block(sc);
+        if (spike && b % 7 == 3)
+            sc->rows[1].value += 50; /* exercises snooping's re-solve */
+        if (b % 11 == 5)
+            sc->rows[2].value = NAN;
+        counting = 1;
+        allocations = 0;
+        int err = fkf_step(f, sc->rows, empty_blocks && b % 13 == 12 ? 0 : r, NULL);
+        counting = 0;
+        total += allocations;
+        if (err)
+            total += 1000000;
+    }
+    fkf_destroy(f);
+    return total;
+}
+
+static void test_dynamic_window_no_allocation(void)
+{
+    scenario sc;
+    scenario_init(&sc, 21, 4, 16, 9);
+    CHECK(steps_allocations(&sc, 40, 1, 1) == 0);
+}
+
+static void test_forgetting_no_allocation(void)
+{
+    scenario sc;
+    scenario_init(&sc, 22, 3, 12, 0);
+    sc.model.forgetting = 0.98;
+    sc.model.reweight = 1;
+    CHECK(steps_allocations(&sc, 40, 1, 1) == 0);
+}
+
+static void test_static_no_allocation(void)
+{
+    scenario sc;
+    scenario_init(&sc, 23, 2, 10, 20);
+    sc.model.dynamics = FKF_STATIC;
+    CHECK(steps_allocations(&sc, 40, 1, 0) == 0);
+}
+
+/* Large enough that Eigen switches to its blocked level-3 kernels. */
+static void test_large_model_no_allocation(void)
+{
+    enum { N = 8, K = 200 };
+    static double A[N * N], Q[N * N], P0[N * N], cs[K], H[K][N];
+    static fkf_term term[K];
+    static fkf_row rows[K];
+    for (int i = 0; i < N; i++) {
+        A[i * N + i] = 1;
+        Q[i * N + i] = 0.01;
+        P0[i * N + i] = 10;
+    }
+    for (int s = 0; s < K; s++) {
+        cs[s] = 1;
+        H[s][s % N] = 1;
+        term[s] = (fkf_term){.col = s, .kind = FKF_TERM_LINEAR, .coef = 1};
+        rows[s] = (fkf_row){.sensor = s, .sigma = 0.1, .h = H[s], .n_terms = s ? 1 : 0,
+                            .terms = &term[s]};
+    }
+    fkf_model m;
+    fkf_model_init(&m);
+    m.n_states = N;
+    m.n_cal = m.n_sensors = m.max_rows = K;
+    m.A = A;
+    m.Q = Q;
+    m.P0 = P0;
+    m.c_sigma = cs;
+    m.window = 4;
+    fkf *f = NULL;
+    CHECK(fkf_create(&m, NULL, 0, &f) == FKF_OK);
+    long total = 0;
+    for (int b = 0; b < 6; b++) {
+        for (int s = 0; s < K; s++)
+            rows[s].value = 0.01 * ((s * 7919 + b * 104729) % 17);
+        counting = 1;
+        allocations = 0;
+        CHECK(fkf_step(f, rows, K, NULL) == FKF_OK);
+        counting = 0;
+        total += allocations;
+    }
+    fkf_destroy(f);
+    CHECK(total == 0);
+}
+
+int main(void)
+{
+    UNIT_RUN(test_interposition_works);
+    UNIT_RUN(test_dynamic_window_no_allocation);
+    UNIT_RUN(test_forgetting_no_allocation);
+    UNIT_RUN(test_static_no_allocation);
+    UNIT_RUN(test_large_model_no_allocation);
+    return unit_summary("test_alloc_step");
+}
