@@ -1,0 +1,45 @@
+#!/bin/sh
+# deps.sh BUILD - install what the build and the tests need on Debian 12.
+# Idempotent: installs only what is missing.  As root it runs apt-get; as
+# another user it prints the apt-get line to run and stops.  Then it builds
+# the pinned Python test environment under BUILD/venv.
+set -eu
+BUILD=${1:-build}
+HERE=$(cd "$(dirname "$0")" && pwd)
+
+# Debian packages, one purpose each:
+#   build-essential pkg-config  compilers, make, pkg-config
+#   libeigen3-dev               the core's linear algebra
+#   python3 python3-venv        the pinned test environment
+PACKAGES="build-essential pkg-config libeigen3-dev python3 python3-venv"
+
+missing=""
+for p in $PACKAGES; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" ||
+        missing="$missing $p"
+done
+if [ -n "$missing" ]; then
+    if [ "$(id -u)" -ne 0 ]; then
+        echo "deps: missing Debian packages. Run as root:" >&2
+        echo "  apt-get update && apt-get install -y$missing" >&2
+        exit 1
+    fi
+    echo "deps: installing$missing"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq --no-install-recommends $missing
+fi
+
+# Pinned Python test environment (numpy references, pytest), rebuilt when
+# the requirements change.  The stamp is written last: an interrupted
+# build is redone on the next run.
+REQ="$HERE/requirements.txt"
+PY=/usr/bin/python3
+stamp="$(sha256sum < "$REQ" | cut -d' ' -f1) $PY"
+if [ "$(cat "$BUILD/venv/.stamp" 2>/dev/null)" != "$stamp" ]; then
+    echo "deps: building the Python test environment in $BUILD/venv"
+    mkdir -p "$BUILD"
+    "$PY" -m venv --clear "$BUILD/venv"
+    "$BUILD/venv/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
+    echo "$stamp" > "$BUILD/venv/.stamp"
+fi

@@ -1,0 +1,71 @@
+#!/bin/sh
+# run-tests.sh BUILD - every test: the C unit tests (plain and under
+# ASan+UBSan), then pytest.  Ends with one line, "N passed, N failed",
+# and a non-zero status if anything failed or no test ran.
+set -u
+BUILD=${1:-build}
+RESULTS="$BUILD/test-results"
+rm -rf "$RESULTS"
+mkdir -p "$RESULTS"
+passed=0
+failed=0
+
+count() { # count FILE: add the "N passed, N failed" line of FILE
+    line=$(grep -E '[0-9]+ passed, [0-9]+ failed' "$1" | tail -n 1)
+    p=$(echo "$line" | sed -E 's/.* ?([0-9]+) passed.*/\1/')
+    f=$(echo "$line" | sed -E 's/.* ([0-9]+) failed.*/\1/')
+    passed=$((passed + ${p:-0}))
+    failed=$((failed + ${f:-0}))
+}
+
+export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
+export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+for flavour in plain san; do
+    for t in "$BUILD/$flavour"/tests/unit/test_*; do
+        [ -x "$t" ] || continue
+        name="$flavour/$(basename "$t")"
+        echo "== unit $name"
+        log="$RESULTS/$(echo "$name" | tr / _).log"
+        "$t" > "$log" 2>&1
+        rc=$?
+        cat "$log"
+        if grep -qE '[0-9]+ passed, [0-9]+ failed' "$log"; then
+            count "$log"
+            # a crash after the summary line still counts as a failure
+            [ $rc -eq 0 ] || { grep -q ' 0 failed' "$log" && failed=$((failed + 1)); }
+        else
+            echo "FAIL $name: exited $rc before its summary"
+            failed=$((failed + 1))
+        fi
+    done
+done
+
+echo "== pytest"
+"$BUILD/venv/bin/python" -m pytest -q -p no:cacheprovider -c tests/pytest.ini --rootdir=. \
+    --junitxml="$RESULTS/pytest.xml" 2>&1
+rc=$?
+if [ -f "$RESULTS/pytest.xml" ]; then
+    eval "$("$BUILD/venv/bin/python" - "$RESULTS/pytest.xml" <<'PY'
+import sys, xml.etree.ElementTree as ET
+root = ET.parse(sys.argv[1]).getroot()
+suites = [root] if root.tag == "testsuite" else list(root)
+t = sum(int(s.get("tests", 0)) for s in suites)
+bad = sum(int(s.get("failures", 0)) + int(s.get("errors", 0)) for s in suites)
+skip = sum(int(s.get("skipped", 0)) for s in suites)
+print(f"pp={t - bad - skip} pf={bad} ps={skip}")
+PY
+)"
+    passed=$((passed + pp))
+    failed=$((failed + pf))
+    # a skipped test hides a missing dependency: it counts as a failure
+    failed=$((failed + ps))
+    [ "$ps" -eq 0 ] || echo "FAIL pytest: $ps tests skipped; nothing may be skipped"
+fi
+if [ $rc -ne 0 ] && [ $failed -eq 0 ]; then
+    echo "FAIL pytest exited $rc"
+    failed=$((failed + 1))
+fi
+[ $passed -gt 0 ] || { echo "FAIL no test ran"; failed=$((failed + 1)); }
+
+echo "$passed passed, $failed failed"
+[ $failed -eq 0 ]
