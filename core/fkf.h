@@ -56,15 +56,17 @@ typedef struct fkf_model {
     uint32_t n_sensors;       /* k >= 1 sensors, for per-sensor statistics */
     uint32_t max_rows;        /* most measurement rows in one block */
     uint32_t max_terms;       /* most calibration terms in one row (default 3) */
-    enum fkf_dynamics dynamics;
+    uint32_t dynamics;        /* enum fkf_dynamics */
     const double *A;          /* n x n (NULL: identity) */
     const double *Q;          /* n x n process noise covariance */
     const double *x0;         /* n initial state mean (NULL: zeros) */
     const double *P0;         /* n x n initial state covariance */
     const double *c0;         /* m prior calibration mean (NULL: zeros) */
     const double *c_sigma;    /* m prior calibration sigmas, each > 0 */
-    uint32_t window;          /* > 0: moving window of this many blocks */
-    double forgetting;        /* used when window == 0: 0 < lambda <= 1 */
+    uint32_t window;          /* > 0: moving window of this many blocks
+                                 (information sums: accuracy ~ cond * eps) */
+    double forgetting;        /* used when window == 0: 0 < lambda <= 1
+                                 (square-root information, QR updates) */
     double snoop_threshold;   /* |w| above this rejects a row (default 3.29); 0: off */
     uint32_t snoop_max_iter;  /* most rows rejected per block (default 5) */
     uint32_t fault_blocks;    /* rejected in this many consecutive blocks: faulty (default 10) */

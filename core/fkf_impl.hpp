@@ -63,7 +63,7 @@ struct RowWork {
 struct fkf_filter {
     /* model (copied) */
     uint32_t n, m, k, max_rows, max_terms;
-    enum fkf_dynamics dynamics;
+    uint32_t dynamics;           /* enum fkf_dynamics */
     uint32_t window;             /* 0: forgetting */
     double forgetting;
     double snoop_threshold;
@@ -88,7 +88,10 @@ struct fkf_filter {
     double *c, *S;               /* calibration, m and m x m */
     double *DS;                  /* D S, n x m (Cov(s,c) = -DS) */
     double *s, *cov_s;           /* corrected state and covariance */
-    Accum sum;                   /* running window sum (or forgetting sum) */
+    Accum sum;                   /* running window sum (or forgetting sum;
+                                    there sum.N holds the data's upper
+                                    triangular square-root information) */
+    double *zD;                  /* forgetting: the data's z, R_D' z = b */
     Accum fresh;                 /* window only: exact re-summation */
     double *ring_N;              /* window only: W packed lower triangles */
     double *ring_b, *ring_yy, *ring_rows, *ring_sv2, *ring_sr;
@@ -106,6 +109,7 @@ struct fkf_filter {
     double *Nt, *bt;             /* block information and right-hand side */
     double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
     double *e, *v;               /* p: whitened residual work */
+    double *Tn, *Tt, *Gp;        /* forgetting: m x (m + 1) factor work */
     double *a;                   /* n */
     double *term_coef;           /* max_rows x max_terms effective F */
     uint32_t *term_col;          /* max_rows x max_terms */
@@ -152,6 +156,8 @@ void reset_state(fkf_filter *f, const fkf_model *model);
 size_t packed_size(uint32_t m);
 void window_info(const fkf_filter *f, double *yy, double *rows);
 void window_commit(fkf_filter *f);
+void tri_update(double *T, uint32_t m, double *G, size_t ldg, uint32_t rows, bool staircase,
+                double *work);
 double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy);
 
 /* fkf_step.cpp */

@@ -115,6 +115,7 @@ void layout(fkf_filter *f, Arena &a)
     f->s = a.take<double>(n);
     f->cov_s = a.take<double>(n * n);
     take_accum(f->sum, a, f->m, f->k);
+    f->zD = a.take<double>(m);
     if (W) {
         take_accum(f->fresh, a, f->m, f->k);
         f->ring_N = a.take<double>(W * packed_size(f->m));
@@ -157,6 +158,13 @@ void layout(fkf_filter *f, Arena &a)
     f->DSD = a.take<double>(n * n);
     f->e = a.take<double>(p);
     f->v = a.take<double>(p);
+    if (!W) {
+        f->Tn = a.take<double>(m * (m + 1));
+        f->Tt = a.take<double>(m * (m + 1));
+        f->Gp = a.take<double>(m * (m + 1));
+    } else {
+        f->Tn = f->Tt = f->Gp = nullptr;
+    }
     f->a = a.take<double>(n);
     f->term_coef = a.take<double>(R * T);
     f->term_col = a.take<uint32_t>(R * T);

@@ -180,6 +180,41 @@ static double row_FSF(const fkf_filter *f, uint32_t i, const MatMap &S)
     return s;
 }
 
+/* Forgetting: [R | z] <- qr([sqrt(lambda) [R_D | z_D]; [G~ | y~]]) into Tn,
+ * then the prior rows merged into a copy (Tt) for the solve:
+ * c = R^-1 z, S = R^-1 R^-T. */
+static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m;
+    MatMap Tn(f->Tn, m, m + 1), Tt(f->Tt, m, m + 1), Gp(f->Gp, m, m + 1);
+    MatMap Sn(f->Sn, m, m), info(f->info, m, m);
+    VecMap cn(f->cn, m);
+    const double sl = std::sqrt(f->forgetting);
+    Tn.leftCols(m) = sl * MatMap(f->sum.N, m, m);
+    Tn.col(m) = sl * VecMap(f->zD, m);
+    if (p > n)
+        tri_update(f->Tn, m, &M(n, n), p, p - n, false, f->work);
+    Tt = Tn;
+    Gp.setZero();
+    for (uint32_t j = 0; j < m; j++) {
+        const double d = std::sqrt(f->pc0inv[j]);
+        Gp(j, j) = d;
+        Gp(j, m) = d * f->c0[j];
+    }
+    tri_update(f->Tt, m, f->Gp, m, m, true, f->work);
+    const auto R = Tt.leftCols(m).triangularView<Upper>();
+    for (uint32_t j = 0; j < m; j++)
+        if (!(Tt(j, j) != 0) || !std::isfinite(Tt(j, j)))
+            return FKF_ENOTPD;
+    cn = Tt.col(m);
+    R.solveInPlace(cn);
+    Sn.setIdentity();
+    R.solveInPlace(Sn); /* Sn = R^-1, upper triangular */
+    info.noalias() = Sn.triangularView<Upper>() * Sn.transpose();
+    Sn = info;
+    return FKF_OK;
+}
+
 struct BlockResult {
     uint32_t r;          /* measurement rows used */
     uint32_t p;          /* stacked rows */
@@ -229,10 +264,12 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
                 .applyHouseholderOnTheLeft(M.col(k).segment(k + 1, rem - 1), tau, f->work);
         rmax = std::fmax(rmax, std::fabs(beta));
     }
-    /* Block states must be determined (static model: H of full rank). */
-    for (uint32_t k = 0; k < n; k++)
-        if (!(std::fabs(M(k, k)) > 1e-10 * rmax))
-            return FKF_ESINGULAR;
+    /* Static model: H must determine the block's states.  (A dynamic
+     * block always is: its forecast rows have full rank.) */
+    if (!dyn)
+        for (uint32_t k = 0; k < n; k++)
+            if (!(std::fabs(M(k, k)) > 1e-10 * rmax))
+                return FKF_ESINGULAR;
 
     const auto Rx = M.topLeftCorner(n, n).triangularView<Upper>();
     VecMap xn(f->xn, n);
@@ -260,19 +297,26 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
     }
     f->blk_rows = r;
 
-    /* Calibration over the window: square-root information. */
+    /* Calibration over the window (information sums, Cholesky) or with
+     * forgetting (square-root information, QR update). */
     double yy_total, rows_total;
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
-    Eigen::Ref<Eigen::MatrixXd> iref(info);
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(iref);
-    if (llt.info() != Eigen::Success)
-        return FKF_ENOTPD;
-    cn = rhs;
-    llt.solveInPlace(cn);
-    Sn.setIdentity();
-    llt.solveInPlace(Sn);
+    if (f->window) {
+        Eigen::Ref<Eigen::MatrixXd> iref(info);
+        Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(iref);
+        if (llt.info() != Eigen::Success)
+            return FKF_ENOTPD;
+        cn = rhs;
+        llt.solveInPlace(cn);
+        Sn.setIdentity();
+        llt.solveInPlace(Sn);
+    } else {
+        int err = solve_sqrt(f, M, p);
+        if (err)
+            return err;
+    }
     for (uint32_t j = 0; j < m; j++)
         for (uint32_t i = j + 1; i < m; i++)
             Sn(i, j) = Sn(j, i) = 0.5 * (Sn(i, j) + Sn(j, i));

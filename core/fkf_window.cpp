@@ -10,10 +10,21 @@
  * exactly the window and replaces the running sum.  Cost per block is
  * O(m^2) whatever W is, with no periodic spike.
  *
- * Forgetting: sum <- lambda sum + block.  The prior is never forgotten,
- * so directions no data reaches keep their prior variance.
+ * Forgetting: square-root information.  The data's upper triangular
+ * factor [R | z] is scaled by sqrt(lambda) and updated with the block's
+ * reduced rows by Householder reflections (no normal matrix is formed);
+ * the prior, never forgotten, is merged in for the solve, so directions
+ * no data reaches keep their prior variance.
+ *
+ * Why the window keeps information sums: an exact moving window must
+ * remove the block that leaves, and a square-root factor can only do that
+ * by downdating, which is unstable.  Its accuracy is therefore about
+ * cond(information) * eps, against eps for the forgetting factor.
  */
 #include "fkf_impl.hpp"
+
+#include <algorithm>
+#include <cmath>
 
 namespace fkf_core {
 
@@ -27,11 +38,11 @@ static const double *slot_N(const fkf_filter *f, uint32_t slot)
     return f->ring_N + size_t(slot) * packed_size(f->m);
 }
 
-/* info = P_c0^-1 + data (lower triangle), rhs = P_c0^-1 c0 + b. */
+/* rhs = P_c0^-1 c0 + b over the window with this block, its objective and
+ * rows; for the window also info = P_c0^-1 + N (lower triangle). */
 void window_info(const fkf_filter *f, double *yy, double *rows)
 {
-    const uint32_t m = f->m, k = f->k;
-    (void)k;
+    const uint32_t m = f->m;
     MatMap info(f->info, m, m);
     VecMap rhs(f->rhs, m);
     const MatMap sumN(f->sum.N, m, m);
@@ -47,22 +58,53 @@ void window_info(const fkf_filter *f, double *yy, double *rows)
         for (uint32_t j = 0; j < m; j++)
             for (uint32_t i = j; i < m; i++, q++)
                 info(i, j) = sumN(i, j) - old[q] + Nt(i, j);
-        for (uint32_t j = 0; j < m; j++)
+        for (uint32_t j = 0; j < m; j++) {
+            info(j, j) += f->pc0inv[j];
             rhs[j] = sumb[j] - oldb[j] + bt[j];
+        }
         *yy = *f->sum.yy - f->ring_yy[slot] + f->blk_yy;
         *rows = *f->sum.rows - f->ring_rows[slot] + f->blk_rows;
     } else {
         const double lam = f->forgetting;
-        for (uint32_t j = 0; j < m; j++)
-            for (uint32_t i = j; i < m; i++)
-                info(i, j) = lam * sumN(i, j) + Nt(i, j);
         rhs = lam * sumb + bt;
         *yy = lam * *f->sum.yy + f->blk_yy;
         *rows = lam * *f->sum.rows + f->blk_rows;
     }
-    for (uint32_t j = 0; j < m; j++) {
-        info(j, j) += f->pc0inv[j];
+    for (uint32_t j = 0; j < m; j++)
         rhs[j] += f->pc0inv[j] * f->c0[j];
+}
+
+/* Householder update of an upper triangular m x (m + 1) factor T = [R | z]
+ * (column-major, leading dimension m) with `rows` rows G = [G | y]
+ * (leading dimension ldg), which it overwrites.  staircase: row i of G is
+ * zero left of column i (diagonal prior rows), so column j involves rows
+ * 0..j only.  Cost about 2 rows m^2. */
+void tri_update(double *Tp, uint32_t m, double *Gp, size_t ldg, uint32_t rows, bool staircase,
+                double *work)
+{
+    using Stride = Eigen::OuterStride<>;
+    Eigen::Map<Eigen::MatrixXd> T(Tp, m, m + 1);
+    Eigen::Map<Eigen::MatrixXd, 0, Stride> G(Gp, rows, m + 1, Stride(ldg));
+    for (uint32_t j = 0; j < m; j++) {
+        const uint32_t a = staircase ? std::min(rows, j + 1) : rows;
+        auto x = G.col(j).head(a);
+        const double sigma = x.squaredNorm();
+        if (sigma == 0)
+            continue;
+        const double alpha = T(j, j);
+        const double mu = std::sqrt(alpha * alpha + sigma);
+        const double beta = alpha > 0 ? -mu : mu;
+        const double tau = (beta - alpha) / beta;
+        x /= alpha - beta;
+        T(j, j) = beta;
+        const uint32_t rest = m - j;
+        Eigen::Map<Eigen::RowVectorXd> w(work, rest);
+        auto Gr = G.block(0, j + 1, a, rest);
+        w.noalias() = x.transpose() * Gr;
+        w += T.row(j).segment(j + 1, rest);
+        T.row(j).segment(j + 1, rest) -= tau * w;
+        x *= tau;
+        Gr.noalias() -= x * w;
     }
 }
 
@@ -112,16 +154,18 @@ void window_commit(fkf_filter *f)
     Accum &sum = f->sum;
     if (!f->window) {
         const double lam = f->forgetting;
-        MatMap N(sum.N, m, m);
-        for (uint32_t j = 0; j < m; j++)
-            for (uint32_t i = j; i < m; i++)
-                N(i, j) *= lam;
+        /* the factor updated by solve_block (Tn) becomes the data's factor */
+        const MatMap Tn(f->Tn, m, m + 1);
+        MatMap(sum.N, m, m) = Tn.leftCols(m);
+        VecMap(f->zD, m) = Tn.col(m);
         VecMap(sum.b, m) *= lam;
-        *sum.yy *= lam;
-        *sum.rows *= lam;
-        VecMap(sum.sv2, k) *= lam;
-        VecMap(sum.sr, k) *= lam;
-        accum_add(f, sum);
+        VecMap(sum.b, m) += VecMap(f->bt, m);
+        *sum.yy = lam * *sum.yy + f->blk_yy;
+        *sum.rows = lam * *sum.rows + f->blk_rows;
+        for (uint32_t s = 0; s < k; s++) {
+            sum.sv2[s] = lam * sum.sv2[s] + f->blk_sv2[s];
+            sum.sr[s] = lam * sum.sr[s] + f->blk_sr[s];
+        }
         return;
     }
 
