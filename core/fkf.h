@@ -84,8 +84,9 @@ void fkf_model_init(fkf_model *model);
 enum fkf_term_kind {
     FKF_TERM_LINEAR = 0,   /* F entry = coef (bias: 1; drift: t - t_ref) */
     FKF_TERM_GAIN = 1      /* F entry = coef * h' s_forecast, where s_forecast
-                              is the forecast corrected with the current c
-                              (linearised span error; dynamic model only) */
+                              is the forecast corrected with c from the
+                              previous block (linearised span error;
+                              dynamic model only) */
 };
 
 typedef struct fkf_term {
@@ -132,10 +133,12 @@ typedef struct fkf_summary {
     uint32_t rows_skipped;     /* bad input */
     uint32_t rows_rejected;    /* outliers */
     uint32_t snoop_iterations;
-    double chi2;               /* block: sum of squared whitened residuals */
-    double redundancy;         /* block: trace of Qvv (degrees of freedom) */
-    double chi2_window;        /* window: value of the objective at c */
-    double dof_window;         /* window: measurement rows in the window */
+    double chi2;               /* block: sum of squared whitened residuals of
+                                  all its rows, measurement and forecast */
+    double redundancy;         /* block: trace of Qvv = rows - trace(S N) */
+    double chi2_window;        /* window: objective at c, prior term included */
+    double dof_window;         /* window: measurement rows in the window
+                                  (empty blocks take a slot too) */
 } fkf_summary;
 
 /* Per input row of the last block, in input order. */
@@ -143,17 +146,23 @@ typedef struct fkf_row_result {
     uint32_t reason;           /* enum fkf_row_reason */
     double corrected;          /* value - F c */
     double corrected_sd;       /* sqrt(sigma^2 + F S F') */
-    double residual;           /* v in engineering units (0 if not used) */
+    double residual;           /* v in engineering units; for an outlier the
+                                  misclosure against the solution without
+                                  it; 0 for a skipped row */
     double redundancy;         /* r_j = diag(Qvv)_j, in [0, 1] */
-    double w;                  /* Baarda w statistic (0 if not testable) */
+    double w;                  /* Baarda w statistic (0 if not testable; for
+                                  an outlier the w that rejected it) */
     double mdb;                /* minimal detectable bias, engineering units;
                                   -1 if not testable */
 } fkf_row_result;
 
 typedef struct fkf_sensor_result {
-    double variance_factor;    /* sigma2_k over the window; 1 if unknown */
+    double variance_factor;    /* sigma2_k over the window, relative to the
+                                  configured sigma; 1 while the window's
+                                  redundancy is below 0.5 */
     double redundancy_window;  /* sum of r_j over the window */
-    uint32_t consecutive_rejected;
+    uint32_t consecutive_rejected; /* blocks in a row where it had rows and
+                                      none was used */
     uint32_t faulty;           /* rejected in fault_blocks consecutive blocks */
     uint64_t rows_used;        /* totals since creation */
     uint64_t rows_rejected;
