@@ -11,6 +11,7 @@ CC       ?= cc
 CXX      ?= c++
 PYTHON   ?= python3
 PKGS     := eigen3
+DAEMON_PKGS := libmodbus libconfig libsystemd
 
 # Eigen's level-3 kernels (GEMM, TRSM, LLT) take their cache-blocking buffers
 # with alloca up to this size, with malloc above it.  4 MiB keeps fkf_step
@@ -21,15 +22,20 @@ EIGEN_DEFS := -DEIGEN_STACK_ALLOCATION_LIMIT=4194304 -DEIGEN_MPL2_ONLY
 WARN     := -Wall -Wextra -Werror
 CFLAGS   ?= -O2 -g
 CXXFLAGS ?= -O2 -g
-ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS) -Icore
+ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS) -Icore -Isrc -Idrivers \
+               $(shell pkg-config --cflags $(DAEMON_PKGS) 2>/dev/null)
 ALL_CXXFLAGS = -std=c++17 $(WARN) $(CXXFLAGS) -Icore $(EIGEN_DEFS) \
                $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 LDLIBS   = -lstdc++ -lm
+DAEMON_LIBS = $(shell pkg-config --libs $(DAEMON_PKGS) 2>/dev/null) -lpthread
 
 SAN_FLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer \
              -fno-sanitize-recover=all
 
 CORE_SRC := $(wildcard core/*.cpp)
+# the daemon's objects, in a library that the unit tests link as well
+FKFD_SRC := $(filter-out src/main.c,$(wildcard src/*.c drivers/*.c))
+TOOL_SRC := $(wildcard tools/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c) $(wildcard tests/unit/test_*.cpp)
 UNIT_SUP := $(filter-out $(UNIT_SRC),$(wildcard tests/unit/*.c))
 REF_SRC  := $(wildcard tests/ref/*.c)
@@ -38,12 +44,23 @@ BENCH_SRC:= $(wildcard bench/*.cpp)
 # Two flavours of every object: plain and sanitized.
 define flavour
 $(1)_CORE_OBJ := $$(CORE_SRC:%.cpp=$(BUILD)/$(1)/%.o)
+$(1)_FKFD_OBJ := $$(FKFD_SRC:%.c=$(BUILD)/$(1)/%.o)
 $(1)_SUP_OBJ  := $$(UNIT_SUP:%.c=$(BUILD)/$(1)/%.o)
 $(1)_UNIT_BIN := $$(basename $$(patsubst %,$(BUILD)/$(1)/%,$$(filter-out $(3),$$(UNIT_SRC))))
 
 $(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_OBJ)
 	@mkdir -p $$(@D)
 	$$(AR) rcs $$@ $$^
+
+$(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ)
+	@mkdir -p $$(@D)
+	$$(AR) rcs $$@ $$^
+
+$(BUILD)/$(1)/fkfd: $(BUILD)/$(1)/src/main.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
+	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+
+$(BUILD)/$(1)/tools/%: $(BUILD)/$(1)/tools/%.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
+	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/%.o: %.cpp
 	@mkdir -p $$(@D)
@@ -53,11 +70,14 @@ $(BUILD)/$(1)/%.o: %.c
 	@mkdir -p $$(@D)
 	$$(CC) $$(ALL_CFLAGS) $(2) -MMD -MP -c -o $$@ $$<
 
-$(BUILD)/$(1)/tests/unit/%: $(BUILD)/$(1)/tests/unit/%.o $$($(1)_SUP_OBJ) $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(2) -o $$@ $$^ $$(LDLIBS)
+$(BUILD)/$(1)/tests/unit/%: $(BUILD)/$(1)/tests/unit/%.o $$($(1)_SUP_OBJ) $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
+	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/tests/ref/%: $(BUILD)/$(1)/tests/ref/%.o $(BUILD)/$(1)/libfkfcore.a
 	$$(CXX) $(2) -o $$@ $$^ $$(LDLIBS)
+
+$(BUILD)/$(1)/tests/harness/%: $(BUILD)/$(1)/tests/harness/%.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
+	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 endef
 
 $(eval $(call flavour,plain,))
@@ -65,6 +85,9 @@ $(eval $(call flavour,plain,))
 $(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/test_alloc_%))
 
 REF_BIN   := $(basename $(REF_SRC:%=$(BUILD)/plain/%))
+TOOL_BIN  := $(basename $(TOOL_SRC:%=$(BUILD)/plain/%))
+HARNESS_BIN := $(basename $(patsubst %,$(BUILD)/plain/%,$(wildcard tests/harness/*.c)))
+DAEMON_BIN := $(if $(wildcard src/main.c),$(BUILD)/plain/fkfd $(BUILD)/san/fkfd)
 BENCH_BIN := $(basename $(BENCH_SRC:%=$(BUILD)/bench/%))
 
 $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
@@ -72,7 +95,8 @@ $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	$(CXX) $(ALL_CXXFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
 
 .PHONY: all deps check check-unit check-ref bench clean
-all: $(BUILD)/plain/libfkfcore.a $(plain_UNIT_BIN) $(san_UNIT_BIN) $(REF_BIN)
+all: $(BUILD)/plain/libfkfcore.a $(plain_UNIT_BIN) $(san_UNIT_BIN) $(REF_BIN) \
+     $(DAEMON_BIN) $(TOOL_BIN) $(HARNESS_BIN)
 
 deps:
 	@tools/deps.sh $(BUILD)

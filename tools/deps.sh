@@ -11,7 +11,11 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 #   build-essential pkg-config  compilers, make, pkg-config
 #   libeigen3-dev               the core's linear algebra
 #   python3 python3-venv        the pinned test environment
-PACKAGES="build-essential pkg-config libeigen3-dev python3 python3-venv"
+#   libmodbus-dev libconfig-dev libsystemd-dev   the daemon's libraries
+#   socat                       pty pairs for Modbus RTU tests and the demo
+#   gnuplot-nox                 the demo's plot
+PACKAGES="build-essential pkg-config libeigen3-dev python3 python3-venv
+          libmodbus-dev libconfig-dev libsystemd-dev socat gnuplot-nox"
 
 missing=""
 for p in $PACKAGES; do

@@ -1,0 +1,73 @@
+/*
+ * regmap.h - the Modbus register map: one table, generated from the
+ * configuration, that both the server (encoding) and --register-map
+ * (CSV) use.  0-based PDU addresses; input registers (FC 4) mirrored as
+ * holding registers (FC 3); 32-bit values in two registers in the
+ * configured word order.
+ *
+ * Layout (map version 1):
+ *   0   header: magic 0x464B ("FK"), map version, block counter, block
+ *       time (UNIX s + ms), status, sizes, row counts, flags, chi2
+ *   16  per state: value, sd (float32)
+ *       per sensor: corrected, corrected sd, raw, bias, bias sd, drift,
+ *       drift sd, gain, gain sd, w (float32), status, rows (uint16)
+ *       state covariance, upper triangle row by row (float32)
+ *       trailer: block counter again (a read spanning header and trailer
+ *       sees the same value: one block)
+ */
+#ifndef FKFD_REGMAP_H
+#define FKFD_REGMAP_H
+
+#include "config.h"
+#include "snapshot.h"
+#include "words.h"
+
+#include <stdint.h>
+#include <stdio.h>
+
+#define REGMAP_MAGIC 0x464B
+#define REGMAP_VERSION 1
+#define REGMAP_HEADER_REGS 16
+#define REGMAP_STATE_REGS 4
+#define REGMAP_SENSOR_REGS 22
+
+enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
+
+/* What an entry shows. */
+enum rm_field {
+    RM_MAGIC, RM_VERSION, RM_BLOCK, RM_TIME_S, RM_TIME_MS, RM_STATUS, RM_N_STATES,
+    RM_N_SENSORS, RM_ROWS_USED, RM_ROWS_REJECTED, RM_ROWS_SKIPPED, RM_FLAGS, RM_CHI2,
+    RM_STATE, RM_STATE_SD,
+    RM_S_CORRECTED, RM_S_CORRECTED_SD, RM_S_RAW, RM_S_BIAS, RM_S_BIAS_SD, RM_S_DRIFT,
+    RM_S_DRIFT_SD, RM_S_GAIN, RM_S_GAIN_SD, RM_S_W, RM_S_STATUS, RM_S_ROWS,
+    RM_COV, RM_TRAILER_BLOCK
+};
+
+typedef struct rm_entry {
+    uint16_t address;
+    uint8_t registers;
+    uint8_t type;              /* enum rm_type */
+    uint8_t field;             /* enum rm_field */
+    uint16_t index;            /* state or sensor index */
+    uint16_t index2;           /* second state index (covariance) */
+    char name[2 * CFG_NAME_MAX + 8];
+    char unit[2 * CFG_UNIT_MAX + 2];
+    const char *description;
+} rm_entry;
+
+typedef struct regmap {
+    rm_entry *entries;
+    uint32_t n_entries;
+    uint32_t n_regs;
+    enum cfg_word_order word_order;
+} regmap;
+
+/* Build the map for cfg; returns -1 (and err) if it would exceed 65536. */
+int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size);
+void regmap_free(regmap *map);
+/* Encode snapshot values into snap->regs. */
+void regmap_encode(const regmap *map, fkfd_snapshot *snap);
+/* address,registers,type,name,unit,description */
+void regmap_print_csv(const regmap *map, FILE *out);
+
+#endif

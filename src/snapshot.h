@@ -1,0 +1,74 @@
+/*
+ * snapshot.h - one block's published results, double-buffered.  The
+ * estimator fills the back buffer, then publishes it in one swap; readers
+ * (Modbus server, LCM) copy what they need under a short lock, so every
+ * read sees exactly one block, never a mix.
+ */
+#ifndef FKFD_SNAPSHOT_H
+#define FKFD_SNAPSHOT_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+/* Sensor status bits (register "status" of each sensor). */
+enum {
+    SENSOR_OK = 0,
+    SENSOR_STALE = 1,        /* no sample for stale_after seconds */
+    SENSOR_REJECTED = 2,     /* data snooping rejected its row this block */
+    SENSOR_FAULTY = 4,       /* rejected in fault_blocks consecutive blocks */
+    SENSOR_OUT_OF_RANGE = 8, /* a sample outside the plausible range or not finite */
+    SENSOR_NO_DATA = 16      /* no row this block (not yet stale) */
+};
+
+typedef struct snap_sensor {
+    double raw;                 /* last value in the block (or before) */
+    double corrected, corrected_sd;
+    double bias, bias_sd;
+    double drift, drift_sd;     /* per second */
+    double gain, gain_sd;       /* span error (fraction) */
+    double w;                   /* Baarda w of its last row */
+    double variance_factor;
+    uint32_t status;            /* SENSOR_* bits */
+    uint32_t rows;              /* rows in this block */
+    uint64_t samples;           /* totals since start */
+    uint64_t rejected_range;
+    uint64_t rejected_outlier;
+} snap_sensor;
+
+typedef struct fkfd_snapshot {
+    uint64_t block;             /* blocks estimated (filter's counter) */
+    int64_t block_index;        /* k: the block's place on the time axis */
+    double time;                /* end of the block, s since t0 */
+    double wall_time;           /* CLOCK_REALTIME at publication, s (0 in replay) */
+    uint32_t status;            /* enum fkf_status */
+    uint32_t rows_used, rows_rejected, rows_skipped;
+    double chi2, redundancy;
+    uint64_t late_samples, queue_drops;
+    uint32_t n_states, n_sensors;
+    double *s, *s_sd, *cov_s;   /* n, n, n x n */
+    snap_sensor *sensors;       /* k */
+    uint16_t *regs;             /* the Modbus register image of this block */
+    uint32_t n_regs;
+} fkfd_snapshot;
+
+typedef struct snap_pub snap_pub;
+
+snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+void snap_destroy(snap_pub *p);
+/* Writer: the buffer to fill, then publish it. */
+fkfd_snapshot *snap_back(snap_pub *p);
+void snap_publish(snap_pub *p);
+/* Readers.  Copy registers [addr, addr + count) of the current block;
+ * returns the block counter (0 before the first block). */
+uint64_t snap_read_regs(snap_pub *p, uint32_t addr, uint32_t count, uint16_t *out);
+/* Copy the whole current snapshot into dst (made by snap_alloc). */
+uint64_t snap_copy(snap_pub *p, fkfd_snapshot *dst);
+/* Wait until a block newer than `seen` is published or timeout_ms passes;
+ * returns the current block counter. */
+uint64_t snap_wait(snap_pub *p, uint64_t seen, int timeout_ms);
+fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+void snap_free(fkfd_snapshot *s);
+/* Bytes held by one publisher (for --check). */
+size_t snap_memory(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+
+#endif
