@@ -4,6 +4,7 @@
 #   make deps       install what the build and tests need (Debian 12, root)
 #   make check      deps, build, every test (also under ASan+UBSan)
 #   make bench      core benchmark table -> build/bench/core.csv
+#                   (BENCH_ARGS=--quick: a smoke run of seconds)
 #   make clean
 
 BUILD    ?= build
@@ -109,7 +110,7 @@ check: deps
 
 bench: deps $(BENCH_BIN)
 	@mkdir -p $(BUILD)/bench
-	@for b in $(BENCH_BIN); do $$b $(BUILD)/bench || exit 1; done
+	@for b in $(BENCH_BIN); do $$b $(BUILD)/bench $(BENCH_ARGS) || exit 1; done
 
 clean:
 	rm -rf $(BUILD)
