@@ -37,7 +37,8 @@ typedef struct cfg_state {
     char unit[CFG_UNIT_MAX];
     double initial;            /* x0 */
     double initial_sigma;      /* sqrt(P0) diagonal */
-    double process_noise;      /* sd of the random walk per second */
+    double process_noise;      /* random walk: variance grows by
+                                  process_noise^2 * block_period per block */
 } cfg_state;
 
 typedef struct cfg_link {
@@ -105,10 +106,13 @@ typedef struct fkfd_config {
     /* plant */
     uint32_t n_states, n_links, n_sensors;
     cfg_state states[CFG_MAX_STATES];
-    double A[CFG_MAX_STATES * CFG_MAX_STATES]; /* row-major, per block */
+    double A[CFG_MAX_STATES * CFG_MAX_STATES]; /* n x n row-major, compact
+                                                  (A[i * n_states + j]), per block */
     cfg_link links[CFG_MAX_LINKS];
     cfg_sensor sensors[CFG_MAX_SENSORS];
-    uint32_t n_cal;            /* calibration columns in the core */
+    uint32_t n_cal;            /* calibration columns (0 if all sensors are
+                                  references; the estimator then keeps one
+                                  unused column) */
     cfg_modbus_server modbus;
     /* not errors, but worth a line in the log (e.g. a calibration term
      * no sensor can ever observe) */

@@ -1,0 +1,198 @@
+/*
+ * config_check.c - checks across sensors: overlapping registers,
+ * calibration columns, and which calibration terms the data can ever
+ * determine (warnings: the filter still runs, but such a term keeps its
+ * prior sigma forever, and an engineer should know before trusting it).
+ */
+#include "config_priv.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Above this many unknowns the dense elimination below costs more than a
+ * start-up check should (600^2 doubles per row block, cubic time). */
+#define OBS_MAX_UNKNOWNS 600
+/* Relative to the (row-equilibrated) entries: far above rounding, far
+ * below any real coefficient ratio in a plant model. */
+#define OBS_TOL 1e-9
+
+int cfg_check_overlaps(cfg_ctx *ctx)
+{
+    const fkfd_config *cfg = ctx->cfg;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *a = &cfg->sensors[i];
+        unsigned a0 = a->address, a1 = a0 + config_reg_count(a->type) - 1;
+        for (uint32_t j = 0; j < i; j++) {
+            const cfg_sensor *b = &cfg->sensors[j];
+            unsigned b0 = b->address, b1 = b0 + config_reg_count(b->type) - 1;
+            if (a->link != b->link || a->unit_id != b->unit_id || a->function != b->function ||
+                a0 > b1 || b0 > a1)
+                continue;
+            char key[96], regs[32];
+            snprintf(key, sizeof key, "sensors.%s.address", a->name);
+            if (a0 == a1)
+                snprintf(regs, sizeof regs, "register %u overlaps", a0);
+            else
+                snprintf(regs, sizeof regs, "registers %u-%u overlap", a0, a1);
+            return cfg_fail(ctx, ctx->addr[i], key, "%s sensor %s (line %d)", regs, b->name,
+                            b->line);
+        }
+    }
+    return 0;
+}
+
+void cfg_assign_columns(fkfd_config *cfg)
+{
+    int col = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        cfg_sensor *s = &cfg->sensors[i];
+        s->bias_col = s->bias_sigma > 0 ? col++ : -1;
+        s->drift_col = s->drift_sigma > 0 ? col++ : -1;
+        s->gain_col = s->gain_sigma > 0 ? col++ : -1;
+    }
+    cfg->n_cal = (uint32_t)col;
+}
+
+/* Gaussian elimination with partial pivoting of M (rows x cols, row
+ * major) into echelon form in place: rows 0..rank-1 of M, row r with its
+ * pivot in column piv[r] and zeros left of it.  Returns the rank. */
+static size_t echelon(double *M, size_t rows, size_t cols, size_t *piv)
+{
+    size_t r = 0;
+    for (size_t i = 0; i < rows; i++) {
+        /* equilibrate, so that one tolerance fits every row */
+        double mx = 0;
+        for (size_t j = 0; j < cols; j++)
+            mx = fmax(mx, fabs(M[i * cols + j]));
+        if (mx > 0)
+            for (size_t j = 0; j < cols; j++)
+                M[i * cols + j] /= mx;
+    }
+    for (size_t c = 0; c < cols && r < rows; c++) {
+        size_t p = r;
+        for (size_t i = r + 1; i < rows; i++)
+            if (fabs(M[i * cols + c]) > fabs(M[p * cols + c]))
+                p = i;
+        if (fabs(M[p * cols + c]) <= OBS_TOL) {
+            for (size_t i = r; i < rows; i++)
+                M[i * cols + c] = 0;
+            continue;
+        }
+        if (p != r)
+            for (size_t j = 0; j < cols; j++) {
+                double t = M[r * cols + j];
+                M[r * cols + j] = M[p * cols + j];
+                M[p * cols + j] = t;
+            }
+        for (size_t i = r + 1; i < rows; i++) {
+            double f = M[i * cols + c] / M[r * cols + c];
+            if (f == 0)
+                continue;   /* most rows are sparse: skip them cheaply */
+            for (size_t j = c; j < cols; j++)
+                M[i * cols + j] -= f * M[r * cols + j];
+            M[i * cols + c] = 0;
+        }
+        piv[r++] = c;
+    }
+    return r;
+}
+
+/* Is e_col in the row space of the echelon rows?  Same answer as
+ * rank([O; e_col]) == rank(O), without a new elimination per column:
+ * reduce e_col by the pivot rows in order; what remains is zero iff it
+ * was a combination of them. */
+static int in_row_space(const double *M, size_t rank, size_t cols, const size_t *piv, size_t col,
+                        double *v)
+{
+    memset(v, 0, cols * sizeof *v);
+    v[col] = 1;
+    for (size_t r = 0; r < rank; r++) {
+        double f = v[piv[r]] / M[r * cols + piv[r]];
+        if (f == 0)
+            continue;
+        for (size_t j = piv[r]; j < cols; j++)
+            v[j] -= f * M[r * cols + j];
+        v[piv[r]] = 0;
+    }
+    double mx = 0;
+    for (size_t j = 0; j < cols; j++)
+        mx = fmax(mx, fabs(v[j]));
+    return mx <= 1e3 * OBS_TOL;
+}
+
+static void warn_unmeasured_states(cfg_ctx *ctx)
+{
+    const fkfd_config *cfg = ctx->cfg;
+    for (uint32_t k = 0; k < cfg->n_states; k++) {
+        uint32_t i;
+        for (i = 0; i < cfg->n_sensors && cfg->sensors[i].h[k] == 0; i++)
+            ;
+        if (i == cfg->n_sensors) {
+            char key[96];
+            snprintf(key, sizeof key, "states.%s", cfg->states[k].name);
+            cfg_warn(ctx, ctx->file, ctx->state_line[k], key,
+                     "no sensor measures it: only its forecast will be served");
+        }
+    }
+}
+
+void cfg_check_observability(cfg_ctx *ctx)
+{
+    const fkfd_config *cfg = ctx->cfg;
+    static const double gain_at[3] = {1, 3, 2};
+    size_t n = cfg->n_states, cols = 3 * n + cfg->n_cal, rows = 3 * (size_t)cfg->n_sensors;
+
+    warn_unmeasured_states(ctx);
+    if (cfg->n_cal == 0)
+        return;
+    if (cols > OBS_MAX_UNKNOWNS) {
+        cfg_warn(ctx, ctx->file, 0, "sensors",
+                 "calibration terms not checked for observability: 3 x %zu states + %u terms "
+                 "= %zu unknowns (the check stops at %d)",
+                 n, cfg->n_cal, cols, OBS_MAX_UNKNOWNS);
+        return;
+    }
+    double *M = calloc(rows * cols + cols, sizeof *M);
+    size_t *piv = calloc(cols, sizeof *piv);
+    if (!M || !piv) {
+        cfg_warn(ctx, ctx->file, 0, "sensors",
+                 "calibration terms not checked for observability: out of memory");
+        free(M);
+        free(piv);
+        return;
+    }
+    /* Three blocks, each with its own states; calibration shared.  Drift
+     * enters with t and gain with a value that is not affine in t, so
+     * that with data each term is separable from the others. */
+    for (size_t t = 0; t < 3; t++)
+        for (size_t i = 0; i < cfg->n_sensors; i++) {
+            const cfg_sensor *s = &cfg->sensors[i];
+            double *row = M + (t * cfg->n_sensors + i) * cols;
+            for (size_t k = 0; k < n; k++)
+                row[t * n + k] = s->h[k];
+            if (s->bias_col >= 0) row[3 * n + (size_t)s->bias_col] = 1;
+            if (s->drift_col >= 0) row[3 * n + (size_t)s->drift_col] = (double)(t + 1);
+            if (s->gain_col >= 0) row[3 * n + (size_t)s->gain_col] = gain_at[t];
+        }
+    size_t rank = echelon(M, rows, cols, piv);
+    double *v = M + rows * cols;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        const int col[3] = {s->bias_col, s->drift_col, s->gain_col};
+        static const char *const term[3] = {"bias", "drift", "gain"};
+        for (int j = 0; j < 3; j++) {
+            if (col[j] < 0 || in_row_space(M, rank, cols, piv, 3 * n + (size_t)col[j], v))
+                continue;
+            char key[96];
+            snprintf(key, sizeof key, "sensors.%s.%s", s->name, term[j]);
+            /* the address setting knows the sensor's file (@include) */
+            cfg_warn(ctx, cfg_file_of(ctx, ctx->addr[i]), s->line, key,
+                     "cannot be determined from the data (no redundant sensor or reference on "
+                     "its states); its prior sigma stays");
+        }
+    }
+    free(M);
+    free(piv);
+}

@@ -1,0 +1,296 @@
+/*
+ * config_plant.c - the plant: states, dynamics, links and sensors, each a
+ * list of groups checked against its table (config_table.c), plus what a
+ * table cannot say: unique names, references between lists, defaults
+ * taken from other keys.
+ */
+#include "config_priv.h"
+
+#include <stdio.h>
+#include <string.h>
+
+/* "sensors.LT101" when the element has a usable name, else "sensors.[3]"
+ * (libconfig's own path syntax, 0-based) */
+static void elem_path(const config_setting_t *e, const char *list, int i, char *buf, size_t size)
+{
+    const config_setting_t *n = config_setting_get_member(e, "name");
+    const char *s = n && config_setting_type(n) == CONFIG_TYPE_STRING
+                        ? config_setting_get_string(n)
+                        : NULL;
+    if (s && cfg_is_ident(s) && strlen(s) < CFG_NAME_MAX)
+        snprintf(buf, size, "%s.%s", list, s);
+    else
+        snprintf(buf, size, "%s.[%d]", list, i);
+}
+
+static int check_list(cfg_ctx *ctx, const config_setting_t *list, const char *name, int max,
+                      const char *what)
+{
+    char key[64];
+    if (!list)
+        return cfg_fail(ctx, NULL, name, "missing required key");
+    int n = config_setting_length(list);
+    if (n == 0)
+        return cfg_fail(ctx, list, name, "empty: give at least one %s", what);
+    if (n > max)
+        return cfg_fail(ctx, list, name, "too many %ss: %d (at most %d)", what, n, max);
+    for (int i = 0; i < n; i++) {
+        const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
+        if (config_setting_type(e) != CONFIG_TYPE_GROUP) {
+            snprintf(key, sizeof key, "%s.[%d]", name, i);
+            return cfg_fail(ctx, e, key, "expected a group { ... }, got %s",
+                            cfg_type_name(config_setting_type(e)));
+        }
+    }
+    return 0;
+}
+
+static int duplicate(cfg_ctx *ctx, const cfg_seen *seen, const cfg_table *t, const char *path,
+                     int first_line)
+{
+    char key[128];
+    snprintf(key, sizeof key, "%s.name", path);
+    return cfg_fail(ctx, cfg_seen_key(seen, t, "name"), key, "duplicate name (first at line %d)",
+                    first_line);
+}
+
+/* "a, b, c" of the names in a list, cut to fit a message */
+static void names(char *buf, size_t size, const char *first, size_t stride, uint32_t n)
+{
+    size_t o = 0;
+    buf[0] = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        const char *s = first + i * stride;
+        if (o + strlen(s) + 8 >= size) {
+            snprintf(buf + o, size - o, ", ...");
+            return;
+        }
+        o += (size_t)snprintf(buf + o, size - o, "%s%s", i ? ", " : "", s);
+    }
+}
+
+int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list)
+{
+    fkfd_config *cfg = ctx->cfg;
+    const cfg_table *t = &cfg_state_table;
+    char path[96], key[128];
+    cfg_seen seen;
+
+    if (check_list(ctx, list, "states", CFG_MAX_STATES, "state"))
+        return -1;
+    for (int i = 0; i < config_setting_length(list); i++) {
+        const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
+        cfg_state *st = &cfg->states[i];
+        elem_path(e, "states", i, path, sizeof path);
+        if (cfg_parse_group(ctx, e, path, t, st, -1, &seen))
+            return -1;
+        /* sensors name states as keys of their measures group, and a
+         * libconfig key cannot start with "_" */
+        if (st->name[0] == '_') {
+            snprintf(key, sizeof key, "%s.name", path);
+            return cfg_fail(ctx, cfg_seen_key(&seen, t, "name"), key,
+                            "must start with a letter: it is used as a key in measures");
+        }
+        int first = config_state_index(cfg, st->name);
+        if (first >= 0)
+            return duplicate(ctx, &seen, t, path, ctx->state_line[first]);
+        ctx->state_line[i] = cfg_line(e);
+        cfg->n_states = (uint32_t)i + 1;
+    }
+    return 0;
+}
+
+int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s)
+{
+    fkfd_config *cfg = ctx->cfg;
+    uint32_t n = cfg->n_states;
+    char key[32];
+    if (!s) {
+        for (uint32_t i = 0; i < n; i++)
+            cfg->A[i * n + i] = 1;
+        return 0;
+    }
+    int len = config_setting_length(s);
+    if ((uint32_t)len != n * n)
+        return cfg_fail(ctx, s, "dynamics",
+                        "expected %u numbers (%u x %u states, row-major), got %d", n * n, n, n,
+                        len);
+    for (int i = 0; i < len; i++) {
+        const config_setting_t *e = config_setting_get_elem(s, (unsigned)i);
+        if (!cfg_get_number(e, &cfg->A[i])) {
+            snprintf(key, sizeof key, "dynamics.[%d]", i);
+            return cfg_fail(ctx, e, key, "expected a float, got %s",
+                            cfg_type_name(config_setting_type(e)));
+        }
+    }
+    return 0;
+}
+
+int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list)
+{
+    fkfd_config *cfg = ctx->cfg;
+    const cfg_table *t = &cfg_link_table;
+    char path[96];
+    cfg_seen seen;
+
+    if (check_list(ctx, list, "links", CFG_MAX_LINKS, "link"))
+        return -1;
+    for (int i = 0; i < config_setting_length(list); i++) {
+        const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
+        const config_setting_t *ty = config_setting_get_member(e, "type");
+        cfg_link *l = &cfg->links[i];
+        /* the type decides which keys are valid, so read it first; a bad
+         * or missing type is reported by the table check */
+        int lt = -1;
+        if (ty && config_setting_type(ty) == CONFIG_TYPE_STRING) {
+            const char *s = config_setting_get_string(ty);
+            lt = !strcmp(s, "tcp") ? CFG_LINK_TCP : !strcmp(s, "rtu") ? CFG_LINK_RTU : -1;
+        }
+        elem_path(e, "links", i, path, sizeof path);
+        if (cfg_parse_group(ctx, e, path, t, l, lt, &seen))
+            return -1;
+        int first = config_link_index(cfg, l->name);
+        if (first >= 0)
+            return duplicate(ctx, &seen, t, path, cfg->links[first].line);
+        l->line = cfg_line(e);
+        if (!cfg_seen_key(&seen, t, "poll_period"))
+            l->poll_period = cfg->block_period;
+        if (!cfg_seen_key(&seen, t, "timeout")) {
+            /* half the poll period, kept inside the key's range */
+            l->timeout = 0.5 * l->poll_period;
+            if (l->timeout > 60) l->timeout = 60;
+            if (l->timeout < 0.001) l->timeout = 0.001;
+        }
+        cfg->n_links = (uint32_t)i + 1;
+    }
+    return 0;
+}
+
+static int parse_measures(cfg_ctx *ctx, const config_setting_t *ms, const char *path,
+                          cfg_sensor *s)
+{
+    const fkfd_config *cfg = ctx->cfg;
+    char key[160], list[200];
+    int n = config_setting_length(ms), nonzero = 0;
+    snprintf(key, sizeof key, "%s.measures", path);
+    if (n == 0)
+        return cfg_fail(ctx, ms, key, "empty: give at least one state = coefficient");
+    for (int i = 0; i < n; i++) {
+        const config_setting_t *m = config_setting_get_elem(ms, (unsigned)i);
+        const char *name = config_setting_name(m);
+        double v;
+        snprintf(key, sizeof key, "%s.measures.%s", path, name);
+        int st = config_state_index(cfg, name);
+        if (st < 0) {
+            names(list, sizeof list, cfg->states[0].name, sizeof cfg->states[0], cfg->n_states);
+            return cfg_fail(ctx, m, key, "unknown state \"%s\" (states: %s)", name, list);
+        }
+        if (!cfg_get_number(m, &v))
+            return cfg_fail(ctx, m, key, "expected a float, got %s",
+                            cfg_type_name(config_setting_type(m)));
+        s->h[st] = v;
+        nonzero += v != 0;
+    }
+    if (!nonzero) {
+        snprintf(key, sizeof key, "%s.measures", path);
+        return cfg_fail(ctx, ms, key, "every coefficient is 0: it would measure nothing");
+    }
+    return 0;
+}
+
+static int parse_range(cfg_ctx *ctx, const config_setting_t *r, const char *path, cfg_sensor *s)
+{
+    char key[128], a[32], b[32];
+    snprintf(key, sizeof key, "%s.range", path);
+    s->range_min = -1e30;
+    s->range_max = 1e30;
+    if (!r)
+        return 0;
+    if (config_setting_length(r) != 2 ||
+        !cfg_get_number(config_setting_get_elem(r, 0), &s->range_min) ||
+        !cfg_get_number(config_setting_get_elem(r, 1), &s->range_max))
+        return cfg_fail(ctx, r, key, "expected [min, max], two numbers");
+    if (!(s->range_min < s->range_max))
+        return cfg_fail(ctx, r, key, "min must be < max (got [%s, %s])",
+                        cfg_num(s->range_min, a, sizeof a), cfg_num(s->range_max, b, sizeof b));
+    return 0;
+}
+
+/* A reference sensor is trusted as is; anything else needs a term that
+ * the filter can calibrate, or it would only be trusted by accident. */
+static int check_terms(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *seen,
+                       const char *path, const cfg_sensor *s)
+{
+    static const char *const terms[] = {"bias", "drift", "gain"};
+    const double v[] = {s->bias_sigma, s->drift_sigma, s->gain_sigma};
+    char key[128], got[32];
+    if (s->reference) {
+        for (int j = 0; j < 3; j++)
+            if (v[j] != 0) {
+                snprintf(key, sizeof key, "%s.%s", path, terms[j]);
+                return cfg_fail(ctx, cfg_seen_key(seen, &cfg_sensor_table, terms[j]), key,
+                                "must be absent or 0 for a reference sensor (got %s)",
+                                cfg_num(v[j], got, sizeof got));
+            }
+        return 0;
+    }
+    if (v[0] == 0 && v[1] == 0 && v[2] == 0)
+        return cfg_fail(ctx, e, path,
+                        "no calibration terms: give bias, drift or gain prior sigmas, or "
+                        "reference = true");
+    return 0;
+}
+
+int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
+{
+    fkfd_config *cfg = ctx->cfg;
+    const cfg_table *t = &cfg_sensor_table;
+    char path[96], key[128], others[200];
+    cfg_seen seen;
+
+    if (check_list(ctx, list, "sensors", CFG_MAX_SENSORS, "sensor"))
+        return -1;
+    for (int i = 0; i < config_setting_length(list); i++) {
+        const config_setting_t *e = config_setting_get_elem(list, (unsigned)i), *m;
+        cfg_sensor *s = &cfg->sensors[i];
+        elem_path(e, "sensors", i, path, sizeof path);
+        if (cfg_parse_group(ctx, e, path, t, s, -1, &seen))
+            return -1;
+        for (int j = 0; j < i; j++)
+            if (strcmp(cfg->sensors[j].name, s->name) == 0)
+                return duplicate(ctx, &seen, t, path, cfg->sensors[j].line);
+        s->line = cfg_line(e);
+
+        m = cfg_seen_key(&seen, t, "link");
+        const char *ln = config_setting_get_string(m);
+        int li = config_link_index(cfg, ln);
+        if (li < 0) {
+            char q[48];
+            names(others, sizeof others, cfg->links[0].name, sizeof cfg->links[0], cfg->n_links);
+            snprintf(key, sizeof key, "%s.link", path);
+            return cfg_fail(ctx, m, key, "unknown link \"%s\" (links: %s)",
+                            cfg_quote(ln, q, sizeof q), others);
+        }
+        s->link = (uint32_t)li;
+        if (!cfg_seen_key(&seen, t, "unit_id"))
+            s->unit_id = cfg->links[li].unit_id;
+        if (!cfg_seen_key(&seen, t, "stale_after"))
+            s->stale_after = 3 * cfg->links[li].poll_period;
+
+        m = cfg_seen_key(&seen, t, "address");
+        unsigned last = (unsigned)s->address + config_reg_count(s->type) - 1;
+        if (last > 65535) {
+            snprintf(key, sizeof key, "%s.address", path);
+            return cfg_fail(ctx, m, key, "a %s takes registers %u-%u, past the last (65535)",
+                            config_reg_type_name(s->type), (unsigned)s->address, last);
+        }
+        ctx->addr[i] = m;
+
+        if (parse_measures(ctx, cfg_seen_key(&seen, t, "measures"), path, s) ||
+            parse_range(ctx, cfg_seen_key(&seen, t, "range"), path, s) ||
+            check_terms(ctx, e, &seen, path, s))
+            return -1;
+        cfg->n_sensors = (uint32_t)i + 1;
+    }
+    return 0;
+}

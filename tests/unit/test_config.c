@@ -1,0 +1,1000 @@
+/*
+ * test_config.c - the configuration parser against hand-written files:
+ * defaults, the shipped conf files, h[] and calibration columns, the exact
+ * message of every error class, observability warnings, and the key
+ * table against conf/fkfd.conf in both directions (so that the documented
+ * file and the parser cannot drift apart).  Runs from the repository root.
+ */
+#include "config.h"
+#include "unit.h"
+
+#include <ctype.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+static fkfd_config *cfg; /* about 1 MB: not on the stack */
+static char err[CFG_ERROR_MAX];
+
+static int load(const char *text)
+{
+    err[0] = 0;
+    return config_load_string(cfg, text, "t.conf", err, sizeof err);
+}
+
+/* A small valid plant with slots whose line numbers are fixed (each slot
+ * is appended to its line, or is a line of its own):
+ *   top 2, state 4 (level), link 8 (plc1, tcp), rtu 9 (bus1), s2 15
+ *   (inside FT102, which starts on line 14), s3 16 (a further sensor,
+ *   starting with a comma), end 18. */
+struct slots {
+    const char *top, *state, *link, *rtu, *s2, *s3, *end;
+};
+
+static int load_base(struct slots s)
+{
+    static char text[4096];
+#define S(x) ((x) ? (x) : "")
+    snprintf(text, sizeof text,
+             "# the base plant\n"                                                 /* 1 */
+             "%s\n"                                                               /* 2 */
+             "states = (\n"                                                       /* 3 */
+             "  { name = \"level\"; %s },\n"                                      /* 4 */
+             "  { name = \"flow\"; }\n"                                           /* 5 */
+             ");\n"                                                               /* 6 */
+             "links = (\n"                                                        /* 7 */
+             "  { name = \"plc1\"; type = \"tcp\"; %s },\n"                       /* 8 */
+             "  { name = \"bus1\"; type = \"rtu\"; device = \"/dev/ttyS0\"; %s }\n" /* 9 */
+             ");\n"                                                               /* 10 */
+             "sensors = (\n"                                                      /* 11 */
+             "  { name = \"LT101\"; link = \"plc1\"; address = 0; sigma = 0.01;\n" /* 12 */
+             "    measures = { level = 1.0; }; reference = true; },\n"            /* 13 */
+             "  { name = \"FT102\"; link = \"plc1\"; address = 10; sigma = 0.5;\n" /* 14 */
+             "    measures = { flow = 1.0; }; reference = true; %s }\n"           /* 15 */
+             "%s\n"                                                               /* 16 */
+             ");\n"                                                               /* 17 */
+             "%s\n",                                                              /* 18 */
+             S(s.top), S(s.state), S(s.link), S(s.rtu), S(s.s2), S(s.s3), S(s.end));
+#undef S
+    return load(text);
+}
+#define BASE(...) load_base((struct slots){__VA_ARGS__})
+
+/* One more sensor on line 16, the text given after its name */
+#define S3(rest) ", { name = \"LT103\"; " rest " }"
+#define LT103 "link = \"plc1\"; address = 20; sigma = 0.01; measures = { level = 1.0; }; "
+
+#define EXPECT_ERR(call, want)                                                                     \
+    do {                                                                                           \
+        int rc_ = (call);                                                                          \
+        if (rc_ != -1 || strcmp(err, want) != 0) {                                                 \
+            printf("    rc %d\n    got:  %s\n    want: %s\n", rc_, err, want);                     \
+            CHECK(!"error message");                                                               \
+        }                                                                                          \
+    } while (0)
+
+#define EXPECT_OK(call)                                                                            \
+    do {                                                                                           \
+        int rc_ = (call);                                                                          \
+        if (rc_ != 0)                                                                              \
+            printf("    unexpected error: %s\n", err);                                             \
+        CHECK(rc_ == 0);                                                                           \
+    } while (0)
+
+static int has_warning(const char *text)
+{
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        if (strstr(cfg->warnings[i], text))
+            return 1;
+    return 0;
+}
+
+static const cfg_sensor *sensor(const char *name)
+{
+    for (uint32_t i = 0; i < cfg->n_sensors; i++)
+        if (strcmp(cfg->sensors[i].name, name) == 0)
+            return &cfg->sensors[i];
+    return NULL;
+}
+
+/* ---- defaults ---------------------------------------------------------- */
+
+static void test_base_loads_clean(void)
+{
+    EXPECT_OK(BASE(0));
+    CHECK(cfg->n_warnings == 0);
+    CHECK(cfg->n_states == 2 && cfg->n_links == 2 && cfg->n_sensors == 2);
+    CHECK(strcmp(cfg->file, "t.conf") == 0);
+    CHECK(cfg->links[0].line == 8 && cfg->links[1].line == 9);
+    CHECK(cfg->sensors[0].line == 12 && cfg->sensors[1].line == 14);
+    CHECK(config_state_index(cfg, "flow") == 1 && config_state_index(cfg, "temp") == -1);
+    CHECK(config_link_index(cfg, "bus1") == 1 && config_link_index(cfg, "plc") == -1);
+}
+
+static void test_defaults(void)
+{
+    EXPECT_OK(load("states = ( { name = \"x\"; } );\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; },\n"
+                   "          { name = \"r\"; type = \"rtu\"; device = \"/dev/ttyS1\"; } );\n"
+                   "sensors = ( { name = \"s\"; link = \"l\"; address = 7; sigma = 2;\n"
+                   "              measures = { x = 1.0; }; reference = true; } );\n"));
+    CHECK(cfg->block_period == 0.1);
+    CHECK_CLOSE(cfg->grace, 0.025, 1e-15);
+    CHECK(cfg->queue_size == 4096);
+    CHECK(cfg->window == 600 && cfg->forgetting == 0.999 && cfg->snoop_threshold == 3.29);
+    CHECK(cfg->snoop_max_iter == 5 && cfg->fault_blocks == 10 && cfg->reweight == 0);
+    const cfg_state *st = &cfg->states[0];
+    CHECK(strcmp(st->unit, "") == 0 && st->initial == 0 && st->initial_sigma == 1000);
+    CHECK(st->process_noise == 0.01);
+    CHECK(cfg->A[0] == 1.0);
+    const cfg_link *l = &cfg->links[0];
+    CHECK(l->type == CFG_LINK_TCP && strcmp(l->host, "127.0.0.1") == 0 && l->port == 502);
+    CHECK(l->unit_id == 1 && l->poll_period == 0.1 && l->timeout == 0.05);
+    CHECK(l->reconnect_max == 10 && l->max_gap == 8 && l->line == 2);
+    const cfg_link *r = &cfg->links[1];
+    CHECK(r->type == CFG_LINK_RTU && strcmp(r->device, "/dev/ttyS1") == 0);
+    CHECK(r->baud == 19200 && r->parity == 'N' && r->data_bits == 8 && r->stop_bits == 1);
+    CHECK(r->unit_id == 1 && r->line == 3);
+    const cfg_sensor *s = &cfg->sensors[0];
+    CHECK(s->link == 0 && s->unit_id == 1 && s->function == 4 && s->address == 7);
+    CHECK(s->type == CFG_FLOAT32 && s->word_order == CFG_ABCD);
+    CHECK(s->scale == 1 && s->offset == 0 && strcmp(s->unit, "") == 0 && s->sigma == 2);
+    CHECK(s->reference == 1 && s->bias_sigma == 0 && s->drift_sigma == 0 && s->gain_sigma == 0);
+    CHECK(s->bias_col == -1 && s->drift_col == -1 && s->gain_col == -1);
+    CHECK(s->range_min == -1e30 && s->range_max == 1e30);
+    CHECK_CLOSE(s->stale_after, 0.3, 1e-15);
+    CHECK(s->h[0] == 1.0 && s->line == 4);
+    CHECK(cfg->n_cal == 0);
+    const cfg_modbus_server *m = &cfg->modbus;
+    CHECK(m->enabled == 1 && strcmp(m->listen, "127.0.0.1") == 0 && m->port == 1502);
+    CHECK(m->unit_id == 1 && m->max_clients == 16 && m->idle_timeout == 60);
+    CHECK(m->word_order == CFG_ABCD);
+}
+
+/* Defaults taken from other keys follow them, and stay in their range. */
+static void test_derived_defaults(void)
+{
+    EXPECT_OK(BASE(.top = "block_period = 2;", .link = "unit_id = 9;",
+                   .rtu = "poll_period = 200; unit_id = 3;",
+                   .s3 = S3("link = \"bus1\"; address = 0; sigma = 1; measures = { level = 1; }; "
+                            "bias = 0.1;")));
+    CHECK(cfg->block_period == 2.0 && cfg->grace == 0.5);
+    CHECK(cfg->links[0].poll_period == 2.0 && cfg->links[0].timeout == 1.0);
+    CHECK(cfg->links[1].poll_period == 200 && cfg->links[1].timeout == 60);
+    CHECK(sensor("LT101")->unit_id == 9 && sensor("LT101")->stale_after == 6.0);
+    CHECK(sensor("LT103")->unit_id == 3 && sensor("LT103")->stale_after == 600);
+    /* given values win over the derived ones */
+    EXPECT_OK(BASE(.top = "grace = 0.01;", .link = "poll_period = 0.5; timeout = 0.2;",
+                   .s2 = "unit_id = 4; stale_after = 9;"));
+    CHECK(cfg->grace == 0.01 && cfg->links[0].timeout == 0.2);
+    CHECK(sensor("FT102")->unit_id == 4 && sensor("FT102")->stale_after == 9);
+    CHECK(sensor("LT101")->stale_after == 1.5);
+}
+
+/* An int where a float is expected, an int64 where an int is. */
+static void test_number_types(void)
+{
+    EXPECT_OK(BASE(.top = "queue_size = 100000L; grace = 0;", .state = "initial = 3;",
+                   .link = "port = 1502L;"));
+    CHECK(cfg->queue_size == 100000 && cfg->grace == 0 && cfg->states[0].initial == 3.0);
+    CHECK(cfg->links[0].port == 1502);
+}
+
+/* ---- the shipped files ------------------------------------------------- */
+
+static void test_fkfd_conf_loads(void)
+{
+    int rc = config_load(cfg, "conf/fkfd.conf", err, sizeof err);
+    if (rc)
+        printf("    %s\n", err);
+    CHECK(rc == 0);
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        printf("    warning: %s\n", cfg->warnings[i]);
+    CHECK(cfg->n_warnings == 0);
+    CHECK(strcmp(cfg->file, "conf/fkfd.conf") == 0);
+    CHECK(cfg->n_links == 2 && cfg->links[0].type == CFG_LINK_TCP &&
+          cfg->links[1].type == CFG_LINK_RTU);
+    /* the second sensor has every calibration term */
+    const cfg_sensor *s = &cfg->sensors[1];
+    CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 3);
+}
+
+static void test_demo_conf(void)
+{
+    int rc = config_load(cfg, "conf/demo.conf", err, sizeof err);
+    if (rc)
+        printf("    %s\n", err);
+    CHECK(rc == 0);
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        printf("    warning: %s\n", cfg->warnings[i]);
+    CHECK(cfg->n_warnings == 0);
+    CHECK(cfg->block_period == 0.1 && cfg->window == 600);
+    CHECK(cfg->n_states == 3 && config_state_index(cfg, "level") == 0 &&
+          config_state_index(cfg, "flow") == 1 && config_state_index(cfg, "temp") == 2);
+    CHECK(cfg->n_links == 3);
+    const cfg_link *p1 = &cfg->links[config_link_index(cfg, "plc1")];
+    const cfg_link *p2 = &cfg->links[config_link_index(cfg, "plc2")];
+    const cfg_link *r1 = &cfg->links[config_link_index(cfg, "rtu1")];
+    CHECK(p1->type == CFG_LINK_TCP && strcmp(p1->host, "127.0.0.1") == 0 && p1->port == 15020);
+    CHECK(p2->type == CFG_LINK_TCP && strcmp(p2->host, "127.0.0.1") == 0 && p2->port == 15021);
+    CHECK(r1->type == CFG_LINK_RTU && strcmp(r1->device, "/tmp/fkfd-demo-rtu") == 0);
+    CHECK(r1->baud == 19200 && r1->data_bits == 8 && r1->parity == 'N' && r1->stop_bits == 1);
+    CHECK(r1->unit_id == 7);
+    CHECK(cfg->modbus.enabled && strcmp(cfg->modbus.listen, "127.0.0.1") == 0 &&
+          cfg->modbus.port == 15502);
+    CHECK(cfg->n_sensors >= 8 && cfg->n_sensors <= 10);
+
+    /* per state: one reference, at least two biased sensors; some drift */
+    static const double sig_lo[3] = {0.005, 0.5, 0.1}, sig_hi[3] = {0.02, 1.0, 0.3};
+    int refs[3] = {0}, biased[3] = {0}, drifts = 0, links_used[3] = {0};
+    int f32_abcd = 0, f32_cdab = 0, i16_001 = 0, u32_0001 = 0, fc3 = 0, fc4 = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        int k = -1, nz = 0;
+        for (uint32_t j = 0; j < cfg->n_states; j++)
+            if (s->h[j] != 0) {
+                k = (int)j;
+                nz++;
+            }
+        CHECK(nz == 1 && s->h[k] == 1.0);
+        CHECK(s->sigma >= sig_lo[k] && s->sigma <= sig_hi[k]);
+        refs[k] += s->reference;
+        biased[k] += s->bias_col >= 0;
+        drifts += s->drift_col >= 0;
+        links_used[s->link]++;
+        CHECK(s->reference || s->bias_col >= 0);
+        f32_abcd += s->type == CFG_FLOAT32 && s->word_order == CFG_ABCD;
+        f32_cdab += s->type == CFG_FLOAT32 && s->word_order == CFG_CDAB;
+        i16_001 += s->type == CFG_INT16 && s->scale == 0.01;
+        u32_0001 += s->type == CFG_UINT32 && s->scale == 0.001;
+        fc3 += s->function == 3;
+        fc4 += s->function == 4;
+        if (s->link == (uint32_t)config_link_index(cfg, "rtu1"))
+            CHECK(s->unit_id == 7);
+    }
+    for (int k = 0; k < 3; k++)
+        CHECK(refs[k] == 1 && biased[k] >= 2);
+    CHECK(drifts >= 1 && drifts <= 2);
+    CHECK(links_used[0] && links_used[1] && links_used[2]);
+    CHECK(f32_abcd && f32_cdab && i16_001 && u32_0001 && fc3 && fc4);
+}
+
+/* ---- h[] and calibration columns --------------------------------------- */
+
+static void test_h_and_columns(void)
+{
+    EXPECT_OK(load("states = ( { name = \"a\"; }, { name = \"b\"; }, { name = \"c\"; } );\n"
+                   "dynamics = [1.0, 0.1, 0.0,  0.0, 1.0, 0.0,  0.0, 0.0, 0.5];\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = (\n"
+                   " { name = \"s0\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "   measures = { a = 1.0; b = -0.5; }; bias = 1; gain = 0.01; },\n"
+                   " { name = \"s1\"; link = \"l\"; address = 2; sigma = 1;\n"
+                   "   measures = { a = 1; }; reference = true; },\n"
+                   " { name = \"s2\"; link = \"l\"; address = 4; sigma = 1;\n"
+                   "   measures = { b = 2.5; }; drift = 0.001; bias = 0; },\n"
+                   " { name = \"s3\"; link = \"l\"; address = 6; sigma = 1;\n"
+                   "   measures = { c = 1; }; bias = 1; drift = 1; gain = 1; },\n"
+                   " { name = \"s4\"; link = \"l\"; address = 8; sigma = 1;\n"
+                   "   measures = { b = 1; c = 1; }; reference = true; bias = 0.0; }\n"
+                   ");\n"));
+    const cfg_sensor *s = cfg->sensors;
+    CHECK(s[0].h[0] == 1.0 && s[0].h[1] == -0.5 && s[0].h[2] == 0);
+    CHECK(s[1].h[0] == 1.0 && s[1].h[1] == 0 && s[1].h[2] == 0);
+    CHECK(s[2].h[0] == 0 && s[2].h[1] == 2.5 && s[2].h[2] == 0);
+    CHECK(s[4].h[0] == 0 && s[4].h[1] == 1 && s[4].h[2] == 1);
+    CHECK(s[0].bias_col == 0 && s[0].drift_col == -1 && s[0].gain_col == 1);
+    CHECK(s[1].bias_col == -1 && s[1].drift_col == -1 && s[1].gain_col == -1);
+    CHECK(s[2].bias_col == -1 && s[2].drift_col == 2 && s[2].gain_col == -1);
+    CHECK(s[3].bias_col == 3 && s[3].drift_col == 4 && s[3].gain_col == 5);
+    CHECK(s[4].bias_col == -1 && s[4].reference);
+    CHECK(cfg->n_cal == 6);
+    CHECK(s[0].bias_sigma == 1 && s[0].gain_sigma == 0.01 && s[2].drift_sigma == 0.001);
+    /* dynamics: row-major n x n */
+    CHECK(cfg->A[0] == 1.0 && cfg->A[1] == 0.1 && cfg->A[2] == 0.0);
+    CHECK(cfg->A[3] == 0.0 && cfg->A[4] == 1.0 && cfg->A[8] == 0.5);
+}
+
+static void test_dynamics_default_and_list(void)
+{
+    EXPECT_OK(BASE(0));
+    CHECK(cfg->A[0] == 1 && cfg->A[1] == 0 && cfg->A[2] == 0 && cfg->A[3] == 1);
+    /* a list may mix ints and floats (an array may not: libconfig) */
+    EXPECT_OK(BASE(.top = "dynamics = (1, 0.5, 0, 1);"));
+    CHECK(cfg->A[0] == 1 && cfg->A[1] == 0.5 && cfg->A[2] == 0 && cfg->A[3] == 1);
+}
+
+static void test_sensor_fields(void)
+{
+    EXPECT_OK(BASE(.s3 = S3("link = \"bus1\"; unit_id = 5; function = 3; address = 300; "
+                            "type = \"int32\"; word_order = \"DCBA\"; scale = -0.5; "
+                            "offset = 4; unit = \"bar\"; sigma = 0.2; measures = { flow = 1; }; "
+                            "drift = 0.01; range = [-5.0, 5.5]; stale_after = 2;"),
+                   .rtu = "baud = 9600; parity = \"E\"; data_bits = 7; stop_bits = 2;"));
+    const cfg_sensor *s = sensor("LT103");
+    CHECK(s && s->link == 1 && s->unit_id == 5 && s->function == 3 && s->address == 300);
+    CHECK(s->type == CFG_INT32 && s->word_order == CFG_DCBA && s->scale == -0.5);
+    CHECK(s->offset == 4 && strcmp(s->unit, "bar") == 0 && s->sigma == 0.2);
+    CHECK(s->drift_col == 0 && s->range_min == -5 && s->range_max == 5.5);
+    CHECK(s->stale_after == 2 && s->line == 16);
+    const cfg_link *r = &cfg->links[1];
+    CHECK(r->baud == 9600 && r->parity == 'E' && r->data_bits == 7 && r->stop_bits == 2);
+}
+
+static void test_names_and_counts(void)
+{
+    CHECK(strcmp(config_reg_type_name(CFG_UINT16), "uint16") == 0);
+    CHECK(strcmp(config_reg_type_name(CFG_FLOAT32), "float32") == 0);
+    CHECK(strcmp(config_word_order_name(CFG_CDAB), "CDAB") == 0);
+    CHECK(strcmp(config_word_order_name(CFG_DCBA), "DCBA") == 0);
+    CHECK(config_reg_count(CFG_UINT16) == 1 && config_reg_count(CFG_INT16) == 1);
+    CHECK(config_reg_count(CFG_UINT32) == 2 && config_reg_count(CFG_INT32) == 2);
+    CHECK(config_reg_count(CFG_FLOAT32) == 2);
+    CHECK(strcmp(config_reg_type_name((enum cfg_reg_type)99), "?") == 0);
+}
+
+/* ---- errors: exact messages -------------------------------------------- */
+
+static void test_err_unknown_keys(void)
+{
+    EXPECT_ERR(BASE(.top = "blok_period = 1.0;"),
+               "t.conf:2: blok_period: unknown key (did you mean \"block_period\"?)");
+    EXPECT_ERR(BASE(.top = "colour = 1;"), "t.conf:2: colour: unknown key");
+    EXPECT_ERR(BASE(.top = "calibration = { windw = 5; };"),
+               "t.conf:2: calibration.windw: unknown key (did you mean \"window\"?)");
+    EXPECT_ERR(BASE(.state = "noise = 1;"), "t.conf:4: states.level.noise: unknown key");
+    EXPECT_ERR(BASE(.link = "hostname = \"x\";"),
+               "t.conf:8: links.plc1.hostname: unknown key");
+    EXPECT_ERR(BASE(.s2 = "sigmaa = 1.0;"),
+               "t.conf:15: sensors.FT102.sigmaa: unknown key (did you mean \"sigma\"?)");
+    EXPECT_ERR(BASE(.end = "modbus_server = { enable = true; };"),
+               "t.conf:18: modbus_server.enable: unknown key (did you mean \"enabled\"?)");
+    /* keys are case-sensitive */
+    EXPECT_ERR(BASE(.s2 = "Unit = \"m\";"),
+               "t.conf:15: sensors.FT102.Unit: unknown key (did you mean \"unit\"?)");
+}
+
+static void test_err_link_type_keys(void)
+{
+    EXPECT_ERR(BASE(.link = "device = \"/dev/ttyS0\";"),
+               "t.conf:8: links.plc1.device: key not valid for a tcp link");
+    EXPECT_ERR(BASE(.rtu = "port = 502;"),
+               "t.conf:9: links.bus1.port: key not valid for an rtu link");
+    EXPECT_ERR(BASE(.rtu = "host = \"10.0.0.1\";"),
+               "t.conf:9: links.bus1.host: key not valid for an rtu link");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"r\";\n"
+                    "            type = \"rtu\"; } );\n"
+                    "sensors = ();\n"),
+               "t.conf:2: links.r.device: missing required key");
+    EXPECT_ERR(BASE(.link = "type = \"udp\";"),
+               "t.conf:8: syntax error: duplicate setting name");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"u\"; type = \"udp\"; } );\n"),
+               "t.conf:2: links.u.type: must be one of \"tcp\", \"rtu\" (got \"udp\")");
+}
+
+static void test_err_types(void)
+{
+    EXPECT_ERR(BASE(.top = "queue_size = 100.0;"),
+               "t.conf:2: queue_size: expected an int, got a float (100)");
+    EXPECT_ERR(BASE(.s2 = "offset = \"x\";"),
+               "t.conf:15: sensors.FT102.offset: expected a float, got a string");
+    EXPECT_ERR(BASE(.s2 = "unit = 5;"),
+               "t.conf:15: sensors.FT102.unit: expected a string, got an int");
+    EXPECT_ERR(BASE(.end = "modbus_server = { enabled = 1; };"),
+               "t.conf:18: modbus_server.enabled: expected a bool (true or false), got an int");
+    EXPECT_ERR(BASE(.top = "calibration = 5;"),
+               "t.conf:2: calibration: expected a group { ... }, got an int");
+    EXPECT_ERR(load("states = { name = \"x\"; };\n"),
+               "t.conf:1: states: expected a list of groups ( { ... }, ... ), got a group");
+    EXPECT_ERR(load("states = ( 1 );\n"),
+               "t.conf:1: states.[0]: expected a group { ... }, got an int");
+    EXPECT_ERR(BASE(.top = "dynamics = 1.0;"),
+               "t.conf:2: dynamics: expected an array [ ... ], got a float");
+    EXPECT_ERR(BASE(.s2 = "measures2 = 1;"),
+               "t.conf:15: sensors.FT102.measures2: unknown key (did you mean \"measures\"?)");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = 1; measures = 1.0; "
+                             "bias = 1;")),
+               "t.conf:16: sensors.LT103.measures: expected a group { ... }, got a float");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = 1; "
+                             "measures = { level = \"1\"; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.measures.level: expected a float, got a string");
+    EXPECT_ERR(BASE(.top = "dynamics = (1.0, \"0\", 0.0, 1.0);"),
+               "t.conf:2: dynamics.[1]: expected a float, got a string");
+}
+
+static void test_err_ranges(void)
+{
+    EXPECT_ERR(BASE(.link = "port = 70000;"),
+               "t.conf:8: links.plc1.port: out of range [1, 65535] (got 70000)");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = -1; "
+                             "measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.sigma: must be > 0 (got -1)");
+    EXPECT_ERR(BASE(.state = "initial_sigma = 0;"),
+               "t.conf:4: states.level.initial_sigma: must be > 0 (got 0)");
+    EXPECT_ERR(BASE(.state = "process_noise = -0.5;"),
+               "t.conf:4: states.level.process_noise: must be >= 0 (got -0.5)");
+    EXPECT_ERR(BASE(.top = "calibration = { window = -1; };"),
+               "t.conf:2: calibration.window: out of range [0, 10000000] (got -1)");
+    EXPECT_ERR(BASE(.top = "calibration = { forgetting = 0; };"),
+               "t.conf:2: calibration.forgetting: out of range (0, 1] (got 0)");
+    EXPECT_ERR(BASE(.top = "calibration = { forgetting = 1.5; };"),
+               "t.conf:2: calibration.forgetting: out of range (0, 1] (got 1.5)");
+    EXPECT_ERR(BASE(.top = "block_period = 0.0005;"),
+               "t.conf:2: block_period: out of range [0.001, 3600] (got 0.0005)");
+    EXPECT_ERR(BASE(.top = "grace = 0.1;"),
+               "t.conf:2: grace: out of range [0, block_period = 0.1) (got 0.1)");
+    EXPECT_ERR(BASE(.top = "queue_size = 8;"),
+               "t.conf:2: queue_size: out of range [16, 1048576] (got 8)");
+    EXPECT_ERR(BASE(.link = "unit_id = 248;"),
+               "t.conf:8: links.plc1.unit_id: out of range [0, 247] (got 248)");
+    EXPECT_ERR(BASE(.link = "max_gap = 125;"),
+               "t.conf:8: links.plc1.max_gap: out of range [0, 124] (got 125)");
+    EXPECT_ERR(BASE(.link = "timeout = 61;"),
+               "t.conf:8: links.plc1.timeout: out of range [0.001, 60] (got 61)");
+    EXPECT_ERR(BASE(.s2 = "scale = 0;"), "t.conf:15: sensors.FT102.scale: must not be 0");
+    EXPECT_ERR(BASE(.s2 = "address = 70000;"),
+               "t.conf:15: syntax error: duplicate setting name");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 65536; sigma = 1; "
+                             "measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.address: out of range [0, 65535] (got 65536)");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 65535; sigma = 1; "
+                             "measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.address: a float32 takes registers 65535-65536, past "
+               "the last (65535)");
+    EXPECT_OK(BASE(.s3 = S3("link = \"plc1\"; address = 65535; type = \"uint16\"; sigma = 1; "
+                            "measures = { level = 1; }; bias = 1;")));
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = -0.1;")),
+               "t.conf:16: sensors.LT103.bias: must be >= 0 (got -0.1)");
+    EXPECT_ERR(BASE(.end = "modbus_server = { max_clients = 0; };"),
+               "t.conf:18: modbus_server.max_clients: out of range [1, 1000] (got 0)");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; stale_after = 0;")),
+               "t.conf:16: sensors.LT103.stale_after: out of range [0.001, 86400] (got 0)");
+}
+
+static void test_err_choices(void)
+{
+    EXPECT_ERR(BASE(.rtu = "baud = 1234;"),
+               "t.conf:9: links.bus1.baud: must be one of 1200, 2400, 4800, 9600, 19200, 38400, "
+               "57600, 115200 (got 1234)");
+    EXPECT_ERR(BASE(.rtu = "parity = \"X\";"),
+               "t.conf:9: links.bus1.parity: must be one of \"N\", \"E\", \"O\" (got \"X\")");
+    EXPECT_ERR(BASE(.rtu = "data_bits = 9;"),
+               "t.conf:9: links.bus1.data_bits: must be one of 7, 8 (got 9)");
+    EXPECT_ERR(BASE(.rtu = "stop_bits = 0;"),
+               "t.conf:9: links.bus1.stop_bits: must be one of 1, 2 (got 0)");
+    EXPECT_ERR(BASE(.s2 = "function = 6;"),
+               "t.conf:15: sensors.FT102.function: must be one of 3, 4 (got 6)");
+    EXPECT_ERR(BASE(.s2 = "type = \"float64\";"),
+               "t.conf:15: sensors.FT102.type: must be one of \"uint16\", \"int16\", \"uint32\", "
+               "\"int32\", \"float32\" (got \"float64\")");
+    EXPECT_ERR(BASE(.s2 = "word_order = \"abcd\";"),
+               "t.conf:15: sensors.FT102.word_order: must be one of \"ABCD\", \"CDAB\", "
+               "\"BADC\", \"DCBA\" (got \"abcd\")");
+    EXPECT_ERR(BASE(.end = "modbus_server = { listen = \"localhost\"; };"),
+               "t.conf:18: modbus_server.listen: expected an IPv4 address such as 127.0.0.1 "
+               "(got \"localhost\")");
+}
+
+static void test_err_missing(void)
+{
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; measures = { level = 1; }; "
+                             "bias = 1;")),
+               "t.conf:16: sensors.LT103.sigma: missing required key");
+    EXPECT_ERR(BASE(.s3 = S3("address = 20; sigma = 1; measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.link: missing required key");
+    EXPECT_ERR(BASE(.s3 = ", { link = \"plc1\"; address = 20; }"),
+               "t.conf:16: sensors.[2].name: missing required key");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; sigma = 1; measures = { level = 1; };")),
+               "t.conf:16: sensors.LT103.address: missing required key");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = 1; bias = 1;")),
+               "t.conf:16: sensors.LT103.measures: missing required key");
+    EXPECT_ERR(load(""), "t.conf:1: states: missing required key");
+    EXPECT_ERR(load("\n\nstates = ( { name = \"x\"; } );\n"),
+               "t.conf:1: links: missing required key");
+    EXPECT_ERR(load("states = ( { unit = \"m\"; } );\n"),
+               "t.conf:1: states.[0].name: missing required key");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"l\"; } );\n"),
+               "t.conf:2: links.l.type: missing required key");
+}
+
+static void test_err_names(void)
+{
+    EXPECT_ERR(BASE(.s3 = ", { name = \"1abc\"; }"),
+               "t.conf:16: sensors.[2].name: must be a name: a letter or _, then letters, digits "
+               "or _ (got \"1abc\")");
+    EXPECT_ERR(BASE(.s3 = ", { name = \"a.b\"; }"),
+               "t.conf:16: sensors.[2].name: must be a name: a letter or _, then letters, digits "
+               "or _ (got \"a.b\")");
+    EXPECT_ERR(BASE(.s3 = ", { name = \"\"; }"),
+               "t.conf:16: sensors.[2].name: must be a name: a letter or _, then letters, digits "
+               "or _ (got \"\")");
+    /* control characters never break the one-line message */
+    EXPECT_ERR(BASE(.s3 = ", { name = \"a\\nb\"; }"),
+               "t.conf:16: sensors.[2].name: must be a name: a letter or _, then letters, digits "
+               "or _ (got \"a?b\")");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; unit = \"abcdefghijklmnopqrst\";")),
+               "t.conf:16: sensors.LT103.unit: too long: 20 characters (at most 15)");
+    EXPECT_ERR(load("states = ( { name = \"_x\"; } );\n"),
+               "t.conf:1: states._x.name: must start with a letter: it is used as a key in "
+               "measures");
+    EXPECT_OK(BASE(.s3 = ", { name = \"_LT103\"; " LT103 "bias = 1; }"));
+}
+
+static void test_err_duplicates(void)
+{
+    EXPECT_ERR(BASE(.s3 = ", { name = \"LT101\"; " LT103 "bias = 1; }"),
+               "t.conf:16: sensors.LT101.name: duplicate name (first at line 12)");
+    EXPECT_ERR(load("states = ( { name = \"x\"; },\n"
+                    "           { name = \"x\"; } );\n"),
+               "t.conf:2: states.x.name: duplicate name (first at line 1)");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"l\"; type = \"tcp\"; },\n"
+                    "          { name = \"l\"; type = \"rtu\"; device = \"/dev/x\"; } );\n"),
+               "t.conf:3: links.l.name: duplicate name (first at line 2)");
+}
+
+static void test_err_references(void)
+{
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc3\"; address = 20; sigma = 1; "
+                             "measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.link: unknown link \"plc3\" (links: plc1, bus1)");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = 1; "
+                             "measures = { levl = 1.0; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.measures.levl: unknown state \"levl\" "
+               "(states: level, flow)");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = 1; measures = { }; "
+                             "bias = 1;")),
+               "t.conf:16: sensors.LT103.measures: empty: give at least one state = coefficient");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = 1; "
+                             "measures = { level = 0; flow = 0.0; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.measures: every coefficient is 0: it would measure "
+               "nothing");
+}
+
+static void test_err_calibration_terms(void)
+{
+    EXPECT_ERR(BASE(.s2 = "bias = 0.5;"),
+               "t.conf:15: sensors.FT102.bias: must be absent or 0 for a reference sensor "
+               "(got 0.5)");
+    EXPECT_ERR(BASE(.s2 = "gain = 0.01;"),
+               "t.conf:15: sensors.FT102.gain: must be absent or 0 for a reference sensor "
+               "(got 0.01)");
+    EXPECT_OK(BASE(.s2 = "bias = 0.0; drift = 0;"));
+    EXPECT_ERR(BASE(.s3 = S3(LT103)),
+               "t.conf:16: sensors.LT103: no calibration terms: give bias, drift or gain prior "
+               "sigmas, or reference = true");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "reference = false; bias = 0;")),
+               "t.conf:16: sensors.LT103: no calibration terms: give bias, drift or gain prior "
+               "sigmas, or reference = true");
+}
+
+static void test_err_overlap(void)
+{
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 1; sigma = 1; "
+                             "measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.address: registers 1-2 overlap sensor LT101 (line 12)");
+    EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 11; type = \"int16\"; sigma = 1; "
+                             "measures = { level = 1; }; bias = 1;")),
+               "t.conf:16: sensors.LT103.address: register 11 overlaps sensor FT102 (line 14)");
+    /* another function, unit id or link: other registers */
+    EXPECT_OK(BASE(.s3 = S3("link = \"plc1\"; address = 1; function = 3; sigma = 1; "
+                            "measures = { level = 1; }; bias = 1;")));
+    EXPECT_OK(BASE(.s3 = S3("link = \"plc1\"; address = 1; unit_id = 2; sigma = 1; "
+                            "measures = { level = 1; }; bias = 1;")));
+    EXPECT_OK(BASE(.s3 = S3("link = \"bus1\"; address = 1; sigma = 1; "
+                            "measures = { level = 1; }; bias = 1;")));
+    /* adjacent is not overlapping */
+    EXPECT_OK(BASE(.s3 = S3("link = \"plc1\"; address = 2; sigma = 1; "
+                            "measures = { level = 1; }; bias = 1;")));
+}
+
+static void test_err_lists_and_arrays(void)
+{
+    EXPECT_ERR(load("states = ();\n"), "t.conf:1: states: empty: give at least one state");
+    EXPECT_ERR(BASE(.top = "dynamics = [1.0, 0.0, 0.0];"),
+               "t.conf:2: dynamics: expected 4 numbers (2 x 2 states, row-major), got 3");
+    EXPECT_ERR(BASE(.top = "dynamics = [1.0, 0.0, 0.0, 1.0, 0.0];"),
+               "t.conf:2: dynamics: expected 4 numbers (2 x 2 states, row-major), got 5");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; range = [5.0, 1.0];")),
+               "t.conf:16: sensors.LT103.range: min must be < max (got [5, 1])");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; range = [1.0];")),
+               "t.conf:16: sensors.LT103.range: expected [min, max], two numbers");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; range = (0, \"x\");")),
+               "t.conf:16: sensors.LT103.range: expected [min, max], two numbers");
+    EXPECT_OK(BASE(.s3 = S3(LT103 "bias = 1; range = (0, 2.5);")));
+
+    /* too many states */
+    char *text = malloc(8192);
+    CHECK(text);
+    size_t o = (size_t)sprintf(text, "states = (\n");
+    for (int i = 0; i <= CFG_MAX_STATES; i++)
+        o += (size_t)sprintf(text + o, "%s{ name = \"s%d\"; }", i ? ", " : "", i);
+    sprintf(text + o, "\n);\n");
+    int rc = load(text);
+    free(text);
+    EXPECT_ERR(rc, "t.conf:1: states: too many states: 65 (at most 64)");
+}
+
+static void test_err_syntax_and_files(void)
+{
+    EXPECT_ERR(load("a = ;\n"), "t.conf:1: syntax error: syntax error");
+    EXPECT_ERR(load("\nrange = [0, 5.5];\n"),
+               "t.conf:2: syntax error: mismatched element type in array (write all numbers of "
+               "an [ array ] alike, e.g. [0.0, 5.5], or use a ( list ))");
+    EXPECT_ERR(config_load(cfg, "/nonexistent/fkfd.conf", err, sizeof err),
+               "/nonexistent/fkfd.conf: cannot read: No such file or directory");
+    EXPECT_ERR(config_load(cfg, "conf", err, sizeof err), "conf: cannot read: Is a directory");
+
+    /* a real file: FILE is the path as given, LINE the file's own */
+    char dir[] = "/tmp/test_config.XXXXXX", path[64], part[64];
+    CHECK(mkdtemp(dir));
+    snprintf(path, sizeof path, "%s/plant.conf", dir);
+    snprintf(part, sizeof part, "%s/sensors.conf", dir);
+    FILE *f = fopen(path, "w");
+    CHECK(f);
+    fprintf(f, "# plant\n"
+               "states = ( { name = \"x\"; } );\n"
+               "links = ( { name = \"l\"; type = \"tcp\"; port = 0; } );\n");
+    fclose(f);
+    int rc = config_load(cfg, path, err, sizeof err);
+    char want[160];
+    snprintf(want, sizeof want, "%s:3: links.l.port: out of range [1, 65535] (got 0)", path);
+    EXPECT_ERR(rc, want);
+
+    /* @include is relative to the including file, not to the cwd */
+    f = fopen(path, "w");
+    CHECK(f);
+    fprintf(f, "states = ( { name = \"x\"; } );\n"
+               "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+               "@include \"sensors.conf\"\n");
+    fclose(f);
+    f = fopen(part, "w");
+    CHECK(f);
+    fprintf(f, "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"
+               "  sigma = 1; measures = { x = 1; }; reference = true; } );\n");
+    fclose(f);
+    rc = config_load(cfg, path, err, sizeof err);
+    if (rc)
+        printf("    %s\n", err);
+    CHECK(rc == 0 && cfg->n_sensors == 1);
+    f = fopen(part, "w");
+    CHECK(f);
+    fprintf(f, "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"
+               "  sigma = 0; measures = { x = 1; }; reference = true; } );\n");
+    fclose(f);
+    EXPECT_ERR(config_load(cfg, path, err, sizeof err),
+               "sensors.conf:2: sensors.s.sigma: must be > 0 (got 0)");
+    unlink(part);
+    unlink(path);
+    rmdir(dir);
+}
+
+/* A config_load with a NULL or zero-size error buffer still fails cleanly. */
+static void test_err_no_buffer(void)
+{
+    CHECK(config_load_string(cfg, "a = ;", "x", NULL, 0) == -1);
+    CHECK(config_load_string(cfg, "states = ();", "x", err, 0) == -1);
+    CHECK(config_load(cfg, "/nonexistent", NULL, 0) == -1);
+}
+
+/* ---- warnings ---------------------------------------------------------- */
+
+static void test_warn_unobservable_bias(void)
+{
+    /* FT1 alone on flow: its bias and the flow cannot be told apart */
+    EXPECT_OK(load("states = ( { name = \"level\"; }, { name = \"flow\"; } );\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = (\n"
+                   "  { name = \"LT1\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "    measures = { level = 1; }; reference = true; },\n"
+                   "  { name = \"FT1\"; link = \"l\"; address = 2; sigma = 1;\n"
+                   "    measures = { flow = 1; }; bias = 1; }\n"
+                   ");\n"));
+    CHECK(cfg->n_warnings == 1);
+    CHECK(strcmp(cfg->warnings[0],
+                 "t.conf:6: sensors.FT1.bias: cannot be determined from the data (no redundant "
+                 "sensor or reference on its states); its prior sigma stays") == 0);
+}
+
+static void test_warn_relative_only(void)
+{
+    /* two biased sensors, no reference: only their difference is known */
+    EXPECT_OK(load("states = ( { name = \"x\"; } );\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = (\n"
+                   "  { name = \"A\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "    measures = { x = 1; }; bias = 1; },\n"
+                   "  { name = \"B\"; link = \"l\"; address = 2; sigma = 1;\n"
+                   "    measures = { x = 1; }; bias = 1; drift = 0.1; }\n"
+                   ");\n"));
+    CHECK(cfg->n_warnings == 2);
+    CHECK(has_warning("t.conf:4: sensors.A.bias: cannot be determined"));
+    CHECK(has_warning("t.conf:6: sensors.B.bias: cannot be determined"));
+    /* the drift difference is seen: A has none, so B's drift is absolute */
+    CHECK(!has_warning("sensors.B.drift"));
+}
+
+static void test_warn_none_when_observable(void)
+{
+    /* bias, drift and gain against a reference; a bias on a combination
+     * of states that references pin down, with coefficients of very
+     * different size (one tolerance must fit them all) */
+    EXPECT_OK(load("states = ( { name = \"a\"; }, { name = \"b\"; } );\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = (\n"
+                   "  { name = \"RA\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "    measures = { a = 1; }; reference = true; },\n"
+                   "  { name = \"RB\"; link = \"l\"; address = 2; sigma = 1;\n"
+                   "    measures = { b = 1e-3; }; reference = true; },\n"
+                   "  { name = \"S\"; link = \"l\"; address = 4; sigma = 1;\n"
+                   "    measures = { a = 1; }; bias = 1; drift = 1; gain = 1; },\n"
+                   "  { name = \"D\"; link = \"l\"; address = 6; sigma = 1;\n"
+                   "    measures = { a = 1000; b = -1; }; bias = 1; }\n"
+                   ");\n"));
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        printf("    warning: %s\n", cfg->warnings[i]);
+    CHECK(cfg->n_warnings == 0);
+}
+
+static void test_warn_unmeasured_state(void)
+{
+    EXPECT_OK(load("states = ( { name = \"a\"; },\n"
+                   "           { name = \"b\"; } );\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = ( { name = \"RA\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "    measures = { a = 1; }; reference = true; } );\n"));
+    CHECK(cfg->n_warnings == 1);
+    CHECK(strcmp(cfg->warnings[0],
+                 "t.conf:2: states.b: no sensor measures it: only its forecast will be served") ==
+          0);
+}
+
+/* n sensors, each with a bias, all on one state; with_ref adds a reference */
+static char *many_sensors(int n, int n_states, int with_ref)
+{
+    char *text = malloc((size_t)n * 160 + (size_t)n_states * 40 + 512);
+    if (!text)
+        return NULL;
+    size_t o = (size_t)sprintf(text, "states = (");
+    for (int k = 0; k < n_states; k++)
+        o += (size_t)sprintf(text + o, "%s{ name = \"x%d\"; }", k ? ", " : "", k);
+    o += (size_t)sprintf(text + o, ");\nlinks = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                                   "sensors = (\n");
+    if (with_ref)
+        o += (size_t)sprintf(text + o, "{ name = \"R\"; link = \"l\"; address = 0; sigma = 1; "
+                                       "measures = { x0 = 1; }; reference = true; },\n");
+    for (int i = 0; i < n; i++)
+        o += (size_t)sprintf(text + o,
+                             "%s{ name = \"S%d\"; link = \"l\"; address = %d; sigma = 1; "
+                             "measures = { x%d = 1; }; bias = 1; }\n",
+                             i ? "," : "", i, 2 + 2 * i, i % n_states);
+    sprintf(text + o, ");\n");
+    return text;
+}
+
+static void test_warn_limits(void)
+{
+    /* 3 * 1 + 597 = 600 unknowns: still checked, and all observable */
+    char *text = many_sensors(597, 1, 1);
+    CHECK(text);
+    int rc = load(text);
+    free(text);
+    EXPECT_OK(rc);
+    CHECK(cfg->n_cal == 597 && cfg->n_warnings == 0);
+    /* 603 unknowns: skipped, with a warning saying so */
+    text = many_sensors(600, 1, 1);
+    CHECK(text);
+    rc = load(text);
+    free(text);
+    EXPECT_OK(rc);
+    CHECK(cfg->n_warnings == 1);
+    CHECK(strcmp(cfg->warnings[0],
+                 "t.conf: sensors: calibration terms not checked for observability: 3 x 1 states "
+                 "+ 600 terms = 603 unknowns (the check stops at 600)") == 0);
+    /* 20 unobservable biases: 15 shown, the last slot counts the rest */
+    text = many_sensors(20, 20, 0);
+    CHECK(text);
+    rc = load(text);
+    free(text);
+    EXPECT_OK(rc);
+    CHECK(cfg->n_warnings == 16);
+    CHECK(strstr(cfg->warnings[0], "sensors.S0.bias: cannot be determined"));
+    CHECK(strstr(cfg->warnings[14], "sensors.S14.bias: cannot be determined"));
+    CHECK(strcmp(cfg->warnings[15], "t.conf: 5 more warnings not shown") == 0);
+}
+
+/* ---- the key table against conf/fkfd.conf ------------------------------ */
+
+#define MAX_KEYS 256
+typedef char keyname[96];
+
+static int add_key(keyname *keys, int n, const char *k)
+{
+    for (int i = 0; i < n; i++)
+        if (strcmp(keys[i], k) == 0)
+            return n;
+    if (n < MAX_KEYS) {
+        size_t l = strlen(k) < sizeof keys[0] ? strlen(k) : sizeof keys[0] - 1;
+        memcpy(keys[n], k, l);
+        keys[n++][l] = 0;
+    }
+    return n;
+}
+
+/* Every setting of a libconfig text, as config_print_keys() names it:
+ * "calibration.window", "states[].name", "sensors[].measures.<state>".
+ * A small scanner: comments, strings, names followed by = or :, and the
+ * nesting of { } (group), ( ) (list, "[]") and [ ] (array, skipped). */
+static int conf_keys(const char *p, keyname *keys)
+{
+    char stack[16][64], pending[64] = "", path[256], word[64];
+    int depth = 0, n = 0;
+    while (*p) {
+        if (*p == '#' || (p[0] == '/' && p[1] == '/')) {
+            while (*p && *p != '\n')
+                p++;
+        } else if (p[0] == '/' && p[1] == '*') {
+            const char *e = strstr(p + 2, "*/");
+            p = e ? e + 2 : p + strlen(p);
+        } else if (*p == '"') {
+            for (p++; *p && *p != '"'; p++)
+                if (*p == '\\' && p[1])
+                    p++;
+            if (*p)
+                p++;
+        } else if (isalpha((unsigned char)*p)) {
+            size_t l = 0;
+            while ((isalnum((unsigned char)*p) || *p == '_' || *p == '-') && l + 1 < sizeof word)
+                word[l++] = *p++;
+            word[l] = 0;
+            const char *q = p;
+            while (*q == ' ' || *q == '\t' || *q == '\n')
+                q++;
+            if (*q == '=' || *q == ':') {
+                path[0] = 0;
+                for (int i = 0; i < depth; i++)
+                    if (stack[i][0])
+                        strcat(strcat(path, stack[i]), ".");
+                if (strcmp(path, "sensors[].measures.") == 0)
+                    snprintf(word, sizeof word, "<state>");
+                strcat(path, word);
+                n = add_key(keys, n, path);
+                snprintf(pending, sizeof pending, "%s", word);
+                p = q + 1;
+            }
+        } else {
+            if (*p == '{' && depth < 16)
+                snprintf(stack[depth++], sizeof stack[0], "%s", pending);
+            else if (*p == '(' && depth < 16)
+                snprintf(stack[depth++], sizeof stack[0], "%s[]", pending);
+            else if (*p == '[')
+                while (*p && *p != ']')
+                    p++;
+            else if ((*p == '}' || *p == ')') && depth > 0)
+                depth--;
+            if (!isspace((unsigned char)*p))
+                pending[0] = 0;
+            if (*p)
+                p++;
+        }
+    }
+    return n;
+}
+
+static char *slurp(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return NULL;
+    char *buf = malloc(1 << 20);
+    size_t n = buf ? fread(buf, 1, (1 << 20) - 1, f) : 0;
+    fclose(f);
+    if (buf)
+        buf[n] = 0;
+    return buf;
+}
+
+static void test_print_keys_matches_fkfd_conf(void)
+{
+    static keyname file_keys[MAX_KEYS], table_keys[MAX_KEYS];
+    char *conf = slurp("conf/fkfd.conf");
+    CHECK(conf);
+    int nf = conf_keys(conf, file_keys);
+    free(conf);
+    CHECK(nf > 50);
+
+    char *out = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&out, &len);
+    CHECK(f);
+    config_print_keys(f);
+    fclose(f);
+    int nt = 0;
+    for (char *line = strtok(out, "\n"); line; line = strtok(NULL, "\n")) {
+        char first[96];
+        if (line[0] == '#' || sscanf(line, "%95s", first) != 1)
+            continue;
+        nt = add_key(table_keys, nt, first);
+    }
+    free(out);
+
+    int missing = 0;
+    for (int i = 0; i < nf; i++)
+        if (add_key(table_keys, nt, file_keys[i]) != nt) {
+            printf("    conf/fkfd.conf sets %s, which the key table lacks\n", file_keys[i]);
+            missing++;
+        }
+    for (int i = 0; i < nt; i++)
+        if (add_key(file_keys, nf, table_keys[i]) != nf) {
+            printf("    the key table has %s, which conf/fkfd.conf does not document\n",
+                   table_keys[i]);
+            missing++;
+        }
+    CHECK(missing == 0);
+    CHECK(nt == nf);
+}
+
+static void test_print_keys_columns(void)
+{
+    char *out = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&out, &len);
+    CHECK(f);
+    config_print_keys(f);
+    fclose(f);
+    /* type, default and range of a few keys, as the parser applies them */
+    CHECK(strstr(out, "\nlinks[].port ") && strstr(out, "502") && strstr(out, "[1, 65535]"));
+    const char *g = strstr(out, "\ngrace ");
+    CHECK(g && strstr(g, "0.25*block_period") && strstr(g, "[0, block_period)"));
+    const char *fg = strstr(out, "\ncalibration.forgetting ");
+    CHECK(fg && strstr(fg, "0.999") && strstr(fg, "(0, 1]"));
+    const char *s = strstr(out, "\nsensors[].sigma ");
+    CHECK(s && strstr(s, "(required)") && strstr(s, "> 0"));
+    free(out);
+}
+
+int main(void)
+{
+    cfg = malloc(sizeof *cfg);
+    if (!cfg)
+        return 1;
+    UNIT_RUN(test_base_loads_clean);
+    UNIT_RUN(test_defaults);
+    UNIT_RUN(test_derived_defaults);
+    UNIT_RUN(test_number_types);
+    UNIT_RUN(test_fkfd_conf_loads);
+    UNIT_RUN(test_demo_conf);
+    UNIT_RUN(test_h_and_columns);
+    UNIT_RUN(test_dynamics_default_and_list);
+    UNIT_RUN(test_sensor_fields);
+    UNIT_RUN(test_names_and_counts);
+    UNIT_RUN(test_err_unknown_keys);
+    UNIT_RUN(test_err_link_type_keys);
+    UNIT_RUN(test_err_types);
+    UNIT_RUN(test_err_ranges);
+    UNIT_RUN(test_err_choices);
+    UNIT_RUN(test_err_missing);
+    UNIT_RUN(test_err_names);
+    UNIT_RUN(test_err_duplicates);
+    UNIT_RUN(test_err_references);
+    UNIT_RUN(test_err_calibration_terms);
+    UNIT_RUN(test_err_overlap);
+    UNIT_RUN(test_err_lists_and_arrays);
+    UNIT_RUN(test_err_syntax_and_files);
+    UNIT_RUN(test_err_no_buffer);
+    UNIT_RUN(test_warn_unobservable_bias);
+    UNIT_RUN(test_warn_relative_only);
+    UNIT_RUN(test_warn_none_when_observable);
+    UNIT_RUN(test_warn_unmeasured_state);
+    UNIT_RUN(test_warn_limits);
+    UNIT_RUN(test_print_keys_matches_fkfd_conf);
+    UNIT_RUN(test_print_keys_columns);
+    free(cfg);
+    return unit_summary("test_config");
+}
