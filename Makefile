@@ -1,10 +1,12 @@
 # fkfd - the one build.  GNU make, no autotools.
 #
 #   make            build everything (build/)
+#   make demo       simulated plant + fkfd: calibrations found, a plot
 #   make deps       install what the build and tests need (Debian 12, root)
 #   make check      deps, build, every test (also under ASan+UBSan)
 #   make bench      core benchmark table -> build/bench/core.csv
 #                   (BENCH_ARGS=--quick: a smoke run of seconds)
+#   make install    fkfd, its configuration and systemd unit (PREFIX, DESTDIR)
 #   make clean
 
 BUILD    ?= build
@@ -95,7 +97,7 @@ $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
 	$(CXX) $(ALL_CXXFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
 
-.PHONY: all deps check check-unit check-ref bench clean
+.PHONY: all deps check bench demo install clean
 all: $(BUILD)/plain/libfkfcore.a $(plain_UNIT_BIN) $(san_UNIT_BIN) $(REF_BIN) \
      $(DAEMON_BIN) $(TOOL_BIN) $(HARNESS_BIN)
 
@@ -107,6 +109,24 @@ VENV_PY := $(BUILD)/venv/bin/python
 check: deps
 	@$(MAKE) --no-print-directory all
 	@tools/run-tests.sh $(BUILD)
+
+demo: deps
+	@$(MAKE) --no-print-directory $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim
+	@$(VENV_PY) tools/demo.py --build $(BUILD) $(DEMO_ARGS)
+
+PREFIX ?= /usr/local
+SYSCONFDIR ?= /etc
+UNITDIR ?= /etc/systemd/system
+install: $(BUILD)/plain/fkfd
+	install -D -m 755 $(BUILD)/plain/fkfd $(DESTDIR)$(PREFIX)/bin/fkfd
+	install -D -m 644 README.md $(DESTDIR)$(PREFIX)/share/doc/fkfd/README.md
+	install -D -m 644 conf/fkfd.conf $(DESTDIR)$(PREFIX)/share/doc/fkfd/fkfd.conf
+	@if [ -e $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf ]; then \
+	    echo "keeping $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf"; else \
+	    install -D -m 644 conf/fkfd.conf $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf; fi
+	sed 's|/usr/local/bin/fkfd|$(PREFIX)/bin/fkfd|; s|/etc/fkfd/|$(SYSCONFDIR)/fkfd/|' \
+	    systemd/fkfd.service > $(BUILD)/fkfd.service
+	install -D -m 644 $(BUILD)/fkfd.service $(DESTDIR)$(UNITDIR)/fkfd.service
 
 bench: deps $(BENCH_BIN)
 	@mkdir -p $(BUILD)/bench

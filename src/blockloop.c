@@ -1,0 +1,121 @@
+/* blockloop.c - see blockloop.h */
+#include "blockloop.h"
+
+#include "csvio.h"
+#include "log.h"
+
+#include <math.h>
+#include <stdlib.h>
+
+struct block_loop {
+    const fkfd_config *cfg;
+    assembler as;
+    estimator *est;
+    bl_output out;
+    FILE *record;
+    int64_t last_sample_index;   /* replay: the last block with a sample */
+    uint64_t blocks, block_errors;
+    log_limit err_limit;
+};
+
+block_loop *bl_create(const fkfd_config *cfg, bl_output out, FILE *record, char *err,
+                      size_t err_size)
+{
+    block_loop *bl = calloc(1, sizeof *bl);
+    if (!bl) {
+        snprintf(err, err_size, "out of memory");
+        return NULL;
+    }
+    bl->cfg = cfg;
+    bl->out = out;
+    bl->record = record;
+    bl->last_sample_index = -1;
+    const int64_t T = llround(cfg->block_period * 1e9), grace = llround(cfg->grace * 1e9);
+    if (asm_init(&bl->as, T, grace, est_block_capacity(cfg)) != 0) {
+        snprintf(err, err_size, "out of memory");
+        free(bl);
+        return NULL;
+    }
+    bl->est = est_create(cfg, err, err_size);
+    if (!bl->est) {
+        asm_free(&bl->as);
+        free(bl);
+        return NULL;
+    }
+    if (record)
+        csv_write_samples_header(record);
+    return bl;
+}
+
+void bl_destroy(block_loop *bl)
+{
+    if (!bl)
+        return;
+    est_destroy(bl->est);
+    asm_free(&bl->as);
+    free(bl);
+}
+
+static void close_block(block_loop *bl, double wall_time)
+{
+    const asm_block *b = asm_take(&bl->as);
+    if (bl->record) {
+        for (uint32_t i = 0; i < b->n; i++)
+            csv_write_sample(bl->record, bl->cfg, &b->samples[i]);
+        fflush(bl->record);
+    }
+    fkfd_snapshot *snap = bl->out.begin(bl->out.ctx);
+    int rc = est_block(bl->est, b, wall_time, snap);
+    snap->late_samples = bl->as.late;
+    if (rc == 0) {
+        bl->blocks++;
+        bl->out.publish(bl->out.ctx, snap);
+    } else {
+        bl->block_errors++;
+        pr_limited(&bl->err_limit, LOG_LVL_ERR, "block %lld not estimated: %s",
+                   (long long)b->index, fkf_strerror(rc));
+    }
+    asm_next(&bl->as);
+}
+
+void bl_add(block_loop *bl, const fkfd_sample *s, double wall_time)
+{
+    int rc;
+    while ((rc = asm_add(&bl->as, s)) == ASM_AHEAD)
+        close_block(bl, wall_time);
+    if (rc == ASM_OK) {
+        int64_t k = asm_index(&bl->as, s->t_ns);
+        if (k > bl->last_sample_index)
+            bl->last_sample_index = k;
+    }
+}
+
+void bl_advance(block_loop *bl, int64_t now_ns, double wall_time)
+{
+    while (asm_close_time(&bl->as) <= now_ns)
+        close_block(bl, wall_time);
+}
+
+int64_t bl_next_close(const block_loop *bl)
+{
+    return asm_close_time(&bl->as);
+}
+
+void bl_finish(block_loop *bl)
+{
+    while (bl->as.current <= bl->last_sample_index)
+        close_block(bl, 0);
+}
+
+void bl_counters_get(const block_loop *bl, bl_counters *out)
+{
+    out->blocks = bl->blocks;
+    out->block_errors = bl->block_errors;
+    out->late = bl->as.late;
+    out->overflow = bl->as.overflow;
+}
+
+estimator *bl_estimator(block_loop *bl)
+{
+    return bl->est;
+}

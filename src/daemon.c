@@ -1,0 +1,298 @@
+/*
+ * daemon.c - live running: one thread per bus link, the estimator thread
+ * (block loop on CLOCK_MONOTONIC), the Modbus server thread; the main
+ * thread handles signals and talks to systemd.
+ */
+#include "daemon.h"
+
+#include "blockloop.h"
+#include "driver.h"
+#include "log.h"
+#include "mbserver.h"
+#include "queue.h"
+#include "regmap.h"
+#include "snapshot.h"
+
+#include <errno.h>
+#include <inttypes.h>
+#include <math.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <systemd/sd-daemon.h>
+#include <time.h>
+
+typedef struct link_thread {
+    const drv_ops *ops;
+    void *inst;
+    sample_queue queue;
+    pthread_t thread;
+    int started;
+} link_thread;
+
+typedef struct daemon_state {
+    const fkfd_config *cfg;
+    atomic_int stop;
+    link_thread links[CFG_MAX_LINKS];
+    regmap map;
+    snap_pub *pub;
+    mbs_server *server;
+    pthread_t server_thread, est_thread;
+    int server_started, est_started;
+    block_loop *bl;
+    FILE *record;
+    int64_t t0_ns;
+    _Atomic int64_t heartbeat_ns; /* estimator loop's last pass */
+    _Atomic uint64_t published;
+} daemon_state;
+
+static int64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static double wall_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+static void sleep_until(int64_t t_ns)
+{
+    struct timespec ts = {.tv_sec = t_ns / 1000000000LL, .tv_nsec = t_ns % 1000000000LL};
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR)
+        ;
+}
+
+/* ---- outputs of the block loop: the published snapshot ---- */
+
+static fkfd_snapshot *pub_begin(void *ctx)
+{
+    daemon_state *d = ctx;
+    return snap_back(d->pub);
+}
+
+static void pub_publish(void *ctx, fkfd_snapshot *snap)
+{
+    daemon_state *d = ctx;
+    uint64_t drops = 0;
+    for (uint32_t i = 0; i < d->cfg->n_links; i++)
+        drops += atomic_load(&d->links[i].queue.dropped);
+    snap->queue_drops = drops;
+    regmap_encode(&d->map, snap);
+    snap_publish(d->pub);
+    atomic_fetch_add(&d->published, 1);
+}
+
+/* The estimator thread: drain the queues, close blocks when their time
+ * comes.  Waking at least every half block keeps the queues short. */
+static void *est_main(void *arg)
+{
+    daemon_state *d = arg;
+    const int64_t half = llround(d->cfg->block_period * 0.5e9);
+    while (!atomic_load(&d->stop)) {
+        int64_t wake = d->t0_ns + bl_next_close(d->bl);
+        int64_t soon = mono_ns() + half;
+        sleep_until(wake < soon ? wake : soon);
+        double wall = wall_now();
+        for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+            fkfd_sample s;
+            while (sq_pop(&d->links[i].queue, &s)) {
+                s.t_ns -= d->t0_ns;
+                bl_add(d->bl, &s, wall);
+            }
+        }
+        bl_advance(d->bl, mono_ns() - d->t0_ns, wall);
+        atomic_store(&d->heartbeat_ns, mono_ns());
+    }
+    return NULL;
+}
+
+static void *server_main(void *arg)
+{
+    daemon_state *d = arg;
+    mbs_run(d->server, &d->stop);
+    return NULL;
+}
+
+struct link_arg {
+    link_thread *lt;
+    atomic_int *stop;
+};
+
+static void *link_thread_main(void *arg)
+{
+    struct link_arg *la = arg;
+    la->lt->ops->run(la->lt->inst, la->stop);
+    free(la);
+    return NULL;
+}
+
+static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
+{
+    /* Eigen's blocked kernels put their buffers on the stack (Makefile,
+     * EIGEN_STACK_ALLOCATION_LIMIT): give every thread 16 MiB. */
+    pthread_attr_t attr;
+    pthread_attr_init(&attr);
+    pthread_attr_setstacksize(&attr, 16u << 20);
+    int rc = pthread_create(t, &attr, fn, arg);
+    pthread_attr_destroy(&attr);
+    return rc;
+}
+
+static void teardown(daemon_state *d)
+{
+    atomic_store(&d->stop, 1);
+    if (d->est_started)
+        pthread_join(d->est_thread, NULL);
+    if (d->server_started)
+        pthread_join(d->server_thread, NULL);
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        link_thread *lt = &d->links[i];
+        if (lt->started)
+            pthread_join(lt->thread, NULL);
+        if (lt->inst)
+            lt->ops->fini(lt->inst);
+        sq_free(&lt->queue);
+    }
+    mbs_destroy(d->server);
+    bl_destroy(d->bl);
+    snap_destroy(d->pub);
+    regmap_free(&d->map);
+    if (d->record)
+        fclose(d->record);
+}
+
+static void notify_status(daemon_state *d)
+{
+    uint64_t n = atomic_load(&d->published);
+    sd_notifyf(0, "STATUS=%" PRIu64 " blocks estimated", n);
+}
+
+int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size)
+{
+    static daemon_state st;
+    daemon_state *d = &st;
+    memset(d, 0, sizeof *d);
+    d->cfg = cfg;
+    atomic_init(&d->stop, 0);
+
+    /* Signals are taken by the main thread alone (sigtimedwait). */
+    sigset_t sigs;
+    sigemptyset(&sigs);
+    sigaddset(&sigs, SIGTERM);
+    sigaddset(&sigs, SIGINT);
+    sigaddset(&sigs, SIGHUP);
+    pthread_sigmask(SIG_BLOCK, &sigs, NULL);
+    signal(SIGPIPE, SIG_IGN);
+
+    if (record_path) {
+        d->record = fopen(record_path, "w");
+        if (!d->record) {
+            snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
+            return -1;
+        }
+    }
+    if (regmap_build(&d->map, cfg, err, err_size) != 0)
+        goto fail;
+    d->pub = snap_create(cfg->n_states, cfg->n_sensors, d->map.n_regs);
+    if (!d->pub) {
+        snprintf(err, err_size, "out of memory");
+        goto fail;
+    }
+    d->bl = bl_create(cfg, (bl_output){pub_begin, pub_publish, d}, d->record, err, err_size);
+    if (!d->bl)
+        goto fail;
+    if (cfg->modbus.enabled) {
+        d->server = mbs_create(&cfg->modbus, d->pub, d->map.n_regs, err, err_size);
+        if (!d->server)
+            goto fail;
+    }
+    for (uint32_t i = 0; i < cfg->n_links; i++) {
+        link_thread *lt = &d->links[i];
+        lt->ops = &drv_modbus;
+        if (sq_init(&lt->queue, cfg->queue_size) != 0) {
+            snprintf(err, err_size, "out of memory");
+            goto fail;
+        }
+        lt->inst = lt->ops->init(cfg, i, sq_sink(&lt->queue), err, err_size);
+        if (!lt->inst)
+            goto fail;
+    }
+
+    d->t0_ns = mono_ns();
+    atomic_store(&d->heartbeat_ns, d->t0_ns);
+    for (uint32_t i = 0; i < cfg->n_links; i++) {
+        struct link_arg *la = malloc(sizeof *la);
+        if (!la) {
+            snprintf(err, err_size, "out of memory");
+            goto fail;
+        }
+        la->lt = &d->links[i];
+        la->stop = &d->stop;
+        if (start_thread(&d->links[i].thread, link_thread_main, la) != 0) {
+            free(la);
+            snprintf(err, err_size, "cannot start a thread");
+            goto fail;
+        }
+        d->links[i].started = 1;
+    }
+    if (d->server) {
+        if (start_thread(&d->server_thread, server_main, d) != 0) {
+            snprintf(err, err_size, "cannot start a thread");
+            goto fail;
+        }
+        d->server_started = 1;
+    }
+    if (start_thread(&d->est_thread, est_main, d) != 0) {
+        snprintf(err, err_size, "cannot start a thread");
+        goto fail;
+    }
+    d->est_started = 1;
+    pr_notice("running: %u states, %u sensors on %u links, block %.3f s", cfg->n_states,
+              cfg->n_sensors, cfg->n_links, cfg->block_period);
+    if (d->server)
+        pr_notice("modbus server on %s:%d, unit %u, %u registers", cfg->modbus.listen,
+                  mbs_port(d->server), cfg->modbus.unit_id, d->map.n_regs);
+
+    /* Main thread: signals, readiness, watchdog.  The watchdog is fed
+     * only while the estimator loop is alive. */
+    uint64_t wd_usec = 0;
+    int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
+    int ready = 0;
+    int64_t last_status = 0;
+    for (;;) {
+        struct timespec tmo = {0, 100000000};
+        int sig = sigtimedwait(&sigs, NULL, &tmo);
+        if (sig == SIGTERM || sig == SIGINT) {
+            pr_notice("signal %d: stopping", sig);
+            break;
+        }
+        if (sig == SIGHUP)
+            pr_notice("SIGHUP: nothing to reload (restart to apply a new configuration)");
+        int64_t now = mono_ns();
+        if (!ready && atomic_load(&d->published) > 0) {
+            sd_notify(0, "READY=1");
+            ready = 1;
+        }
+        int64_t beat = atomic_load(&d->heartbeat_ns);
+        int64_t limit = llround(cfg->block_period * 1e9) * 4 + 1000000000LL;
+        if (watchdog && now - beat < limit)
+            sd_notify(0, "WATCHDOG=1");
+        if (now - last_status > 5000000000LL) {
+            notify_status(d);
+            last_status = now;
+        }
+    }
+    sd_notify(0, "STOPPING=1");
+    teardown(d);
+    return 0;
+fail:
+    teardown(d);
+    return -1;
+}

@@ -1,0 +1,341 @@
+/* estimator.c - see estimator.h */
+#include "estimator.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct sensor_track {
+    double last_value;
+    int64_t last_t_ns;       /* last sample in range; INT64_MIN: never */
+    double last_drift_t;     /* the drift term's time of that sample's row */
+    int have_value;
+    uint64_t samples, rejected_range;
+} sensor_track;
+
+struct estimator {
+    const fkfd_config *cfg;
+    fkf *core;
+    uint32_t n, m, k, max_rows;
+    double period_s;
+    fkf_row *rows;
+    fkf_term *terms;          /* 3 per row */
+    fkf_row_result *results;
+    fkf_sensor_result *sres;
+    double *c, *cov_c, *c_sd; /* m, m x m, m */
+    uint32_t *row_flags;      /* k: this block's SENSOR_* bits */
+    int32_t *last_row;        /* k: index of its last row in the block, -1 */
+    sensor_track *track;
+};
+
+uint32_t est_block_capacity(const fkfd_config *cfg)
+{
+    uint64_t cap = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        double poll = cfg->links[cfg->sensors[i].link].poll_period;
+        cap += (uint64_t)floor(cfg->block_period / poll) + 2;
+    }
+    return cap > 65536 ? 65536 : (uint32_t)cap;
+}
+
+/* The core model for cfg; arrays in one block that the caller frees. */
+static double *build_model(const fkfd_config *cfg, fkf_model *model)
+{
+    const uint32_t n = cfg->n_states, m = cfg->n_cal ? cfg->n_cal : 1;
+    double *buf = calloc((size_t)3 * n * n + n + m, sizeof(double));
+    if (!buf)
+        return NULL;
+    double *A = buf, *Q = A + n * n, *P0 = Q + n * n, *x0 = P0 + n * n, *cs = x0 + n;
+    memcpy(A, cfg->A, sizeof(double) * n * n);
+    for (uint32_t i = 0; i < n; i++) {
+        const cfg_state *st = &cfg->states[i];
+        Q[i * n + i] = st->process_noise * st->process_noise * cfg->block_period;
+        P0[i * n + i] = st->initial_sigma * st->initial_sigma;
+        x0[i] = st->initial;
+    }
+    for (uint32_t j = 0; j < m; j++)
+        cs[j] = 1.0; /* a column no sensor uses (a plant of references only) */
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        if (s->bias_col >= 0)
+            cs[s->bias_col] = s->bias_sigma;
+        if (s->drift_col >= 0)
+            cs[s->drift_col] = s->drift_sigma;
+        if (s->gain_col >= 0)
+            cs[s->gain_col] = s->gain_sigma;
+    }
+    fkf_model_init(model);
+    model->n_states = n;
+    model->n_cal = m;
+    model->n_sensors = cfg->n_sensors;
+    model->max_rows = est_block_capacity(cfg);
+    model->max_terms = 3;
+    model->dynamics = FKF_DYNAMIC;
+    model->A = A;
+    model->Q = Q;
+    model->P0 = P0;
+    model->x0 = x0;
+    model->c_sigma = cs;
+    model->window = cfg->window;
+    model->forgetting = cfg->forgetting;
+    model->snoop_threshold = cfg->snoop_threshold;
+    model->snoop_max_iter = cfg->snoop_max_iter;
+    model->fault_blocks = cfg->fault_blocks;
+    model->reweight = cfg->reweight;
+    return buf;
+}
+
+size_t est_memory(const fkfd_config *cfg)
+{
+    fkf_model model;
+    double *buf = build_model(cfg, &model);
+    if (!buf)
+        return 0;
+    size_t core = fkf_memory_size(&model);
+    free(buf);
+    const size_t m = model.n_cal, R = model.max_rows, k = cfg->n_sensors;
+    return core + R * (sizeof(fkf_row) + 3 * sizeof(fkf_term) + sizeof(fkf_row_result)) +
+           k * (sizeof(fkf_sensor_result) + sizeof(sensor_track) + 8) + (m * m + 2 * m) * 8;
+}
+
+estimator *est_create(const fkfd_config *cfg, char *err, size_t err_size)
+{
+    estimator *e = calloc(1, sizeof *e);
+    fkf_model model;
+    double *buf = build_model(cfg, &model);
+    if (!e || !buf) {
+        snprintf(err, err_size, "out of memory");
+        free(e);
+        free(buf);
+        return NULL;
+    }
+    int rc = fkf_create(&model, NULL, 0, &e->core);
+    free(buf);
+    if (rc != FKF_OK) {
+        snprintf(err, err_size, "estimator: %s", fkf_strerror(rc));
+        free(e);
+        return NULL;
+    }
+    e->cfg = cfg;
+    e->n = model.n_states;
+    e->m = model.n_cal;
+    e->k = cfg->n_sensors;
+    e->max_rows = model.max_rows;
+    e->period_s = cfg->block_period;
+    e->rows = calloc(e->max_rows, sizeof(fkf_row));
+    e->terms = calloc((size_t)e->max_rows * 3, sizeof(fkf_term));
+    e->results = calloc(e->max_rows, sizeof(fkf_row_result));
+    e->sres = calloc(e->k, sizeof(fkf_sensor_result));
+    e->c = calloc(e->m, sizeof(double));
+    e->c_sd = calloc(e->m, sizeof(double));
+    e->cov_c = calloc((size_t)e->m * e->m, sizeof(double));
+    e->row_flags = calloc(e->k, sizeof(uint32_t));
+    e->last_row = calloc(e->k, sizeof(int32_t));
+    e->track = calloc(e->k, sizeof(sensor_track));
+    if (!e->rows || !e->terms || !e->results || !e->sres || !e->c || !e->c_sd || !e->cov_c ||
+        !e->row_flags || !e->last_row || !e->track) {
+        snprintf(err, err_size, "out of memory");
+        est_destroy(e);
+        return NULL;
+    }
+    for (uint32_t i = 0; i < e->k; i++)
+        e->track[i].last_t_ns = INT64_MIN;
+    return e;
+}
+
+void est_destroy(estimator *e)
+{
+    if (!e)
+        return;
+    fkf_destroy(e->core);
+    free(e->rows);
+    free(e->terms);
+    free(e->results);
+    free(e->sres);
+    free(e->c);
+    free(e->c_sd);
+    free(e->cov_c);
+    free(e->row_flags);
+    free(e->last_row);
+    free(e->track);
+    free(e);
+}
+
+fkf *est_core(estimator *e)
+{
+    return e->core;
+}
+
+/* The drift term's time: the block's end, seconds since t0. */
+static double drift_time(const estimator *e, int64_t block_index)
+{
+    return (double)(block_index + 1) * e->period_s;
+}
+
+static uint32_t make_terms(const cfg_sensor *s, double t, fkf_term *terms)
+{
+    uint32_t nt = 0;
+    if (s->bias_col >= 0)
+        terms[nt++] = (fkf_term){.col = (uint32_t)s->bias_col, .kind = FKF_TERM_LINEAR, .coef = 1};
+    if (s->drift_col >= 0)
+        terms[nt++] = (fkf_term){.col = (uint32_t)s->drift_col, .kind = FKF_TERM_LINEAR, .coef = t};
+    if (s->gain_col >= 0)
+        terms[nt++] = (fkf_term){.col = (uint32_t)s->gain_col, .kind = FKF_TERM_GAIN, .coef = 1};
+    return nt;
+}
+
+/* Rows from the block's samples; out-of-range and non-finite values are
+ * counted and flagged, not rows. */
+static uint32_t build_rows(estimator *e, const asm_block *b, double t)
+{
+    uint32_t r = 0;
+    for (uint32_t i = 0; i < e->k; i++) {
+        e->row_flags[i] = 0;
+        e->last_row[i] = -1;
+    }
+    for (uint32_t j = 0; j < b->n && r < e->max_rows; j++) {
+        const fkfd_sample *smp = &b->samples[j];
+        if (smp->sensor >= e->k)
+            continue;
+        const cfg_sensor *s = &e->cfg->sensors[smp->sensor];
+        sensor_track *tr = &e->track[smp->sensor];
+        tr->samples++;
+        if (!isfinite(smp->value) || smp->value < s->range_min || smp->value > s->range_max) {
+            tr->rejected_range++;
+            e->row_flags[smp->sensor] |= SENSOR_OUT_OF_RANGE;
+            continue;
+        }
+        tr->last_value = smp->value;
+        tr->last_t_ns = smp->t_ns;
+        tr->last_drift_t = t;
+        tr->have_value = 1;
+        fkf_row *row = &e->rows[r];
+        row->sensor = smp->sensor;
+        row->value = smp->value;
+        row->sigma = s->sigma;
+        row->h = s->h;
+        row->terms = &e->terms[(size_t)r * 3];
+        row->n_terms = make_terms(s, t, &e->terms[(size_t)r * 3]);
+        e->last_row[smp->sensor] = (int32_t)r;
+        r++;
+    }
+    return r;
+}
+
+static double cov_at(const estimator *e, int i, int j)
+{
+    return e->cov_c[(size_t)i * e->m + (size_t)j];
+}
+
+/* corrected = raw - F c for a sensor without a row this block. */
+static void correct_last(const estimator *e, uint32_t i, const double *s_est, snap_sensor *out)
+{
+    const cfg_sensor *s = &e->cfg->sensors[i];
+    const sensor_track *tr = &e->track[i];
+    if (!tr->have_value) {
+        out->raw = out->corrected = out->corrected_sd = 0;
+        return;
+    }
+    double hs = 0;
+    for (uint32_t q = 0; q < e->n; q++)
+        hs += s->h[q] * s_est[q];
+    int col[3];
+    double f[3];
+    int nt = 0;
+    if (s->bias_col >= 0) {
+        col[nt] = s->bias_col;
+        f[nt++] = 1;
+    }
+    if (s->drift_col >= 0) {
+        col[nt] = s->drift_col;
+        f[nt++] = tr->last_drift_t;
+    }
+    if (s->gain_col >= 0) {
+        col[nt] = s->gain_col;
+        f[nt++] = hs;
+    }
+    double Fc = 0, FSF = 0;
+    for (int a = 0; a < nt; a++) {
+        Fc += f[a] * e->c[col[a]];
+        for (int bq = 0; bq < nt; bq++)
+            FSF += f[a] * f[bq] * cov_at(e, col[a], col[bq]);
+    }
+    out->raw = tr->last_value;
+    out->corrected = tr->last_value - Fc;
+    out->corrected_sd = sqrt(s->sigma * s->sigma + (FSF > 0 ? FSF : 0));
+}
+
+int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap)
+{
+    const double t = drift_time(e, b->index);
+    const uint32_t r = build_rows(e, b, t);
+    fkf_summary sm;
+    int rc = fkf_step(e->core, e->rows, r, &sm);
+    if (rc != FKF_OK)
+        return rc;
+    fkf_get_rows(e->core, e->results, r);
+    fkf_get_sensors(e->core, e->sres, e->k);
+    fkf_get_cal(e->core, e->c, e->cov_c);
+    fkf_get_cal_sd(e->core, e->c_sd);
+    fkf_get_state(e->core, snap->s, snap->cov_s);
+
+    const int64_t t_end_ns = (b->index + 1) * (int64_t)llround(e->period_s * 1e9);
+    snap->block = sm.block;
+    snap->block_index = b->index;
+    snap->time = (double)(b->index + 1) * e->period_s;
+    snap->wall_time = wall_time;
+    snap->status = sm.status;
+    snap->rows_used = sm.rows_used;
+    snap->rows_rejected = sm.rows_rejected;
+    snap->rows_skipped = sm.rows_skipped;
+    snap->chi2 = sm.chi2;
+    snap->redundancy = sm.redundancy;
+    for (uint32_t q = 0; q < e->n; q++)
+        snap->s_sd[q] = sqrt(fmax(0.0, snap->cov_s[q * e->n + q]));
+
+    for (uint32_t i = 0; i < e->k; i++) {
+        const cfg_sensor *s = &e->cfg->sensors[i];
+        snap_sensor *o = &snap->sensors[i];
+        const sensor_track *tr = &e->track[i];
+        uint32_t st = e->row_flags[i];
+        o->rows = 0;
+        o->w = 0;
+        if (e->last_row[i] >= 0) {
+            const fkf_row_result *res = &e->results[e->last_row[i]];
+            o->raw = e->rows[e->last_row[i]].value;
+            o->corrected = res->corrected;
+            o->corrected_sd = res->corrected_sd;
+            o->w = res->w;
+            if (res->reason == FKF_ROW_OUTLIER)
+                st |= SENSOR_REJECTED;
+        } else {
+            correct_last(e, i, snap->s, o);
+        }
+        for (uint32_t j = 0; j < r; j++)
+            if (e->rows[j].sensor == i) {
+                o->rows++;
+                if (e->results[j].reason == FKF_ROW_OUTLIER)
+                    st |= SENSOR_REJECTED;
+            }
+        o->bias = s->bias_col >= 0 ? e->c[s->bias_col] : 0;
+        o->bias_sd = s->bias_col >= 0 ? e->c_sd[s->bias_col] : 0;
+        o->drift = s->drift_col >= 0 ? e->c[s->drift_col] : 0;
+        o->drift_sd = s->drift_col >= 0 ? e->c_sd[s->drift_col] : 0;
+        o->gain = s->gain_col >= 0 ? e->c[s->gain_col] : 0;
+        o->gain_sd = s->gain_col >= 0 ? e->c_sd[s->gain_col] : 0;
+        o->variance_factor = e->sres[i].variance_factor;
+        if (e->sres[i].faulty)
+            st |= SENSOR_FAULTY;
+        const int64_t stale_ns = (int64_t)llround(s->stale_after * 1e9);
+        if (tr->last_t_ns == INT64_MIN || t_end_ns - tr->last_t_ns > stale_ns)
+            st |= SENSOR_STALE;
+        else if (o->rows == 0)
+            st |= SENSOR_NO_DATA;
+        o->status = st;
+        o->samples = tr->samples;
+        o->rejected_range = tr->rejected_range;
+        o->rejected_outlier = e->sres[i].rows_rejected;
+    }
+    return 0;
+}

@@ -1,0 +1,17 @@
+/*
+ * replay.h - recorded samples through the same assembler and estimator
+ * as live, in simulated time: "record on site, tune offline".
+ */
+#ifndef FKFD_REPLAY_H
+#define FKFD_REPLAY_H
+
+#include "config.h"
+
+#include <stddef.h>
+
+/* in: samples CSV ("-" for stdin); out: estimates CSV ("-" for stdout).
+ * Returns 0, or -1 with err. */
+int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *err,
+               size_t err_size);
+
+#endif

@@ -1,0 +1,256 @@
+"""make demo: the simulated plant, fkfd on it, and what it found.
+
+Starts a pty pair (socat) for the RTU link, the plant simulator
+(tools/plantsim, truth written to a file) and fkfd on conf/demo.conf, all
+on loopback; reads fkfd's Modbus registers every block for DURATION
+seconds with an independent client (pymodbus) and prints the bias
+estimates as they converge; then prints, per sensor, the true bias beside
+the estimate and its sd, and the RMS error of raw and corrected values
+against the truth; and writes a PNG plot (gnuplot).
+"""
+
+import argparse
+import csv
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import fkfdmap  # noqa: E402
+
+CONF = "conf/demo.conf"
+PLANT = "conf/demo-plant.conf"
+RTU_FKFD = "/tmp/fkfd-demo-rtu"        # the device conf/demo.conf names
+RTU_PLANT = "/tmp/fkfd-demo-rtu-plant"  # the simulator's end of the pair
+SERVER_PORT = 15502
+
+
+class Procs:
+    def __init__(self):
+        self.procs = []
+
+    def start(self, name, argv, **kw):
+        p = subprocess.Popen(argv, **kw)
+        self.procs.append((name, p))
+        return p
+
+    def stop_all(self):
+        for name, p in reversed(self.procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
+def wait_for(cond, what, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise SystemExit("demo: %s did not come up within %g s" % (what, timeout))
+
+
+def port_open(port):
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def first_block(reader):
+    """fkfd answers SERVER_DEVICE_BUSY until its first block is estimated."""
+    try:
+        return reader.read_snapshot()["block"] > 0
+    except IOError:
+        return False
+
+
+def read_truth(path):
+    """name -> (wall times, values)"""
+    data = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            t, v = data.setdefault(row["name"], ([], []))
+            t.append(float(row["time"]))
+            v.append(float(row["value"]))
+    return {k: (np.array(t), np.array(v)) for k, (t, v) in data.items()}
+
+
+def sensors_of(regmap):
+    return [n[len("sensor."):-len(".bias")] for n in regmap if n.startswith("sensor.")
+            and n.endswith(".bias")]
+
+
+def watch(reader, sensors, duration, out_path):
+    fields = ("raw", "corrected", "corrected.sd", "bias", "bias.sd", "drift", "drift.sd",
+              "status")
+    cols = ["block", "time"] + ["%s.%s" % (s, f) for s in sensors for f in fields]
+    rows = []
+    start = time.monotonic()
+    next_print = 5.0
+    last_block = None
+    print("demo: watching fkfd's registers for %d s (bias estimate +- sd per sensor)" % duration)
+    while time.monotonic() - start < duration:
+        v = reader.read_snapshot()
+        if v["block"] != last_block:
+            last_block = v["block"]
+            t = v["time.s"] + v["time.ms"] / 1000.0
+            rows.append([v["block"], t] + [v["sensor.%s.%s" % (s, f)] for s in sensors
+                                           for f in fields])
+        el = time.monotonic() - start
+        if el >= next_print:
+            next_print += 5.0
+            parts = ["%s %+.3f+-%.3f" % (s, v["sensor.%s.bias" % s], v["sensor.%s.bias.sd" % s])
+                     for s in sensors if v["sensor.%s.bias.sd" % s] > 0]
+            print("  t=%4.0fs block %6d  %s" % (el, v["block"], "  ".join(parts)), flush=True)
+        time.sleep(0.05)
+    with open(out_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerows(rows)
+    return cols, np.array(rows, dtype=float)
+
+
+def report(cols, series, truth, sensors, skip_s=10.0):
+    idx = {c: i for i, c in enumerate(cols)}
+    t = series[:, idx["time"]]
+    keep = t >= t[0] + skip_s
+    print()
+    print("demo: what fkfd found (true values from the simulator; RMS after the first %g s)"
+          % skip_s)
+    print("  %-8s %12s %22s %6s   %10s %10s" % ("sensor", "true bias", "estimate +- sd", "|z|",
+                                                "RMS raw", "RMS corr"))
+    summary = {}
+    for s in sensors:
+        tb_t, tb_v = truth["bias.%s" % s]
+        tr_t, tr_v = truth["true.%s" % s]
+        g_t, g_v = truth.get("gain.%s" % s, (tr_t, np.zeros_like(tr_v)))
+        bias_true = np.interp(t, tb_t, tb_v)
+        # the process value a perfect sensor would show: (true - bias) / (1 + gain)
+        process = (np.interp(t, tr_t, tr_v) - bias_true) / (1 + np.interp(t, g_t, g_v))
+        raw = series[:, idx["%s.raw" % s]]
+        cor = series[:, idx["%s.corrected" % s]]
+        b = series[-1, idx["%s.bias" % s]]
+        sd = series[-1, idx["%s.bias.sd" % s]]
+        rms_raw = float(np.sqrt(np.mean((raw[keep] - process[keep]) ** 2)))
+        rms_cor = float(np.sqrt(np.mean((cor[keep] - process[keep]) ** 2)))
+        bt = bias_true[-1]
+        if sd > 0:
+            z = abs(b - bt) / sd
+            print("  %-8s %12.4f %12.4f +- %7.4f %6.2f   %10.4f %10.4f" % (s, bt, b, sd, z,
+                                                                        rms_raw, rms_cor))
+        else:
+            print("  %-8s %12.4f %22s %6s   %10.4f %10.4f" % (s, bt, "(reference)", "", rms_raw,
+                                                           rms_cor))
+        summary[s] = (bt, b, sd, rms_raw, rms_cor)
+    return summary, t, keep
+
+
+def plot(cols, series, truth, sensors, png, workdir):
+    """Raw, corrected and true values, and the bias estimate with its
+    2-sigma band against the true bias, for the biased sensors."""
+    if not shutil.which("gnuplot"):
+        print("demo: gnuplot not found, no plot (make deps installs it)")
+        return None
+    idx = {c: i for i, c in enumerate(cols)}
+    t = series[:, idx["time"]]
+    t0 = t[0]
+    shown = [s for s in sensors if series[-1, idx["%s.bias.sd" % s]] > 0][:4]
+    script = ["set terminal pngcairo size 1600,%d font ',10'" % (420 * len(shown)),
+              "set output '%s'" % png, "set datafile separator ','",
+              "set multiplot layout %d,2 title 'fkfd demo: calibrations found live'" % len(shown),
+              "set grid", "set key top left"]
+    for s in shown:
+        tb_t, tb_v = truth["bias.%s" % s]
+        tr_t, tr_v = truth["true.%s" % s]
+        g_t, g_v = truth.get("gain.%s" % s, (tr_t, np.zeros_like(tr_v)))
+        bias_true = np.interp(t, tb_t, tb_v)
+        process = (np.interp(t, tr_t, tr_v) - bias_true) / (1 + np.interp(t, g_t, g_v))
+        data = os.path.join(workdir, "plot_%s.csv" % s)
+        b = series[:, idx["%s.bias" % s]]
+        sd = series[:, idx["%s.bias.sd" % s]]
+        np.savetxt(data, np.column_stack([t - t0, series[:, idx["%s.raw" % s]],
+                                          series[:, idx["%s.corrected" % s]], process, b,
+                                          b - 2 * sd, b + 2 * sd, bias_true]), delimiter=",")
+        script += [
+            "set title '%s: values'" % s, "set xlabel 't [s]'",
+            "plot '%s' u 1:2 w l lc rgb '#bbbbbb' t 'raw', '' u 1:3 w l lc rgb '#1f77b4' "
+            "t 'corrected', '' u 1:4 w l lw 2 lc rgb '#000000' t 'true'" % data,
+            "set title '%s: bias estimate, 2 sigma band, true bias'" % s,
+            "plot '%s' u 1:6:7 w filledcurves lc rgb '#cce5ff' t '2 sigma', '' u 1:5 w l "
+            "lc rgb '#1f77b4' t 'estimate', '' u 1:8 w l lw 2 lc rgb '#d62728' t 'true'" % data]
+    script.append("unset multiplot")
+    gp = os.path.join(workdir, "demo.gp")
+    with open(gp, "w") as f:
+        f.write("\n".join(script) + "\n")
+    subprocess.run(["gnuplot", gp], check=True)
+    return png
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--build", default="build")
+    ap.add_argument("--duration", type=int, default=60)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    fkfd = os.path.join(args.build, "plain", "fkfd")
+    plantsim = os.path.join(args.build, "plain", "tools", "plantsim")
+    out = os.path.join(args.build, "demo")
+    shutil.rmtree(out, ignore_errors=True)
+    os.makedirs(out)
+    for p in (RTU_FKFD, RTU_PLANT):
+        if os.path.lexists(p):
+            os.unlink(p)
+    procs = Procs()
+    try:
+        procs.start("socat", ["socat", "pty,raw,echo=0,link=" + RTU_FKFD,
+                              "pty,raw,echo=0,link=" + RTU_PLANT],
+                    stderr=subprocess.DEVNULL)
+        wait_for(lambda: os.path.exists(RTU_FKFD) and os.path.exists(RTU_PLANT), "socat pty pair")
+        truth_path = os.path.join(out, "truth.csv")
+        procs.start("plantsim", [plantsim, "-c", CONF, "-p", PLANT, "--seed", str(args.seed),
+                                 "--truth", truth_path, "--rtu-device", "rtu1=" + RTU_PLANT],
+                    stderr=open(os.path.join(out, "plantsim.log"), "w"))
+        wait_for(lambda: port_open(15020) and port_open(15021), "the plant simulator")
+        regmap = fkfdmap.map_from_config(fkfd, CONF)
+        with open(os.path.join(out, "map.csv"), "w") as f:
+            f.write(subprocess.run([fkfd, "-c", CONF, "--register-map"], check=True,
+                                   capture_output=True, text=True).stdout)
+        daemon = procs.start("fkfd", [fkfd, "-c", CONF, "--record",
+                                      os.path.join(out, "samples.csv")],
+                             stderr=open(os.path.join(out, "fkfd.log"), "w"))
+        wait_for(lambda: port_open(SERVER_PORT), "fkfd's Modbus server")
+        reader = fkfdmap.Reader(regmap, port=SERVER_PORT)
+        if not reader.connect():
+            raise SystemExit("demo: cannot connect to fkfd")
+        sensors = sensors_of(regmap)
+        wait_for(lambda: first_block(reader), "fkfd's first block")
+        cols, series = watch(reader, sensors, args.duration, os.path.join(out, "series.csv"))
+        reader.close()
+        daemon.send_signal(signal.SIGTERM)
+        rc = daemon.wait(timeout=10)
+        if rc != 0:
+            raise SystemExit("demo: fkfd exited with %d (see %s/fkfd.log)" % (rc, out))
+    finally:
+        procs.stop_all()
+    truth = read_truth(truth_path)
+    report(cols, series, truth, sensors)
+    png = plot(cols, series, truth, sensors, os.path.abspath(os.path.join(out, "demo.png")), out)
+    print()
+    if png:
+        print("demo: plot written to %s" % png)
+    print("demo: logs, samples and series in %s/ (replay: %s -c %s --replay %s/samples.csv "
+          "--output %s/replay.csv)" % (out, fkfd, CONF, out, out))
+
+
+if __name__ == "__main__":
+    main()
