@@ -1,0 +1,86 @@
+/*
+ * mbserver.h - fkfd's Modbus TCP server: serves the register image of the
+ * current snapshot, read-only.
+ *
+ * The framing is our own (MBAP over non-blocking sockets and poll), not
+ * libmodbus' modbus_receive: that one stalls the whole loop on a partial
+ * request and is bound to FD_SETSIZE (platform-facts.md).  One thread runs
+ * the loop (mbs_run); every client gets an input buffer, so a client that
+ * sends a request byte by byte delays nobody else.
+ *
+ * What is answered:
+ *   - FC 4 (input registers) and FC 3 (holding registers) read the same
+ *     map.  Quantity 1..125, else exception 3 (ILLEGAL DATA VALUE); a
+ *     range outside the map, exception 2 (ILLEGAL DATA ADDRESS).  All the
+ *     registers of one reply come from one block (one snap_read_regs).
+ *   - Before the first block is published, reads get exception 6 (SERVER
+ *     DEVICE BUSY): there is nothing true to serve yet, and zeros would
+ *     look like measurements to a client that does not check the block
+ *     counter.  Busy means "ask again later" to every Modbus master.
+ *   - Every other function code, every write included, gets exception 1
+ *     (ILLEGAL FUNCTION).
+ *   - Only requests for the configured unit id are answered; the others
+ *     get no reply at all (counted), as a serial-line slave ignores frames
+ *     for another address.  A master configured for the wrong unit sees a
+ *     timeout instead of another device's data.
+ *
+ * Connections: at most max_clients; one more is accepted and closed at
+ * once (counted).  A client without a complete request for idle_timeout
+ * seconds (> 0) is closed.  A frame with protocol id != 0 or an MBAP
+ * length outside [2, 254] closes the client (a bad frame: nothing after it
+ * can be trusted to be aligned).  Replies go out with a non-blocking send;
+ * a client whose socket does not take a whole reply (it stopped reading)
+ * is closed rather than allowed to block the loop.
+ */
+#ifndef FKFD_MBSERVER_H
+#define FKFD_MBSERVER_H
+
+#include "config.h"
+#include "snapshot.h"
+
+#include <stdatomic.h>
+#include <stddef.h>
+#include <stdint.h>
+
+typedef struct mbs_server mbs_server;
+
+/* Clients served at once, at most (each costs a 260-byte buffer). */
+#define MBS_MAX_CLIENTS 4096
+
+/* A struct tag, not a typedef: the name is also the function below. */
+struct mbs_counters {
+    uint64_t requests;          /* complete, well-framed requests (any unit id) */
+    uint64_t replies;           /* normal (non-exception) replies */
+    uint64_t exc_function;      /* exception 1: function code not served */
+    uint64_t exc_address;       /* exception 2: range outside the map */
+    uint64_t exc_value;         /* exception 3: bad quantity or PDU length */
+    uint64_t exc_busy;          /* exception 6: no block published yet */
+    uint64_t wrong_unit;        /* requests for another unit id (not answered) */
+    uint64_t bad_frames;        /* protocol id or length wrong: client closed */
+    uint64_t clients_accepted;
+    uint64_t clients_refused;   /* over max_clients (or out of descriptors) */
+    uint64_t clients_timed_out; /* idle_timeout without a complete request */
+    uint64_t clients_unwritable;/* socket would not take a reply: closed */
+    uint64_t clients_closed;    /* closed by the peer or on a socket error */
+    uint32_t clients_now;
+};
+
+/* Create the server and start listening on cfg->listen (a numeric IPv4
+ * address; empty means any) and cfg->port (0: an ephemeral port, see
+ * mbs_port).  n_regs: the register map's size (addresses served are
+ * [0, n_regs)), at most the snapshot's register image.  Returns NULL and
+ * a message in err on failure. */
+mbs_server *mbs_create(const cfg_modbus_server *cfg, snap_pub *pub, uint32_t n_regs, char *err,
+                       size_t err_size);
+/* The server loop, the body of its own thread: returns within about
+ * 100 ms once *stop is non-zero.  Clients stay connected until
+ * mbs_destroy. */
+void mbs_run(mbs_server *s, const atomic_int *stop);
+/* After mbs_run has returned (or if it never ran). */
+void mbs_destroy(mbs_server *s);
+/* A consistent-enough copy of the counters, from any thread. */
+void mbs_counters(mbs_server *s, struct mbs_counters *out);
+/* The bound TCP port. */
+int mbs_port(mbs_server *s);
+
+#endif

@@ -1,0 +1,327 @@
+/*
+ * regmap.c - see regmap.h.  The table is built once from the
+ * configuration; the server encodes every block through it and
+ * --register-map prints it, so the CSV cannot drift from what is served.
+ */
+#include "regmap.h"
+
+#include <float.h>
+#include <inttypes.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Modbus PDU addresses are 16 bits: registers 0 .. 65535. */
+#define REGMAP_MAX_REGS 65536u
+
+/* Header fields in address order: name, type, unit, description. */
+static const struct {
+    uint8_t field, type;
+    const char *name, *unit, *description;
+} header[] = {
+    {RM_MAGIC, RM_U16, "magic", "", "0x464B (\"FK\"): this is an fkfd register map"},
+    {RM_VERSION, RM_U16, "version", "", "register map layout version"},
+    {RM_BLOCK, RM_U32, "block", "",
+     "blocks estimated (mod 2^32); equals trailer.block within one read"},
+    {RM_TIME_S, RM_U32, "time.s", "s", "wall-clock time the block was published, UNIX seconds"},
+    {RM_TIME_MS, RM_U16, "time.ms", "ms", "milliseconds part of time.s"},
+    {RM_STATUS, RM_U16, "status", "",
+     "block status: 0 ok, 1 degraded, 2 forecast only, 3 inconsistent"},
+    {RM_N_STATES, RM_U16, "n_states", "", "process states in this map"},
+    {RM_N_SENSORS, RM_U16, "n_sensors", "", "sensors in this map"},
+    {RM_ROWS_USED, RM_U16, "rows.used", "", "measurement rows used in this block"},
+    {RM_ROWS_REJECTED, RM_U16, "rows.rejected", "", "rows rejected as outliers in this block"},
+    {RM_ROWS_SKIPPED, RM_U16, "rows.skipped", "", "rows skipped as bad input in this block"},
+    {RM_FLAGS, RM_U16, "flags", "",
+     "bit 0: a sensor is stale, bit 1: a sensor is faulty, bit 2: a sensor is out of range"},
+    {RM_CHI2, RM_F32, "chi2", "1", "sum of squared whitened residuals of this block"},
+};
+
+/* Per sensor fields in address order.  unit: 0 the sensor's unit, 1 the
+ * sensor's unit per second, 2 dimensionless ("1"), 3 none. */
+static const struct {
+    uint8_t field, type, unit;
+    const char *suffix, *description;
+} sensor_fields[] = {
+    {RM_S_CORRECTED, RM_F32, 0, "corrected", "value with the estimated calibration removed"},
+    {RM_S_CORRECTED_SD, RM_F32, 0, "corrected.sd", "standard deviation of corrected"},
+    {RM_S_RAW, RM_F32, 0, "raw", "last value read in the block (or before it)"},
+    {RM_S_BIAS, RM_F32, 0, "bias", "estimated bias (0 without a bias term)"},
+    {RM_S_BIAS_SD, RM_F32, 0, "bias.sd", "standard deviation of bias"},
+    {RM_S_DRIFT, RM_F32, 1, "drift", "estimated drift rate (0 without a drift term)"},
+    {RM_S_DRIFT_SD, RM_F32, 1, "drift.sd", "standard deviation of drift"},
+    {RM_S_GAIN, RM_F32, 2, "gain", "estimated span error, fraction (0 without a gain term)"},
+    {RM_S_GAIN_SD, RM_F32, 2, "gain.sd", "standard deviation of gain"},
+    {RM_S_W, RM_F32, 2, "w", "Baarda w statistic of its last row"},
+    {RM_S_STATUS, RM_U16, 3, "status",
+     "bits: 1 stale, 2 rejected, 4 faulty, 8 out of range, 16 no data this block"},
+    {RM_S_ROWS, RM_U16, 3, "rows", "rows in this block (saturates at 65535)"},
+};
+
+static const char *const type_names[] = {"uint16", "uint32", "float32"};
+
+static uint64_t map_size(uint64_t n, uint64_t k)
+{
+    return REGMAP_HEADER_REGS + n * REGMAP_STATE_REGS + k * REGMAP_SENSOR_REGS +
+           n * (n + 1) / 2 * 2 + 2;
+}
+
+static rm_entry *add(regmap *map, uint32_t *addr, uint8_t type, uint8_t field, uint32_t index,
+                     uint32_t index2, const char *unit, const char *description)
+{
+    rm_entry *e = &map->entries[map->n_entries++];
+    e->address = (uint16_t)*addr;
+    e->registers = type == RM_U16 ? 1 : 2;
+    e->type = type;
+    e->field = field;
+    e->index = (uint16_t)index;
+    e->index2 = (uint16_t)index2;
+    snprintf(e->unit, sizeof e->unit, "%s", unit);
+    e->description = description;
+    *addr += e->registers;
+    return e;
+}
+
+int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size)
+{
+    memset(map, 0, sizeof *map);
+    /* The size check comes first and needs only the counts, so it also
+     * guards shapes the config struct could not hold. */
+    uint64_t n_regs = map_size(cfg->n_states, cfg->n_sensors);
+    if (n_regs > REGMAP_MAX_REGS) {
+        snprintf(err, err_size,
+                 "register map: %" PRIu32 " states and %" PRIu32 " sensors need %" PRIu64
+                 " registers, more than the 65536 Modbus addresses",
+                 cfg->n_states, cfg->n_sensors, n_regs);
+        return -1;
+    }
+    if (cfg->n_states > CFG_MAX_STATES || cfg->n_sensors > CFG_MAX_SENSORS) {
+        snprintf(err, err_size, "register map: %" PRIu32 " states / %" PRIu32
+                 " sensors exceed the configuration's limits (%d / %d)",
+                 cfg->n_states, cfg->n_sensors, CFG_MAX_STATES, CFG_MAX_SENSORS);
+        return -1;
+    }
+    if ((unsigned)cfg->modbus.word_order > CFG_DCBA) {
+        snprintf(err, err_size, "register map: unknown word order %d", (int)cfg->modbus.word_order);
+        return -1;
+    }
+
+    const uint32_t n = cfg->n_states, k = cfg->n_sensors;
+    const uint32_t n_entries = (uint32_t)(sizeof header / sizeof header[0]) + 2 * n +
+                               k * (uint32_t)(sizeof sensor_fields / sizeof sensor_fields[0]) +
+                               n * (n + 1) / 2 + 1;
+    map->entries = calloc(n_entries, sizeof *map->entries);
+    if (!map->entries) {
+        snprintf(err, err_size, "register map: out of memory for %" PRIu32 " entries", n_entries);
+        return -1;
+    }
+    map->word_order = cfg->modbus.word_order;
+
+    uint32_t addr = 0;
+    for (size_t i = 0; i < sizeof header / sizeof header[0]; i++) {
+        rm_entry *e = add(map, &addr, header[i].type, header[i].field, 0, 0, header[i].unit,
+                          header[i].description);
+        snprintf(e->name, sizeof e->name, "%s", header[i].name);
+    }
+    /* header fields add up to REGMAP_HEADER_REGS: a layout bug otherwise */
+    if (addr != REGMAP_HEADER_REGS) {
+        snprintf(err, err_size, "register map: header is %" PRIu32 " registers (bug)", addr);
+        regmap_free(map);
+        return -1;
+    }
+
+    for (uint32_t i = 0; i < n; i++) {
+        const cfg_state *s = &cfg->states[i];
+        rm_entry *e = add(map, &addr, RM_F32, RM_STATE, i, 0, s->unit, "estimated state");
+        snprintf(e->name, sizeof e->name, "state.%s", s->name);
+        e = add(map, &addr, RM_F32, RM_STATE_SD, i, 0, s->unit,
+                "standard deviation of the state");
+        snprintf(e->name, sizeof e->name, "state.%s.sd", s->name);
+    }
+
+    for (uint32_t j = 0; j < k; j++) {
+        const cfg_sensor *s = &cfg->sensors[j];
+        for (size_t f = 0; f < sizeof sensor_fields / sizeof sensor_fields[0]; f++) {
+            char unit[sizeof ((rm_entry *)0)->unit];
+            switch (sensor_fields[f].unit) {
+            case 0: snprintf(unit, sizeof unit, "%s", s->unit); break;
+            case 1: snprintf(unit, sizeof unit, "%s/s", s->unit[0] ? s->unit : "1"); break;
+            case 2: snprintf(unit, sizeof unit, "1"); break;
+            default: unit[0] = '\0'; break;
+            }
+            rm_entry *e = add(map, &addr, sensor_fields[f].type, sensor_fields[f].field, j, 0,
+                              unit, sensor_fields[f].description);
+            snprintf(e->name, sizeof e->name, "sensor.%s.%s", s->name, sensor_fields[f].suffix);
+        }
+    }
+
+    for (uint32_t i = 0; i < n; i++)
+        for (uint32_t q = i; q < n; q++) {
+            const cfg_state *a = &cfg->states[i], *b = &cfg->states[q];
+            char unit[sizeof ((rm_entry *)0)->unit];
+            if (i == q)
+                snprintf(unit, sizeof unit, "%s%s", a->unit, a->unit[0] ? "^2" : "");
+            else if (a->unit[0] && b->unit[0])
+                snprintf(unit, sizeof unit, "%s*%s", a->unit, b->unit);
+            else
+                snprintf(unit, sizeof unit, "%s", a->unit[0] ? a->unit : b->unit);
+            rm_entry *e = add(map, &addr, RM_F32, RM_COV, i, q, unit,
+                              i == q ? "variance of the state" : "covariance of the two states");
+            snprintf(e->name, sizeof e->name, "cov.%s.%s", a->name, b->name);
+        }
+
+    rm_entry *e = add(map, &addr, RM_U32, RM_TRAILER_BLOCK, 0, 0, "",
+                      "block counter again: equal to block when a read sees one block");
+    snprintf(e->name, sizeof e->name, "trailer.block");
+
+    map->n_regs = addr;
+    if (map->n_entries != n_entries || addr != n_regs) {
+        snprintf(err, err_size, "register map: layout miscounted (bug)");
+        regmap_free(map);
+        return -1;
+    }
+    return 0;
+}
+
+void regmap_free(regmap *map)
+{
+    free(map->entries);
+    map->entries = NULL;
+    map->n_entries = 0;
+    map->n_regs = 0;
+}
+
+static uint16_t sat_u16(uint64_t v)
+{
+    return v > UINT16_MAX ? UINT16_MAX : (uint16_t)v;
+}
+
+/* A double beyond float's range becomes an infinity of its sign, not
+ * undefined behaviour (C11 6.3.1.5); NaN stays NaN. */
+static float to_f32(double v)
+{
+    if (v > FLT_MAX)
+        return INFINITY;
+    if (v < -FLT_MAX)
+        return -INFINITY;
+    return (float)v;
+}
+
+static void wall_split(double t, uint32_t *sec, uint16_t *ms)
+{
+    *sec = 0;
+    *ms = 0;
+    /* negative, not finite, past 2106 (or 0 in replay): no wall-clock time */
+    if (!(t > 0) || t >= 4294967295.0)
+        return;
+    /* to the nearest millisecond: 12.678 is stored as 12.67799.. */
+    double whole = floor(t);
+    long long m = llround((t - whole) * 1000.0);
+    if (m >= 1000) {
+        whole += 1;
+        m = 0;
+    }
+    *sec = (uint32_t)whole;
+    *ms = (uint16_t)(m < 0 ? 0 : m);
+}
+
+void regmap_encode(const regmap *map, fkfd_snapshot *snap)
+{
+    const enum cfg_word_order wo = map->word_order;
+    const uint32_t n = snap->n_states, k = snap->n_sensors;
+    uint32_t time_s;
+    uint16_t time_ms;
+    wall_split(snap->wall_time, &time_s, &time_ms);
+
+    uint16_t flags = 0;
+    for (uint32_t j = 0; j < k; j++) {
+        uint32_t st = snap->sensors[j].status;
+        if (st & SENSOR_STALE) flags |= 1;
+        if (st & SENSOR_FAULTY) flags |= 2;
+        if (st & SENSOR_OUT_OF_RANGE) flags |= 4;
+    }
+
+    for (uint32_t i = 0; i < map->n_entries; i++) {
+        const rm_entry *e = &map->entries[i];
+        /* a snapshot smaller than the map (never with snap_create sizes)
+         * gets what fits */
+        if ((uint32_t)e->address + e->registers > snap->n_regs)
+            continue;
+        uint64_t u = 0;
+        double f = 0;
+        const snap_sensor *s = e->index < k ? &snap->sensors[e->index] : NULL;
+        const int in_state = e->index < n;
+        switch ((enum rm_field)e->field) {
+        case RM_MAGIC: u = REGMAP_MAGIC; break;
+        case RM_VERSION: u = REGMAP_VERSION; break;
+        case RM_BLOCK:
+        case RM_TRAILER_BLOCK: u = (uint32_t)snap->block; break;
+        case RM_TIME_S: u = time_s; break;
+        case RM_TIME_MS: u = time_ms; break;
+        case RM_STATUS: u = snap->status; break;
+        case RM_N_STATES: u = n; break;
+        case RM_N_SENSORS: u = k; break;
+        case RM_ROWS_USED: u = snap->rows_used; break;
+        case RM_ROWS_REJECTED: u = snap->rows_rejected; break;
+        case RM_ROWS_SKIPPED: u = snap->rows_skipped; break;
+        case RM_FLAGS: u = flags; break;
+        case RM_CHI2: f = snap->chi2; break;
+        case RM_STATE: f = in_state ? snap->s[e->index] : 0; break;
+        case RM_STATE_SD: f = in_state ? snap->s_sd[e->index] : 0; break;
+        case RM_S_CORRECTED: f = s ? s->corrected : 0; break;
+        case RM_S_CORRECTED_SD: f = s ? s->corrected_sd : 0; break;
+        case RM_S_RAW: f = s ? s->raw : 0; break;
+        case RM_S_BIAS: f = s ? s->bias : 0; break;
+        case RM_S_BIAS_SD: f = s ? s->bias_sd : 0; break;
+        case RM_S_DRIFT: f = s ? s->drift : 0; break;
+        case RM_S_DRIFT_SD: f = s ? s->drift_sd : 0; break;
+        case RM_S_GAIN: f = s ? s->gain : 0; break;
+        case RM_S_GAIN_SD: f = s ? s->gain_sd : 0; break;
+        case RM_S_W: f = s ? s->w : 0; break;
+        case RM_S_STATUS: u = s ? s->status : 0; break;
+        case RM_S_ROWS: u = s ? s->rows : 0; break;
+        case RM_COV:
+            f = in_state && e->index2 < n ? snap->cov_s[(size_t)e->index * n + e->index2] : 0;
+            break;
+        }
+        uint16_t *r = snap->regs + e->address;
+        switch ((enum rm_type)e->type) {
+        case RM_U16: r[0] = sat_u16(u); break;
+        case RM_U32: words_put_u32(r, (uint32_t)u, wo); break;
+        case RM_F32: words_put_f32(r, to_f32(f), wo); break;
+        }
+    }
+}
+
+/* RFC 4180: a field with a comma, quote or line break is quoted, quotes
+ * doubled. */
+static void csv_field(const char *s, FILE *out)
+{
+    if (!strpbrk(s, ",\"\r\n")) {
+        fputs(s, out);
+        return;
+    }
+    fputc('"', out);
+    for (; *s; s++) {
+        if (*s == '"')
+            fputc('"', out);
+        fputc(*s, out);
+    }
+    fputc('"', out);
+}
+
+void regmap_print_csv(const regmap *map, FILE *out)
+{
+    fputs("address,registers,type,name,unit,description\n", out);
+    for (uint32_t i = 0; i < map->n_entries; i++) {
+        const rm_entry *e = &map->entries[i];
+        fprintf(out, "%u,%u,%s,", e->address, e->registers,
+                e->type <= RM_F32 ? type_names[e->type] : "?");
+        csv_field(e->name, out);
+        fputc(',', out);
+        csv_field(e->unit, out);
+        fputc(',', out);
+        csv_field(e->description ? e->description : "", out);
+        fputc('\n', out);
+    }
+}

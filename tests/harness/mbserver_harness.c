@@ -1,0 +1,291 @@
+/*
+ * mbserver_harness.c - the Modbus server alone, on 127.0.0.1, serving
+ * synthetic blocks, for tests/integration/test_mbserver.py.
+ *
+ *   mbserver_harness [options] [CONFIG]
+ *     -p PORT     TCP port (0: ephemeral; default 0)
+ *     -P MS       publish a new block every MS milliseconds (default 5)
+ *     -D MS       publish the first block only after MS ms (default 0)
+ *     -n N, -k K  states and sensors of the built-in plant (default 3, 4)
+ *     -c N        max_clients (default 16)
+ *     -t S        idle_timeout in seconds (default 5)
+ *     -u ID       unit id (default 1)
+ *     -w ORDER    ABCD, CDAB, BADC or DCBA (default ABCD)
+ *     -m          print the register map as CSV and exit
+ *   CONFIG: an fkfd configuration file for the plant and the server
+ *   settings instead (the options given still override it; the address
+ *   is always 127.0.0.1).
+ *
+ * Prints "port N", "regs N", "unit N" and "order ORDER" (flushed) once
+ * listening and, without
+ * -D, once block 1 is published; runs until
+ * SIGTERM or SIGINT, then prints "counter NAME VALUE" lines.
+ *
+ * Block b (1, 2, ...) is synthetic so that a client can tell which block
+ * every register of a reply came from: the float32 at address a is
+ * (float)(b + a / 1000.0); header and trailer hold b; the uint16 fields
+ * are functions of b (see fill_block).
+ */
+#include "config.h"
+#include "mbserver.h"
+#include "regmap.h"
+#include "snapshot.h"
+
+#include <errno.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+static atomic_int stop;
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    atomic_store(&stop, 1);
+}
+
+static void builtin_plant(fkfd_config *cfg, uint32_t n, uint32_t k)
+{
+    static const char *const units[] = {"m", "m3/h", "degC", "bar"};
+    cfg->n_states = n;
+    cfg->n_sensors = k;
+    for (uint32_t i = 0; i < n; i++) {
+        snprintf(cfg->states[i].name, CFG_NAME_MAX, "x%u", i);
+        snprintf(cfg->states[i].unit, CFG_UNIT_MAX, "%s", units[i % 4]);
+    }
+    for (uint32_t j = 0; j < k; j++) {
+        snprintf(cfg->sensors[j].name, CFG_NAME_MAX, "S%u", 101 + j);
+        snprintf(cfg->sensors[j].unit, CFG_UNIT_MAX, "%s", units[j % 4]);
+    }
+    cfg->modbus.enabled = 1;
+    cfg->modbus.max_clients = 16;
+    cfg->modbus.idle_timeout = 5;
+    cfg->modbus.unit_id = 1;
+    cfg->modbus.word_order = CFG_ABCD;
+}
+
+/* The inverse of regmap_encode for the synthetic values: each float field
+ * gets b + address / 1000. */
+static void set_float(fkfd_snapshot *s, const rm_entry *e, double v)
+{
+    snap_sensor *o = e->index < s->n_sensors ? &s->sensors[e->index] : NULL;
+    switch ((enum rm_field)e->field) {
+    case RM_CHI2: s->chi2 = v; break;
+    case RM_STATE: s->s[e->index] = v; break;
+    case RM_STATE_SD: s->s_sd[e->index] = v; break;
+    case RM_COV: s->cov_s[(size_t)e->index * s->n_states + e->index2] = v; break;
+    case RM_S_CORRECTED: o->corrected = v; break;
+    case RM_S_CORRECTED_SD: o->corrected_sd = v; break;
+    case RM_S_RAW: o->raw = v; break;
+    case RM_S_BIAS: o->bias = v; break;
+    case RM_S_BIAS_SD: o->bias_sd = v; break;
+    case RM_S_DRIFT: o->drift = v; break;
+    case RM_S_DRIFT_SD: o->drift_sd = v; break;
+    case RM_S_GAIN: o->gain = v; break;
+    case RM_S_GAIN_SD: o->gain_sd = v; break;
+    case RM_S_W: o->w = v; break;
+    default: break;
+    }
+}
+
+static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
+{
+    s->block = b;
+    s->wall_time = 1700000000.0 + (double)b + 0.25;
+    s->status = (uint32_t)(b % 4);
+    s->rows_used = (uint32_t)((b * 3) % 65536);
+    s->rows_rejected = (uint32_t)((b * 5) % 65536);
+    s->rows_skipped = (uint32_t)((b * 7) % 65536);
+    for (uint32_t j = 0; j < s->n_sensors; j++) {
+        s->sensors[j].status = (uint32_t)((b + j) % 32);
+        s->sensors[j].rows = (uint32_t)((b + j) % 65536);
+    }
+    for (uint32_t i = 0; i < map->n_entries; i++)
+        if (map->entries[i].type == RM_F32)
+            set_float(s, &map->entries[i], (double)b + map->entries[i].address / 1000.0);
+    regmap_encode(map, s);
+}
+
+static int parse_order(const char *s, enum cfg_word_order *wo)
+{
+    static const char *const names[] = {"ABCD", "CDAB", "BADC", "DCBA"};
+    for (int i = 0; i < 4; i++)
+        if (strcmp(s, names[i]) == 0) {
+            *wo = (enum cfg_word_order)i;
+            return 0;
+        }
+    return -1;
+}
+
+static void sleep_until(struct timespec *t)
+{
+    while (!atomic_load(&stop) &&
+           clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, t, NULL) == EINTR)
+        ;
+}
+
+static void add_ms(struct timespec *t, long ms)
+{
+    t->tv_sec += ms / 1000;
+    t->tv_nsec += (ms % 1000) * 1000000L;
+    if (t->tv_nsec >= 1000000000L) {
+        t->tv_sec++;
+        t->tv_nsec -= 1000000000L;
+    }
+}
+
+static void *server_thread(void *arg)
+{
+    mbs_run(arg, &stop);
+    return NULL;
+}
+
+static void usage(void)
+{
+    fprintf(stderr, "usage: mbserver_harness [-p PORT] [-P MS] [-D MS] [-n N] [-k K] [-c N] "
+                    "[-t S] [-u ID] [-w ORDER] [-m] [CONFIG]\n");
+    exit(2);
+}
+
+int main(int argc, char **argv)
+{
+    long port = 0, period = 5, delay = 0, n = 3, k = 4, clients = -1, unit = -1;
+    double idle = -1;
+    const char *order = NULL;
+    int csv = 0, opt;
+    while ((opt = getopt(argc, argv, "p:P:D:n:k:c:t:u:w:m")) != -1) {
+        switch (opt) {
+        case 'p': port = strtol(optarg, NULL, 10); break;
+        case 'P': period = strtol(optarg, NULL, 10); break;
+        case 'D': delay = strtol(optarg, NULL, 10); break;
+        case 'n': n = strtol(optarg, NULL, 10); break;
+        case 'k': k = strtol(optarg, NULL, 10); break;
+        case 'c': clients = strtol(optarg, NULL, 10); break;
+        case 't': idle = strtod(optarg, NULL); break;
+        case 'u': unit = strtol(optarg, NULL, 10); break;
+        case 'w': order = optarg; break;
+        case 'm': csv = 1; break;
+        default: usage();
+        }
+    }
+    if (port < 0 || port > 65535 || period < 1 || delay < 0 || n < 0 || n > CFG_MAX_STATES ||
+        k < 0 || k > CFG_MAX_SENSORS || clients > MBS_MAX_CLIENTS || unit > 255 ||
+        optind < argc - 1)
+        usage();
+
+    static fkfd_config cfg; /* large: not on the stack */
+    char err[CFG_ERROR_MAX];
+    if (optind < argc) {
+        if (config_load(&cfg, argv[optind], err, sizeof err) != 0) {
+            fprintf(stderr, "mbserver_harness: %s\n", err);
+            return 1;
+        }
+    } else {
+        builtin_plant(&cfg, (uint32_t)n, (uint32_t)k);
+    }
+    /* tests talk to loopback only */
+    snprintf(cfg.modbus.listen, sizeof cfg.modbus.listen, "127.0.0.1");
+    cfg.modbus.port = (uint16_t)port;
+    if (clients >= 0)
+        cfg.modbus.max_clients = (uint32_t)clients;
+    if (idle >= 0)
+        cfg.modbus.idle_timeout = idle;
+    if (unit >= 0)
+        cfg.modbus.unit_id = (uint8_t)unit;
+    if (order && parse_order(order, &cfg.modbus.word_order))
+        usage();
+
+    regmap map;
+    if (regmap_build(&map, &cfg, err, sizeof err) != 0) {
+        fprintf(stderr, "mbserver_harness: %s\n", err);
+        return 1;
+    }
+    if (csv) {
+        regmap_print_csv(&map, stdout);
+        regmap_free(&map);
+        return 0;
+    }
+    snap_pub *pub = snap_create(cfg.n_states, cfg.n_sensors, map.n_regs);
+    if (!pub) {
+        fprintf(stderr, "mbserver_harness: out of memory\n");
+        return 1;
+    }
+    mbs_server *srv = mbs_create(&cfg.modbus, pub, map.n_regs, err, sizeof err);
+    if (!srv) {
+        fprintf(stderr, "mbserver_harness: %s\n", err);
+        return 1;
+    }
+
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+
+    /* signals go to this thread, whose sleep they must interrupt: the
+     * server thread is created with them blocked */
+    sigset_t sigs, old;
+    sigemptyset(&sigs);
+    sigaddset(&sigs, SIGTERM);
+    sigaddset(&sigs, SIGINT);
+    pthread_sigmask(SIG_BLOCK, &sigs, &old);
+    pthread_t th;
+    int rc = pthread_create(&th, NULL, server_thread, srv);
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (rc != 0) {
+        fprintf(stderr, "mbserver_harness: cannot start the server thread\n");
+        return 1;
+    }
+    /* Without -D the first block is out before the port is announced: a
+     * test's first read must not race it (and get "busy"). */
+    uint64_t b = 1;
+    struct timespec next;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    if (delay == 0) {
+        fill_block(&map, snap_back(pub), b++);
+        snap_publish(pub);
+        add_ms(&next, period);
+    } else {
+        add_ms(&next, delay);
+    }
+    static const char *const orders[] = {"ABCD", "CDAB", "BADC", "DCBA"};
+    printf("port %d\nregs %u\nunit %u\norder %s\n", mbs_port(srv), map.n_regs,
+           cfg.modbus.unit_id, orders[cfg.modbus.word_order]);
+    fflush(stdout);
+
+    for (sleep_until(&next); !atomic_load(&stop); b++) {
+        fill_block(&map, snap_back(pub), b);
+        snap_publish(pub);
+        add_ms(&next, period);
+        sleep_until(&next);
+    }
+
+    pthread_join(th, NULL);
+    struct mbs_counters c;
+    mbs_counters(srv, &c);
+    printf("counter requests %llu\ncounter replies %llu\ncounter exc_function %llu\n"
+           "counter exc_address %llu\ncounter exc_value %llu\ncounter exc_busy %llu\n"
+           "counter wrong_unit %llu\ncounter bad_frames %llu\ncounter clients_accepted %llu\n"
+           "counter clients_refused %llu\ncounter clients_timed_out %llu\n"
+           "counter clients_unwritable %llu\ncounter clients_closed %llu\n"
+           "counter clients_now %u\n",
+           (unsigned long long)c.requests, (unsigned long long)c.replies,
+           (unsigned long long)c.exc_function, (unsigned long long)c.exc_address,
+           (unsigned long long)c.exc_value, (unsigned long long)c.exc_busy,
+           (unsigned long long)c.wrong_unit, (unsigned long long)c.bad_frames,
+           (unsigned long long)c.clients_accepted, (unsigned long long)c.clients_refused,
+           (unsigned long long)c.clients_timed_out, (unsigned long long)c.clients_unwritable,
+           (unsigned long long)c.clients_closed, c.clients_now);
+    fflush(stdout);
+    mbs_destroy(srv);
+    snap_destroy(pub);
+    regmap_free(&map);
+    return 0;
+}

@@ -1,0 +1,584 @@
+/*
+ * test_regmap.c - the register map against the layout written out by
+ * hand (regmap.h), encoding of a hand-filled snapshot register by register
+ * in two word orders, the CSV, the 65536 limit; and the snapshot double
+ * buffer the map is served from.
+ */
+#include "regmap.h"
+#include "snapshot.h"
+#include "unit.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static const char *const state_names[] = {"level", "flow", "temp"};
+static const char *const state_units[] = {"m", "m3/h", ""};
+static const char *const sensor_names[] = {"LT101", "FT201"};
+static const char *const sensor_units[] = {"m", "m3/h"};
+
+/* fkfd_config is large (1024 sensors): on the heap. */
+static fkfd_config *make_config(uint32_t n, uint32_t k, enum cfg_word_order wo)
+{
+    fkfd_config *cfg = calloc(1, sizeof *cfg);
+    if (!cfg)
+        return NULL;
+    cfg->n_states = n;
+    cfg->n_sensors = k;
+    for (uint32_t i = 0; i < n && i < CFG_MAX_STATES; i++) {
+        if (i < 3) {
+            snprintf(cfg->states[i].name, CFG_NAME_MAX, "%s", state_names[i]);
+            snprintf(cfg->states[i].unit, CFG_UNIT_MAX, "%s", state_units[i]);
+        } else {
+            snprintf(cfg->states[i].name, CFG_NAME_MAX, "x%u", i);
+            snprintf(cfg->states[i].unit, CFG_UNIT_MAX, "u");
+        }
+    }
+    for (uint32_t j = 0; j < k && j < CFG_MAX_SENSORS; j++) {
+        if (j < 2) {
+            snprintf(cfg->sensors[j].name, CFG_NAME_MAX, "%s", sensor_names[j]);
+            snprintf(cfg->sensors[j].unit, CFG_UNIT_MAX, "%s", sensor_units[j]);
+        } else {
+            snprintf(cfg->sensors[j].name, CFG_NAME_MAX, "S%u", j);
+            snprintf(cfg->sensors[j].unit, CFG_UNIT_MAX, "bar");
+        }
+    }
+    cfg->modbus.word_order = wo;
+    return cfg;
+}
+
+static const rm_entry *find(const regmap *m, const char *name)
+{
+    for (uint32_t i = 0; i < m->n_entries; i++)
+        if (strcmp(m->entries[i].name, name) == 0)
+            return &m->entries[i];
+    return NULL;
+}
+
+/* name at address, width and type as regmap.h says */
+static int at(const regmap *m, const char *name, unsigned addr, enum rm_type type,
+              const char *unit)
+{
+    const rm_entry *e = find(m, name);
+    if (!e) {
+        printf("    missing entry %s\n", name);
+        return 0;
+    }
+    unsigned regs = type == RM_U16 ? 1 : 2;
+    if (e->address != addr || e->registers != regs || e->type != type ||
+        (unit && strcmp(e->unit, unit) != 0)) {
+        printf("    %s: address %u registers %u type %u unit '%s'; want %u %u %u '%s'\n", name,
+               e->address, e->registers, e->type, e->unit, addr, regs, type, unit ? unit : "*");
+        return 0;
+    }
+    return 1;
+}
+
+static void test_layout(void)
+{
+    fkfd_config *cfg = make_config(3, 2, CFG_ABCD);
+    CHECK(cfg);
+    regmap m;
+    char err[256];
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0);
+    /* 16 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 2 */
+    CHECK(m.n_regs == 86);
+    CHECK(m.n_entries == 13 + 6 + 24 + 6 + 1);
+    CHECK(m.word_order == CFG_ABCD);
+
+    CHECK(at(&m, "magic", 0, RM_U16, NULL));
+    CHECK(at(&m, "version", 1, RM_U16, NULL));
+    CHECK(at(&m, "block", 2, RM_U32, NULL));
+    CHECK(at(&m, "time.s", 4, RM_U32, "s"));
+    CHECK(at(&m, "time.ms", 6, RM_U16, "ms"));
+    CHECK(at(&m, "status", 7, RM_U16, NULL));
+    CHECK(at(&m, "n_states", 8, RM_U16, NULL));
+    CHECK(at(&m, "n_sensors", 9, RM_U16, NULL));
+    CHECK(at(&m, "rows.used", 10, RM_U16, NULL));
+    CHECK(at(&m, "rows.rejected", 11, RM_U16, NULL));
+    CHECK(at(&m, "rows.skipped", 12, RM_U16, NULL));
+    CHECK(at(&m, "flags", 13, RM_U16, NULL));
+    CHECK(at(&m, "chi2", 14, RM_F32, NULL));
+
+    CHECK(at(&m, "state.level", 16, RM_F32, "m"));
+    CHECK(at(&m, "state.level.sd", 18, RM_F32, "m"));
+    CHECK(at(&m, "state.flow", 20, RM_F32, "m3/h"));
+    CHECK(at(&m, "state.flow.sd", 22, RM_F32, "m3/h"));
+    CHECK(at(&m, "state.temp", 24, RM_F32, ""));
+    CHECK(at(&m, "state.temp.sd", 26, RM_F32, ""));
+
+    static const char *const fields[] = {"corrected", "corrected.sd", "raw",   "bias",
+                                         "bias.sd",   "drift",        "drift.sd", "gain",
+                                         "gain.sd",   "w"};
+    for (unsigned j = 0; j < 2; j++) {
+        unsigned base = 28 + 22 * j;
+        char name[128], unit[32];
+        for (unsigned f = 0; f < 10; f++) {
+            snprintf(name, sizeof name, "sensor.%s.%s", sensor_names[j], fields[f]);
+            const char *u = sensor_units[j];
+            if (f == 5 || f == 6) {
+                snprintf(unit, sizeof unit, "%s/s", sensor_units[j]);
+                u = unit;
+            } else if (f >= 7) {
+                u = "1";
+            }
+            CHECK(at(&m, name, base + 2 * f, RM_F32, u));
+        }
+        snprintf(name, sizeof name, "sensor.%s.status", sensor_names[j]);
+        CHECK(at(&m, name, base + 20, RM_U16, NULL));
+        snprintf(name, sizeof name, "sensor.%s.rows", sensor_names[j]);
+        CHECK(at(&m, name, base + 21, RM_U16, NULL));
+    }
+
+    CHECK(at(&m, "cov.level.level", 72, RM_F32, "m^2"));
+    CHECK(at(&m, "cov.level.flow", 74, RM_F32, "m*m3/h"));
+    CHECK(at(&m, "cov.level.temp", 76, RM_F32, "m"));
+    CHECK(at(&m, "cov.flow.flow", 78, RM_F32, "m3/h^2"));
+    CHECK(at(&m, "cov.flow.temp", 80, RM_F32, "m3/h"));
+    CHECK(at(&m, "cov.temp.temp", 82, RM_F32, ""));
+    CHECK(find(&m, "cov.flow.level") == NULL); /* upper triangle only */
+    CHECK(at(&m, "trailer.block", 84, RM_U32, NULL));
+
+    /* no gaps, no overlaps, every entry described */
+    unsigned next = 0;
+    for (uint32_t i = 0; i < m.n_entries; i++) {
+        CHECK(m.entries[i].address == next);
+        CHECK(m.entries[i].description && m.entries[i].description[0]);
+        next += m.entries[i].registers;
+    }
+    CHECK(next == m.n_regs);
+    regmap_free(&m);
+}
+
+static void test_sizes(void)
+{
+    char err[256];
+    regmap m;
+    fkfd_config *cfg = make_config(0, 0, CFG_ABCD);
+    CHECK(cfg);
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0 && m.n_regs == 18);
+    regmap_free(&m);
+
+    /* the largest configuration fits: 16 + 256 + 22528 + 4160 + 2 */
+    cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, CFG_DCBA);
+    CHECK(cfg);
+    rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0 && m.n_regs == 26962);
+    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 26960);
+    regmap_free(&m);
+}
+
+static void test_limit(void)
+{
+    char err[256] = "";
+    regmap m;
+    /* The config's maxima cannot reach 65536 registers (see test_sizes),
+     * so the counts alone go beyond: the check must come before any
+     * array is read.  16 + 1000 + 22528 + 62750 + 2 = 86296. */
+    fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, CFG_ABCD);
+    CHECK(cfg);
+    cfg->n_states = 250;
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    CHECK(rc == -1);
+    CHECK(strstr(err, "65536") && strstr(err, "86296"));
+    CHECK(m.entries == NULL);
+    regmap_free(&m); /* harmless after a failure */
+
+    /* within 65536 but beyond what the config struct holds */
+    cfg->n_states = 100;
+    cfg->n_sensors = 10;
+    err[0] = '\0';
+    CHECK(regmap_build(&m, cfg, err, sizeof err) == -1 && err[0]);
+
+    cfg->n_states = 1;
+    cfg->n_sensors = 1;
+    cfg->modbus.word_order = (enum cfg_word_order)7;
+    err[0] = '\0';
+    CHECK(regmap_build(&m, cfg, err, sizeof err) == -1 && err[0]);
+    free(cfg);
+}
+
+/* A snapshot with every value distinct and known. */
+static void fill_snapshot(fkfd_snapshot *s)
+{
+    s->block = 0x112345678ull; /* the register holds it mod 2^32 */
+    s->wall_time = 1700000000.678;
+    s->status = 3;
+    s->rows_used = 70000; /* saturates */
+    s->rows_rejected = 2;
+    s->rows_skipped = 1;
+    s->chi2 = 12.5;
+    for (uint32_t i = 0; i < s->n_states; i++) {
+        s->s[i] = 1.0 + i;
+        s->s_sd[i] = 0.5 + i;
+        for (uint32_t q = 0; q < s->n_states; q++)
+            /* lower triangle poisoned: only the upper one may be served */
+            s->cov_s[i * s->n_states + q] = q >= i ? 100.0 + 10 * i + q : -999.0;
+    }
+    for (uint32_t j = 0; j < s->n_sensors; j++) {
+        snap_sensor *o = &s->sensors[j];
+        double b = 1000 * (j + 1);
+        o->corrected = b + 1;
+        o->corrected_sd = b + 2;
+        o->raw = b + 3;
+        o->bias = b + 4;
+        o->bias_sd = b + 5;
+        o->drift = b + 6;
+        o->drift_sd = b + 7;
+        o->gain = b + 8;
+        o->gain_sd = b + 9;
+        o->w = -(b + 10);
+        o->rows = 7 + j;
+    }
+    s->sensors[0].status = SENSOR_STALE | SENSOR_NO_DATA;
+    s->sensors[1].status = SENSOR_OUT_OF_RANGE;
+    s->sensors[1].w = 1e40; /* beyond float: +inf */
+    s->sensors[0].drift = NAN;
+}
+
+static void check_encoding(enum cfg_word_order wo)
+{
+    fkfd_config *cfg = make_config(3, 2, wo);
+    CHECK(cfg);
+    regmap m;
+    char err[256];
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0);
+    fkfd_snapshot *s = snap_alloc(3, 2, m.n_regs);
+    CHECK(s);
+    fill_snapshot(s);
+    memset(s->regs, 0xAB, m.n_regs * sizeof *s->regs); /* every register must be written */
+    regmap_encode(&m, s);
+    const uint16_t *r = s->regs;
+    const int abcd = wo == CFG_ABCD;
+
+    /* header, register by register; 32-bit words written out by hand */
+    CHECK(r[0] == 0x464B);
+    CHECK(r[1] == 1);
+    CHECK(r[2] == (abcd ? 0x1234 : 0x5678) && r[3] == (abcd ? 0x5678 : 0x1234));
+    /* 1700000000 = 0x6553F100 */
+    CHECK(r[4] == (abcd ? 0x6553 : 0xF100) && r[5] == (abcd ? 0xF100 : 0x6553));
+    CHECK(r[6] == 678);
+    CHECK(r[7] == 3);
+    CHECK(r[8] == 3 && r[9] == 2);
+    CHECK(r[10] == 65535 && r[11] == 2 && r[12] == 1);
+    CHECK(r[13] == (1 | 4)); /* stale and out of range, not faulty */
+    /* 12.5f = 0x41480000 */
+    CHECK(r[14] == (abcd ? 0x4148 : 0x0000) && r[15] == (abcd ? 0x0000 : 0x4148));
+    /* state.level 1.0f = 0x3F800000, state.level.sd 0.5f = 0x3F000000 */
+    CHECK(r[16] == (abcd ? 0x3F80 : 0) && r[17] == (abcd ? 0 : 0x3F80));
+    CHECK(r[18] == (abcd ? 0x3F00 : 0) && r[19] == (abcd ? 0 : 0x3F00));
+    for (unsigned i = 0; i < 3; i++) {
+        CHECK(words_get_f32(r + 16 + 4 * i, wo) == (float)(1.0 + i));
+        CHECK(words_get_f32(r + 18 + 4 * i, wo) == (float)(0.5 + i));
+    }
+    for (unsigned j = 0; j < 2; j++) {
+        const uint16_t *b = r + 28 + 22 * j;
+        for (unsigned f = 0; f < 10; f++) {
+            float want = (float)(1000.0 * (j + 1) + f + 1);
+            float got = words_get_f32(b + 2 * f, wo);
+            if (j == 0 && f == 5)
+                CHECK(isnan(got));
+            else if (j == 1 && f == 9)
+                CHECK(isinf(got) && got > 0);
+            else if (f == 9)
+                CHECK(got == -want);
+            else
+                CHECK(got == want);
+        }
+        CHECK(b[20] == (j == 0 ? (SENSOR_STALE | SENSOR_NO_DATA) : SENSOR_OUT_OF_RANGE));
+        CHECK(b[21] == 7 + j);
+    }
+    /* sensor.LT101.corrected 1001.0f = 0x447A4000 */
+    CHECK(r[28] == (abcd ? 0x447A : 0x4000) && r[29] == (abcd ? 0x4000 : 0x447A));
+    unsigned a = 72;
+    for (unsigned i = 0; i < 3; i++)
+        for (unsigned q = i; q < 3; q++, a += 2)
+            CHECK(words_get_f32(r + a, wo) == (float)(100 + 10 * i + q));
+    CHECK(a == 84);
+    CHECK(r[84] == r[2] && r[85] == r[3]);
+
+    /* no wall-clock time (replay) and rounding up into the next second */
+    s->wall_time = 0;
+    regmap_encode(&m, s);
+    CHECK(r[4] == 0 && r[5] == 0 && r[6] == 0);
+    s->wall_time = 1700000000.9996;
+    regmap_encode(&m, s);
+    CHECK(words_get_u32(r + 4, wo) == 1700000001u && r[6] == 0);
+    s->wall_time = NAN;
+    regmap_encode(&m, s);
+    CHECK(words_get_u32(r + 4, wo) == 0 && r[6] == 0);
+    snap_free(s);
+    regmap_free(&m);
+}
+
+static void test_encode_abcd(void)
+{
+    check_encoding(CFG_ABCD);
+}
+
+static void test_encode_cdab(void)
+{
+    check_encoding(CFG_CDAB);
+}
+
+/* Split one CSV line (RFC 4180 quoting) into at most max fields. */
+static int csv_split(const char *line, char fields[][128], int max)
+{
+    int n = 0;
+    const char *p = line;
+    for (;;) {
+        if (n == max)
+            return -1;
+        char *o = fields[n];
+        size_t len = 0;
+        if (*p == '"') {
+            p++;
+            for (; *p; p++) {
+                if (*p == '"') {
+                    if (p[1] == '"')
+                        p++;
+                    else {
+                        p++;
+                        break;
+                    }
+                }
+                if (len < 127)
+                    o[len++] = *p;
+            }
+        } else {
+            for (; *p && *p != ',' && *p != '\n'; p++)
+                if (len < 127)
+                    o[len++] = *p;
+        }
+        o[len] = '\0';
+        n++;
+        if (*p != ',')
+            return n;
+        p++;
+    }
+}
+
+static void test_csv(void)
+{
+    fkfd_config *cfg = make_config(3, 2, CFG_ABCD);
+    CHECK(cfg);
+    /* a name that needs quoting, quotes doubled */
+    snprintf(cfg->sensors[1].name, CFG_NAME_MAX, "odd,\"name\"");
+    regmap m;
+    char err[256];
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0);
+
+    char *buf = NULL;
+    size_t size = 0;
+    FILE *f = open_memstream(&buf, &size);
+    CHECK(f);
+    regmap_print_csv(&m, f);
+    fclose(f);
+
+    const char *header = "address,registers,type,name,unit,description\n";
+    CHECK(strncmp(buf, header, strlen(header)) == 0);
+    unsigned lines = 0;
+    for (const char *p = buf; *p; p++)
+        lines += *p == '\n';
+    CHECK(lines == m.n_entries + 1);
+
+    const char *line = strchr(buf, '\n') + 1;
+    int quoted_seen = 0;
+    for (uint32_t i = 0; i < m.n_entries; i++) {
+        const rm_entry *e = &m.entries[i];
+        char fields[8][128];
+        int n = csv_split(line, fields, 8);
+        CHECK(n == 6);
+        CHECK((unsigned)atoi(fields[0]) == e->address);
+        CHECK((unsigned)atoi(fields[1]) == e->registers);
+        const char *type = e->type == RM_U16 ? "uint16" : e->type == RM_U32 ? "uint32" : "float32";
+        CHECK(strcmp(fields[2], type) == 0);
+        CHECK(strcmp(fields[3], e->name) == 0);
+        CHECK(strcmp(fields[4], e->unit) == 0);
+        CHECK(strcmp(fields[5], e->description) == 0);
+        quoted_seen += line[strlen(fields[0]) + strlen(fields[1]) + strlen(fields[2]) + 3] == '"';
+        line = strchr(line, '\n') + 1;
+    }
+    CHECK(quoted_seen == 12); /* the odd sensor's twelve names */
+    CHECK(strstr(buf, "\n28,2,float32,sensor.LT101.corrected,m,"));
+    CHECK(strstr(buf, "\"sensor.odd,\"\"name\"\".corrected\""));
+    /* the status description has commas: quoted */
+    CHECK(strstr(buf, "\n7,1,uint16,status,,\"block status: 0 ok, 1 degraded"));
+    free(buf);
+    regmap_free(&m);
+}
+
+/* --- the snapshot the map is served from --- */
+
+static void test_snapshot_basics(void)
+{
+    snap_pub *p = snap_create(2, 3, 40);
+    CHECK(p);
+    uint16_t out[40];
+    memset(out, 0xFF, sizeof out);
+    CHECK(snap_read_regs(p, 0, 40, out) == 0); /* nothing published yet */
+    for (int i = 0; i < 40; i++)
+        CHECK(out[i] == 0);
+    CHECK(snap_wait(p, 0, 0) == 0);
+
+    fkfd_snapshot *b = snap_back(p);
+    CHECK(b && b->n_states == 2 && b->n_sensors == 3 && b->n_regs == 40);
+    b->block = 1;
+    b->s[1] = 4.5;
+    b->cov_s[3] = 7;
+    b->sensors[2].bias = -3;
+    b->late_samples = 11;
+    for (int i = 0; i < 40; i++)
+        b->regs[i] = (uint16_t)(100 + i);
+    snap_publish(p);
+    CHECK(snap_read_regs(p, 5, 3, out) == 1);
+    CHECK(out[0] == 105 && out[2] == 107);
+    /* beyond the image: zeros, never past the array */
+    CHECK(snap_read_regs(p, 38, 4, out) == 1);
+    CHECK(out[0] == 138 && out[1] == 139 && out[2] == 0 && out[3] == 0);
+    CHECK(snap_read_regs(p, 70000, 2, out) == 1 && out[0] == 0 && out[1] == 0);
+
+    /* the next back buffer starts as a copy of the block just published */
+    fkfd_snapshot *b2 = snap_back(p);
+    CHECK(b2 != b);
+    CHECK(b2->block == 1 && b2->s[1] == 4.5 && b2->cov_s[3] == 7 && b2->late_samples == 11);
+    CHECK(b2->sensors[2].bias == -3 && b2->regs[39] == 139);
+    b2->block = 2;
+    b2->regs[0] = 9;
+    /* filling the back buffer does not show until published */
+    CHECK(snap_read_regs(p, 0, 1, out) == 1 && out[0] == 100);
+    snap_publish(p);
+    CHECK(snap_wait(p, 1, 1000) == 2);
+
+    fkfd_snapshot *c = snap_alloc(2, 3, 40);
+    CHECK(c);
+    CHECK(snap_copy(p, c) == 2);
+    CHECK(c->block == 2 && c->s[1] == 4.5 && c->regs[0] == 9 && c->regs[1] == 101);
+    CHECK(c->s != b2->s && c->regs != b2->regs); /* its own arrays */
+    snap_free(c);
+
+    CHECK(snap_memory(2, 3, 40) > 2 * (40 * 2 + 3 * sizeof(snap_sensor)));
+    CHECK(snap_memory(64, 1024, 65536) < 2 * 1024 * 1024);
+    CHECK(snap_memory(UINT32_MAX, UINT32_MAX, UINT32_MAX) == SIZE_MAX);
+    snap_destroy(p);
+}
+
+static void test_snapshot_wait_timeout(void)
+{
+    snap_pub *p = snap_create(1, 1, 4);
+    CHECK(p);
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    CHECK(snap_wait(p, 0, 150) == 0);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double dt = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    CHECK(dt >= 0.14 && dt < 2.0);
+    snap_destroy(p);
+}
+
+static void *late_publisher(void *arg)
+{
+    struct timespec pause = {0, 50000000};
+    nanosleep(&pause, NULL);
+    snap_back(arg)->block = 1;
+    snap_publish(arg);
+    return NULL;
+}
+
+static void test_snapshot_wait_wakes_on_publish(void)
+{
+    snap_pub *p = snap_create(1, 1, 4);
+    CHECK(p);
+    pthread_t t;
+    CHECK(pthread_create(&t, NULL, late_publisher, p) == 0);
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    uint64_t got = snap_wait(p, 0, 10000);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    pthread_join(t, NULL);
+    double dt = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    CHECK(got == 1);
+    CHECK(dt >= 0.04 && dt < 5.0); /* woken by the publish, not the timeout */
+    CHECK(snap_wait(p, 1, 10) == 1); /* nothing newer: the timeout */
+    snap_destroy(p);
+}
+
+/* A writer publishing blocks whose every register holds the block number
+ * while a reader reads the whole image: each read sees one block. */
+#define MIX_REGS 2000
+typedef struct {
+    snap_pub *p;
+    atomic_int done;
+} mix_ctx;
+
+static void *mix_writer(void *arg)
+{
+    mix_ctx *m = arg;
+    for (uint64_t blk = 1; blk <= 3000; blk++) {
+        fkfd_snapshot *b = snap_back(m->p);
+        b->block = blk;
+        for (int i = 0; i < MIX_REGS; i++)
+            b->regs[i] = (uint16_t)blk;
+        snap_publish(m->p);
+        /* give the reader time to see many blocks, not just the last */
+        struct timespec pause = {0, 20000};
+        nanosleep(&pause, NULL);
+    }
+    atomic_store(&m->done, 1);
+    return NULL;
+}
+
+static void test_snapshot_one_block_per_read(void)
+{
+    static uint16_t out[MIX_REGS];
+    mix_ctx m = {snap_create(1, 1, MIX_REGS), 0};
+    CHECK(m.p);
+    pthread_t t;
+    CHECK(pthread_create(&t, NULL, mix_writer, &m) == 0);
+    int mixed = 0, reads = 0, distinct = 0;
+    uint64_t last = 0;
+    while (!atomic_load(&m.done) && reads < 200000) {
+        uint64_t blk = snap_read_regs(m.p, 0, MIX_REGS, out);
+        reads++;
+        if (blk != last)
+            distinct++;
+        last = blk;
+        for (int i = 0; i < MIX_REGS; i++)
+            if (out[i] != (uint16_t)blk) {
+                mixed++;
+                break;
+            }
+    }
+    pthread_join(t, NULL);
+    CHECK(mixed == 0);
+    CHECK(distinct > 10);
+    CHECK(snap_wait(m.p, 0, 0) == 3000);
+    snap_destroy(m.p);
+}
+
+int main(void)
+{
+    UNIT_RUN(test_layout);
+    UNIT_RUN(test_sizes);
+    UNIT_RUN(test_limit);
+    UNIT_RUN(test_encode_abcd);
+    UNIT_RUN(test_encode_cdab);
+    UNIT_RUN(test_csv);
+    UNIT_RUN(test_snapshot_basics);
+    UNIT_RUN(test_snapshot_wait_timeout);
+    UNIT_RUN(test_snapshot_wait_wakes_on_publish);
+    UNIT_RUN(test_snapshot_one_block_per_read);
+    return unit_summary("test_regmap");
+}
