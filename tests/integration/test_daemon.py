@@ -1,0 +1,265 @@
+"""The real fkfd on the real plant simulator, read with pymodbus.
+
+Shown here: live registers equal the replay of the recorded samples, block
+by block; biases converge to the simulator's truth within their reported
+3 sigma; a device that dies affects only its own sensors and comes back by
+itself; a Modbus RTU sensor over a socat pty pair; configuration errors
+stop fkfd with FILE:LINE: KEY: reason and a non-zero exit.  Loopback only.
+"""
+
+import csv
+import os
+import re
+import struct
+import subprocess
+import time
+
+import pytest
+
+import plantrun as pr
+
+STALE = 1
+
+CONF = """
+block_period = 0.1;
+calibration = {{ window = 600; }};
+states = (
+  {{ name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; process_noise = 0.1; }},
+  {{ name = "temp"; unit = "degC"; initial = 60.0; initial_sigma = 10.0; process_noise = 0.5; }}
+);
+links = (
+  {{ name = "a"; type = "tcp"; port = {pa}; poll_period = 0.1; timeout = 0.05;
+     reconnect_max = 0.5; }},
+  {{ name = "b"; type = "tcp"; port = {pb}; poll_period = 0.1; timeout = 0.05;
+     reconnect_max = 0.5; }}{rtu_link}
+);
+sensors = (
+  {{ name = "L0"; link = "a"; address = 0; sigma = 0.005; measures = {{ level = 1.0; }};
+     reference = true; }},
+  {{ name = "L1"; link = "b"; address = 0; sigma = 0.01; measures = {{ level = 1.0; }};
+     bias = 0.2; }},
+  {{ name = "L2"; link = "a"; address = 2; type = "int16"; scale = 0.001; sigma = 0.01;
+     measures = {{ level = 1.0; }}; bias = 0.2; }},
+  {{ name = "T0"; link = "a"; address = 10; sigma = 0.1; measures = {{ temp = 1.0; }};
+     reference = true; }},
+  {{ name = "T1"; link = "b"; address = 10; word_order = "CDAB"; sigma = 0.2;
+     measures = {{ temp = 1.0; }}; bias = 5.0; }}{rtu_sensor}
+);
+modbus_server = {{ port = {ps}; }};
+"""
+
+RTU_LINK = """,
+  { name = "r"; type = "rtu"; device = "%s"; baud = 19200; unit_id = 7; poll_period = 0.2;
+    timeout = 0.15; reconnect_max = 0.5; }"""
+RTU_SENSOR = """,
+  { name = "L3"; link = "r"; function = 3; address = 5; type = "uint32"; word_order = "CDAB";
+    scale = 0.0001; sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; }"""
+
+PLANT = """
+states = (
+  {{ name = "level"; mean = 2.0; amplitude = 0.3; period = 20.0; walk = 0.005; }},
+  {{ name = "temp"; mean = 60.0; amplitude = 3.0; period = 30.0; walk = 0.02; }}
+);
+sensors = (
+  {{ name = "L1"; bias = 0.05; }},
+  {{ name = "L2"; bias = -0.08; }},
+  {{ name = "T1"; bias = 1.5; }}{rtu_sensor}
+);
+links = ( {{ name = "b"; {outage} }} );
+"""
+
+BIASED = ("L1", "L2", "T1")
+
+
+def write_plant(tmp_path, outage="", rtu=None):
+    pa, pb, ps = pr.free_ports(3)
+    conf = tmp_path / "plant.conf"
+    conf.write_text(CONF.format(pa=pa, pb=pb, ps=ps,
+                                rtu_link=RTU_LINK % rtu if rtu else "",
+                                rtu_sensor=RTU_SENSOR if rtu else ""))
+    plant = tmp_path / "truth.conf"
+    plant.write_text(PLANT.format(outage=outage,
+                                  rtu_sensor=',\n  { name = "L3"; bias = 0.03; }' if rtu else ""))
+    return str(conf), str(plant), (pa, pb, ps)
+
+
+@pytest.fixture
+def stack(tmp_path):
+    s = pr.Stack(tmp_path)
+    yield s
+    s.close()
+
+
+def f32(x):
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def start(stack, tmp_path, conf, plant, ports, record=None, extra_plant=()):
+    sim = stack.plant(conf, plant, extra=extra_plant)
+    pr.wait_for(lambda: pr.port_open(ports[0]) and pr.port_open(ports[1]), "plant simulator")
+    daemon = stack.fkfd(conf, record=record)
+    pr.wait_for(lambda: pr.port_open(ports[2]), "fkfd's Modbus server")
+    reader = pr.reader_for(conf, ports[2])
+    pr.wait_blocks(reader, 1)
+    return sim, daemon, reader
+
+
+def test_live_equals_replay_and_biases_converge(stack, tmp_path):
+    conf, plant, ports = write_plant(tmp_path)
+    record = str(tmp_path / "samples.csv")
+    sim, daemon, reader = start(stack, tmp_path, conf, plant, ports, record=record)
+    snaps = []
+    end = time.monotonic() + 14
+    while time.monotonic() < end:
+        snaps.append(reader.read_snapshot())
+        time.sleep(0.4)
+    reader.close()
+    assert daemon.stop() == 0, "fkfd did not exit cleanly on SIGTERM:\n" + daemon.text()
+
+    # the replay of the record gives the registers' values, block by block
+    out = str(tmp_path / "replay.csv")
+    rc = subprocess.run([pr.FKFD, "-c", conf, "--replay", record, "--output", out],
+                        capture_output=True, text=True)
+    assert rc.returncode == 0, rc.stderr
+    rows = {int(r["block"]): r for r in read_csv(out)}
+    compared = 0
+    for v in snaps:
+        row = rows.get(v["block"])
+        assert row is not None, "block %d of the live run is not in the replay" % v["block"]
+        for st in ("level", "temp"):
+            assert v["state.%s" % st] == f32(float(row[st])), (v["block"], st)
+            assert v["state.%s.sd" % st] == f32(float(row[st + ".sd"])), (v["block"], st)
+        for s in ("L0", "L1", "L2", "T0", "T1"):
+            for reg, col in (("corrected", "corrected"), ("corrected.sd", "corrected.sd"),
+                             ("bias", "bias"), ("bias.sd", "bias.sd"), ("w", "w")):
+                assert v["sensor.%s.%s" % (s, reg)] == f32(float(row["%s.%s" % (s, col)])), \
+                    (v["block"], s, reg, v["sensor.%s.%s" % (s, reg)], row["%s.%s" % (s, col)])
+            assert v["sensor.%s.status" % s] == int(row["%s.status" % s]), (v["block"], s)
+        compared += 1
+    assert compared >= 20
+
+    # biases converged to the truth within their reported 3 sigma
+    truth = pr.read_truth(sim.truth)
+    last = snaps[-1]
+    for s in BIASED:
+        true_bias = truth["bias.%s" % s][-1][1]
+        est, sd = last["sensor.%s.bias" % s], last["sensor.%s.bias.sd" % s]
+        assert abs(est - true_bias) < 3 * sd, "%s: bias %g +- %g, true %g" % (s, est, sd,
+                                                                          true_bias)
+        assert sd < 0.1 * {"L1": 0.2, "L2": 0.2, "T1": 5.0}[s], "%s: sd %g not shrunk" % (s, sd)
+
+
+def test_device_dies_and_comes_back(stack, tmp_path):
+    """Link b stops answering from 3 s to 7 s after the simulator starts:
+    its sensors go stale, the others and the block timing carry on, and
+    fkfd reconnects by itself."""
+    conf, plant, ports = write_plant(tmp_path,
+                                     outage="outage = { start = 3.0; duration = 4.0; };")
+    sim, daemon, reader = start(stack, tmp_path, conf, plant, ports)
+    t_start = time.monotonic()
+    seen = []  # (time since start, snapshot)
+    while time.monotonic() - t_start < 11.5:
+        seen.append((time.monotonic() - t_start, reader.read_snapshot()))
+        time.sleep(0.2)
+    reader.close()
+    status = lambda v, s: v["sensor.%s.status" % s]  # noqa: E731
+    during = [v for t, v in seen if 5.0 < t < 6.5]
+    after = [v for t, v in seen if t > 10.0]
+    assert during and after
+    for v in during:
+        for s in ("L1", "T1"):
+            assert status(v, s) & STALE, "%s not stale during the outage" % s
+        for s in ("L0", "L2", "T0"):
+            assert not status(v, s) & STALE, "%s stale while only link b is out" % s
+    for v in after:
+        for s in ("L0", "L1", "L2", "T0", "T1"):
+            assert not status(v, s) & STALE, "%s still stale after the outage" % s
+    # the estimator kept its timing through the outage: ~10 blocks per second
+    (t1, v1), (t2, v2) = seen[0], seen[-1]
+    rate = (v2["block"] - v1["block"]) / (t2 - t1)
+    assert 8.5 < rate < 11.5, "blocks per second %g" % rate
+    gaps = [b["block"] - a["block"] for (_, a), (_, b) in zip(seen, seen[1:])]
+    assert max(gaps) <= 6, "the block counter stalled: %s" % gaps
+    assert daemon.stop() == 0
+
+
+def test_rtu_sensor_through_a_pty_pair(stack, tmp_path):
+    fkfd_end, plant_end = str(tmp_path / "rtu-fkfd"), str(tmp_path / "rtu-plant")
+    stack.start("socat", ["socat", "pty,raw,echo=0,link=" + fkfd_end,
+                          "pty,raw,echo=0,link=" + plant_end])
+    pr.wait_for(lambda: os.path.exists(fkfd_end) and os.path.exists(plant_end), "socat")
+    conf, plant, ports = write_plant(tmp_path, rtu=fkfd_end)
+    sim, daemon, reader = start(stack, tmp_path, conf, plant, ports,
+                                extra_plant=["--rtu-device", "r=" + plant_end])
+    pr.wait_blocks(reader, 80)
+    v = reader.read_snapshot()
+    reader.close()
+    assert not v["sensor.L3.status"] & STALE, "the RTU sensor is stale"
+    truth = pr.read_truth(sim.truth)
+    level = truth["state.level"][-1][1]
+    assert abs(v["sensor.L3.raw"] - (level + 0.03)) < 0.1, (v["sensor.L3.raw"], level)
+    assert abs(v["sensor.L3.bias"] - 0.03) < 3 * v["sensor.L3.bias.sd"]
+    assert daemon.stop() == 0
+
+
+def test_check_and_register_map(tmp_path):
+    out = subprocess.run([pr.need(pr.FKFD), "-c", "conf/demo.conf", "--check"], cwd=pr.ROOT,
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "valid" in out.stdout and "total" in out.stdout and "memory" in out.stdout
+    m = subprocess.run([pr.FKFD, "-c", "conf/demo.conf", "--register-map"], cwd=pr.ROOT,
+                       capture_output=True, text=True, check=True).stdout.splitlines()
+    assert m[0] == "address,registers,type,name,unit,description"
+    rows = list(csv.reader(m[1:]))
+    addr = 0
+    for r in rows:  # contiguous, in address order
+        assert int(r[0]) == addr, r
+        addr += int(r[1])
+    assert rows[0][3] == "magic" and rows[-1][3] == "trailer.block"
+
+
+ERRORS = [
+    # (change to a valid config, expected "KEY: reason" fragment)
+    ("block_period = 0.1;", "block_period = -1.0;", "block_period: "),
+    ("sigma = 0.005;", "sigma = -0.005;", "sensors.L0.sigma: "),
+    ('link = "b";', 'link = "nope";', 'sensors.L1.link: '),
+    ("measures = { level = 1.0; }; bias = 0.2; }", "measures = { levl = 1.0; }; bias = 0.2; }",
+     'sensors.L2.measures.levl: unknown state "levl"'),
+    ('name = "L2";', 'name = "L1";', "sensors.L1.name: duplicate"),
+    ("address = 10; sigma = 0.1;", "address = 1; sigma = 0.1;", "overlap"),
+    ("calibration = { window = 600; };", "calibration = { window = 600; colour = 1; };",
+     "calibration.colour: unknown key"),
+    ("poll_period = 0.1; timeout = 0.05;\n     reconnect_max = 0.5; },\n  { name = \"b\"",
+     "poll_period = \"fast\"; timeout = 0.05;\n     reconnect_max = 0.5; },\n  { name = \"b\"",
+     "links.a.poll_period: "),
+    ("reference = true; },\n  { name = \"L1\"", "reference = true; bias = 1.0; },\n  { name = \"L1\"",
+     "sensors.L0."),
+    (re.compile(r"modbus_server = \{ port = \d+;"), "modbus_server = { port = 70000;",
+     "modbus_server.port: "),
+]
+
+
+@pytest.mark.parametrize("good,bad,fragment", ERRORS, ids=[e[2] for e in ERRORS])
+def test_config_error_names_file_line_key(tmp_path, good, bad, fragment):
+    conf, _, _ = write_plant(tmp_path)
+    text = open(conf).read()
+    if isinstance(good, str):
+        good = re.compile(re.escape(good))
+    assert good.search(text), "test bug: %r not in the template" % good.pattern
+    broken = good.sub(bad.replace("\\", "\\\\"), text, count=1)
+    path = tmp_path / "broken.conf"
+    path.write_text(broken)
+    for mode in (["--check"], []):
+        r = subprocess.run([pr.need(pr.FKFD), "-c", str(path)] + mode, capture_output=True,
+                           text=True, timeout=10)
+        assert r.returncode == 1, (mode, r.returncode, r.stderr)
+        msg = r.stderr.strip().splitlines()[-1]
+        assert msg.startswith(str(path) + ":"), msg
+        line = msg[len(str(path)) + 1:].split(":", 1)[0]
+        assert line.isdigit() and int(line) >= 1, msg
+        assert fragment in msg, msg
