@@ -53,10 +53,12 @@ $(1)_UNIT_BIN := $$(basename $$(patsubst %,$(BUILD)/$(1)/%,$$(filter-out $(3),$$
 
 $(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_OBJ)
 	@mkdir -p $$(@D)
+	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 
 $(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ)
 	@mkdir -p $$(@D)
+	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 
 $(BUILD)/$(1)/fkfd: $(BUILD)/$(1)/src/main.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a

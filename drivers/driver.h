@@ -19,9 +19,10 @@ typedef struct drv_counters {
     uint64_t timeouts;
     uint64_t exceptions;    /* Modbus exception replies */
     uint64_t bad_data;      /* malformed replies or frames */
-    uint64_t reconnects;
+    uint64_t reconnects;    /* successful reconnections after the link was up */
     uint64_t samples;       /* delivered to the sink */
     uint64_t dropped;       /* refused by the sink */
+    uint64_t skipped;       /* poll cycles skipped: an earlier one overran */
     uint32_t connected;     /* 1 while the link is up */
     uint32_t pad;
 } drv_counters;

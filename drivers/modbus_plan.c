@@ -1,0 +1,128 @@
+/* modbus_plan.c - see modbus_plan.h */
+#include "modbus_plan.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* qsort has no context argument: sort keys carry what they need */
+typedef struct plan_key {
+    uint8_t unit_id, function;
+    uint16_t address;
+    uint32_t sensor;
+} plan_key;
+
+static int key_cmp(const void *a, const void *b)
+{
+    const plan_key *x = a, *y = b;
+    if (x->unit_id != y->unit_id) return x->unit_id < y->unit_id ? -1 : 1;
+    if (x->function != y->function) return x->function < y->function ? -1 : 1;
+    if (x->address != y->address) return x->address < y->address ? -1 : 1;
+    /* ties by config order, so that a plan never depends on qsort */
+    if (x->sensor != y->sensor) return x->sensor < y->sensor ? -1 : 1;
+    return 0;
+}
+
+void mb_plan_free(mb_plan *plan)
+{
+    free(plan->requests);
+    free(plan->items);
+    memset(plan, 0, sizeof *plan);
+}
+
+static int check_sensor(const cfg_sensor *s, char *err, size_t err_size)
+{
+    unsigned n = mbd_reg_count(s->type);
+    if (s->function != 3 && s->function != 4) {
+        snprintf(err, err_size, "sensor %s: function %u is not 3 or 4", s->name,
+                 (unsigned)s->function);
+        return -1;
+    }
+    if (n == 0) {
+        snprintf(err, err_size, "sensor %s: unknown register type %d", s->name, (int)s->type);
+        return -1;
+    }
+    if ((uint32_t)s->address + n > 65536u) {
+        snprintf(err, err_size, "sensor %s: registers %u..%u pass 65535", s->name,
+                 (unsigned)s->address, (unsigned)s->address + n - 1);
+        return -1;
+    }
+    return 0;
+}
+
+int mb_plan_build(mb_plan *plan, const fkfd_config *cfg, uint32_t link, char *err,
+                  size_t err_size)
+{
+    uint32_t n = 0, max_gap;
+    plan_key *keys = NULL;
+
+    memset(plan, 0, sizeof *plan);
+    if (link >= cfg->n_links) {
+        snprintf(err, err_size, "link %u does not exist (%u links)", (unsigned)link,
+                 (unsigned)cfg->n_links);
+        return -1;
+    }
+    max_gap = cfg->links[link].max_gap;
+
+    for (uint32_t i = 0; i < cfg->n_sensors; i++)
+        if (cfg->sensors[i].link == link) n++;
+    if (n == 0) return 0;
+
+    keys = calloc(n, sizeof *keys);
+    /* at worst one request per sensor */
+    plan->requests = calloc(n, sizeof *plan->requests);
+    plan->items = calloc(n, sizeof *plan->items);
+    if (!keys || !plan->requests || !plan->items) {
+        snprintf(err, err_size, "out of memory planning %u sensors", (unsigned)n);
+        goto fail;
+    }
+
+    n = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        if (s->link != link) continue;
+        if (check_sensor(s, err, err_size) < 0) goto fail;
+        keys[n].unit_id = s->unit_id;
+        keys[n].function = s->function;
+        keys[n].address = s->address;
+        keys[n].sensor = i;
+        n++;
+    }
+    qsort(keys, n, sizeof *keys, key_cmp);
+
+    mb_request *r = NULL;
+    uint32_t end = 0; /* one past the last register r covers */
+    for (uint32_t k = 0; k < n; k++) {
+        const cfg_sensor *s = &cfg->sensors[keys[k].sensor];
+        uint32_t a = s->address, e = a + mbd_reg_count(s->type);
+        /* sorted by address, so a >= r->address; overlapping sensors
+         * (a < end) always fit in the same read */
+        int fits = r && r->unit_id == s->unit_id && r->function == s->function &&
+                   (a <= end || a - end <= max_gap) &&
+                   (e > end ? e : end) - r->address <= MB_MAX_READ;
+        if (!fits) {
+            r = &plan->requests[plan->n_requests++];
+            r->unit_id = s->unit_id;
+            r->function = s->function;
+            r->address = (uint16_t)a;
+            r->first = plan->n_items;
+            r->n_items = 0;
+            end = a;
+        }
+        if (e > end) end = e;
+        r->count = (uint16_t)(end - r->address);
+
+        mb_item *it = &plan->items[plan->n_items++];
+        it->sensor = keys[k].sensor;
+        it->offset = (uint16_t)(a - r->address);
+        mbd_format_of(&it->format, s);
+        r->n_items++;
+    }
+    free(keys);
+    return 0;
+
+fail:
+    free(keys);
+    mb_plan_free(plan);
+    return -1;
+}

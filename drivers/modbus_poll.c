@@ -1,0 +1,384 @@
+/*
+ * modbus_poll.c - the Modbus client driver: one thread per link, owning the
+ * link's only modbus_t (libmodbus contexts are not thread-safe).
+ *
+ * Every poll_period, on an absolute CLOCK_MONOTONIC schedule, it issues
+ * the link's planned reads and turns each good reply into one sample per
+ * sensor, timestamped when the reply came in.  Errors are counted and
+ * never stop the thread: timeouts and bad data flush the context (a late
+ * reply would otherwise be read as the answer to the next request),
+ * exception replies are a live device saying no, anything else drops the
+ * connection and reconnects with exponential backoff.  Nothing blocks
+ * longer than the response timeout, and sleeps are cut into slices so
+ * that the stop flag is seen within MB_SLICE_NS.
+ */
+#include "modbus_poll.h"
+
+#include "log.h"
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/select.h>
+#include <time.h>
+
+/* longest sleep between looks at the stop flag */
+#define MB_SLICE_NS 50000000LL
+/* between bytes of one reply: short, since a reply arrives all at once
+ * on TCP and back to back on a serial line */
+#define MB_BYTE_TIMEOUT_NS 50000000LL
+#define NS_PER_S 1000000000LL
+
+struct mb_link {
+    char name[CFG_NAME_MAX];
+    enum cfg_link_type type;
+    int64_t period_ns, reconnect_max_ns;
+    fkfd_sink sink;
+    mb_plan plan;
+    modbus_t *ctx;
+    int ever_connected;     /* the first connect is not a reconnect */
+    int down_logged;        /* one log line per outage, not per attempt */
+    unsigned timeouts_in_row;
+    uint16_t regs[MB_MAX_READ];
+
+    _Atomic uint64_t requests, responses, timeouts, exceptions, bad_data, reconnects, samples,
+        dropped, skipped;
+    _Atomic uint32_t connected;
+};
+
+#define mb_log(l, level, fmt, ...) LOG_AT(level, "modbus %s: " fmt, (l)->name, ##__VA_ARGS__)
+
+static int64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec;
+}
+
+static int stopped(const atomic_int *stop)
+{
+    return atomic_load_explicit(stop, memory_order_relaxed) != 0;
+}
+
+/* Sleep until target (CLOCK_MONOTONIC ns); returns 1 as soon as the stop
+ * flag is seen. */
+static int sleep_until(int64_t target, const atomic_int *stop)
+{
+    for (;;) {
+        if (stopped(stop)) return 1;
+        int64_t now = mono_ns();
+        if (now >= target) return 0;
+        int64_t wake = target - now > MB_SLICE_NS ? now + MB_SLICE_NS : target;
+        struct timespec ts = {.tv_sec = wake / NS_PER_S, .tv_nsec = wake % NS_PER_S};
+        /* EINTR just goes round again */
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
+    }
+}
+
+static void add(_Atomic uint64_t *c)
+{
+    atomic_fetch_add_explicit(c, 1, memory_order_relaxed);
+}
+
+enum mb_error_class mb_classify(int errnum)
+{
+    if (errnum == ETIMEDOUT) return MB_ERR_TIMEOUT;
+    if (errnum >= EMBXILFUN && errnum <= EMBXGTAR) return MB_ERR_EXCEPTION;
+    if (errnum >= MODBUS_ENOBASE) return MB_ERR_BAD_DATA;
+    return MB_ERR_CONNECTION;
+}
+
+static void set_timeout(modbus_t *ctx, int (*set)(modbus_t *, uint32_t, uint32_t), int64_t ns)
+{
+    set(ctx, (uint32_t)(ns / NS_PER_S), (uint32_t)(ns % NS_PER_S / 1000));
+}
+
+static modbus_t *new_context(const cfg_link *c, char *err, size_t err_size)
+{
+    modbus_t *ctx;
+    if (c->type == CFG_LINK_TCP) {
+        struct in_addr a;
+        /* modbus_new_tcp takes only a dotted IPv4 address; names and IPv6
+         * go through getaddrinfo in the _pi variant */
+        if (inet_pton(AF_INET, c->host, &a) == 1) {
+            ctx = modbus_new_tcp(c->host, c->port);
+        } else {
+            char port[8];
+            snprintf(port, sizeof port, "%u", (unsigned)c->port);
+            ctx = modbus_new_tcp_pi(c->host, port);
+        }
+    } else {
+        ctx = modbus_new_rtu(c->device, (int)c->baud, c->parity, c->data_bits, c->stop_bits);
+    }
+    if (!ctx && c->type == CFG_LINK_TCP) {
+        snprintf(err, err_size, "link %s: host %s port %u: %s", c->name, c->host,
+                 (unsigned)c->port, modbus_strerror(errno));
+    } else if (!ctx) {
+        snprintf(err, err_size, "link %s: device %s, %u baud, parity %c, %u data, %u stop bits: %s",
+                 c->name, c->device, (unsigned)c->baud, c->parity ? c->parity : '?',
+                 (unsigned)c->data_bits, (unsigned)c->stop_bits, modbus_strerror(errno));
+    }
+    return ctx;
+}
+
+static void mb_fini(void *inst);
+
+static void *mb_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, char *err,
+                     size_t err_size)
+{
+    if (link >= cfg->n_links) {
+        snprintf(err, err_size, "link %u does not exist (%u links)", (unsigned)link,
+                 (unsigned)cfg->n_links);
+        return NULL;
+    }
+    const cfg_link *c = &cfg->links[link];
+    if (!sink.add_sample) {
+        snprintf(err, err_size, "link %s: no sink", c->name);
+        return NULL;
+    }
+    if (!(c->poll_period > 0) || !(c->timeout > 0) || c->poll_period > 86400 ||
+        c->timeout > 3600) {
+        snprintf(err, err_size,
+                 "link %s: poll_period %g s must be in (0, 86400], timeout %g s in (0, 3600]",
+                 c->name, c->poll_period, c->timeout);
+        return NULL;
+    }
+
+    struct mb_link *l = calloc(1, sizeof *l);
+    if (!l) {
+        snprintf(err, err_size, "link %s: out of memory", c->name);
+        return NULL;
+    }
+    snprintf(l->name, sizeof l->name, "%s", c->name);
+    l->type = c->type;
+    l->sink = sink;
+    l->period_ns = (int64_t)(c->poll_period * NS_PER_S);
+    if (l->period_ns < 1000000) l->period_ns = 1000000;
+    /* backoff starts at the poll period; a ceiling below it means "retry
+     * every poll period" */
+    l->reconnect_max_ns = c->reconnect_max > c->poll_period && c->reconnect_max < 86400
+                              ? (int64_t)(c->reconnect_max * NS_PER_S)
+                              : l->period_ns;
+
+    if (mb_plan_build(&l->plan, cfg, link, err, err_size) < 0) {
+        free(l);
+        return NULL;
+    }
+    for (uint32_t i = 0; i < l->plan.n_requests; i++) {
+        unsigned u = l->plan.requests[i].unit_id;
+        /* 0 is broadcast on a serial line: nobody answers a read to it */
+        if (c->type == CFG_LINK_RTU && (u < 1 || u > 247)) {
+            snprintf(err, err_size, "link %s: unit id %u is not 1..247 on a serial link",
+                     c->name, u);
+            mb_fini(l);
+            return NULL;
+        }
+    }
+
+    l->ctx = new_context(c, err, err_size);
+    if (!l->ctx) {
+        mb_fini(l);
+        return NULL;
+    }
+    /* we flush and reconnect ourselves, and know why */
+    modbus_set_error_recovery(l->ctx, MODBUS_ERROR_RECOVERY_NONE);
+    int64_t timeout_ns = (int64_t)(c->timeout * NS_PER_S);
+    if (timeout_ns < 1000000) timeout_ns = 1000000; /* libmodbus refuses 0 */
+    set_timeout(l->ctx, modbus_set_response_timeout, timeout_ns);
+    set_timeout(l->ctx, modbus_set_byte_timeout,
+                timeout_ns < MB_BYTE_TIMEOUT_NS ? timeout_ns : MB_BYTE_TIMEOUT_NS);
+    return l;
+}
+
+static void link_down(struct mb_link *l, const char *why)
+{
+    modbus_close(l->ctx);
+    atomic_store(&l->connected, 0);
+    l->timeouts_in_row = 0;
+    mb_log(l, LOG_LVL_WARNING, "connection lost (%s), reconnecting", why);
+    l->down_logged = 1;
+}
+
+static int link_up(struct mb_link *l)
+{
+    if (modbus_connect(l->ctx) < 0) {
+        if (!l->down_logged) {
+            mb_log(l, LOG_LVL_WARNING, "cannot connect (%s), will retry", modbus_strerror(errno));
+            l->down_logged = 1;
+        }
+        return -1;
+    }
+    /* libmodbus select()s on its socket: a descriptor past FD_SETSIZE
+     * would write outside the fd_set */
+    if (modbus_get_socket(l->ctx) >= FD_SETSIZE) {
+        modbus_close(l->ctx);
+        if (!l->down_logged) {
+            mb_log(l, LOG_LVL_ERR, "descriptor past FD_SETSIZE, will retry");
+            l->down_logged = 1;
+        }
+        return -1;
+    }
+    /* bytes left over from before (serial lines keep them) */
+    modbus_flush(l->ctx);
+    if (l->ever_connected) add(&l->reconnects);
+    l->ever_connected = 1;
+    l->down_logged = 0;
+    l->timeouts_in_row = 0;
+    atomic_store(&l->connected, 1);
+    mb_log(l, LOG_LVL_NOTICE, "connected");
+    return 0;
+}
+
+static void deliver(struct mb_link *l, const mb_request *r, int64_t t_ns)
+{
+    for (uint32_t k = 0; k < r->n_items; k++) {
+        const mb_item *it = &l->plan.items[r->first + k];
+        fkfd_sample s = {.t_ns = t_ns,
+                         .sensor = it->sensor,
+                         .value = mbd_decode(l->regs + it->offset, &it->format)};
+        if (l->sink.add_sample(l->sink.ctx, &s) == 0)
+            add(&l->samples);
+        else
+            add(&l->dropped);
+    }
+}
+
+/* One pass over the plan.  Returns -1 if the connection was dropped. */
+static int poll_once(struct mb_link *l, const atomic_int *stop)
+{
+    /* unit ids that timed out in this pass: their other reads would only
+     * time out too, and a dead device on a serial bus must not hold the
+     * thread for one timeout per request */
+    uint8_t silent[256 / 8] = {0};
+
+    for (uint32_t i = 0; i < l->plan.n_requests; i++) {
+        const mb_request *r = &l->plan.requests[i];
+        if (stopped(stop)) return 0;
+        if (silent[r->unit_id / 8] & (1u << (r->unit_id % 8))) continue;
+
+        modbus_set_slave(l->ctx, r->unit_id);
+        add(&l->requests);
+        int rc = r->function == 4
+                     ? modbus_read_input_registers(l->ctx, r->address, r->count, l->regs)
+                     : modbus_read_registers(l->ctx, r->address, r->count, l->regs);
+        int e = errno;
+        int64_t t_ns = mono_ns();
+        if (rc == r->count) {
+            add(&l->responses);
+            l->timeouts_in_row = 0;
+            deliver(l, r, t_ns);
+            continue;
+        }
+        if (rc >= 0) e = EMBBADDATA; /* libmodbus checks the count; belt and braces */
+
+        switch (mb_classify(e)) {
+        case MB_ERR_TIMEOUT:
+            add(&l->timeouts);
+            modbus_flush(l->ctx);
+            silent[r->unit_id / 8] |= (uint8_t)(1u << (r->unit_id % 8));
+            if (l->type == CFG_LINK_TCP && ++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
+                link_down(l, "no reply to several requests in a row");
+                return -1;
+            }
+            break;
+        case MB_ERR_EXCEPTION:
+            add(&l->exceptions);
+            l->timeouts_in_row = 0;
+            break;
+        case MB_ERR_BAD_DATA:
+            add(&l->bad_data);
+            modbus_flush(l->ctx);
+            break;
+        case MB_ERR_CONNECTION:
+            link_down(l, modbus_strerror(e));
+            return -1;
+        }
+    }
+    return 0;
+}
+
+static void mb_run(void *inst, const atomic_int *stop)
+{
+    struct mb_link *l = inst;
+    int64_t backoff = l->period_ns, next = mono_ns();
+
+    if (l->plan.n_requests == 0) {
+        mb_log(l, LOG_LVL_WARNING, "no sensors, nothing to poll");
+        while (!sleep_until(mono_ns() + MB_SLICE_NS, stop)) {
+        }
+        return;
+    }
+
+    while (!stopped(stop)) {
+        if (!atomic_load(&l->connected)) {
+            if (sleep_until(next, stop)) break;
+            if (link_up(l) < 0) {
+                next = mono_ns() + backoff;
+                backoff = backoff * 2 < l->reconnect_max_ns ? backoff * 2 : l->reconnect_max_ns;
+                continue;
+            }
+            backoff = l->period_ns;
+            next = mono_ns();
+        }
+
+        if (poll_once(l, stop) < 0) {
+            next = mono_ns() + backoff;
+            backoff = backoff * 2 < l->reconnect_max_ns ? backoff * 2 : l->reconnect_max_ns;
+            continue;
+        }
+
+        /* absolute schedule: no drift; an overrun skips the cycles it
+         * ate into rather than bursting to catch up */
+        next += l->period_ns;
+        int64_t now = mono_ns();
+        if (now >= next) {
+            int64_t missed = (now - next) / l->period_ns + 1;
+            atomic_fetch_add_explicit(&l->skipped, (uint64_t)missed, memory_order_relaxed);
+            next += missed * l->period_ns;
+        }
+        if (sleep_until(next, stop)) break;
+    }
+
+    if (atomic_load(&l->connected)) {
+        modbus_close(l->ctx);
+        atomic_store(&l->connected, 0);
+    }
+}
+
+static void mb_fini(void *inst)
+{
+    struct mb_link *l = inst;
+    if (!l) return;
+    if (l->ctx) {
+        modbus_close(l->ctx);
+        modbus_free(l->ctx);
+    }
+    mb_plan_free(&l->plan);
+    free(l);
+}
+
+static void mb_counters(void *inst, drv_counters *out)
+{
+    struct mb_link *l = inst;
+    memset(out, 0, sizeof *out);
+    out->requests = atomic_load_explicit(&l->requests, memory_order_relaxed);
+    out->responses = atomic_load_explicit(&l->responses, memory_order_relaxed);
+    out->timeouts = atomic_load_explicit(&l->timeouts, memory_order_relaxed);
+    out->exceptions = atomic_load_explicit(&l->exceptions, memory_order_relaxed);
+    out->bad_data = atomic_load_explicit(&l->bad_data, memory_order_relaxed);
+    out->reconnects = atomic_load_explicit(&l->reconnects, memory_order_relaxed);
+    out->samples = atomic_load_explicit(&l->samples, memory_order_relaxed);
+    out->dropped = atomic_load_explicit(&l->dropped, memory_order_relaxed);
+    out->skipped = atomic_load_explicit(&l->skipped, memory_order_relaxed);
+    out->connected = atomic_load_explicit(&l->connected, memory_order_relaxed);
+}
+
+const drv_ops drv_modbus = {
+    .name = "modbus",
+    .init = mb_init,
+    .run = mb_run,
+    .fini = mb_fini,
+    .counters = mb_counters,
+};

@@ -1,0 +1,749 @@
+/*
+ * test_modbus_poll.c - the real Modbus driver against real servers inside
+ * this process: a libmodbus TCP server on an ephemeral 127.0.0.1 port
+ * (which can go silent, slow, away and back) and a libmodbus RTU server
+ * on a pseudo-terminal.  Every wait is bounded; a driver thread that does
+ * not end in time fails the run rather than hanging it.
+ */
+#include "unit.h"
+
+#include "modbus_poll.h"
+#include "words.h"
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+/* ---- time ---- */
+
+static int64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static void sleep_ms(int ms)
+{
+    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
+    while (nanosleep(&ts, &ts) < 0 && errno == EINTR) {
+    }
+}
+
+/* ---- the sink: every sample, in order ---- */
+
+#define MAX_SAMPLES 4096
+
+static struct {
+    pthread_mutex_t lock;
+    int refuse;
+    uint32_t n;
+    fkfd_sample s[MAX_SAMPLES];
+} sink = {.lock = PTHREAD_MUTEX_INITIALIZER};
+
+static int sink_add(void *ctx, const fkfd_sample *s)
+{
+    (void)ctx;
+    pthread_mutex_lock(&sink.lock);
+    int rc = -1;
+    if (!sink.refuse && sink.n < MAX_SAMPLES) {
+        sink.s[sink.n++] = *s;
+        rc = 0;
+    }
+    pthread_mutex_unlock(&sink.lock);
+    return rc;
+}
+
+static void sink_reset(int refuse)
+{
+    pthread_mutex_lock(&sink.lock);
+    sink.n = 0;
+    sink.refuse = refuse;
+    pthread_mutex_unlock(&sink.lock);
+}
+
+static uint32_t sink_count(uint32_t sensor)
+{
+    uint32_t c = 0;
+    pthread_mutex_lock(&sink.lock);
+    for (uint32_t i = 0; i < sink.n; i++) c += sink.s[i].sensor == sensor;
+    pthread_mutex_unlock(&sink.lock);
+    return c;
+}
+
+/* ---- a Modbus TCP server thread ---- */
+
+enum srv_mode { SRV_NORMAL, SRV_SILENT, SRV_SLOW, SRV_DOWN };
+
+#define SRV_CLIENTS 4
+
+typedef struct tcp_server {
+    uint16_t port;
+    _Atomic int mode;
+    atomic_int stop;
+    _Atomic int accepted;
+    int slow_ms;
+    pthread_t th;
+    pthread_mutex_t lock; /* the mapping */
+    modbus_mapping_t *map;
+} tcp_server;
+
+static int listen_on(uint16_t port, uint16_t *bound)
+{
+    int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (fd < 0) return -1;
+    int one = 1;
+    setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons(port)};
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (bind(fd, (struct sockaddr *)&a, sizeof a) < 0 || listen(fd, 4) < 0) {
+        close(fd);
+        return -1;
+    }
+    socklen_t len = sizeof a;
+    getsockname(fd, (struct sockaddr *)&a, &len);
+    if (bound) *bound = ntohs(a.sin_port);
+    return fd;
+}
+
+static void *tcp_server_main(void *p)
+{
+    tcp_server *sv = p;
+    modbus_t *ctx = modbus_new_tcp("127.0.0.1", sv->port);
+    int lfd = -1, cfd[SRV_CLIENTS];
+    uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
+    for (int i = 0; i < SRV_CLIENTS; i++) cfd[i] = -1;
+    modbus_set_indication_timeout(ctx, 0, 200000);
+    modbus_set_byte_timeout(ctx, 0, 50000);
+
+    while (!atomic_load(&sv->stop)) {
+        int mode = atomic_load(&sv->mode);
+        if (mode == SRV_DOWN) {
+            if (lfd >= 0) close(lfd);
+            lfd = -1;
+            for (int i = 0; i < SRV_CLIENTS; i++)
+                if (cfd[i] >= 0) close(cfd[i]), cfd[i] = -1;
+            sleep_ms(5);
+            continue;
+        }
+        if (lfd < 0 && (lfd = listen_on(sv->port, NULL)) < 0) {
+            sleep_ms(5);
+            continue;
+        }
+        struct pollfd pf[1 + SRV_CLIENTS];
+        pf[0] = (struct pollfd){.fd = lfd, .events = POLLIN};
+        for (int i = 0; i < SRV_CLIENTS; i++) pf[1 + i] = (struct pollfd){cfd[i], POLLIN, 0};
+        if (poll(pf, 1 + SRV_CLIENTS, 10) <= 0) continue;
+        if (pf[0].revents & POLLIN) {
+            int fd = accept4(lfd, NULL, NULL, SOCK_CLOEXEC);
+            int slot = -1;
+            for (int i = 0; i < SRV_CLIENTS; i++)
+                if (cfd[i] < 0) slot = i;
+            if (fd >= 0 && slot >= 0) {
+                cfd[slot] = fd;
+                atomic_fetch_add(&sv->accepted, 1);
+            } else if (fd >= 0) {
+                close(fd);
+            }
+        }
+        for (int i = 0; i < SRV_CLIENTS; i++) {
+            if (cfd[i] < 0 || !(pf[1 + i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
+            modbus_set_socket(ctx, cfd[i]);
+            int rc = modbus_receive(ctx, q);
+            if (rc < 0) {
+                close(cfd[i]);
+                cfd[i] = -1;
+                continue;
+            }
+            if (rc == 0 || mode == SRV_SILENT) continue;
+            if (mode == SRV_SLOW) sleep_ms(sv->slow_ms);
+            pthread_mutex_lock(&sv->lock);
+            modbus_reply(ctx, q, rc, sv->map);
+            pthread_mutex_unlock(&sv->lock);
+        }
+    }
+    if (lfd >= 0) close(lfd);
+    for (int i = 0; i < SRV_CLIENTS; i++)
+        if (cfd[i] >= 0) close(cfd[i]);
+    modbus_free(ctx); /* does not close the socket it was lent */
+    return NULL;
+}
+
+/* holding registers 100..109, input registers 200..203; all else is an
+ * illegal address */
+static int tcp_server_start(tcp_server *sv)
+{
+    memset(sv, 0, sizeof *sv);
+    pthread_mutex_init(&sv->lock, NULL);
+    sv->map = modbus_mapping_new_start_address(0, 0, 0, 0, 100, 10, 200, 4);
+    if (!sv->map) return -1;
+    int fd = listen_on(0, &sv->port);
+    if (fd < 0) return -1;
+    close(fd); /* the thread listens again on the same port */
+    return pthread_create(&sv->th, NULL, tcp_server_main, sv) == 0 ? 0 : -1;
+}
+
+static void tcp_server_stop(tcp_server *sv)
+{
+    atomic_store(&sv->stop, 1);
+    pthread_join(sv->th, NULL);
+    modbus_mapping_free(sv->map);
+    pthread_mutex_destroy(&sv->lock);
+}
+
+/* ---- the driver on its thread ---- */
+
+typedef struct drv_thread {
+    void *inst;
+    atomic_int stop;
+    pthread_t th;
+    drv_counters final; /* as run() left them */
+    uint64_t skipped;
+} drv_thread;
+
+static void *drv_main(void *p)
+{
+    drv_thread *d = p;
+    drv_modbus.run(d->inst, &d->stop);
+    return NULL;
+}
+
+static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
+{
+    char err[256];
+    fkfd_sink s = {.add_sample = sink_add, .ctx = NULL};
+    memset(d, 0, sizeof *d);
+    d->inst = drv_modbus.init(cfg, link, s, err, sizeof err);
+    if (!d->inst) {
+        printf("    init: %s\n", err);
+        return -1;
+    }
+    return pthread_create(&d->th, NULL, drv_main, d) == 0 ? 0 : -1;
+}
+
+/* Stop the driver; returns how long run() took to return, in seconds.
+ * A driver that takes more than 3 s ends the whole test run: better a
+ * failure than a hang. */
+static double drv_stop(drv_thread *d)
+{
+    int64_t t0 = mono_ns();
+    atomic_store(&d->stop, 1);
+    struct timespec dl;
+    clock_gettime(CLOCK_REALTIME, &dl);
+    dl.tv_sec += 3;
+    if (pthread_timedjoin_np(d->th, NULL, &dl) != 0) {
+        printf("    driver did not stop within 3 s\n");
+        fflush(stdout);
+        _exit(2);
+    }
+    double took = (double)(mono_ns() - t0) / 1e9;
+    drv_modbus.counters(d->inst, &d->final);
+    d->skipped = d->final.skipped;
+    drv_modbus.fini(d->inst);
+    return took;
+}
+
+static drv_counters counters(drv_thread *d)
+{
+    drv_counters c;
+    drv_modbus.counters(d->inst, &c);
+    return c;
+}
+
+/* wait for cond (an expression) at most ms milliseconds */
+#define WAIT_FOR(cond, ms)                                                                         \
+    do {                                                                                           \
+        int64_t until_ = mono_ns() + (int64_t)(ms) * 1000000LL;                                  \
+        while (!(cond) && mono_ns() < until_) sleep_ms(5);                                         \
+    } while (0)
+
+/* ---- configurations ---- */
+
+static fkfd_config *cfg_new(void)
+{
+    fkfd_config *c = calloc(1, sizeof *c);
+    if (!c) abort(); /* the test's own trouble, not input */
+    return c;
+}
+
+static uint32_t add_link(fkfd_config *c, uint16_t port, double period, double timeout,
+                         double reconnect_max)
+{
+    uint32_t i = c->n_links++;
+    cfg_link *l = &c->links[i];
+    snprintf(l->name, sizeof l->name, "test%u", (unsigned)i);
+    l->type = CFG_LINK_TCP;
+    snprintf(l->host, sizeof l->host, "127.0.0.1");
+    l->port = port;
+    l->unit_id = 1;
+    l->poll_period = period;
+    l->timeout = timeout;
+    l->reconnect_max = reconnect_max;
+    l->max_gap = 4;
+    return i;
+}
+
+static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t fc, uint16_t addr,
+                           enum cfg_reg_type type, enum cfg_word_order order, double scale,
+                           double offset)
+{
+    uint32_t i = c->n_sensors++;
+    cfg_sensor *s = &c->sensors[i];
+    snprintf(s->name, sizeof s->name, "s%u", (unsigned)i);
+    s->link = link;
+    s->unit_id = c->links[link].unit_id;
+    s->function = fc;
+    s->address = addr;
+    s->type = type;
+    s->word_order = order;
+    s->scale = scale;
+    s->offset = offset;
+    s->sigma = 1;
+    return i;
+}
+
+/* the values served in the standard mapping */
+static void fill_map(tcp_server *sv)
+{
+    pthread_mutex_lock(&sv->lock);
+    uint16_t *h = sv->map->tab_registers, *in = sv->map->tab_input_registers;
+    words_put_f32(h + 0, -2.5f, CFG_ABCD);      /* 100,101 */
+    h[2] = (uint16_t)(int16_t)-123;             /* 102 */
+    words_put_u32(h + 4, 70000u, CFG_CDAB);     /* 104,105 */
+    in[0] = 5000;                               /* 200 */
+    pthread_mutex_unlock(&sv->lock);
+}
+
+/* ---- tests ---- */
+
+static void test_samples_values_and_period(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    fkfd_config *c = cfg_new();
+    uint32_t other = add_link(c, 1, 1, 1, 1); /* never started */
+    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
+    uint32_t s_other = add_sensor(c, other, 3, 103, CFG_UINT16, CFG_ABCD, 1, 0);
+    uint32_t s_f = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    uint32_t s_i = add_sensor(c, link, 3, 102, CFG_INT16, CFG_ABCD, 0.1, 0);
+    uint32_t s_u = add_sensor(c, link, 3, 104, CFG_UINT32, CFG_CDAB, 0.001, -10);
+    uint32_t s_in = add_sensor(c, link, 4, 200, CFG_UINT16, CFG_ABCD, 0.01, 1);
+    sink_reset(0);
+
+    drv_thread d;
+    int64_t t_start = mono_ns();
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s_in) >= 12, 3000);
+    drv_counters mid = counters(&d);
+    double took = drv_stop(&d);
+    int64_t t_end = mono_ns();
+    tcp_server_stop(&sv);
+
+    CHECK(mid.connected == 1);
+    CHECK(took < 0.2);
+    CHECK(sink_count(s_other) == 0);
+    uint32_t nf = sink_count(s_f);
+    CHECK(nf >= 12);
+    CHECK(sink_count(s_i) == nf && sink_count(s_u) == nf);
+    /* two reads per cycle: holding 100..105 and input 200 */
+    const drv_counters *k = &d.final;
+    CHECK(k->requests == k->responses && k->requests == nf + sink_count(s_in));
+    CHECK(k->timeouts == 0 && k->exceptions == 0 && k->bad_data == 0);
+    CHECK(k->reconnects == 0 && k->dropped == 0 && k->connected == 0);
+
+    int64_t prev[CFG_MAX_SENSORS] = {0}, first = 0, last = 0;
+    uint32_t cycles = 0;
+    for (uint32_t i = 0; i < sink.n; i++) {
+        const fkfd_sample *s = &sink.s[i];
+        CHECK(s->t_ns >= t_start && s->t_ns <= t_end);
+        CHECK(s->t_ns >= prev[s->sensor]);
+        prev[s->sensor] = s->t_ns;
+        if (s->sensor == s_f) {
+            CHECK(s->value == -2.5);
+            if (cycles == 0) first = s->t_ns;
+            if (cycles > 0) {
+                double dt = (double)(s->t_ns - last) / 1e9;
+                CHECK(dt > 0.01 && dt < 0.2);
+            }
+            last = s->t_ns;
+            cycles++;
+        } else if (s->sensor == s_i) {
+            CHECK_CLOSE(s->value, -12.3, 1e-12);
+        } else if (s->sensor == s_u) {
+            CHECK_CLOSE(s->value, 60.0, 1e-12);
+        } else if (s->sensor == s_in) {
+            CHECK_CLOSE(s->value, 51.0, 1e-12);
+        } else {
+            CHECK(!"a sample for a sensor that is not on this link");
+        }
+    }
+    /* on the absolute schedule, cycles (polled or skipped) are exactly one
+     * period apart: no drift, whatever each read took */
+    CHECK(d.final.samples == sink.n);
+    double span = (double)(last - first) / 1e9;
+    CHECK(fabs(span - (double)(cycles - 1 + d.skipped) * 0.05) < 0.02);
+    free(c);
+}
+
+static void test_silent_server_times_out(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    atomic_store(&sv.mode, SRV_SILENT);
+    fkfd_config *c = cfg_new();
+    uint32_t link = add_link(c, sv.port, 0.05, 0.1, 0.2);
+    add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    add_sensor(c, link, 4, 200, CFG_UINT16, CFG_ABCD, 1, 0);
+    sink_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    /* three timeouts in a row on TCP: the connection is given up and made
+     * again (the server accepts the new one) */
+    WAIT_FOR(counters(&d).reconnects >= 1, 3000);
+    drv_counters k = counters(&d);
+    double took = drv_stop(&d);
+    int accepted = atomic_load(&sv.accepted);
+    tcp_server_stop(&sv);
+
+    CHECK(k.timeouts >= MB_TCP_TIMEOUTS_RECONNECT);
+    CHECK(k.reconnects >= 1 && accepted >= 2);
+    CHECK(k.responses == 0 && k.samples == 0 && sink.n == 0);
+    /* one timeout per cycle, not one per request: the second read of a
+     * silent unit is not even sent (one request may be in flight) */
+    CHECK(k.requests == k.timeouts || k.requests == k.timeouts + 1);
+    CHECK(took < 0.3);
+    free(c);
+}
+
+static void test_server_gone_and_back(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    fkfd_config *c = cfg_new();
+    uint32_t link = add_link(c, sv.port, 0.05, 0.2, 0.2);
+    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    sink_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s) >= 5, 3000);
+    CHECK(sink_count(s) >= 5);
+    CHECK(counters(&d).connected == 1);
+
+    atomic_store(&sv.mode, SRV_DOWN);
+    WAIT_FOR(counters(&d).connected == 0, 3000);
+    drv_counters down = counters(&d);
+    sleep_ms(400); /* several refused reconnects, with backoff */
+    uint32_t during = sink_count(s);
+    drv_counters later = counters(&d);
+
+    atomic_store(&sv.mode, SRV_NORMAL);
+    WAIT_FOR(sink_count(s) >= during + 5, 3000);
+    drv_counters back = counters(&d);
+    drv_stop(&d);
+    tcp_server_stop(&sv);
+
+    CHECK(down.connected == 0);
+    CHECK(later.samples == down.samples); /* nothing while it was away */
+    CHECK(later.reconnects == 0);
+    CHECK(sink_count(s) >= during + 5);
+    CHECK(back.connected == 1 && back.reconnects == 1);
+    free(c);
+}
+
+static void test_exception_counted(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    fkfd_config *c = cfg_new();
+    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
+    uint32_t good = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    uint32_t bad = add_sensor(c, link, 3, 150, CFG_UINT16, CFG_ABCD, 1, 0); /* not mapped */
+    sink_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(counters(&d).exceptions >= 5, 3000);
+    drv_counters k = counters(&d);
+    drv_stop(&d);
+    tcp_server_stop(&sv);
+
+    CHECK(k.exceptions >= 5);
+    CHECK(k.timeouts == 0 && k.bad_data == 0 && k.reconnects == 0 && k.connected == 1);
+    CHECK(sink_count(bad) == 0);
+    CHECK(sink_count(good) >= 4);
+    free(c);
+}
+
+static void test_overrun_skips_cycles(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    sv.slow_ms = 120;
+    atomic_store(&sv.mode, SRV_SLOW);
+    fkfd_config *c = cfg_new();
+    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
+    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    sink_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s) >= 4, 3000);
+    drv_counters k = counters(&d);
+    uint64_t skipped = k.skipped;
+    drv_stop(&d);
+    tcp_server_stop(&sv);
+
+    CHECK(sink_count(s) >= 4);
+    CHECK(k.timeouts == 0);
+    /* a 120 ms reply in a 50 ms period: two cycles skipped each time, and
+     * the next read starts on the schedule (150 ms apart), not at once */
+    CHECK(skipped >= 2 * (sink_count(s) - 1));
+    for (uint32_t i = 1; i < sink.n; i++) {
+        double dt = (double)(sink.s[i].t_ns - sink.s[i - 1].t_ns) / 1e9;
+        CHECK(dt > 0.12);
+    }
+    free(c);
+}
+
+static void test_dropped_counted(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    fkfd_config *c = cfg_new();
+    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
+    add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    add_sensor(c, link, 3, 102, CFG_INT16, CFG_ABCD, 1, 0);
+    sink_reset(1);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(counters(&d).dropped >= 6, 3000);
+    drv_stop(&d);
+    tcp_server_stop(&sv);
+    const drv_counters *k = &d.final;
+    CHECK(k->dropped >= 6 && k->samples == 0 && k->dropped == 2 * k->responses);
+    sink_reset(0);
+    free(c);
+}
+
+static void test_stop_is_prompt(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    fkfd_config *c = cfg_new();
+    drv_thread d;
+
+    /* asleep between polls of a long period */
+    uint32_t link = add_link(c, sv.port, 5.0, 0.5, 10);
+    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    sink_reset(0);
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s) >= 1, 3000);
+    sleep_ms(100);
+    CHECK(drv_stop(&d) < 0.25);
+
+    /* waiting for a reply that never comes: at most one timeout */
+    atomic_store(&sv.mode, SRV_SILENT);
+    c->links[link].poll_period = 0.05;
+    c->links[link].timeout = 0.3;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(counters(&d).requests >= 1, 3000);
+    CHECK(drv_stop(&d) < 0.5);
+
+    /* backing off from a server that is not there */
+    atomic_store(&sv.mode, SRV_DOWN);
+    sleep_ms(50);
+    c->links[link].poll_period = 1.0;
+    c->links[link].timeout = 0.5;
+    CHECK(drv_start(&d, c, link) == 0);
+    sleep_ms(300);
+    CHECK(counters(&d).connected == 0);
+    CHECK(drv_stop(&d) < 0.25);
+    tcp_server_stop(&sv);
+    free(c);
+}
+
+static void test_init_refuses_bad_links(void)
+{
+    fkfd_config *c = cfg_new();
+    char err[256];
+    fkfd_sink s = {.add_sample = sink_add};
+    CHECK(drv_modbus.init(c, 0, s, err, sizeof err) == NULL);
+    uint32_t link = add_link(c, 1502, 0, 0.5, 1);
+    CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
+    CHECK(strstr(err, "poll_period") != NULL);
+    c->links[link].poll_period = 0.1;
+    add_sensor(c, link, 5, 100, CFG_UINT16, CFG_ABCD, 1, 0);
+    CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
+    c->sensors[0].function = 3;
+    c->links[link].type = CFG_LINK_RTU;
+    snprintf(c->links[link].device, sizeof c->links[link].device, "/dev/null");
+    c->links[link].baud = 9600;
+    c->links[link].parity = 'N';
+    c->links[link].data_bits = 8;
+    c->links[link].stop_bits = 1;
+    c->sensors[0].unit_id = 0; /* broadcast: nobody answers a read */
+    CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
+    CHECK(strstr(err, "unit id") != NULL);
+    c->sensors[0].unit_id = 7;
+    void *inst = drv_modbus.init(c, link, s, err, sizeof err);
+    CHECK(inst != NULL);
+    drv_modbus.fini(inst);
+    fkfd_sink none = {0};
+    CHECK(drv_modbus.init(c, link, none, err, sizeof err) == NULL);
+    free(c);
+}
+
+/* ---- Modbus RTU over a pseudo-terminal ---- */
+
+typedef struct rtu_server {
+    int master, slave_keep;
+    char path[64];
+    atomic_int stop;
+    pthread_t th;
+    modbus_mapping_t *map;
+} rtu_server;
+
+static modbus_t *rtu_ctx(int fd)
+{
+    /* the device name is never opened: the context is lent our pty */
+    modbus_t *ctx = modbus_new_rtu("/dev/null", 19200, 'N', 8, 1);
+    modbus_set_socket(ctx, fd);
+    modbus_set_slave(ctx, 7);
+    modbus_set_indication_timeout(ctx, 0, 200000);
+    modbus_set_byte_timeout(ctx, 0, 50000);
+    return ctx;
+}
+
+static void *rtu_server_main(void *p)
+{
+    rtu_server *sv = p;
+    modbus_t *ctx = rtu_ctx(sv->master);
+    uint8_t q[MODBUS_RTU_MAX_ADU_LENGTH];
+    while (!atomic_load(&sv->stop)) {
+        struct pollfd pf = {.fd = sv->master, .events = POLLIN};
+        if (poll(&pf, 1, 10) <= 0) continue;
+        int rc = modbus_receive(ctx, q);
+        if (rc > 0) {
+            modbus_reply(ctx, q, rc, sv->map);
+        } else if (rc == 0) {
+            /* a request for another unit: libmodbus now expects that
+             * unit's reply and would swallow the next request; there is
+             * no other unit on this bus, so start afresh */
+            modbus_free(ctx);
+            ctx = rtu_ctx(sv->master);
+        } else {
+            sleep_ms(5);
+        }
+    }
+    modbus_free(ctx);
+    return NULL;
+}
+
+static int rtu_server_start(rtu_server *sv)
+{
+    memset(sv, 0, sizeof *sv);
+    sv->master = posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (sv->master < 0 || grantpt(sv->master) < 0 || unlockpt(sv->master) < 0) return -1;
+    if (ptsname_r(sv->master, sv->path, sizeof sv->path) != 0) return -1;
+    /* keep the slave side open and raw, so that the master never sees a
+     * hang-up between driver connections and nothing is echoed */
+    sv->slave_keep = open(sv->path, O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (sv->slave_keep < 0) return -1;
+    struct termios t;
+    tcgetattr(sv->slave_keep, &t);
+    cfmakeraw(&t);
+    tcsetattr(sv->slave_keep, TCSANOW, &t);
+    sv->map = modbus_mapping_new_start_address(0, 0, 0, 0, 100, 10, 200, 4);
+    if (!sv->map) return -1;
+    return pthread_create(&sv->th, NULL, rtu_server_main, sv) == 0 ? 0 : -1;
+}
+
+static void rtu_server_stop(rtu_server *sv)
+{
+    atomic_store(&sv->stop, 1);
+    pthread_join(sv->th, NULL);
+    modbus_mapping_free(sv->map);
+    close(sv->slave_keep);
+    close(sv->master);
+}
+
+static void test_rtu_over_pty(void)
+{
+    rtu_server sv;
+    CHECK(rtu_server_start(&sv) == 0);
+    words_put_f32(sv.map->tab_registers + 2, 21.75f, CFG_BADC); /* 102,103 */
+    words_put_u32(sv.map->tab_input_registers, (uint32_t)-5000, CFG_DCBA); /* 200,201 */
+
+    fkfd_config *c = cfg_new();
+    uint32_t link = c->n_links++;
+    cfg_link *l = &c->links[link];
+    snprintf(l->name, sizeof l->name, "rtu");
+    l->type = CFG_LINK_RTU;
+    snprintf(l->device, sizeof l->device, "%s", sv.path);
+    l->baud = 19200;
+    l->parity = 'N';
+    l->data_bits = 8;
+    l->stop_bits = 1;
+    l->unit_id = 7;
+    l->poll_period = 0.05;
+    l->timeout = 0.1;
+    l->reconnect_max = 1;
+    l->max_gap = 4;
+    uint32_t f = add_sensor(c, link, 3, 102, CFG_FLOAT32, CFG_BADC, 1, 0);
+    uint32_t i = add_sensor(c, link, 4, 200, CFG_INT32, CFG_DCBA, 0.01, 0);
+    /* unit 9 is not on the bus: its reads time out, the link stays up */
+    uint32_t ghost = add_sensor(c, link, 3, 100, CFG_UINT16, CFG_ABCD, 1, 0);
+    c->sensors[ghost].unit_id = 9;
+    sink_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(i) >= 5 && counters(&d).timeouts >= 4, 3000);
+    drv_counters k = counters(&d);
+    drv_stop(&d);
+    rtu_server_stop(&sv);
+
+    CHECK(sink_count(f) >= 5 && sink_count(i) >= 5);
+    CHECK(sink_count(ghost) == 0);
+    CHECK(k.timeouts >= 4 && k.reconnects == 0 && k.connected == 1 && k.bad_data == 0);
+    for (uint32_t n = 0; n < sink.n; n++) {
+        if (sink.s[n].sensor == f) CHECK(sink.s[n].value == 21.75);
+        if (sink.s[n].sensor == i) CHECK_CLOSE(sink.s[n].value, -50.0, 1e-12);
+    }
+    free(c);
+}
+
+int main(void)
+{
+    UNIT_RUN(test_samples_values_and_period);
+    UNIT_RUN(test_silent_server_times_out);
+    UNIT_RUN(test_server_gone_and_back);
+    UNIT_RUN(test_exception_counted);
+    UNIT_RUN(test_overrun_skips_cycles);
+    UNIT_RUN(test_dropped_counted);
+    UNIT_RUN(test_stop_is_prompt);
+    UNIT_RUN(test_init_refuses_bad_links);
+    UNIT_RUN(test_rtu_over_pty);
+    return unit_summary("test_modbus_poll");
+}
