@@ -19,6 +19,7 @@ import pytest
 import plantrun as pr
 
 STALE = 1
+OUT_OF_RANGE = 8
 
 CONF = """
 block_period = 0.1;
@@ -39,7 +40,7 @@ sensors = (
   {{ name = "L1"; link = "b"; address = 0; sigma = 0.01; measures = {{ level = 1.0; }};
      bias = 0.2; }},
   {{ name = "L2"; link = "a"; address = 2; type = "int16"; scale = 0.001; sigma = 0.01;
-     measures = {{ level = 1.0; }}; bias = 0.2; }},
+     measures = {{ level = 1.0; }}; bias = 0.2; range = [0.0, 10.0]; }},
   {{ name = "T0"; link = "a"; address = 10; sigma = 0.1; measures = {{ temp = 1.0; }};
      reference = true; }},
   {{ name = "T1"; link = "b"; address = 10; word_order = "CDAB"; sigma = 0.2;
@@ -62,7 +63,7 @@ states = (
 );
 sensors = (
   {{ name = "L1"; bias = 0.05; }},
-  {{ name = "L2"; bias = -0.08; }},
+  {{ name = "L2"; bias = -0.08; {failure} }},
   {{ name = "T1"; bias = 1.5; }}{rtu_sensor}
 );
 links = ( {{ name = "b"; {outage} }} );
@@ -71,14 +72,14 @@ links = ( {{ name = "b"; {outage} }} );
 BIASED = ("L1", "L2", "T1")
 
 
-def write_plant(tmp_path, outage="", rtu=None):
+def write_plant(tmp_path, outage="", rtu=None, failure=""):
     pa, pb, ps = pr.free_ports(3)
     conf = tmp_path / "plant.conf"
     conf.write_text(CONF.format(pa=pa, pb=pb, ps=ps,
                                 rtu_link=RTU_LINK % rtu if rtu else "",
                                 rtu_sensor=RTU_SENSOR if rtu else ""))
     plant = tmp_path / "truth.conf"
-    plant.write_text(PLANT.format(outage=outage,
+    plant.write_text(PLANT.format(outage=outage, failure=failure,
                                   rtu_sensor=',\n  { name = "L3"; bias = 0.03; }' if rtu else ""))
     return str(conf), str(plant), (pa, pb, ps)
 
@@ -157,9 +158,12 @@ def test_live_equals_replay_and_biases_converge(stack, tmp_path):
 def test_device_dies_and_comes_back(stack, tmp_path):
     """Link b stops answering from 3 s to 7 s after the simulator starts:
     its sensors go stale, the others and the block timing carry on, and
-    fkfd reconnects by itself."""
-    conf, plant, ports = write_plant(tmp_path,
-                                     outage="outage = { start = 3.0; duration = 4.0; };")
+    fkfd reconnects by itself.  Meanwhile sensor L2 reads NaN (served as
+    the int16 maximum, 32.767 m, outside its range): counted and flagged
+    out of range, never a row."""
+    conf, plant, ports = write_plant(
+        tmp_path, outage="outage = { start = 3.0; duration = 4.0; };",
+        failure='failure = { start = 3.0; duration = 4.0; mode = "nan"; };')
     sim, daemon, reader = start(stack, tmp_path, conf, plant, ports)
     t_start = time.monotonic()
     seen = []  # (time since start, snapshot)
@@ -174,11 +178,15 @@ def test_device_dies_and_comes_back(stack, tmp_path):
     for v in during:
         for s in ("L1", "T1"):
             assert status(v, s) & STALE, "%s not stale during the outage" % s
-        for s in ("L0", "L2", "T0"):
+        for s in ("L0", "T0"):
             assert not status(v, s) & STALE, "%s stale while only link b is out" % s
+            assert not status(v, s) & OUT_OF_RANGE, s
+        assert status(v, "L2") & OUT_OF_RANGE, "L2 not flagged out of range"
+        assert v["sensor.L2.rows"] == 0, "an out-of-range value became a row"
     for v in after:
         for s in ("L0", "L1", "L2", "T0", "T1"):
             assert not status(v, s) & STALE, "%s still stale after the outage" % s
+            assert not status(v, s) & OUT_OF_RANGE, "%s out of range after the failure" % s
     # the estimator kept its timing through the outage: ~10 blocks per second
     (t1, v1), (t2, v2) = seen[0], seen[-1]
     rate = (v2["block"] - v1["block"]) / (t2 - t1)
