@@ -236,7 +236,7 @@ ERRORS = [
     ("block_period = 0.1;", "block_period = -1.0;", "block_period: "),
     ("sigma = 0.005;", "sigma = -0.005;", "sensors.L0.sigma: "),
     ('link = "b";', 'link = "nope";', 'sensors.L1.link: '),
-    ("measures = { level = 1.0; }; bias = 0.2; }", "measures = { levl = 1.0; }; bias = 0.2; }",
+    ("measures = { level = 1.0; }; bias = 0.2; range", "measures = { levl = 1.0; }; bias = 0.2; range",
      'sensors.L2.measures.levl: unknown state "levl"'),
     ('name = "L2";', 'name = "L1";', "sensors.L1.name: duplicate"),
     ("address = 10; sigma = 0.1;", "address = 1; sigma = 0.1;", "overlap"),
