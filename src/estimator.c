@@ -266,6 +266,26 @@ static void correct_last(const estimator *e, uint32_t i, const double *s_est, sn
     out->corrected_sd = sqrt(s->sigma * s->sigma + (FSF > 0 ? FSF : 0));
 }
 
+/* The sensor's offset at drift time t, bias + drift t, and its sd from
+ * Cov(c): what a user reads as "how far off is it now". */
+static void offset_now(const estimator *e, const cfg_sensor *s, double t, double *value,
+                       double *sd)
+{
+    double v = 0, var = 0;
+    if (s->bias_col >= 0) {
+        v += e->c[s->bias_col];
+        var += cov_at(e, s->bias_col, s->bias_col);
+    }
+    if (s->drift_col >= 0) {
+        v += e->c[s->drift_col] * t;
+        var += t * t * cov_at(e, s->drift_col, s->drift_col);
+        if (s->bias_col >= 0)
+            var += 2 * t * cov_at(e, s->bias_col, s->drift_col);
+    }
+    *value = v;
+    *sd = sqrt(var > 0 ? var : 0);
+}
+
 int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap)
 {
     const double t = drift_time(e, b->index);
@@ -318,8 +338,7 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
                 if (e->results[j].reason == FKF_ROW_OUTLIER)
                     st |= SENSOR_REJECTED;
             }
-        o->bias = s->bias_col >= 0 ? e->c[s->bias_col] : 0;
-        o->bias_sd = s->bias_col >= 0 ? e->c_sd[s->bias_col] : 0;
+        offset_now(e, s, t, &o->bias, &o->bias_sd);
         o->drift = s->drift_col >= 0 ? e->c[s->drift_col] : 0;
         o->drift_sd = s->drift_col >= 0 ? e->c_sd[s->drift_col] : 0;
         o->gain = s->gain_col >= 0 ? e->c[s->gain_col] : 0;

@@ -46,7 +46,7 @@ static const struct {
     {RM_S_CORRECTED, RM_F32, 0, "corrected", "value with the estimated calibration removed"},
     {RM_S_CORRECTED_SD, RM_F32, 0, "corrected.sd", "standard deviation of corrected"},
     {RM_S_RAW, RM_F32, 0, "raw", "last value read in the block (or before it)"},
-    {RM_S_BIAS, RM_F32, 0, "bias", "estimated bias (0 without a bias term)"},
+    {RM_S_BIAS, RM_F32, 0, "bias", "estimated offset now: bias + drift x time (0 without either)"},
     {RM_S_BIAS_SD, RM_F32, 0, "bias.sd", "standard deviation of bias"},
     {RM_S_DRIFT, RM_F32, 1, "drift", "estimated drift rate (0 without a drift term)"},
     {RM_S_DRIFT_SD, RM_F32, 1, "drift.sd", "standard deviation of drift"},

@@ -23,7 +23,7 @@ enum {
 typedef struct snap_sensor {
     double raw;                 /* last value in the block (or before) */
     double corrected, corrected_sd;
-    double bias, bias_sd;
+    double bias, bias_sd;       /* offset now: bias + drift * t */
     double drift, drift_sd;     /* per second */
     double gain, gain_sd;       /* span error (fraction) */
     double w;                   /* Baarda w of its last row */

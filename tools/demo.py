@@ -29,6 +29,9 @@ PLANT = "conf/demo-plant.conf"
 RTU_FKFD = "/tmp/fkfd-demo-rtu"        # the device conf/demo.conf names
 RTU_PLANT = "/tmp/fkfd-demo-rtu-plant"  # the simulator's end of the pair
 SERVER_PORT = 15502
+# sensor status bits (README, register map): stale, rejected, out of range,
+# no data this block
+NOT_FRESH = 1 | 2 | 8 | 16
 
 
 class Procs:
@@ -125,8 +128,9 @@ def report(cols, series, truth, sensors, skip_s=10.0):
     t = series[:, idx["time"]]
     keep = t >= t[0] + skip_s
     print()
-    print("demo: what fkfd found (true values from the simulator; RMS after the first %g s)"
+    print("demo: what fkfd found (true values from the simulator; RMS after the first %g s,"
           % skip_s)
+    print("      over the blocks where the sensor's reading was fresh and used)")
     print("  %-8s %12s %22s %6s   %10s %10s" % ("sensor", "true bias", "estimate +- sd", "|z|",
                                                 "RMS raw", "RMS corr"))
     summary = {}
@@ -141,8 +145,10 @@ def report(cols, series, truth, sensors, skip_s=10.0):
         cor = series[:, idx["%s.corrected" % s]]
         b = series[-1, idx["%s.bias" % s]]
         sd = series[-1, idx["%s.bias.sd" % s]]
-        rms_raw = float(np.sqrt(np.mean((raw[keep] - process[keep]) ** 2)))
-        rms_cor = float(np.sqrt(np.mean((cor[keep] - process[keep]) ** 2)))
+        # blocks where the sensor reported a value that was used
+        fresh = keep & ((series[:, idx["%s.status" % s]].astype(int) & NOT_FRESH) == 0)
+        rms_raw = float(np.sqrt(np.mean((raw[fresh] - process[fresh]) ** 2)))
+        rms_cor = float(np.sqrt(np.mean((cor[fresh] - process[fresh]) ** 2)))
         bt = bias_true[-1]
         if sd > 0:
             z = abs(b - bt) / sd
