@@ -46,6 +46,9 @@ typedef struct daemon_state {
     int64_t t0_ns;
     _Atomic int64_t heartbeat_ns; /* estimator loop's last pass */
     _Atomic uint64_t published;
+    /* the block loop's counters, copied by the estimator thread (the
+     * block loop itself belongs to that thread alone) */
+    _Atomic uint64_t late, overflow, block_errors;
 } daemon_state;
 
 static int64_t mono_ns(void)
@@ -108,6 +111,11 @@ static void *est_main(void *arg)
             }
         }
         bl_advance(d->bl, mono_ns() - d->t0_ns, wall);
+        bl_counters bc;
+        bl_counters_get(d->bl, &bc);
+        atomic_store(&d->late, bc.late);
+        atomic_store(&d->overflow, bc.overflow);
+        atomic_store(&d->block_errors, bc.block_errors);
         atomic_store(&d->heartbeat_ns, mono_ns());
     }
     return NULL;
@@ -168,10 +176,30 @@ static void teardown(daemon_state *d)
         fclose(d->record);
 }
 
-static void notify_status(daemon_state *d)
+/* What an operator wants to see at a glance: in `systemctl status` every
+ * few seconds, and in the journal every minute. */
+static void report_status(daemon_state *d, int to_log)
 {
-    uint64_t n = atomic_load(&d->published);
-    sd_notifyf(0, "STATUS=%" PRIu64 " blocks estimated", n);
+    uint64_t blocks = atomic_load(&d->published), drops = 0, timeouts = 0, reconnects = 0;
+    uint32_t up = 0;
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        drv_counters c;
+        d->links[i].ops->counters(d->links[i].inst, &c);
+        drops += atomic_load(&d->links[i].queue.dropped);
+        timeouts += c.timeouts;
+        reconnects += c.reconnects;
+        up += c.connected;
+    }
+    char line[256];
+    snprintf(line, sizeof line,
+             "%" PRIu64 " blocks, links up %u/%u, %" PRIu64 " timeouts, %" PRIu64
+             " reconnects, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
+             " queue drops, %" PRIu64 " blocks not estimated",
+             blocks, up, d->cfg->n_links, timeouts, reconnects, atomic_load(&d->late),
+             atomic_load(&d->overflow), drops, atomic_load(&d->block_errors));
+    sd_notifyf(0, "STATUS=%s", line);
+    if (to_log)
+        pr_info("%s", line);
 }
 
 int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size)
@@ -265,7 +293,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     uint64_t wd_usec = 0;
     int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
     int ready = 0;
-    int64_t last_status = 0;
+    int64_t last_status = 0, last_log = mono_ns();
     for (;;) {
         struct timespec tmo = {0, 100000000};
         int sig = sigtimedwait(&sigs, NULL, &tmo);
@@ -285,8 +313,11 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
         if (watchdog && now - beat < limit)
             sd_notify(0, "WATCHDOG=1");
         if (now - last_status > 5000000000LL) {
-            notify_status(d);
+            int to_log = now - last_log > 60000000000LL;
+            report_status(d, to_log);
             last_status = now;
+            if (to_log)
+                last_log = now;
         }
     }
     sd_notify(0, "STOPPING=1");
