@@ -88,6 +88,16 @@ def read_truth(path):
     return {k: (np.array(t), np.array(v)) for k, (t, v) in data.items()}
 
 
+def truth_at(truth, sensor, t):
+    """The simulator's true offset of a sensor at times t, and the process
+    value a perfect sensor would show: (true reading - offset) / (1 + gain)."""
+    tb_t, tb_v = truth["bias.%s" % sensor]
+    tr_t, tr_v = truth["true.%s" % sensor]
+    g_t, g_v = truth.get("gain.%s" % sensor, (tr_t, np.zeros_like(tr_v)))
+    bias_true = np.interp(t, tb_t, tb_v)
+    return bias_true, (np.interp(t, tr_t, tr_v) - bias_true) / (1 + np.interp(t, g_t, g_v))
+
+
 def sensors_of(regmap):
     return [n[len("sensor."):-len(".bias")] for n in regmap if n.startswith("sensor.")
             and n.endswith(".bias")]
@@ -135,12 +145,7 @@ def report(cols, series, truth, sensors, skip_s=10.0):
                                                 "RMS raw", "RMS corr"))
     summary = {}
     for s in sensors:
-        tb_t, tb_v = truth["bias.%s" % s]
-        tr_t, tr_v = truth["true.%s" % s]
-        g_t, g_v = truth.get("gain.%s" % s, (tr_t, np.zeros_like(tr_v)))
-        bias_true = np.interp(t, tb_t, tb_v)
-        # the process value a perfect sensor would show: (true - bias) / (1 + gain)
-        process = (np.interp(t, tr_t, tr_v) - bias_true) / (1 + np.interp(t, g_t, g_v))
+        bias_true, process = truth_at(truth, s, t)
         raw = series[:, idx["%s.raw" % s]]
         cor = series[:, idx["%s.corrected" % s]]
         b = series[-1, idx["%s.bias" % s]]
@@ -176,11 +181,7 @@ def plot(cols, series, truth, sensors, png, workdir):
               "set multiplot layout %d,2 title 'fkfd demo: calibrations found live'" % len(shown),
               "set grid", "set key top left"]
     for s in shown:
-        tb_t, tb_v = truth["bias.%s" % s]
-        tr_t, tr_v = truth["true.%s" % s]
-        g_t, g_v = truth.get("gain.%s" % s, (tr_t, np.zeros_like(tr_v)))
-        bias_true = np.interp(t, tb_t, tb_v)
-        process = (np.interp(t, tr_t, tr_v) - bias_true) / (1 + np.interp(t, g_t, g_v))
+        bias_true, process = truth_at(truth, s, t)
         data = os.path.join(workdir, "plot_%s.csv" % s)
         b = series[:, idx["%s.bias" % s]]
         sd = series[:, idx["%s.bias.sd" % s]]
