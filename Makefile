@@ -6,6 +6,7 @@
 #   make check      deps, build, every test (also under ASan+UBSan)
 #   make bench      core benchmark table -> build/bench/core.csv
 #                   (BENCH_ARGS=--quick: a smoke run of seconds)
+#   make spy        lcm-spy with fkfd's types (SPY_ARGS=--lcm-url=...)
 #   make install    fkfd, its configuration and systemd unit (PREFIX, DESTDIR)
 #   make clean
 
@@ -16,6 +17,17 @@ PYTHON   ?= python3
 PKGS     := eigen3
 DAEMON_PKGS := libmodbus libconfig libsystemd
 
+# LCM message types: C generated from lcm/fkf.lcm by lcm-gen at build time
+# into $(BUILD)/gen/lcm (never committed).  lcm-gen -c names its files
+# PACKAGE_TYPE.c/.h: one per struct of lcm/fkf.lcm.
+LCM_TYPES   := fkf_estimate_t fkf_health_t fkf_samples_t
+LCM_GEN_DIR := $(BUILD)/gen/lcm
+LCM_GEN     := $(LCM_TYPES:%=$(LCM_GEN_DIR)/%.c) $(LCM_TYPES:%=$(LCM_GEN_DIR)/%.h)
+# Not silenced like DAEMON_PKGS: lcm.pc requires glib-2.0.pc (libglib2.0-dev),
+# and without it pkg-config's own message says what is missing.
+LCM_CFLAGS   = $(shell pkg-config --cflags lcm)
+LCM_LIBS     = $(shell pkg-config --libs lcm)
+
 # Eigen's level-3 kernels (GEMM, TRSM, LLT) take their cache-blocking buffers
 # with alloca up to this size, with malloc above it.  4 MiB keeps fkf_step
 # free of heap allocation up to about m = 1000 calibration parameters while
@@ -25,12 +37,12 @@ EIGEN_DEFS := -DEIGEN_STACK_ALLOCATION_LIMIT=4194304 -DEIGEN_MPL2_ONLY
 WARN     := -Wall -Wextra -Werror
 CFLAGS   ?= -O2 -g
 CXXFLAGS ?= -O2 -g
-ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS) -Icore -Isrc -Idrivers \
-               $(shell pkg-config --cflags $(DAEMON_PKGS) 2>/dev/null)
+ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS) -Icore -Isrc -Idrivers -I$(LCM_GEN_DIR) \
+               $(shell pkg-config --cflags $(DAEMON_PKGS) 2>/dev/null) $(LCM_CFLAGS)
 ALL_CXXFLAGS = -std=c++17 $(WARN) $(CXXFLAGS) -Icore $(EIGEN_DEFS) \
                $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 LDLIBS   = -lstdc++ -lm
-DAEMON_LIBS = $(shell pkg-config --libs $(DAEMON_PKGS) 2>/dev/null) -lpthread
+DAEMON_LIBS = $(shell pkg-config --libs $(DAEMON_PKGS) 2>/dev/null) $(LCM_LIBS) -lpthread
 
 SAN_FLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer \
              -fno-sanitize-recover=all
@@ -49,6 +61,7 @@ define flavour
 $(1)_CORE_OBJ := $$(CORE_SRC:%.cpp=$(BUILD)/$(1)/%.o)
 $(1)_FKFD_OBJ := $$(FKFD_SRC:%.c=$(BUILD)/$(1)/%.o)
 $(1)_SUP_OBJ  := $$(UNIT_SUP:%.c=$(BUILD)/$(1)/%.o)
+$(1)_LCM_OBJ  := $$(LCM_TYPES:%=$(BUILD)/$(1)/gen/lcm/%.o)
 $(1)_UNIT_BIN := $$(basename $$(patsubst %,$(BUILD)/$(1)/%,$$(filter-out $(3),$$(UNIT_SRC))))
 
 $(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_OBJ)
@@ -56,7 +69,7 @@ $(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_OBJ)
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 
-$(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ)
+$(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ) $$($(1)_LCM_OBJ)
 	@mkdir -p $$(@D)
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
@@ -71,7 +84,13 @@ $(BUILD)/$(1)/%.o: %.cpp
 	@mkdir -p $$(@D)
 	$$(CXX) $$(ALL_CXXFLAGS) $(2) -MMD -MP -c -o $$@ $$<
 
-$(BUILD)/$(1)/%.o: %.c
+# Order-only: any C file may include a generated header, and on a fresh
+# build there is no .d file yet to say which.
+$(BUILD)/$(1)/%.o: %.c | $(LCM_GEN)
+	@mkdir -p $$(@D)
+	$$(CC) $$(ALL_CFLAGS) $(2) -MMD -MP -c -o $$@ $$<
+
+$(BUILD)/$(1)/gen/lcm/%.o: $(LCM_GEN_DIR)/%.c
 	@mkdir -p $$(@D)
 	$$(CC) $$(ALL_CFLAGS) $(2) -MMD -MP -c -o $$@ $$<
 
@@ -88,6 +107,11 @@ endef
 $(eval $(call flavour,plain,))
 # The allocation-counting test interposes malloc, as the sanitizers do.
 $(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/test_alloc_%))
+
+# lcm-gen writes into an existing folder only.
+$(LCM_GEN) &: lcm/fkf.lcm
+	@mkdir -p $(LCM_GEN_DIR)
+	lcm-gen -c --c-cpath $(LCM_GEN_DIR) --c-hpath $(LCM_GEN_DIR) lcm/fkf.lcm
 
 REF_BIN   := $(basename $(REF_SRC:%=$(BUILD)/plain/%))
 TOOL_BIN  := $(basename $(TOOL_SRC:%=$(BUILD)/plain/%))
@@ -133,6 +157,14 @@ install: $(BUILD)/plain/fkfd
 bench: deps $(BENCH_BIN)
 	@mkdir -p $(BUILD)/bench
 	@for b in $(BENCH_BIN); do $$b $(BUILD)/bench $(BENCH_ARGS) || exit 1; done
+
+# lcm-spy with fkfd's types: the types jar $(BUILD)/lcm/fkf_types.jar, and
+# lcm-spy itself (tools/fkfd-spy; SPY_ARGS="--lcm-url=URL")
+.PHONY: lcm-jar spy
+lcm-jar:
+	@tools/fkfd-spy --build $(BUILD) --jar-only
+spy:
+	@tools/fkfd-spy --build $(BUILD) $(SPY_ARGS)
 
 clean:
 	rm -rf $(BUILD)

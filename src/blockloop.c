@@ -69,7 +69,7 @@ static void close_block(block_loop *bl, double wall_time)
     snap->late_samples = bl->as.late;
     if (rc == 0) {
         bl->blocks++;
-        bl->out.publish(bl->out.ctx, snap);
+        bl->out.publish(bl->out.ctx, snap, b);
     } else {
         bl->block_errors++;
         pr_limited(&bl->err_limit, LOG_LVL_ERR, "block %lld not estimated: %s",

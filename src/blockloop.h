@@ -17,10 +17,12 @@
 
 typedef struct block_loop block_loop;
 
-/* Where a block's snapshot goes: get a buffer to fill, then hand it on. */
+/* Where a block's snapshot goes: get a buffer to fill, then hand it on,
+ * with the block whose samples were estimated (what --record writes and
+ * LCM's samples_t carries; valid during the call only). */
 typedef struct bl_output {
     fkfd_snapshot *(*begin)(void *ctx);
-    void (*publish)(void *ctx, fkfd_snapshot *snap);
+    void (*publish)(void *ctx, fkfd_snapshot *snap, const asm_block *block);
     void *ctx;
 } bl_output;
 

@@ -151,7 +151,9 @@ static int parse_top(cfg_ctx *ctx, const config_t *lc)
         cfg_parse_sensors(ctx, cfg_seen_key(&top, t, "sensors")) ||
         cfg_parse_group(ctx, cfg_seen_key(&top, t, "modbus_server"), "modbus_server",
                         &cfg_modbus_table, &cfg->modbus, -1, &sub) ||
-        cfg_check_overlaps(ctx))
+        cfg_parse_group(ctx, cfg_seen_key(&top, t, "lcm"), "lcm", &cfg_lcm_table, &cfg->lcm, -1,
+                        &sub) ||
+        cfg_check_lcm(ctx, &sub) || cfg_check_overlaps(ctx))
         return -1;
     cfg_assign_columns(cfg);
     cfg_check_observability(ctx);
@@ -298,6 +300,14 @@ int config_link_index(const fkfd_config *cfg, const char *name)
 {
     for (uint32_t i = 0; i < cfg->n_links; i++)
         if (strcmp(cfg->links[i].name, name) == 0)
+            return (int)i;
+    return -1;
+}
+
+int config_sensor_index(const fkfd_config *cfg, const char *name)
+{
+    for (uint32_t i = 0; i < cfg->n_sensors; i++)
+        if (strcmp(cfg->sensors[i].name, name) == 0)
             return (int)i;
     return -1;
 }

@@ -91,6 +91,18 @@ typedef struct cfg_modbus_server {
     enum cfg_word_order word_order;
 } cfg_modbus_server;
 
+/* LCM publishing (lcmpub.h).  The URL is checked by config_lcm.c: fkfd
+ * sends nothing beyond this host unless the user asks for it with a ttl. */
+typedef struct cfg_lcm {
+    int enabled;
+    char url[CFG_PATH_MAX];    /* udpm://, file://...?mode=w|a, memq:// */
+    char estimate_channel[CFG_NAME_MAX];
+    char health_channel[CFG_NAME_MAX];
+    char samples_channel[CFG_NAME_MAX];
+    int publish_samples;
+    uint32_t queue_blocks;     /* blocks the publisher may lag behind */
+} cfg_lcm;
+
 typedef struct fkfd_config {
     char file[CFG_PATH_MAX];
     double block_period;       /* T, s */
@@ -114,6 +126,7 @@ typedef struct fkfd_config {
                                   references; the estimator then keeps one
                                   unused column) */
     cfg_modbus_server modbus;
+    cfg_lcm lcm;
     /* not errors, but worth a line in the log (e.g. a calibration term
      * no sensor can ever observe) */
     uint32_t n_warnings;
@@ -132,6 +145,7 @@ void config_print_keys(void *stream);
 
 int config_state_index(const fkfd_config *cfg, const char *name);
 int config_link_index(const fkfd_config *cfg, const char *name);
+int config_sensor_index(const fkfd_config *cfg, const char *name);
 
 const char *config_reg_type_name(enum cfg_reg_type t);
 const char *config_word_order_name(enum cfg_word_order w);

@@ -64,7 +64,7 @@ typedef struct cfg_table {
 } cfg_table;
 
 extern const cfg_table cfg_top_table, cfg_calibration_table, cfg_state_table,
-    cfg_link_table, cfg_sensor_table, cfg_modbus_table;
+    cfg_link_table, cfg_sensor_table, cfg_modbus_table, cfg_lcm_table;
 
 #define CK_MAX_KEYS 32   /* most keys in one table */
 
@@ -120,6 +120,10 @@ int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list);
 int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s);
 int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list);
 int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list);
+
+/* config_lcm.c: the lcm group's URL policy and channel names (seen: where
+ * the group's keys were found) */
+int cfg_check_lcm(cfg_ctx *ctx, const cfg_seen *seen);
 
 /* config_check.c: checks across sensors, calibration columns, warnings */
 int cfg_check_overlaps(cfg_ctx *ctx);

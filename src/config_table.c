@@ -139,12 +139,35 @@ static const cfg_key modbus_keys[] = {
      AT(cfg_modbus_server, word_order), NULL, "word order of the served 32-bit values"},
 };
 
+/* LCM channel names (config_lcm.c checks them) */
+#define CHANNEL "printable, no spaces, < " STR(CFG_NAME_MAX) " chars, distinct"
+
+static const cfg_key lcm_keys[] = {
+    {"enabled", CK_BOOL, 0, "false", 0, 0, 0, NULL, NULL, AT(cfg_lcm, enabled), NULL,
+     "publish every block's estimate and health (and samples) on LCM"},
+    {"url", CK_STRING, CK_NONEMPTY, "udpm://239.255.76.67:7667?ttl=0", 0, 0, 0,
+     "udpm://, file://PATH?mode=w|a, memq://", NULL, AT(cfg_lcm, url), NULL,
+     "LCM provider URL; a udpm ttl > 0 (warned) sends beyond this host"},
+    {"estimate_channel", CK_STRING, CK_NONEMPTY, "FKF_ESTIMATE", 0, 0, 0, CHANNEL, NULL,
+     AT(cfg_lcm, estimate_channel), NULL, "channel of fkf.estimate_t, one per block"},
+    {"health_channel", CK_STRING, CK_NONEMPTY, "FKF_HEALTH", 0, 0, 0, CHANNEL, NULL,
+     AT(cfg_lcm, health_channel), NULL, "channel of fkf.health_t (counters), one per block"},
+    {"samples_channel", CK_STRING, CK_NONEMPTY, "FKF_SAMPLES", 0, 0, 0, CHANNEL, NULL,
+     AT(cfg_lcm, samples_channel), NULL,
+     "channel of fkf.samples_t, the block's samples (what --replay reads from a log)"},
+    {"publish_samples", CK_BOOL, 0, "false", 0, 0, 0, NULL, NULL, AT(cfg_lcm, publish_samples),
+     NULL, "also publish each block's samples on samples_channel"},
+    {"queue_blocks", CK_INT, 0, "16", 16, 1, 4096, NULL, NULL, AT(cfg_lcm, queue_blocks), NULL,
+     "blocks the publisher may lag behind the estimator; more are dropped and counted"},
+};
+
 #define TABLE(var, path, keys) const cfg_table var = {path, keys, sizeof keys / sizeof keys[0]}
 TABLE(cfg_calibration_table, "calibration.", calibration_keys);
 TABLE(cfg_state_table, "states[].", state_keys);
 TABLE(cfg_link_table, "links[].", link_keys);
 TABLE(cfg_sensor_table, "sensors[].", sensor_keys);
 TABLE(cfg_modbus_table, "modbus_server.", modbus_keys);
+TABLE(cfg_lcm_table, "lcm.", lcm_keys);
 
 static const cfg_key top_keys[] = {
     {"block_period", CK_FLOAT, 0, "0.1", 0.1, 0.001, 3600, NULL, NULL,
@@ -168,6 +191,8 @@ static const cfg_key top_keys[] = {
      &cfg_sensor_table, "the measurements"},
     {"modbus_server", CK_GROUP, 0, NULL, 0, 0, 0, NULL, NULL, CODE, &cfg_modbus_table,
      "the Modbus TCP server that publishes the results"},
+    {"lcm", CK_GROUP, 0, NULL, 0, 0, 0, NULL, NULL, CODE, &cfg_lcm_table,
+     "publishing on LCM (lcm-spy, lcm-logger)"},
 };
 TABLE(cfg_top_table, "", top_keys);
 

@@ -1,12 +1,13 @@
 /*
  * daemon.c - live running: one thread per bus link, the estimator thread
- * (block loop on CLOCK_MONOTONIC), the Modbus server thread; the main
- * thread handles signals and talks to systemd.
+ * (block loop on CLOCK_MONOTONIC), the Modbus server thread, the LCM
+ * publisher thread; the main thread handles signals and talks to systemd.
  */
 #include "daemon.h"
 
 #include "blockloop.h"
 #include "driver.h"
+#include "lcmpub.h"
 #include "log.h"
 #include "mbserver.h"
 #include "queue.h"
@@ -42,6 +43,7 @@ typedef struct daemon_state {
     pthread_t server_thread, est_thread;
     int server_started, est_started;
     block_loop *bl;
+    lp_publisher *lp;           /* NULL: LCM off */
     FILE *record;
     int64_t t0_ns;
     _Atomic int64_t heartbeat_ns; /* estimator loop's last pass */
@@ -72,7 +74,7 @@ static void sleep_until(int64_t t_ns)
         ;
 }
 
-/* ---- outputs of the block loop: the published snapshot ---- */
+/* ---- outputs of the block loop: the published snapshot, LCM ---- */
 
 static fkfd_snapshot *pub_begin(void *ctx)
 {
@@ -80,7 +82,7 @@ static fkfd_snapshot *pub_begin(void *ctx)
     return snap_back(d->pub);
 }
 
-static void pub_publish(void *ctx, fkfd_snapshot *snap)
+static void pub_publish(void *ctx, fkfd_snapshot *snap, const asm_block *block)
 {
     daemon_state *d = ctx;
     uint64_t drops = 0;
@@ -90,6 +92,29 @@ static void pub_publish(void *ctx, fkfd_snapshot *snap)
     regmap_encode(&d->map, snap);
     snap_publish(d->pub);
     atomic_fetch_add(&d->published, 1);
+    /* snap is the front buffer now: readers copy it, but only this thread
+     * writes either buffer, and not before the next block */
+    if (d->lp)
+        lp_publish(d->lp, snap, block->samples, block->n);
+}
+
+/* fkf.health_t's counters, called on the LCM publisher's thread: the
+ * drivers' and the server's counters are made to be read from any
+ * thread, the queues' and the block loop's are atomics. */
+static void lcm_stats(void *ctx, lm_stats *out)
+{
+    daemon_state *d = ctx;
+    out->n_links = d->cfg->n_links;
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        d->links[i].ops->counters(d->links[i].inst, &out->link[i]);
+        out->queue_drops[i] = atomic_load(&d->links[i].queue.dropped);
+    }
+    out->overflow = atomic_load(&d->overflow);
+    out->block_errors = atomic_load(&d->block_errors);
+    if (d->server) {
+        out->have_server = 1;
+        mbs_counters(d->server, &out->server);
+    }
 }
 
 /* The estimator thread: drain the queues, close blocks when their time
@@ -158,6 +183,10 @@ static void teardown(daemon_state *d)
     atomic_store(&d->stop, 1);
     if (d->est_started)
         pthread_join(d->est_thread, NULL);
+    /* after the estimator (no more blocks), before the links and the
+     * server whose counters it reads: it sends what is queued first */
+    lp_destroy(d->lp);
+    d->lp = NULL;
     if (d->server_started)
         pthread_join(d->server_thread, NULL);
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
@@ -190,13 +219,20 @@ static void report_status(daemon_state *d, int to_log)
         reconnects += c.reconnects;
         up += c.connected;
     }
-    char line[256];
+    char line[384];
     snprintf(line, sizeof line,
              "%" PRIu64 " blocks, links up %u/%u, %" PRIu64 " timeouts, %" PRIu64
              " reconnects, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
              " queue drops, %" PRIu64 " blocks not estimated",
              blocks, up, d->cfg->n_links, timeouts, reconnects, atomic_load(&d->late),
              atomic_load(&d->overflow), drops, atomic_load(&d->block_errors));
+    if (d->lp) {
+        lp_counters lc;
+        lp_counters_get(d->lp, &lc);
+        size_t used = strlen(line);
+        snprintf(line + used, sizeof line - used, ", %" PRIu64 " blocks not on LCM",
+                 lc.missed_blocks);
+    }
     sd_notifyf(0, "STATUS=%s", line);
     if (to_log)
         pr_info("%s", line);
@@ -252,6 +288,13 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
         if (!lt->inst)
             goto fail;
     }
+    /* a user who enabled LCM wants it: a URL that does not open stops
+     * start-up rather than running without */
+    if (cfg->lcm.enabled) {
+        d->lp = lp_create(cfg, lcm_stats, d, err, err_size);
+        if (!d->lp)
+            goto fail;
+    }
 
     d->t0_ns = mono_ns();
     atomic_store(&d->heartbeat_ns, d->t0_ns);
@@ -287,6 +330,12 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     if (d->server)
         pr_notice("modbus server on %s:%d, unit %u, %u registers", cfg->modbus.listen,
                   mbs_port(d->server), cfg->modbus.unit_id, d->map.n_regs);
+    if (d->lp)
+        pr_notice("lcm: %s on %s, %s%s%s, up to %u blocks queued", cfg->lcm.url,
+                  cfg->lcm.estimate_channel, cfg->lcm.health_channel,
+                  cfg->lcm.publish_samples ? ", " : "",
+                  cfg->lcm.publish_samples ? cfg->lcm.samples_channel : "",
+                  cfg->lcm.queue_blocks);
 
     /* Main thread: signals, readiness, watchdog.  The watchdog is fed
      * only while the estimator loop is alive. */

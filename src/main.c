@@ -6,6 +6,7 @@
 #include "config.h"
 #include "daemon.h"
 #include "estimator.h"
+#include "lcmpub.h"
 #include "log.h"
 #include "queue.h"
 #include "regmap.h"
@@ -28,7 +29,8 @@ static void usage(FILE *f)
           "      --check             validate, print the plant and the memory footprint\n"
           "      --register-map      print the Modbus register map as CSV\n"
           "      --keys              print every configuration key with default and range\n"
-          "      --replay IN.csv     estimate recorded samples (time,sensor,value) ...\n"
+          "      --replay IN         estimate recorded samples: a CSV (time,sensor,value)\n"
+          "                          or an LCM log with fkf.samples_t ...\n"
           "      --output OUT.csv    ... into this file (one row per block)\n"
           "      --record FILE       while running, also record the estimated samples\n"
           "  -v, --verbose           debug logging;  -q, --quiet: warnings and errors only\n"
@@ -112,6 +114,11 @@ static int check(const fkfd_config *cfg)
         printf("modbus server: %s:%u unit %u, up to %u clients, %u registers\n",
                cfg->modbus.listen, cfg->modbus.port, cfg->modbus.unit_id,
                cfg->modbus.max_clients, map.n_regs);
+    if (cfg->lcm.enabled)
+        printf("lcm: %s, %s and %s%s%s, up to %u blocks queued\n", cfg->lcm.url,
+               cfg->lcm.estimate_channel, cfg->lcm.health_channel,
+               cfg->lcm.publish_samples ? ", samples on " : " (no samples)",
+               cfg->lcm.publish_samples ? cfg->lcm.samples_channel : "", cfg->lcm.queue_blocks);
     for (uint32_t i = 0; i < cfg->n_warnings; i++)
         printf("warning: %s\n", cfg->warnings[i]);
 
@@ -120,13 +127,17 @@ static int check(const fkfd_config *cfg)
     const size_t blocks = asm_memory(est_block_capacity(cfg));
     const size_t snaps = snap_memory(cfg->n_states, cfg->n_sensors, map.n_regs);
     const size_t mapm = (size_t)map.n_entries * sizeof(rm_entry);
+    const size_t lcm = cfg->lcm.enabled ? lp_memory(cfg) : 0;
     printf("memory (fixed at start-up):\n");
     printf("  estimator      %s\n", mib(est, b1, sizeof b1));
     printf("  sample queues  %s\n", mib(queues, b1, sizeof b1));
     printf("  block buffers  %s\n", mib(blocks, b1, sizeof b1));
     printf("  snapshots      %s\n", mib(snaps, b1, sizeof b1));
     printf("  register map   %s\n", mib(mapm, b1, sizeof b1));
-    printf("  total          %s\n", mib(est + queues + blocks + snaps + mapm, b1, sizeof b1));
+    if (cfg->lcm.enabled)
+        printf("  lcm queue      %s\n", mib(lcm, b1, sizeof b1));
+    printf("  total          %s\n",
+           mib(est + queues + blocks + snaps + mapm + lcm, b1, sizeof b1));
     regmap_free(&map);
     return 0;
 }

@@ -117,6 +117,17 @@ static void copy_contents(fkfd_snapshot *dst, const fkfd_snapshot *src, uint32_t
     memcpy(dst->regs, src->regs, (size_t)cr * sizeof(uint16_t));
 }
 
+void snap_assign(fkfd_snapshot *dst, const fkfd_snapshot *src)
+{
+    copy_contents(dst, src, src->n_states, src->n_sensors, src->n_regs);
+}
+
+size_t snap_size(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
+{
+    size_t bytes;
+    return snapshot_bytes(n_states, n_sensors, n_regs, &bytes) ? SIZE_MAX : bytes;
+}
+
 snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
 {
     snap_pub *p = calloc(1, sizeof *p);

@@ -68,6 +68,12 @@ uint64_t snap_copy(snap_pub *p, fkfd_snapshot *dst);
 uint64_t snap_wait(snap_pub *p, uint64_t seen, int timeout_ms);
 fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
 void snap_free(fkfd_snapshot *s);
+/* Copy src's contents into dst (made by snap_alloc, of any shape: arrays
+ * are copied as far as both hold them); dst keeps its own arrays.  The
+ * LCM publisher's queue copies blocks with it. */
+void snap_assign(fkfd_snapshot *dst, const fkfd_snapshot *src);
+/* Bytes of one snap_alloc (SIZE_MAX if it cannot be allocated). */
+size_t snap_size(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
 /* Bytes held by one publisher (for --check). */
 size_t snap_memory(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
 

@@ -255,8 +255,9 @@ def main():
     print()
     if png:
         print("demo: plot written to %s" % png)
-    print("demo: logs, samples and series in %s/ (replay: %s -c %s --replay %s/samples.csv "
-          "--output %s/replay.csv)" % (out, fkfd, CONF, out, out))
+    print("demo: logs, samples, series and the LCM log fkfd.lcmlog in %s/" % out)
+    print("demo: replay offline: %s -c %s --replay %s/fkfd.lcmlog --output %s/replay.csv"
+          % (fkfd, CONF, out, out))
 
 
 if __name__ == "__main__":

@@ -14,8 +14,21 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 #   libmodbus-dev libconfig-dev libsystemd-dev   the daemon's libraries
 #   socat                       pty pairs for Modbus RTU tests and the demo
 #   gnuplot-nox                 the demo's plot
+#   liblcm-dev                  the LCM C library fkfd publishes with
+#   libglib2.0-dev              lcm.pc requires glib-2.0: pkg-config lcm fails without it
+#   liblcm-bin liblcm-java      lcm-gen, lcm-logger; lcm.jar for lcm-spy
+#   default-jdk-headless        javac, jar, java: the types jar, lcm-spy
+#   libjchart2d-java            lcm-spy's charts (jchart2d.jar)
+#   xvfb xauth                  headless lcm-spy in the tests (xvfb-run)
+#   iproute2                    ip: the tests' private network namespace
+#   user-mode-linux kmod can-utils   vcan inside user-mode Linux (tests/vcan),
+#                               candump/cansend as CAN peers
+#   systemd                     systemd-analyze verify for the unit file
 PACKAGES="build-essential pkg-config libeigen3-dev python3 python3-venv
-          libmodbus-dev libconfig-dev libsystemd-dev socat gnuplot-nox"
+          libmodbus-dev libconfig-dev libsystemd-dev socat gnuplot-nox
+          liblcm-dev libglib2.0-dev
+          liblcm-bin liblcm-java default-jdk-headless libjchart2d-java
+          xvfb xauth iproute2 user-mode-linux kmod can-utils systemd"
 
 missing=""
 for p in $PACKAGES; do

@@ -152,6 +152,12 @@ static void test_defaults(void)
     CHECK(m->enabled == 1 && strcmp(m->listen, "127.0.0.1") == 0 && m->port == 1502);
     CHECK(m->unit_id == 1 && m->max_clients == 16 && m->idle_timeout == 60);
     CHECK(m->word_order == CFG_ABCD);
+    const cfg_lcm *lc = &cfg->lcm;
+    CHECK(lc->enabled == 0 && strcmp(lc->url, "udpm://239.255.76.67:7667?ttl=0") == 0);
+    CHECK(strcmp(lc->estimate_channel, "FKF_ESTIMATE") == 0);
+    CHECK(strcmp(lc->health_channel, "FKF_HEALTH") == 0);
+    CHECK(strcmp(lc->samples_channel, "FKF_SAMPLES") == 0);
+    CHECK(lc->publish_samples == 0 && lc->queue_blocks == 16);
 }
 
 /* Defaults taken from other keys follow them, and stay in their range. */
@@ -225,6 +231,8 @@ static void test_demo_conf(void)
     CHECK(r1->unit_id == 7);
     CHECK(cfg->modbus.enabled && strcmp(cfg->modbus.listen, "127.0.0.1") == 0 &&
           cfg->modbus.port == 15502);
+    CHECK(cfg->lcm.enabled && cfg->lcm.publish_samples);
+    CHECK(strcmp(cfg->lcm.url, "udpm://239.255.76.67:7667?ttl=0") == 0);
     CHECK(cfg->n_sensors >= 8 && cfg->n_sensors <= 10);
 
     /* per state: one reference, at least two biased sensors; some drift */
@@ -454,6 +462,92 @@ static void test_err_ranges(void)
                "t.conf:18: modbus_server.max_clients: out of range [1, 1000] (got 0)");
     EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; stale_after = 0;")),
                "t.conf:16: sensors.LT103.stale_after: out of range [0.001, 86400] (got 0)");
+}
+
+/* The lcm group: every key's default and one error each, and the URL
+ * policy (config_lcm.c): nothing beyond this host unless a ttl says so. */
+static void test_lcm_keys(void)
+{
+    EXPECT_OK(BASE(.end = "lcm = { enabled = true; url = \"file:///tmp/x.lcmlog?mode=w\";\n"
+                          "  estimate_channel = \"E\"; health_channel = \"plant1.H\";\n"
+                          "  samples_channel = \"S\"; publish_samples = true;\n"
+                          "  queue_blocks = 4096; };"));
+    const cfg_lcm *lc = &cfg->lcm;
+    CHECK(lc->enabled == 1 && strcmp(lc->url, "file:///tmp/x.lcmlog?mode=w") == 0);
+    CHECK(strcmp(lc->estimate_channel, "E") == 0 && strcmp(lc->health_channel, "plant1.H") == 0);
+    CHECK(strcmp(lc->samples_channel, "S") == 0 && lc->publish_samples == 1);
+    CHECK(lc->queue_blocks == 4096 && cfg->n_warnings == 0);
+    EXPECT_OK(BASE(.end = "lcm = { url = \"memq://\"; queue_blocks = 1; };"));
+    CHECK(cfg->lcm.queue_blocks == 1 && cfg->lcm.enabled == 0);
+    EXPECT_OK(BASE(.end = "lcm = { url = \"udpm://\"; };"));
+    EXPECT_OK(BASE(.end = "lcm = { url = \"udpm://239.1.2.3?recv_buf_size=65536&ttl=0\"; };"));
+    EXPECT_OK(BASE(.end = "lcm = { url = \"file://rel.log?mode=a\"; };"));
+
+    /* one error per key */
+    EXPECT_ERR(BASE(.end = "lcm = { enabled = 1; };"),
+               "t.conf:18: lcm.enabled: expected a bool (true or false), got an int");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"tcpq://10.0.0.1:7700\"; };"),
+               "t.conf:18: lcm.url: provider \"tcpq\" not accepted: udpm:// (ttl=0 stays on "
+               "this host), file://PATH?mode=w or memq://");
+    EXPECT_ERR(BASE(.end = "lcm = { estimate_channel = \"\"; };"),
+               "t.conf:18: lcm.estimate_channel: must not be empty");
+    EXPECT_ERR(BASE(.end = "lcm = { health_channel = \"FKF_ESTIMATE\"; };"),
+               "t.conf:18: lcm.health_channel: same channel as lcm.estimate_channel (each "
+               "message type needs its own)");
+    EXPECT_ERR(BASE(.end = "lcm = { samples_channel = \"FKF SAMPLES\"; };"),
+               "t.conf:18: lcm.samples_channel: a channel name has printable characters and no "
+               "spaces");
+    EXPECT_ERR(BASE(.end = "lcm = { publish_samples = \"yes\"; };"),
+               "t.conf:18: lcm.publish_samples: expected a bool (true or false), got a string");
+    EXPECT_ERR(BASE(.end = "lcm = { queue_blocks = 0; };"),
+               "t.conf:18: lcm.queue_blocks: out of range [1, 4096] (got 0)");
+    EXPECT_ERR(BASE(.end = "lcm = { queue_blocks = 4097; };"),
+               "t.conf:18: lcm.queue_blocks: out of range [1, 4096] (got 4097)");
+    EXPECT_ERR(BASE(.end = "lcm = { enable = true; };"),
+               "t.conf:18: lcm.enable: unknown key (did you mean \"enabled\"?)");
+
+    /* the URL policy */
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"\"; };"), "t.conf:18: lcm.url: must not be empty");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"239.255.76.67:7667\"; };"),
+               "t.conf:18: lcm.url: expected PROVIDER://..., e.g. "
+               "\"udpm://239.255.76.67:7667?ttl=0\" (got \"239.255.76.67:7667\")");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"mpudpm://239.255.76.67:7667\"; };"),
+               "t.conf:18: lcm.url: provider \"mpudpm\" not accepted: udpm:// (ttl=0 stays on "
+               "this host), file://PATH?mode=w or memq://");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"udpm://10.1.2.3:7667?ttl=0\"; };"),
+               "t.conf:18: lcm.url: udpm address must be an IPv4 multicast address, 224.0.0.0 "
+               "to 239.255.255.255 (got \"10.1.2.3\")");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"udpm://:7667\"; };"),
+               "t.conf:18: lcm.url: udpm port without an address (udpm://ADDR:PORT)");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"udpm://239.255.76.67:0\"; };"),
+               "t.conf:18: lcm.url: udpm port must be 1..65535 (got \"0\")");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"udpm://239.255.76.67:7667?ttl=256\"; };"),
+               "t.conf:18: lcm.url: udpm ttl must be 0..255 (got \"256\")");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"udpm://239.255.76.67:7667?ttl=\"; };"),
+               "t.conf:18: lcm.url: udpm ttl must be 0..255 (got \"\")");
+    EXPECT_ERR(BASE(.end = "lcm = { url = "
+                           "\"udpm://239.255.76.67:7667?ttl=0&transmit_only=true\"; };"),
+               "t.conf:18: lcm.url: unknown udpm option \"transmit_only\" (ttl, recv_buf_size)");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"file:///tmp/x.lcmlog\"; };"),
+               "t.conf:18: lcm.url: file:// needs ?mode=w or ?mode=a (without it LCM opens the "
+               "log for reading)");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"file://?mode=w\"; };"),
+               "t.conf:18: lcm.url: file:// needs a path, e.g. "
+               "file:///var/log/fkfd.lcmlog?mode=w");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"file:///x?mode=r\"; };"),
+               "t.conf:18: lcm.url: unknown file option \"mode=r\" (mode=w or mode=a)");
+    EXPECT_ERR(BASE(.end = "lcm = { url = \"memq://x\"; };"),
+               "t.conf:18: lcm.url: memq:// takes no address or options");
+
+    /* a ttl > 0 is the user's to choose: accepted, and warned about when
+     * LCM is on */
+    EXPECT_OK(
+        BASE(.end = "lcm = { enabled = true; url = \"udpm://239.255.76.67:7667?ttl=1\"; };"));
+    CHECK(cfg->n_warnings == 1);
+    CHECK(strcmp(cfg->warnings[0], "t.conf:18: lcm.url: ttl=1: LCM messages leave this host "
+                                   "for the network (ttl=0 keeps them on it)") == 0);
+    EXPECT_OK(BASE(.end = "lcm = { url = \"udpm://239.255.76.67:7667?ttl=1\"; };"));
+    CHECK(cfg->n_warnings == 0);
 }
 
 static void test_err_choices(void)
@@ -978,6 +1072,7 @@ int main(void)
     UNIT_RUN(test_err_link_type_keys);
     UNIT_RUN(test_err_types);
     UNIT_RUN(test_err_ranges);
+    UNIT_RUN(test_lcm_keys);
     UNIT_RUN(test_err_choices);
     UNIT_RUN(test_err_missing);
     UNIT_RUN(test_err_names);
