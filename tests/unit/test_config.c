@@ -232,7 +232,8 @@ static void test_demo_conf(void)
     CHECK(cfg->modbus.enabled && strcmp(cfg->modbus.listen, "127.0.0.1") == 0 &&
           cfg->modbus.port == 15502);
     CHECK(cfg->lcm.enabled && cfg->lcm.publish_samples);
-    CHECK(strcmp(cfg->lcm.url, "udpm://239.255.76.67:7667?ttl=0") == 0);
+    /* the demo writes its LCM into a log file: it sends nothing on a network */
+    CHECK(strcmp(cfg->lcm.url, "file://build/demo/fkfd.lcmlog?mode=w") == 0);
     CHECK(cfg->n_sensors >= 8 && cfg->n_sensors <= 10);
 
     /* per state: one reference, at least two biased sensors; some drift */
