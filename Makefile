@@ -154,7 +154,10 @@ install: $(BUILD)/plain/fkfd
 	    systemd/fkfd.service > $(BUILD)/fkfd.service
 	install -D -m 644 $(BUILD)/fkfd.service $(DESTDIR)$(UNITDIR)/fkfd.service
 
-bench: deps $(BENCH_BIN)
+# deps first, then a sub-make: the compiler flags come from pkg-config,
+# which only knows the libraries once deps has installed them
+bench: deps
+	@$(MAKE) --no-print-directory $(BENCH_BIN)
 	@mkdir -p $(BUILD)/bench
 	@for b in $(BENCH_BIN); do $$b $(BUILD)/bench $(BENCH_ARGS) || exit 1; done
 
