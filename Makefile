@@ -106,7 +106,9 @@ endef
 
 $(eval $(call flavour,plain,))
 # The allocation-counting test interposes malloc, as the sanitizers do.
-$(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/test_alloc_%))
+# test_can_poll runs inside user-mode Linux (no SocketCAN on the host),
+# whose smaller address space leaves no room for ASan's shadow memory.
+$(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/test_alloc_% tests/unit/test_can_poll.c))
 
 # lcm-gen writes into an existing folder only.
 $(LCM_GEN) &: lcm/fkf.lcm
@@ -147,6 +149,10 @@ install: $(BUILD)/plain/fkfd
 	install -D -m 755 $(BUILD)/plain/fkfd $(DESTDIR)$(PREFIX)/bin/fkfd
 	install -D -m 644 README.md $(DESTDIR)$(PREFIX)/share/doc/fkfd/README.md
 	install -D -m 644 conf/fkfd.conf $(DESTDIR)$(PREFIX)/share/doc/fkfd/fkfd.conf
+	install -D -m 644 conf/demo.dbc $(DESTDIR)$(PREFIX)/share/doc/fkfd/demo.dbc
+	@# fkfd.conf's CAN example names demo.dbc next to it
+	@if [ ! -e $(DESTDIR)$(SYSCONFDIR)/fkfd/demo.dbc ]; then \
+	    install -D -m 644 conf/demo.dbc $(DESTDIR)$(SYSCONFDIR)/fkfd/demo.dbc; fi
 	@if [ -e $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf ]; then \
 	    echo "keeping $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf"; else \
 	    install -D -m 644 conf/fkfd.conf $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf; fi

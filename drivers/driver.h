@@ -17,7 +17,7 @@ typedef struct drv_counters {
     uint64_t requests;      /* reads sent (Modbus) / frames received (CAN) */
     uint64_t responses;     /* good replies */
     uint64_t timeouts;
-    uint64_t exceptions;    /* Modbus exception replies */
+    uint64_t exceptions;    /* Modbus exception replies / CAN error frames */
     uint64_t bad_data;      /* malformed replies or frames */
     uint64_t reconnects;    /* successful reconnections after the link was up */
     uint64_t samples;       /* delivered to the sink */
@@ -39,5 +39,6 @@ typedef struct drv_ops {
 } drv_ops;
 
 extern const drv_ops drv_modbus;
+extern const drv_ops drv_can;   /* can.h */
 
 #endif

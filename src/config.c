@@ -8,6 +8,7 @@
  * which is what a plant engineer fixing a file one line at a time needs.
  */
 #include "config_priv.h"
+#include "dbc.h"
 
 #include <errno.h>
 #include <math.h>
@@ -189,6 +190,7 @@ static int load_text(fkfd_config *cfg, const char *text, const char *name, const
     ctx->err = err;
     ctx->err_size = err_size;
     ctx->cfg = cfg;
+    ctx->dir = dir;
     snprintf(cfg->file, sizeof cfg->file, "%s", name);
 
     config_init(&lc);
@@ -205,6 +207,8 @@ static int load_text(fkfd_config *cfg, const char *text, const char *name, const
         rc = parse_top(ctx, &lc);
     }
     config_destroy(&lc);
+    for (uint32_t i = 0; i < CFG_MAX_LINKS; i++)
+        dbc_free(ctx->dbc[i]);
     free(ctx);
     return rc;
 }

@@ -17,7 +17,23 @@
 #define CFG_MAX_SENSORS 1024
 #define CFG_ERROR_MAX 512
 
-enum cfg_link_type { CFG_LINK_TCP = 0, CFG_LINK_RTU = 1 };
+enum cfg_link_type { CFG_LINK_TCP = 0, CFG_LINK_RTU = 1, CFG_LINK_CAN = 2 };
+
+/* Bit numbering of a CAN signal, as in DBC files: intel is little-endian
+ * (start = least significant bit), motorola big-endian (start = most
+ * significant bit, in DBC's sawtooth numbering). */
+enum cfg_byte_order { CFG_INTEL = 0, CFG_MOTOROLA = 1 };
+
+/* The multiplexor of a multiplexed CAN signal: the signal is in a frame
+ * only when the multiplexor field holds value. */
+typedef struct cfg_can_mux {
+    uint16_t start_bit;
+    uint8_t length;
+    uint8_t byte_order;        /* enum cfg_byte_order */
+    uint32_t value;
+} cfg_can_mux;
+
+#define CFG_IFNAME_MAX 16      /* IFNAMSIZ */
 
 /* How a value sits in Modbus registers. */
 enum cfg_reg_type {
@@ -55,6 +71,10 @@ typedef struct cfg_link {
     double timeout;            /* s, response timeout */
     double reconnect_max;      /* s, exponential backoff ceiling */
     uint32_t max_gap;          /* registers a coalesced read may skip */
+    char interface[CFG_IFNAME_MAX]; /* CAN: network interface, e.g. vcan0 */
+    int fd;                    /* CAN: accept CAN FD frames */
+    char dbc[CFG_PATH_MAX];    /* CAN: DBC file, resolved against the config's
+                                  folder; "" if none */
     int line;                  /* where it was configured */
 } cfg_link;
 
@@ -76,6 +96,17 @@ typedef struct cfg_sensor {
     double gain_sigma;         /* prior sd of the span error; 0: none */
     double range_min, range_max;
     double stale_after;        /* s without a sample: stale */
+    /* CAN (on a link of type can); from the DBC when message/signal are set */
+    uint32_t can_id;
+    int extended;              /* 29-bit id */
+    uint16_t start_bit;        /* DBC numbering, see cfg_byte_order */
+    uint8_t length;            /* bits, 1..64 */
+    uint8_t byte_order;        /* enum cfg_byte_order */
+    int is_signed;
+    int has_mux;
+    cfg_can_mux mux;
+    char message[CFG_NAME_MAX], signal[CFG_NAME_MAX]; /* DBC names, "" if none */
+    double period;             /* s, expected message period */
     /* calibration columns in the core, -1 if absent */
     int bias_col, drift_col, gain_col;
     int line;

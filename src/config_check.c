@@ -27,7 +27,10 @@ int cfg_check_overlaps(cfg_ctx *ctx)
         for (uint32_t j = 0; j < i; j++) {
             const cfg_sensor *b = &cfg->sensors[j];
             unsigned b0 = b->address, b1 = b0 + config_reg_count(b->type) - 1;
-            if (a->link != b->link || a->unit_id != b->unit_id || a->function != b->function ||
+            /* CAN signals may share bits on purpose (a raw and a filtered
+             * view of one value); only registers are exclusive */
+            if (cfg->links[a->link].type == CFG_LINK_CAN ||
+                a->link != b->link || a->unit_id != b->unit_id || a->function != b->function ||
                 a0 > b1 || b0 > a1)
                 continue;
             char key[96], regs[32];

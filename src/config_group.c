@@ -42,11 +42,12 @@ static int distance(const char *a, const char *b)
 
 static int applicable(const cfg_key *k, int link_type)
 {
-    if (!(k->flags & (CK_TCP | CK_RTU)))
+    static const unsigned only[] = {CK_TCP, CK_RTU, CK_CAN};
+    if (!(k->flags & (CK_TCP | CK_RTU | CK_CAN)))
         return 1;
-    if (link_type < 0)
+    if (link_type < 0 || link_type > CFG_LINK_CAN)
         return 0;
-    return (k->flags & (link_type == CFG_LINK_TCP ? CK_TCP : CK_RTU)) != 0;
+    return (k->flags & only[link_type]) != 0;
 }
 
 static int unknown_key(cfg_ctx *ctx, const config_setting_t *m, const char *key,
@@ -279,7 +280,9 @@ int cfg_parse_group(cfg_ctx *ctx, const config_setting_t *group, const char *pat
         const cfg_key *k = &t->keys[ki];
         if (!applicable(k, link_type) && link_type >= 0)
             return cfg_fail(ctx, m, key, "key not valid for %s link",
-                            link_type == CFG_LINK_TCP ? "a tcp" : "an rtu");
+                            link_type == CFG_LINK_TCP ? "a tcp"
+                            : link_type == CFG_LINK_RTU ? "an rtu"
+                                                        : "a can");
         seen->s[ki] = m;
         if (check_value(ctx, m, key, k, base))
             return -1;

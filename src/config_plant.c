@@ -144,7 +144,10 @@ int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list)
         int lt = -1;
         if (ty && config_setting_type(ty) == CONFIG_TYPE_STRING) {
             const char *s = config_setting_get_string(ty);
-            lt = !strcmp(s, "tcp") ? CFG_LINK_TCP : !strcmp(s, "rtu") ? CFG_LINK_RTU : -1;
+            lt = !strcmp(s, "tcp")   ? CFG_LINK_TCP
+                 : !strcmp(s, "rtu") ? CFG_LINK_RTU
+                 : !strcmp(s, "can") ? CFG_LINK_CAN
+                                     : -1;
         }
         elem_path(e, "links", i, path, sizeof path);
         if (cfg_parse_group(ctx, e, path, t, l, lt, &seen))
@@ -162,6 +165,8 @@ int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list)
             if (l->timeout < 0.001) l->timeout = 0.001;
         }
         cfg->n_links = (uint32_t)i + 1;
+        if (l->type == CFG_LINK_CAN && cfg_parse_can_link(ctx, &seen, path, (uint32_t)i))
+            return -1;
     }
     return 0;
 }
@@ -254,7 +259,15 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i), *m;
         cfg_sensor *s = &cfg->sensors[i];
         elem_path(e, "sensors", i, path, sizeof path);
-        if (cfg_parse_group(ctx, e, path, t, s, -1, &seen))
+        /* the link's type decides which keys are valid (Modbus or CAN); an
+         * unknown link is reported below, after the table check */
+        const config_setting_t *lk = config_setting_get_member(e, "link");
+        int lt = -1;
+        if (lk && config_setting_type(lk) == CONFIG_TYPE_STRING) {
+            int j = config_link_index(cfg, config_setting_get_string(lk));
+            lt = j >= 0 ? (int)cfg->links[j].type : -1;
+        }
+        if (cfg_parse_group(ctx, e, path, t, s, lt, &seen))
             return -1;
         for (int j = 0; j < i; j++)
             if (strcmp(cfg->sensors[j].name, s->name) == 0)
@@ -272,6 +285,16 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
                             cfg_quote(ln, q, sizeof q), others);
         }
         s->link = (uint32_t)li;
+        if (cfg->links[li].type == CFG_LINK_CAN) {
+            ctx->addr[i] = e;
+            if (cfg_parse_can_sensor(ctx, e, &seen, path, s) ||
+                parse_measures(ctx, cfg_seen_key(&seen, t, "measures"), path, s) ||
+                parse_range(ctx, cfg_seen_key(&seen, t, "range"), path, s) ||
+                check_terms(ctx, e, &seen, path, s))
+                return -1;
+            cfg->n_sensors = (uint32_t)i + 1;
+            continue;
+        }
         if (!cfg_seen_key(&seen, t, "unit_id"))
             s->unit_id = cfg->links[li].unit_id;
         if (!cfg_seen_key(&seen, t, "stale_after"))

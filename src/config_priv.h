@@ -37,6 +37,7 @@ enum {
     CK_TCP = 1 << 9,       /* only in a tcp link */
     CK_RTU = 1 << 10,      /* only in an rtu link */
     CK_NONEMPTY = 1 << 11, /* string: must not be "" */
+    CK_CAN = 1 << 13,      /* only in a can link (or a sensor on one) */
     CK_LATE = 1 << 12      /* required, but code reports it missing when it gets
                               there, so that errors come in the file's order */
 };
@@ -64,7 +65,7 @@ typedef struct cfg_table {
 } cfg_table;
 
 extern const cfg_table cfg_top_table, cfg_calibration_table, cfg_state_table,
-    cfg_link_table, cfg_sensor_table, cfg_modbus_table, cfg_lcm_table;
+    cfg_link_table, cfg_sensor_table, cfg_mux_table, cfg_modbus_table, cfg_lcm_table;
 
 #define CK_MAX_KEYS 32   /* most keys in one table */
 
@@ -83,6 +84,8 @@ typedef struct cfg_ctx {
     int state_line[CFG_MAX_STATES];
     /* per sensor, its address setting, for overlap messages */
     const config_setting_t *addr[CFG_MAX_SENSORS];
+    const char *dir;        /* the config file's folder, NULL: cwd */
+    struct dbc_file *dbc[CFG_MAX_LINKS]; /* per CAN link with a dbc, freed by config.c */
 } cfg_ctx;
 
 /* Writes "FILE:LINE: KEY: reason" (s gives file and line; NULL: line 1
@@ -107,7 +110,7 @@ int cfg_key_index(const cfg_table *t, const char *name);
 
 /* Parse one group against its table into base: unknown keys, types,
  * ranges, required keys, defaults.  group NULL: defaults only.
- * link_type: CFG_LINK_TCP/RTU for a link, -1 otherwise. */
+ * link_type: CFG_LINK_TCP/RTU/CAN for a link or a sensor on one, -1 otherwise. */
 int cfg_parse_group(cfg_ctx *ctx, const config_setting_t *group, const char *path,
                     const cfg_table *t, void *base, int link_type, cfg_seen *seen);
 /* The setting a table's key was found in, NULL if absent. */
@@ -120,6 +123,12 @@ int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list);
 int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s);
 int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list);
 int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list);
+
+/* config_can.c: a can link's dbc file (loaded into ctx->dbc[link]) and a
+ * sensor on a can link: its signal, given or from the dbc */
+int cfg_parse_can_link(cfg_ctx *ctx, const cfg_seen *seen, const char *path, uint32_t link);
+int cfg_parse_can_sensor(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *seen,
+                         const char *path, cfg_sensor *s);
 
 /* config_lcm.c: the lcm group's URL policy and channel names (seen: where
  * the group's keys were found) */

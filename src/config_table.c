@@ -54,8 +54,8 @@ static const cfg_key state_keys[] = {
 static const cfg_key link_keys[] = {
     {"name", CK_STRING, CK_REQUIRED | CK_IDENT, NULL, 0, 0, 0, NULL, NULL, AT(cfg_link, name),
      NULL, "link name, unique; sensors refer to it"},
-    {"type", CK_ENUM, CK_REQUIRED, NULL, 0, 0, 0, NULL, "tcp|rtu", AT(cfg_link, type), NULL,
-     "Modbus TCP or Modbus RTU (serial)"},
+    {"type", CK_ENUM, CK_REQUIRED, NULL, 0, 0, 0, NULL, "tcp|rtu|can", AT(cfg_link, type), NULL,
+     "Modbus TCP, Modbus RTU (serial) or CAN (SocketCAN)"},
     {"host", CK_STRING, CK_TCP | CK_NONEMPTY, "127.0.0.1", 0, 0, 0, NULL, NULL,
      AT(cfg_link, host), NULL, "tcp only: address of the Modbus TCP server"},
     {"port", CK_INT, CK_TCP, "502", 502, 1, 65535, NULL, NULL, AT(cfg_link, port), NULL,
@@ -71,15 +71,22 @@ static const cfg_key link_keys[] = {
      AT(cfg_link, data_bits), NULL, "rtu only: data bits per character"},
     {"stop_bits", CK_INT, CK_RTU | CK_CHOICES, "1", 1, 1, 2, NULL, "1|2",
      AT(cfg_link, stop_bits), NULL, "rtu only: stop bits"},
-    {"unit_id", CK_INT, 0, "1", 1, 0, 247, NULL, NULL, AT(cfg_link, unit_id), NULL,
+    {"interface", CK_STRING, CK_CAN | CK_REQUIRED | CK_NONEMPTY, NULL, 0, 0, 0, NULL, NULL,
+     AT(cfg_link, interface), NULL, "can only: network interface, e.g. can0 or vcan0"},
+    {"fd", CK_BOOL, CK_CAN, "false", 0, 0, 0, NULL, NULL, AT(cfg_link, fd), NULL,
+     "can only: also receive CAN FD frames (payloads up to 64 bytes)"},
+    {"dbc", CK_STRING, CK_CAN | CK_NONEMPTY, "", 0, 0, 0, "a path", NULL, CODE, NULL,
+     "can only: DBC file for sensors given by message and signal (relative: to this file's "
+     "folder)"},
+    {"unit_id", CK_INT, CK_TCP | CK_RTU, "1", 1, 0, 247, NULL, NULL, AT(cfg_link, unit_id), NULL,
      "Modbus unit (slave) id; the default for the link's sensors"},
-    {"poll_period", CK_FLOAT, CK_DERIVED, "block_period", 0, 0.001, 3600, NULL, NULL,
+    {"poll_period", CK_FLOAT, CK_TCP | CK_RTU | CK_DERIVED, "block_period", 0, 0.001, 3600, NULL, NULL,
      AT(cfg_link, poll_period), NULL, "seconds between polls of the link's sensors"},
-    {"timeout", CK_FLOAT, CK_DERIVED, "0.5*poll_period", 0, 0.001, 60, NULL, NULL,
+    {"timeout", CK_FLOAT, CK_TCP | CK_RTU | CK_DERIVED, "0.5*poll_period", 0, 0.001, 60, NULL, NULL,
      AT(cfg_link, timeout), NULL, "response timeout, seconds (the default is at most 60)"},
     {"reconnect_max", CK_FLOAT, 0, "10", 10, 0.01, 3600, NULL, NULL,
      AT(cfg_link, reconnect_max), NULL, "ceiling of the exponential reconnect backoff, seconds"},
-    {"max_gap", CK_INT, 0, "8", 8, 0, 124, NULL, NULL, AT(cfg_link, max_gap), NULL,
+    {"max_gap", CK_INT, CK_TCP | CK_RTU, "8", 8, 0, 124, NULL, NULL, AT(cfg_link, max_gap), NULL,
      "unused registers one coalesced read may span between sensors"},
 };
 
@@ -88,15 +95,15 @@ static const cfg_key sensor_keys[] = {
      AT(cfg_sensor, name), NULL, "sensor name (tag), unique; used in replay input and output"},
     {"link", CK_STRING, CK_REQUIRED, NULL, 0, 0, 0, "a link's name", NULL, CODE, NULL,
      "the link it is polled over"},
-    {"unit_id", CK_INT, CK_DERIVED, "the link's", 0, 0, 247, NULL, NULL,
+    {"unit_id", CK_INT, CK_TCP | CK_RTU | CK_DERIVED, "the link's", 0, 0, 247, NULL, NULL,
      AT(cfg_sensor, unit_id), NULL, "Modbus unit id of the device"},
-    {"function", CK_INT, CK_CHOICES, "4", 4, 3, 4, NULL, "3|4", AT(cfg_sensor, function), NULL,
+    {"function", CK_INT, CK_TCP | CK_RTU | CK_CHOICES, "4", 4, 3, 4, NULL, "3|4", AT(cfg_sensor, function), NULL,
      "3: holding registers, 4: input registers"},
-    {"address", CK_INT, CK_REQUIRED, NULL, 0, 0, 65535, NULL, NULL, AT(cfg_sensor, address),
+    {"address", CK_INT, CK_TCP | CK_RTU | CK_REQUIRED, NULL, 0, 0, 65535, NULL, NULL, AT(cfg_sensor, address),
      NULL, "first register, 0-based PDU address"},
-    {"type", CK_ENUM, 0, "float32", CFG_FLOAT32, 0, 0, NULL, "uint16|int16|uint32|int32|float32",
+    {"type", CK_ENUM, CK_TCP | CK_RTU, "float32", CFG_FLOAT32, 0, 0, NULL, "uint16|int16|uint32|int32|float32",
      AT(cfg_sensor, type), NULL, "how the raw value sits in the registers (32-bit: 2 registers)"},
-    {"word_order", CK_ENUM, 0, "ABCD", CFG_ABCD, 0, 0, NULL, "ABCD|CDAB|BADC|DCBA",
+    {"word_order", CK_ENUM, CK_TCP | CK_RTU, "ABCD", CFG_ABCD, 0, 0, NULL, "ABCD|CDAB|BADC|DCBA",
      AT(cfg_sensor, word_order), NULL, "byte order of 32-bit types, A most significant"},
     {"scale", CK_FLOAT, CK_NONZERO, "1", 1, -INF, INF, "!= 0", NULL, AT(cfg_sensor, scale), NULL,
      "engineering value = raw * scale + offset"},
@@ -119,7 +126,42 @@ static const cfg_key sensor_keys[] = {
     {"range", CK_ARRAY, 0, "[-1e30, 1e30]", 0, 0, 0, "[min, max], min < max", NULL, CODE, NULL,
      "values outside are discarded as implausible"},
     {"stale_after", CK_FLOAT, CK_DERIVED, "3*poll_period", 0, 0.001, 86400, NULL, NULL,
-     AT(cfg_sensor, stale_after), NULL, "seconds without a sample before it is marked stale"},
+     AT(cfg_sensor, stale_after), NULL,
+     "seconds without a sample before it is marked stale (can: default 3*period)"},
+    /* CAN: either can_id, start_bit, length (...) or message and signal */
+    {"can_id", CK_INT, CK_CAN, NULL, 0, 0, 0x1FFFFFFF, "0..0x7FF, ext 0x1FFFFFFF", NULL,
+     AT(cfg_sensor, can_id), NULL, "can only: message id (required unless message is given)"},
+    {"extended", CK_BOOL, CK_CAN, "false", 0, 0, 0, NULL, NULL, AT(cfg_sensor, extended), NULL,
+     "can only: can_id is a 29-bit extended id"},
+    {"start_bit", CK_INT, CK_CAN, NULL, 0, 0, 511, NULL, NULL, AT(cfg_sensor, start_bit), NULL,
+     "can only: DBC start bit (intel: LSB, motorola: MSB); required unless message"},
+    {"length", CK_INT, CK_CAN, NULL, 0, 1, 64, NULL, NULL, AT(cfg_sensor, length), NULL,
+     "can only: signal length in bits; required unless message"},
+    {"byte_order", CK_ENUM, CK_CAN, "intel", CFG_INTEL, 0, 0, NULL, "intel|motorola",
+     AT(cfg_sensor, byte_order), NULL,
+     "can only: intel little-endian (DBC @1), motorola big-endian (DBC @0)"},
+    {"signed", CK_BOOL, CK_CAN, "false", 0, 0, 0, NULL, NULL, AT(cfg_sensor, is_signed), NULL,
+     "can only: the raw value is two's complement"},
+    {"mux", CK_GROUP, CK_CAN, NULL, 0, 0, 0, NULL, NULL, CODE, &cfg_mux_table,
+     "can only: present only in frames whose multiplexor holds value"},
+    {"message", CK_STRING, CK_CAN | CK_IDENT, "", 0, 0, 0, NULL, NULL,
+     AT(cfg_sensor, message), NULL,
+     "can only: message name in the link's dbc (then can_id ... scale, offset come from it)"},
+    {"signal", CK_STRING, CK_CAN | CK_IDENT, "", 0, 0, 0, NULL, NULL,
+     AT(cfg_sensor, signal), NULL, "can only: signal name in that message"},
+    {"period", CK_FLOAT, CK_CAN | CK_DERIVED, "block_period", 0, 0.001, 3600, NULL, NULL,
+     AT(cfg_sensor, period), NULL, "can only: expected seconds between the messages"},
+};
+
+static const cfg_key mux_keys[] = {
+    {"start_bit", CK_INT, CK_REQUIRED, NULL, 0, 0, 511, NULL, NULL, AT(cfg_can_mux, start_bit),
+     NULL, "start bit of the multiplexor signal"},
+    {"length", CK_INT, CK_REQUIRED, NULL, 0, 1, 32, NULL, NULL, AT(cfg_can_mux, length), NULL,
+     "its length in bits"},
+    {"byte_order", CK_ENUM, 0, "intel", CFG_INTEL, 0, 0, NULL, "intel|motorola",
+     AT(cfg_can_mux, byte_order), NULL, "its byte order"},
+    {"value", CK_INT, CK_REQUIRED, NULL, 0, 0, 4294967295.0, NULL, NULL, AT(cfg_can_mux, value),
+     NULL, "the multiplexor value that selects this signal"},
 };
 
 static const cfg_key modbus_keys[] = {
@@ -166,6 +208,7 @@ TABLE(cfg_calibration_table, "calibration.", calibration_keys);
 TABLE(cfg_state_table, "states[].", state_keys);
 TABLE(cfg_link_table, "links[].", link_keys);
 TABLE(cfg_sensor_table, "sensors[].", sensor_keys);
+TABLE(cfg_mux_table, "sensors[].mux.", mux_keys);
 TABLE(cfg_modbus_table, "modbus_server.", modbus_keys);
 TABLE(cfg_lcm_table, "lcm.", lcm_keys);
 
@@ -185,7 +228,7 @@ static const cfg_key top_keys[] = {
      "per-block transition matrix A, row-major (n = number of states)"},
     {"links", CK_LIST, CK_REQUIRED | CK_LATE, NULL, 0, 0, 0,
      "1.." STR(CFG_MAX_LINKS) " groups", NULL, CODE, &cfg_link_table,
-     "the Modbus connections polled"},
+     "the Modbus connections polled and the CAN interfaces listened to"},
     {"sensors", CK_LIST, CK_REQUIRED | CK_LATE, NULL, 0, 0, 0,
      "1.." STR(CFG_MAX_SENSORS) " groups", NULL, CODE,
      &cfg_sensor_table, "the measurements"},
@@ -271,8 +314,8 @@ static void print_table(FILE *f, const cfg_table *t, const char *prefix)
             fprintf(f, "%-28s %-7s %-18s %-24s  %s\n", strcat(path, ".<state>"), "float",
                     "-", "any, a state's name", "coefficient of that state");
         if (k->sub) {
-            char sub[64];
-            snprintf(sub, sizeof sub, "%s%s", k->name, k->type == CK_LIST ? "[]." : ".");
+            char sub[96];
+            snprintf(sub, sizeof sub, "%s%s%s", prefix, k->name, k->type == CK_LIST ? "[]." : ".");
             print_table(f, k->sub, sub);
         }
     }

@@ -107,7 +107,10 @@ static void lcm_stats(void *ctx, lm_stats *out)
     out->n_links = d->cfg->n_links;
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
         d->links[i].ops->counters(d->links[i].inst, &out->link[i]);
-        out->queue_drops[i] = atomic_load(&d->links[i].queue.dropped);
+        /* a driver's `dropped` counts what its sink (this queue) refused
+         * and what was lost before it (CAN: the kernel's socket queue) */
+        uint64_t q = atomic_load(&d->links[i].queue.dropped);
+        out->queue_drops[i] = out->link[i].dropped > q ? out->link[i].dropped : q;
     }
     out->overflow = atomic_load(&d->overflow);
     out->block_errors = atomic_load(&d->block_errors);
@@ -279,7 +282,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     }
     for (uint32_t i = 0; i < cfg->n_links; i++) {
         link_thread *lt = &d->links[i];
-        lt->ops = &drv_modbus;
+        lt->ops = cfg->links[i].type == CFG_LINK_CAN ? &drv_can : &drv_modbus;
         if (sq_init(&lt->queue, cfg->queue_size) != 0) {
             snprintf(err, err_size, "out of memory");
             goto fail;

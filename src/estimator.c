@@ -33,7 +33,10 @@ uint32_t est_block_capacity(const fkfd_config *cfg)
 {
     uint64_t cap = 0;
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        double poll = cfg->links[cfg->sensors[i].link].poll_period;
+        /* a CAN sensor arrives at its message's period, not a poll's */
+        const cfg_sensor *s = &cfg->sensors[i];
+        double poll = cfg->links[s->link].type == CFG_LINK_CAN ? s->period
+                                                               : cfg->links[s->link].poll_period;
         cap += (uint64_t)floor(cfg->block_period / poll) + 2;
     }
     return cap > 65536 ? 65536 : (uint32_t)cap;

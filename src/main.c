@@ -83,6 +83,11 @@ static int check(const fkfd_config *cfg)
                cfg->states[i].initial_sigma, cfg->states[i].process_noise);
     for (uint32_t i = 0; i < cfg->n_links; i++) {
         const cfg_link *l = &cfg->links[i];
+        if (l->type == CFG_LINK_CAN) {
+            printf("  link  %-16s can %s%s%s%s\n", l->name, l->interface, l->fd ? " fd" : "",
+                   l->dbc[0] ? ", dbc " : "", l->dbc);
+            continue;
+        }
         if (l->type == CFG_LINK_TCP)
             printf("  link  %-16s tcp %s:%u", l->name, l->host, l->port);
         else
@@ -92,9 +97,21 @@ static int check(const fkfd_config *cfg)
     }
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
-        printf("  sensor %-15s %s unit %u FC%u @%u %s", s->name, cfg->links[s->link].name,
-               s->unit_id, s->function, s->address, config_reg_type_name(s->type));
-        if (config_reg_count(s->type) == 2)
+        if (cfg->links[s->link].type == CFG_LINK_CAN) {
+            printf("  sensor %-15s %s id 0x%X%s bits %u|%u %s %s", s->name,
+                   cfg->links[s->link].name, s->can_id, s->extended ? " ext" : "", s->start_bit,
+                   s->length, s->byte_order ? "motorola" : "intel",
+                   s->is_signed ? "signed" : "unsigned");
+            if (s->has_mux)
+                printf(" mux %u|%u=%u", s->mux.start_bit, s->mux.length, s->mux.value);
+            if (s->message[0])
+                printf(" (%s.%s)", s->message, s->signal);
+            printf(", period %g s", s->period);
+        } else {
+            printf("  sensor %-15s %s unit %u FC%u @%u %s", s->name, cfg->links[s->link].name,
+                   s->unit_id, s->function, s->address, config_reg_type_name(s->type));
+        }
+        if (cfg->links[s->link].type != CFG_LINK_CAN && config_reg_count(s->type) == 2)
             printf(" %s", config_word_order_name(s->word_order));
         if (s->scale != 1 || s->offset != 0)
             printf(" x %g %+g", s->scale, s->offset);

@@ -201,11 +201,11 @@ static void test_fkfd_conf_loads(void)
         printf("    warning: %s\n", cfg->warnings[i]);
     CHECK(cfg->n_warnings == 0);
     CHECK(strcmp(cfg->file, "conf/fkfd.conf") == 0);
-    CHECK(cfg->n_links == 2 && cfg->links[0].type == CFG_LINK_TCP &&
-          cfg->links[1].type == CFG_LINK_RTU);
+    CHECK(cfg->n_links == 3 && cfg->links[0].type == CFG_LINK_TCP &&
+          cfg->links[1].type == CFG_LINK_RTU && cfg->links[2].type == CFG_LINK_CAN);
     /* the second sensor has every calibration term */
     const cfg_sensor *s = &cfg->sensors[1];
-    CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 3);
+    CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 5);
 }
 
 static void test_demo_conf(void)
@@ -383,7 +383,7 @@ static void test_err_link_type_keys(void)
                "t.conf:8: syntax error: duplicate setting name");
     EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
                     "links = ( { name = \"u\"; type = \"udp\"; } );\n"),
-               "t.conf:2: links.u.type: must be one of \"tcp\", \"rtu\" (got \"udp\")");
+               "t.conf:2: links.u.type: must be one of \"tcp\", \"rtu\", \"can\" (got \"udp\")");
 }
 
 static void test_err_types(void)

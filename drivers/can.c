@@ -1,0 +1,402 @@
+/*
+ * can.c - the SocketCAN driver (can.h).  The thread owns one CAN_RAW
+ * socket: kernel filters from the configured ids (so the thread wakes
+ * only for frames it decodes), CAN FD when the link says so, error frames
+ * for bus-off, controller problems and restarts, kernel receive
+ * timestamps and the receive-queue drop count as ancillary data.  The
+ * socket is non-blocking and waited on with poll() in CAN_SLICE_MS
+ * slices, so the stop flag is seen promptly.  An interface that goes
+ * down (ENETDOWN) or away (ENODEV) closes the socket; the thread then
+ * retries with bounded backoff and re-binds once the interface is back
+ * and up, touching nothing but its own socket.
+ */
+#include "can.h"
+
+#include "can_decode.h"
+#include "log.h"
+
+#include <errno.h>
+#include <linux/can.h>
+#include <linux/can/error.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#define NS_PER_S 1000000000LL
+/* frames read per wake-up before looking at the stop flag again */
+#define CAN_BATCH 256
+
+typedef struct can_sig {
+    uint32_t sensor;
+    canid_t id;              /* with CAN_EFF_FLAG if extended */
+    cd_signal sig;
+    int has_mux;
+    cd_signal mux;
+    uint32_t mux_value;
+} can_sig;
+
+struct can_link {
+    char name[CFG_NAME_MAX];
+    char ifname[CFG_IFNAME_MAX];
+    int fd_frames;
+    int64_t reconnect_max_ns;
+    fkfd_sink sink;
+    uint32_t n_sigs, n_filters;
+    can_sig *sigs;
+    struct can_filter *filters;
+    int sock;
+    int ever_bound;          /* the first bind is not a reconnect */
+    int down_logged;         /* one log line per outage, not per attempt */
+    uint32_t last_ovfl;      /* SO_RXQ_OVFL is cumulative per socket */
+    log_limit err_lim, bad_lim;
+
+    _Atomic uint64_t requests, responses, exceptions, bad_data, reconnects, samples, dropped;
+    _Atomic uint32_t connected;
+};
+
+#define can_log(l, level, fmt, ...) LOG_AT(level, "can %s: " fmt, (l)->name, ##__VA_ARGS__)
+
+static int64_t clock_ns(clockid_t c)
+{
+    struct timespec ts;
+    clock_gettime(c, &ts);
+    return (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec;
+}
+
+static int stopped(const atomic_int *stop)
+{
+    return atomic_load_explicit(stop, memory_order_relaxed) != 0;
+}
+
+static void add(_Atomic uint64_t *c, uint64_t n)
+{
+    atomic_fetch_add_explicit(c, n, memory_order_relaxed);
+}
+
+/* sleep ms in slices; 1 if the stop flag was seen */
+static int sleep_ms(int64_t ms, const atomic_int *stop)
+{
+    while (ms > 0) {
+        if (stopped(stop))
+            return 1;
+        int64_t d = ms > CAN_SLICE_MS ? CAN_SLICE_MS : ms;
+        struct timespec ts = {0, (long)(d * 1000000)};
+        nanosleep(&ts, NULL);
+        ms -= d;
+    }
+    return stopped(stop);
+}
+
+static void *can_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, char *err,
+                      size_t err_size)
+{
+    const cfg_link *cl = &cfg->links[link];
+    struct can_link *l = calloc(1, sizeof *l);
+    if (!l || cl->type != CFG_LINK_CAN) {
+        snprintf(err, err_size, "link %s: %s", cl->name,
+                 l ? "not a can link" : "out of memory");
+        free(l);
+        return NULL;
+    }
+    snprintf(l->name, sizeof l->name, "%s", cl->name);
+    snprintf(l->ifname, sizeof l->ifname, "%s", cl->interface);
+    l->fd_frames = cl->fd;
+    l->reconnect_max_ns = (int64_t)(cl->reconnect_max * NS_PER_S);
+    l->sink = sink;
+    l->sock = -1;
+    uint32_t n = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++)
+        n += cfg->sensors[i].link == link;
+    l->sigs = calloc(n ? n : 1, sizeof *l->sigs);
+    l->filters = calloc(n ? n : 1, sizeof *l->filters);
+    if (!l->sigs || !l->filters) {
+        snprintf(err, err_size, "link %s: out of memory", cl->name);
+        free(l->sigs);
+        free(l->filters);
+        free(l);
+        return NULL;
+    }
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        if (s->link != link)
+            continue;
+        can_sig *g = &l->sigs[l->n_sigs++];
+        g->sensor = i;
+        g->id = s->extended ? (s->can_id & CAN_EFF_MASK) | CAN_EFF_FLAG : s->can_id & CAN_SFF_MASK;
+        g->sig = (cd_signal){s->start_bit, s->length, s->byte_order, s->is_signed, s->scale,
+                             s->offset};
+        g->has_mux = s->has_mux;
+        g->mux = (cd_signal){s->mux.start_bit, s->mux.length, s->mux.byte_order, 0, 1, 0};
+        g->mux_value = s->mux.value;
+        uint32_t f;
+        for (f = 0; f < l->n_filters && l->filters[f].can_id != g->id; f++)
+            ;
+        if (f == l->n_filters) {
+            /* the EFF flag in the mask keeps a standard id from matching
+             * an extended one with the same low bits; RTR frames carry no
+             * data */
+            l->filters[f].can_id = g->id;
+            l->filters[f].can_mask = (s->extended ? CAN_EFF_MASK : CAN_SFF_MASK) | CAN_EFF_FLAG |
+                                     CAN_RTR_FLAG;
+            l->n_filters++;
+        }
+    }
+    return l;
+}
+
+/* the interface's index if it exists and is up; 0 with errno otherwise */
+static unsigned if_up(int sock, const char *ifname)
+{
+    struct ifreq ifr;
+    unsigned idx = if_nametoindex(ifname);
+    if (!idx) {
+        errno = ENODEV;
+        return 0;
+    }
+    memset(&ifr, 0, sizeof ifr);
+    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", ifname);
+    if (ioctl(sock, SIOCGIFFLAGS, &ifr) < 0)
+        return 0;
+    if (!(ifr.ifr_flags & IFF_UP)) {
+        errno = ENETDOWN;
+        return 0;
+    }
+    return idx;
+}
+
+/* 0 bound, or -1 with errno */
+static int open_bind(struct can_link *l)
+{
+    int one = 1, e;
+    can_err_mask_t errs = CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED;
+    int s = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+    if (s < 0)
+        return -1;
+    struct sockaddr_can addr = {.can_family = AF_CAN};
+    addr.can_ifindex = (int)if_up(s, l->ifname);
+    /* no sensors: an empty filter list receives no data frames */
+    if (!addr.can_ifindex ||
+        setsockopt(s, SOL_CAN_RAW, CAN_RAW_FILTER, l->n_filters ? l->filters : NULL,
+                   (socklen_t)(l->n_filters * sizeof *l->filters)) < 0 ||
+        setsockopt(s, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &errs, sizeof errs) < 0 ||
+        (l->fd_frames &&
+         setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &one, sizeof one) < 0) ||
+        setsockopt(s, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one) < 0 ||
+        setsockopt(s, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one) < 0 ||
+        bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        e = errno;
+        close(s);
+        errno = e;
+        return -1;
+    }
+    l->sock = s;
+    l->last_ovfl = 0;
+    return 0;
+}
+
+static void lose(struct can_link *l, int e)
+{
+    if (l->sock >= 0)
+        close(l->sock);
+    l->sock = -1;
+    atomic_store(&l->connected, 0);
+    can_log(l, LOG_LVL_WARNING, "interface %s %s, waiting for it", l->ifname,
+            e == ENODEV ? "is gone" : e == ENETDOWN ? "went down" : strerror(e));
+    l->down_logged = 1;
+}
+
+static void error_frame(struct can_link *l, const struct canfd_frame *f)
+{
+    add(&l->exceptions, 1);
+    canid_t c = f->can_id & CAN_ERR_MASK;
+    if (c & CAN_ERR_BUSOFF)
+        atomic_store(&l->connected, 0);
+    else if (c & CAN_ERR_RESTARTED)
+        atomic_store(&l->connected, 1);
+    pr_limited(&l->err_lim, LOG_LVL_WARNING, "can %s: error frame:%s%s%s (class 0x%x)", l->name,
+               c & CAN_ERR_BUSOFF ? " bus-off" : "", c & CAN_ERR_CRTL ? " controller" : "",
+               c & CAN_ERR_RESTARTED ? " restarted" : "", (unsigned)c);
+}
+
+static void data_frame(struct can_link *l, const struct canfd_frame *f, int64_t t_ns)
+{
+    canid_t id = f->can_id & (CAN_EFF_FLAG | ((f->can_id & CAN_EFF_FLAG) ? CAN_EFF_MASK
+                                                                         : CAN_SFF_MASK));
+    size_t len = f->len > CD_MAX_PAYLOAD ? CD_MAX_PAYLOAD : f->len;
+    int bad = 0, good = 0;
+    for (uint32_t i = 0; i < l->n_sigs; i++) {
+        const can_sig *g = &l->sigs[i];
+        double v;
+        if (g->id != id)
+            continue;
+        if (g->has_mux) {
+            int m = cd_mux_match(f->data, len, &g->mux, g->mux_value);
+            if (m < 0) {
+                bad = 1;
+                continue;
+            }
+            if (!m)
+                continue;
+        }
+        if (cd_decode(f->data, len, &g->sig, &v) != CD_OK) {
+            bad = 1;
+            continue;
+        }
+        fkfd_sample s = {.t_ns = t_ns, .sensor = g->sensor, .value = v};
+        if (l->sink.add_sample(l->sink.ctx, &s) == 0)
+            add(&l->samples, 1);
+        else
+            add(&l->dropped, 1);
+        good = 1;
+    }
+    if (bad) {
+        /* counted once per frame: a short frame is one fault, not one per signal */
+        add(&l->bad_data, 1);
+        pr_limited(&l->bad_lim, LOG_LVL_WARNING, "can %s: frame 0x%X of %zu bytes too short for "
+                   "its signals", l->name, (unsigned)(id & CAN_EFF_MASK), len);
+    }
+    if (good) {
+        add(&l->responses, 1);
+        atomic_store(&l->connected, 1);
+    }
+}
+
+/* Read what is queued.  0, or -1 with errno when the link is lost. */
+static int read_frames(struct can_link *l)
+{
+    for (int k = 0; k < CAN_BATCH; k++) {
+        struct canfd_frame f;
+        char ctrl[CMSG_SPACE(sizeof(struct timespec)) + CMSG_SPACE(sizeof(uint32_t))];
+        struct iovec iov = {&f, sizeof f};
+        struct msghdr mh = {.msg_iov = &iov, .msg_iovlen = 1, .msg_control = ctrl,
+                            .msg_controllen = sizeof ctrl};
+        ssize_t n = recvmsg(l->sock, &mh, 0);
+        if (n < 0) {
+            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)
+                return 0;
+            return -1;
+        }
+        /* Samples carry CLOCK_MONOTONIC (sample.h), but the kernel stamps
+         * with CLOCK_REALTIME.  Realtime minus monotonic, measured now,
+         * maps the stamp onto the monotonic clock; the microseconds since
+         * the stamp are too short for the offset to change, except across
+         * a clock step, which then shifts one sample, not the blocks. */
+        int64_t mono = clock_ns(CLOCK_MONOTONIC), t = mono;
+        int64_t off = clock_ns(CLOCK_REALTIME) - mono;
+        for (struct cmsghdr *c = CMSG_FIRSTHDR(&mh); c; c = CMSG_NXTHDR(&mh, c)) {
+            if (c->cmsg_level != SOL_SOCKET)
+                continue;
+            if (c->cmsg_type == SO_TIMESTAMPNS) {
+                struct timespec ts;
+                memcpy(&ts, CMSG_DATA(c), sizeof ts);
+                int64_t k_mono = (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec - off;
+                /* never a time in the future or far past: a bad stamp
+                 * must not move a sample into another block */
+                if (k_mono <= mono && k_mono > mono - NS_PER_S)
+                    t = k_mono;
+            } else if (c->cmsg_type == SO_RXQ_OVFL) {
+                uint32_t o;
+                memcpy(&o, CMSG_DATA(c), sizeof o);
+                if (o != l->last_ovfl)
+                    add(&l->dropped, (uint32_t)(o - l->last_ovfl));
+                l->last_ovfl = o;
+            }
+        }
+        add(&l->requests, 1);
+        if (n != CAN_MTU && n != CANFD_MTU) {
+            add(&l->bad_data, 1);
+            continue;
+        }
+        if (n == CAN_MTU && f.len > CAN_MAX_DLEN)
+            f.len = CAN_MAX_DLEN;   /* classic DLC 9..15 still means 8 bytes */
+        if (f.can_id & CAN_ERR_FLAG)
+            error_frame(l, &f);
+        else if (!(f.can_id & CAN_RTR_FLAG))
+            data_frame(l, &f, t);
+    }
+    return 0;
+}
+
+static void can_run(void *inst, const atomic_int *stop)
+{
+    struct can_link *l = inst;
+    int64_t backoff_ms = CAN_BACKOFF_MIN_MS;
+    int64_t max_ms = l->reconnect_max_ns / 1000000;
+    if (max_ms < CAN_BACKOFF_MIN_MS)
+        max_ms = CAN_BACKOFF_MIN_MS;
+    while (!stopped(stop)) {
+        if (l->sock < 0) {
+            if (open_bind(l) < 0) {
+                if (!l->down_logged) {
+                    can_log(l, LOG_LVL_WARNING, "cannot bind to %s (%s), will retry", l->ifname,
+                            strerror(errno));
+                    l->down_logged = 1;
+                }
+                if (sleep_ms(backoff_ms, stop))
+                    break;
+                backoff_ms = backoff_ms * 2 > max_ms ? max_ms : backoff_ms * 2;
+                continue;
+            }
+            if (l->ever_bound)
+                add(&l->reconnects, 1);
+            l->ever_bound = 1;
+            l->down_logged = 0;
+            backoff_ms = CAN_BACKOFF_MIN_MS;
+            atomic_store(&l->connected, 1);
+            can_log(l, LOG_LVL_NOTICE, "listening on %s", l->ifname);
+        }
+        struct pollfd p = {.fd = l->sock, .events = POLLIN};
+        int r = poll(&p, 1, CAN_SLICE_MS);
+        if (r < 0 && errno != EINTR) {
+            lose(l, errno);
+            continue;
+        }
+        if (r > 0 && read_frames(l) < 0)
+            lose(l, errno);
+    }
+    if (l->sock >= 0)
+        close(l->sock);
+    l->sock = -1;
+    atomic_store(&l->connected, 0);
+}
+
+static void can_fini(void *inst)
+{
+    struct can_link *l = inst;
+    if (!l)
+        return;
+    if (l->sock >= 0)
+        close(l->sock);
+    free(l->sigs);
+    free(l->filters);
+    free(l);
+}
+
+static void can_counters(void *inst, drv_counters *out)
+{
+    struct can_link *l = inst;
+    memset(out, 0, sizeof *out);
+    out->requests = atomic_load_explicit(&l->requests, memory_order_relaxed);
+    out->responses = atomic_load_explicit(&l->responses, memory_order_relaxed);
+    out->exceptions = atomic_load_explicit(&l->exceptions, memory_order_relaxed);
+    out->bad_data = atomic_load_explicit(&l->bad_data, memory_order_relaxed);
+    out->reconnects = atomic_load_explicit(&l->reconnects, memory_order_relaxed);
+    out->samples = atomic_load_explicit(&l->samples, memory_order_relaxed);
+    out->dropped = atomic_load_explicit(&l->dropped, memory_order_relaxed);
+    out->connected = atomic_load_explicit(&l->connected, memory_order_relaxed);
+}
+
+const drv_ops drv_can = {
+    .name = "can",
+    .init = can_init,
+    .run = can_run,
+    .fini = can_fini,
+    .counters = can_counters,
+};

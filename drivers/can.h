@@ -1,0 +1,30 @@
+/*
+ * can.h - the SocketCAN driver (drv_can in driver.h): one instance and
+ * thread per CAN link, listening on a CAN_RAW socket bound to the link's
+ * interface and turning every configured signal of a matching frame into
+ * a sample.  How its counters read (driver.h's drv_counters):
+ *   requests   frames received (data and error frames)
+ *   responses  data frames that gave at least one sample
+ *   exceptions error frames (bus-off, controller problems, restarts)
+ *   bad_data   frames too short for a configured signal or multiplexor,
+ *              or of an unexpected size
+ *   reconnects re-binds after the interface went down or away
+ *   dropped    samples the sink refused, plus frames the kernel dropped
+ *              from the socket's receive queue (SO_RXQ_OVFL)
+ *   connected  1 while bound to an interface that is up and not bus-off
+ */
+#ifndef FKFD_DRIVERS_CAN_H
+#define FKFD_DRIVERS_CAN_H
+
+#include "driver.h"
+
+/* the longest the driver sleeps or waits in poll() between looks at the
+ * stop flag */
+#define CAN_SLICE_MS 50
+/* first wait before re-binding a lost interface; doubles up to the
+ * link's reconnect_max */
+#define CAN_BACKOFF_MIN_MS 50
+
+extern const drv_ops drv_can;
+
+#endif

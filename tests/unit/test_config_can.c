@@ -1,0 +1,209 @@
+/*
+ * test_config_can.c - CAN links and sensors in the configuration: the
+ * keys of each link type refused on the other, signals given bit by bit
+ * or from a DBC file (resolved against the config's folder), defaults,
+ * and the errors (FILE:LINE: KEY: reason; DBCFILE:LINE: reason).
+ */
+#include "unit.h"
+
+#include "config.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+static fkfd_config *cfg;
+static char err[CFG_ERROR_MAX];
+
+#define HEAD                                                                                       \
+    "states = ( { name = \"x\"; } );\n"                                                             \
+    "links = ( { name = \"m\"; type = \"tcp\"; },\n"                                                \
+    "          { name = \"c\"; type = \"can\"; interface = \"vcan0\"; } );\n"
+#define SENSOR(rest) "sensors = ( { name = \"S\"; sigma = 1.0; measures = { x = 1.0; }; " \
+                     "reference = true;\n" rest " } );\n"
+
+static int load(const char *text)
+{
+    return config_load_string(cfg, text, "t.conf", err, sizeof err);
+}
+
+#define EXPECT_ERR(call, want)                                                                     \
+    do {                                                                                           \
+        int rc_ = (call);                                                                          \
+        if (rc_ == 0 || strcmp(err, want)) {                                                       \
+            printf("    rc %d\n    got:  %s\n    want: %s\n", rc_, err, want);                      \
+            CHECK(!"error message");                                                               \
+        }                                                                                          \
+    } while (0)
+
+#define EXPECT_OK(call)                                                                            \
+    do {                                                                                           \
+        if ((call) != 0) {                                                                         \
+            printf("    %s\n", err);                                                               \
+            CHECK(!"loads");                                                                       \
+        }                                                                                          \
+    } while (0)
+
+static void test_given_signal(void)
+{
+    EXPECT_OK(load("block_period = 0.2;\n" HEAD
+                   SENSOR("link = \"c\"; can_id = 0x1ABCDEF; extended = true; start_bit = 7;\n"
+                          "length = 12; byte_order = \"motorola\"; signed = true; scale = 0.5;\n"
+                          "mux = { start_bit = 56; length = 4; value = 3; };")));
+    const cfg_link *l = &cfg->links[1];
+    CHECK(l->type == CFG_LINK_CAN && !strcmp(l->interface, "vcan0") && !l->fd && !l->dbc[0]);
+    const cfg_sensor *s = &cfg->sensors[0];
+    CHECK(s->can_id == 0x1ABCDEF && s->extended && s->start_bit == 7 && s->length == 12);
+    CHECK(s->byte_order == CFG_MOTOROLA && s->is_signed && s->scale == 0.5 && s->offset == 0);
+    CHECK(s->has_mux && s->mux.start_bit == 56 && s->mux.length == 4 && s->mux.value == 3 &&
+          s->mux.byte_order == CFG_INTEL);
+    CHECK(s->period == 0.2 && s->stale_after == 3 * 0.2 + 0 * s->period);
+    EXPECT_OK(load(HEAD SENSOR("link = \"c\"; can_id = 5; start_bit = 0; length = 8; "
+                               "period = 1.5;")));
+    CHECK(!cfg->sensors[0].has_mux && cfg->sensors[0].byte_order == CFG_INTEL);
+    CHECK(cfg->sensors[0].period == 1.5 && cfg->sensors[0].stale_after == 4.5);
+}
+
+static void test_keys_per_link_type(void)
+{
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"c\"; type = \"can\"; interface = \"vcan0\";\n"
+                    "            host = \"1.2.3.4\"; } );\n"),
+               "t.conf:3: links.c.host: key not valid for a can link");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"c\"; type = \"can\"; interface = \"vcan0\";\n"
+                    "            poll_period = 1; } );\n"),
+               "t.conf:3: links.c.poll_period: key not valid for a can link");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"m\"; type = \"tcp\"; fd = true; } );\n"),
+               "t.conf:2: links.m.fd: key not valid for a tcp link");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"c\"; type = \"can\"; } );\n"),
+               "t.conf:2: links.c.interface: missing required key");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"c\"; type = \"can\"; interface = \"a_very_long_name\"; } );\n"),
+               "t.conf:2: links.c.interface: too long: 16 characters (at most 15)");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; address = 3;")),
+               "t.conf:5: sensors.S.address: key not valid for a can link");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"m\"; address = 3; can_id = 3;")),
+               "t.conf:5: sensors.S.can_id: key not valid for a tcp link");
+}
+
+static void test_signal_errors(void)
+{
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; start_bit = 0; length = 8;")),
+               "t.conf:4: sensors.S.can_id: missing required key (or give message and signal)");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; can_id = 0x800; start_bit = 0; length = 8;")),
+               "t.conf:5: sensors.S.can_id: 0x800 is above 0x7FF, the largest standard id "
+               "(extended = true for 29 bits)");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; can_id = 0x20000000; extended = true; "
+                                "start_bit = 0; length = 8;")),
+               "t.conf:5: sensors.S.can_id: out of range [0, 536870911] (got 536870912)");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; can_id = 1; start_bit = 60; length = 8;")),
+               "t.conf:5: sensors.S.start_bit: bits 60, 8 long, do not fit in a classic CAN "
+               "frame (8 bytes; fd = true on the link for more)");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; can_id = 1; start_bit = 0; length = 65;")),
+               "t.conf:5: sensors.S.length: out of range [1, 64] (got 65)");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; can_id = 1; start_bit = 0; length = 8;\n"
+                                "mux = { start_bit = 8; length = 2; value = 4; };")),
+               "t.conf:6: sensors.S.mux.value: 4 does not fit in 2 bits");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; can_id = 1; start_bit = 0; length = 8;\n"
+                                "mux = { start_bit = 8; value = 1; };")),
+               "t.conf:6: sensors.S.mux.length: missing required key");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; message = \"M\"; signal = \"s\";")),
+               "t.conf:5: sensors.S.message: link c has no dbc file");
+    EXPECT_ERR(load(HEAD SENSOR("link = \"c\"; message = \"M\";")),
+               "t.conf:5: sensors.S.signal: missing: message and signal go together");
+}
+
+static void test_dbc_sensors(void)
+{
+    /* conf/fkfd.conf names demo.dbc relative to its own folder */
+    EXPECT_OK(config_load(cfg, "conf/fkfd.conf", err, sizeof err));
+    int c = config_link_index(cfg, "can1"), s = config_sensor_index(cfg, "LT103");
+    CHECK(c >= 0 && s >= 0 && !strcmp(cfg->links[c].dbc, "conf/demo.dbc"));
+    const cfg_sensor *x = &cfg->sensors[s];
+    CHECK(x->can_id == 0x100 && !x->extended && x->start_bit == 0 && x->length == 16);
+    CHECK(x->scale == 0.001 && x->offset == 0 && !strcmp(x->unit, "m") && !x->has_mux);
+
+    char dir[] = "/tmp/fkfd-cfgcan-XXXXXX", path[128];
+    CHECK(mkdtemp(dir));
+    snprintf(path, sizeof path, "%s/p.conf", dir);
+    FILE *f = fopen(path, "w");
+    CHECK(f);
+    fprintf(f, "states = ( { name = \"x\"; } );\n"
+               "links = ( { name = \"c\"; type = \"can\"; interface = \"vcan0\";\n"
+               "            dbc = \"../../%s/conf/demo.dbc\"; } );\n"
+               "sensors = (\n"
+               " { name = \"P\"; link = \"c\"; message = \"PumpFlow\"; signal = \"Pressure\";\n"
+               "   sigma = 1.0; measures = { x = 1.0; }; reference = true; },\n"
+               " { name = \"L\"; link = \"c\"; message = \"TankAux\"; signal = \"Level2\";\n"
+               "   unit = \"mm\"; sigma = 1.0; measures = { x = 1.0; }; reference = true; } );\n",
+            getcwd(path + 64, 64) ? path + 64 : ".");
+    fclose(f);
+    snprintf(path, sizeof path, "%s/p.conf", dir);
+    EXPECT_OK(config_load(cfg, path, err, sizeof err));
+    const cfg_sensor *p = &cfg->sensors[0], *l = &cfg->sensors[1];
+    CHECK(p->can_id == 0x200 && p->extended && p->byte_order == CFG_MOTOROLA && p->is_signed);
+    CHECK(p->scale == 0.1 && p->offset == -10 && !strcmp(p->unit, "kPa"));
+    CHECK(l->has_mux && l->mux.start_bit == 0 && l->mux.length == 8 && l->mux.value == 0);
+    CHECK(!strcmp(l->unit, "mm") && l->is_signed && l->length == 32);
+    unlink(path);
+    rmdir(dir);
+}
+
+static void test_dbc_errors(void)
+{
+    char dir[] = "/tmp/fkfd-cfgcan-XXXXXX", conf[96], dbc[96], want[256];
+    CHECK(mkdtemp(dir));
+    snprintf(conf, sizeof conf, "%s/p.conf", dir);
+    snprintf(dbc, sizeof dbc, "%s/bad.dbc", dir);
+    FILE *f = fopen(dbc, "w");
+    CHECK(f);
+    fputs("VERSION \"\"\n\nBO_ 256 M: 8 N\n SG_ s : 0|8@1+ (1,0) [0|1] \"\" N\n"
+          " SG_ t : 0|8@3+ (1,0) [0|1] \"\" N\n", f);
+    fclose(f);
+    f = fopen(conf, "w");
+    CHECK(f);
+    fputs("states = ( { name = \"x\"; } );\n"
+          "links = ( { name = \"c\"; type = \"can\"; interface = \"vcan0\"; dbc = \"bad.dbc\"; } );\n"
+          "sensors = ( { name = \"S\"; link = \"c\"; message = \"M\"; signal = \"s\";\n"
+          "   sigma = 1.0; measures = { x = 1.0; }; reference = true; } );\n", f);
+    fclose(f);
+    snprintf(want, sizeof want, "%s:5: SG_ t: expected '@1' (intel) or '@0' (motorola)", dbc);
+    EXPECT_ERR(config_load(cfg, conf, err, sizeof err), want);
+    /* fixed: now the names are looked up */
+    f = fopen(dbc, "w");
+    CHECK(f);
+    fputs("BO_ 256 M: 8 N\n SG_ s : 0|8@1+ (1,0) [0|1] \"\" N\n", f);
+    fclose(f);
+    EXPECT_OK(config_load(cfg, conf, err, sizeof err));
+    f = fopen(conf, "w");
+    CHECK(f);
+    fputs("states = ( { name = \"x\"; } );\n"
+          "links = ( { name = \"c\"; type = \"can\"; interface = \"vcan0\"; dbc = \"bad.dbc\"; } );\n"
+          "sensors = ( { name = \"S\"; link = \"c\"; message = \"M\"; signal = \"q\";\n"
+          "   sigma = 1.0; measures = { x = 1.0; }; reference = true; start_bit = 3; } );\n", f);
+    fclose(f);
+    snprintf(want, sizeof want, "%s:4: sensors.S.start_bit: not allowed with message and signal "
+             "(the dbc gives it)", conf);
+    EXPECT_ERR(config_load(cfg, conf, err, sizeof err), want);
+    unlink(conf);
+    unlink(dbc);
+    rmdir(dir);
+}
+
+int main(void)
+{
+    cfg = calloc(1, sizeof *cfg);
+    if (!cfg)
+        return 1;
+    UNIT_RUN(test_given_signal);
+    UNIT_RUN(test_keys_per_link_type);
+    UNIT_RUN(test_signal_errors);
+    UNIT_RUN(test_dbc_sensors);
+    UNIT_RUN(test_dbc_errors);
+    free(cfg);
+    return unit_summary("test_config_can");
+}
