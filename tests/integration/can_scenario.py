@@ -415,7 +415,7 @@ class HealthListener:
         return {k: int(getattr(h, k)[i]) for k in ("samples", "queue_drops", "bad_data",
                                                    "requests", "responses", "timeouts",
                                                    "exceptions", "reconnects",
-                                                   "skipped_polls")} | {
+                                                   "skipped_polls", "link_connected")} | {
             "block": int(h.block), "late_samples": int(h.late_samples),
             "overflow_samples": int(h.overflow_samples)}
 
@@ -453,6 +453,39 @@ def scenario_burst(sc):
     v = reader.read_snapshot()
     reader.close()
     sc.f["B0_raw"] = v["sensor.B0.raw"]
+    sc.f["fkfd_rc"] = daemon.stop()
+    sc.f["fkfd_log"] = logtext(daemon)[-3000:]
+
+
+# ---- error frames: bus-off and restart, sent by python-can ----
+
+CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x40, 0x100
+
+
+def scenario_busoff(sc):
+    import can
+    (port,) = pr.free_ports(1)
+    conf = sc.write("busoff.conf", BURST_CONF % port)
+    health = HealthListener(sc.out)
+    daemon, reader = sc.fkfd(conf, port)
+    pr.wait_for(lambda: can_receivers() >= 1, "fkfd's CAN socket on vcan0", 10)
+    bus = can.interface.Bus(channel="vcan0", interface="socketcan")
+    data = bytes.fromhex("D007000000000000")
+    for _ in range(5):
+        bus.send(can.Message(arbitration_id=0x123, data=data, is_extended_id=False))
+    health.wait_blocks(3)
+    sc.f["before"] = health.link("bus0")
+    bus.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, dlc=8,
+                         data=bytes(8), is_extended_id=False))
+    health.wait_blocks(3)
+    sc.f["busoff"] = health.link("bus0")
+    bus.send(can.Message(arbitration_id=CAN_ERR_RESTARTED, is_error_frame=True, dlc=8,
+                         data=bytes(8), is_extended_id=False))
+    health.wait_blocks(3)
+    sc.f["restarted"] = health.link("bus0")
+    bus.shutdown()
+    health.close()
+    reader.close()
     sc.f["fkfd_rc"] = daemon.stop()
     sc.f["fkfd_log"] = logtext(daemon)[-3000:]
 
@@ -575,6 +608,7 @@ SCENARIOS = {
     "mixed": scenario_mixed,
     "iface": scenario_iface,
     "burst": scenario_burst,
+    "busoff": scenario_busoff,
     "replay": scenario_replay,
     "record": scenario_record,
 }

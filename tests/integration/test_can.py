@@ -166,6 +166,20 @@ def test_burst_every_frame_accounted_for(tmp_path):
     assert f["fkfd_rc"] == 0
 
 
+def test_error_frames_bus_off_reported(tmp_path):
+    """Error frames sent with python-can: bus-off is counted and marks the
+    link down in fkfd's health message, a controller restart brings it up."""
+    f = run_scenario("busoff", tmp_path, timeout=60)
+    before, off, back = f["before"], f["busoff"], f["restarted"]
+    assert before["link_connected"] == 1, before
+    assert off["exceptions"] == before["exceptions"] + 1, (before, off)
+    assert off["link_connected"] == 0, off
+    assert back["exceptions"] == off["exceptions"] + 1, (off, back)
+    assert back["link_connected"] == 1, back
+    assert "bus-off" in f["fkfd_log"], f["fkfd_log"]
+    assert f["fkfd_rc"] == 0
+
+
 def test_recorded_log_gives_expected_estimates(tmp_path):
     """tests/data/can/replay.log (candump -l of canplant.py, 20 s, 800
     frames) replayed with canplayer: fkfd's registers at the end equal
