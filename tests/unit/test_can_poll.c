@@ -7,6 +7,7 @@
  * interface is taken down and up, deleted and re-created with ip(8).
  * Every wait is bounded.
  */
+#include "drvsink.h"
 #include "unit.h"
 
 #include "can.h"
@@ -28,74 +29,31 @@
 
 #define IFACE "vcan0"
 
-static int64_t mono_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
-static void sleep_ms(int ms)
-{
-    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
-    while (nanosleep(&ts, &ts) < 0 && errno == EINTR) {
-    }
-}
-
-/* ---- the sink ---- */
-
-#define MAX_SAMPLES 1024
-
-static struct {
-    pthread_mutex_t lock;
-    uint32_t n;
-    fkfd_sample s[MAX_SAMPLES];
-} sink = {.lock = PTHREAD_MUTEX_INITIALIZER};
-
-static int sink_add(void *ctx, const fkfd_sample *s)
-{
-    (void)ctx;
-    int rc = -1;
-    pthread_mutex_lock(&sink.lock);
-    if (sink.n < MAX_SAMPLES) {
-        sink.s[sink.n++] = *s;
-        rc = 0;
-    }
-    pthread_mutex_unlock(&sink.lock);
-    return rc;
-}
-
-static void sink_reset(void)
-{
-    pthread_mutex_lock(&sink.lock);
-    sink.n = 0;
-    pthread_mutex_unlock(&sink.lock);
-}
 
 /* the last sample of sensor, waiting up to ms for one; 0 if none came */
 static int wait_sample(uint32_t sensor, int ms, fkfd_sample *out)
 {
     for (int t = 0; t <= ms; t += 5) {
         int found = 0;
-        pthread_mutex_lock(&sink.lock);
-        for (uint32_t i = 0; i < sink.n; i++)
-            if (sink.s[i].sensor == sensor) {
-                *out = sink.s[i];
+        pthread_mutex_lock(&ds_sink.lock);
+        for (uint32_t i = 0; i < ds_sink.n; i++)
+            if (ds_sink.s[i].sensor == sensor) {
+                *out = ds_sink.s[i];
                 found = 1;
             }
-        pthread_mutex_unlock(&sink.lock);
+        pthread_mutex_unlock(&ds_sink.lock);
         if (found)
             return 1;
-        sleep_ms(5);
+        ds_sleep_ms(5);
     }
     return 0;
 }
 
 static uint32_t sink_n(void)
 {
-    pthread_mutex_lock(&sink.lock);
-    uint32_t n = sink.n;
-    pthread_mutex_unlock(&sink.lock);
+    pthread_mutex_lock(&ds_sink.lock);
+    uint32_t n = ds_sink.n;
+    pthread_mutex_unlock(&ds_sink.lock);
     return n;
 }
 
@@ -127,7 +85,7 @@ static drv_counters counters(void)
     do {                                                                                           \
         int t_;                                                                                    \
         for (t_ = 0; t_ < (ms) && counters().field < (want); t_ += 5)                              \
-            sleep_ms(5);                                                                           \
+            ds_sleep_ms(5);                                                                           \
     } while (0)
 
 static const char conf[] =
@@ -199,11 +157,11 @@ static void test_decodes_both_orders(void)
 {
     const uint8_t d[8] = {0x10, 0x27, 0xFC, 0x18};
     fkfd_sample a, b;
-    sink_reset();
-    int64_t t0 = mono_ns();
+    ds_reset(0);
+    int64_t t0 = ds_mono_ns();
     CHECK(send_frame(0x100, d, 8, 0) == 0);
     CHECK(wait_sample(S_A, 1000, &a) && wait_sample(S_B, 1000, &b));
-    int64_t t1 = mono_ns();
+    int64_t t1 = ds_mono_ns();
     CHECK_CLOSE(a.value, 100.0, 1e-12);     /* 0x2710 * 0.01 */
     CHECK_CLOSE(b.value, -110.0, 1e-12);    /* 0xFC18 = -1000, * 0.1 - 10 */
     /* the kernel's stamp, on the monotonic clock: between send and receipt */
@@ -215,7 +173,7 @@ static void test_extended_and_filter(void)
 {
     const uint8_t d[8] = {0xFE, 0xFF, 0xFF, 0xFF};
     fkfd_sample c;
-    sink_reset();
+    ds_reset(0);
     uint64_t req = counters().requests;
     /* the same low 11 bits as a standard id, and an id nobody wants */
     CHECK(send_frame(0x1ABCDEF & CAN_SFF_MASK, d, 8, 0) == 0);
@@ -223,7 +181,7 @@ static void test_extended_and_filter(void)
     CHECK(send_frame(0x1ABCDEF | CAN_EFF_FLAG, d, 8, 0) == 0);
     CHECK(wait_sample(S_C, 1000, &c));
     CHECK(c.value == -2.0);
-    sleep_ms(50);
+    ds_sleep_ms(50);
     CHECK(sink_n() == 1);
     /* the kernel filter dropped the others: the driver never saw them */
     CHECK(counters().requests == req + 1);
@@ -235,7 +193,7 @@ static void test_fd_and_short_frame(void)
     fkfd_sample s;
     memset(d, 0, sizeof d);
     d[60] = 0x78, d[61] = 0x56, d[62] = 0x34, d[63] = 0x12;
-    sink_reset();
+    ds_reset(0);
     uint64_t bad = counters().bad_data;
     CHECK(send_frame(0x200, d, 64, 1) == 0);
     CHECK(wait_sample(S_D, 1000, &s) && s.value == 305419896.0);
@@ -249,9 +207,9 @@ static void test_mux(void)
 {
     const uint8_t m0[8] = {0x00, 0x34, 0x12}, m1[8] = {0x01, 0x34, 0x12};
     fkfd_sample s;
-    sink_reset();
+    ds_reset(0);
     CHECK(send_frame(0x300, m0, 8, 0) == 0);
-    sleep_ms(50);
+    ds_sleep_ms(50);
     CHECK(sink_n() == 0);
     CHECK(send_frame(0x300, m1, 8, 0) == 0);
     CHECK(wait_sample(S_E, 1000, &s) && s.value == 0x1234);
@@ -267,7 +225,7 @@ static void test_error_frame(void)
     CHECK(counters().connected == 0);   /* bus-off: the link is not usable */
     const uint8_t ok[8] = {0x10, 0x27};
     fkfd_sample a;
-    sink_reset();
+    ds_reset(0);
     CHECK(send_frame(0x100, ok, 8, 0) == 0);
     CHECK(wait_sample(S_A, 1000, &a));
     CHECK(counters().connected == 1);
@@ -280,7 +238,7 @@ static void recovers(uint64_t reconnects)
     WAIT_COUNTER(reconnects, reconnects, 3000);
     CHECK(counters().reconnects == reconnects && counters().connected == 1);
     CHECK(tx_open() == 0);
-    sink_reset();
+    ds_reset(0);
     CHECK(send_frame(0x100, d, 8, 0) == 0);
     CHECK(wait_sample(S_A, 1000, &a) && a.value == 100.0);
 }
@@ -290,9 +248,9 @@ static void test_down_up(void)
     uint64_t r = counters().reconnects;
     CHECK(sh("ip link set " IFACE " down") == 0);
     for (int t = 0; t < 1000 && counters().connected; t += 5)
-        sleep_ms(5);
+        ds_sleep_ms(5);
     CHECK(counters().connected == 0);
-    sleep_ms(200);      /* a few failed attempts while it is down */
+    ds_sleep_ms(200);      /* a few failed attempts while it is down */
     CHECK(counters().reconnects == r);
     CHECK(sh("ip link set " IFACE " up") == 0);
     recovers(r + 1);
@@ -303,20 +261,20 @@ static void test_delete_recreate(void)
     uint64_t r = counters().reconnects;
     CHECK(sh("ip link del " IFACE) == 0);
     for (int t = 0; t < 1000 && counters().connected; t += 5)
-        sleep_ms(5);
+        ds_sleep_ms(5);
     CHECK(counters().connected == 0);
-    sleep_ms(200);
+    ds_sleep_ms(200);
     CHECK(sh("ip link add dev " IFACE " type vcan && ip link set " IFACE " mtu 72 up") == 0);
     recovers(r + 1);
 }
 
 static void test_stop(void)
 {
-    int64_t t0 = mono_ns();
+    int64_t t0 = ds_mono_ns();
     atomic_store(&stop_flag, 1);
-    while (!atomic_load(&done) && mono_ns() - t0 < 2000000000LL)
-        sleep_ms(1);
-    int64_t took = mono_ns() - t0;
+    while (!atomic_load(&done) && ds_mono_ns() - t0 < 2000000000LL)
+        ds_sleep_ms(1);
+    int64_t took = ds_mono_ns() - t0;
     CHECK(atomic_load(&done));
     pthread_join(th, NULL);
     printf("    stopped in %.1f ms\n", (double)took / 1e6);
@@ -350,7 +308,7 @@ int main(int argc, char **argv)
         printf("test_can_poll: 0 passed, 1 failed\n");
         return 1;
     }
-    inst = drv_can.init(cfg, 0, (fkfd_sink){sink_add, NULL}, err, sizeof err);
+    inst = drv_can.init(cfg, 0, (fkfd_sink){ds_add, NULL}, err, sizeof err);
     if (!inst || tx_open() || pthread_create(&th, NULL, drv_main, NULL)) {
         printf("    set-up: %s\n", inst ? "socket or thread" : err);
         printf("test_can_poll: 0 passed, 1 failed\n");

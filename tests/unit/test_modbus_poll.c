@@ -5,6 +5,7 @@
  * on a pseudo-terminal.  Every wait is bounded; a driver thread that does
  * not end in time fails the run rather than hanging it.
  */
+#include "drvsink.h"
 #include "unit.h"
 
 #include "modbus_poll.h"
@@ -25,60 +26,13 @@
 #include <time.h>
 #include <unistd.h>
 
-/* ---- time ---- */
-
-static int64_t mono_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
-static void sleep_ms(int ms)
-{
-    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
-    while (nanosleep(&ts, &ts) < 0 && errno == EINTR) {
-    }
-}
-
-/* ---- the sink: every sample, in order ---- */
-
-#define MAX_SAMPLES 4096
-
-static struct {
-    pthread_mutex_t lock;
-    int refuse;
-    uint32_t n;
-    fkfd_sample s[MAX_SAMPLES];
-} sink = {.lock = PTHREAD_MUTEX_INITIALIZER};
-
-static int sink_add(void *ctx, const fkfd_sample *s)
-{
-    (void)ctx;
-    pthread_mutex_lock(&sink.lock);
-    int rc = -1;
-    if (!sink.refuse && sink.n < MAX_SAMPLES) {
-        sink.s[sink.n++] = *s;
-        rc = 0;
-    }
-    pthread_mutex_unlock(&sink.lock);
-    return rc;
-}
-
-static void sink_reset(int refuse)
-{
-    pthread_mutex_lock(&sink.lock);
-    sink.n = 0;
-    sink.refuse = refuse;
-    pthread_mutex_unlock(&sink.lock);
-}
 
 static uint32_t sink_count(uint32_t sensor)
 {
     uint32_t c = 0;
-    pthread_mutex_lock(&sink.lock);
-    for (uint32_t i = 0; i < sink.n; i++) c += sink.s[i].sensor == sensor;
-    pthread_mutex_unlock(&sink.lock);
+    pthread_mutex_lock(&ds_sink.lock);
+    for (uint32_t i = 0; i < ds_sink.n; i++) c += ds_sink.s[i].sensor == sensor;
+    pthread_mutex_unlock(&ds_sink.lock);
     return c;
 }
 
@@ -134,11 +88,11 @@ static void *tcp_server_main(void *p)
             lfd = -1;
             for (int i = 0; i < SRV_CLIENTS; i++)
                 if (cfd[i] >= 0) close(cfd[i]), cfd[i] = -1;
-            sleep_ms(5);
+            ds_sleep_ms(5);
             continue;
         }
         if (lfd < 0 && (lfd = listen_on(sv->port, NULL)) < 0) {
-            sleep_ms(5);
+            ds_sleep_ms(5);
             continue;
         }
         struct pollfd pf[1 + SRV_CLIENTS];
@@ -167,7 +121,7 @@ static void *tcp_server_main(void *p)
                 continue;
             }
             if (rc == 0 || mode == SRV_SILENT) continue;
-            if (mode == SRV_SLOW) sleep_ms(sv->slow_ms);
+            if (mode == SRV_SLOW) ds_sleep_ms(sv->slow_ms);
             pthread_mutex_lock(&sv->lock);
             modbus_reply(ctx, q, rc, sv->map);
             pthread_mutex_unlock(&sv->lock);
@@ -222,7 +176,7 @@ static void *drv_main(void *p)
 static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
 {
     char err[256];
-    fkfd_sink s = {.add_sample = sink_add, .ctx = NULL};
+    fkfd_sink s = {.add_sample = ds_add, .ctx = NULL};
     memset(d, 0, sizeof *d);
     d->inst = drv_modbus.init(cfg, link, s, err, sizeof err);
     if (!d->inst) {
@@ -237,7 +191,7 @@ static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
  * failure than a hang. */
 static double drv_stop(drv_thread *d)
 {
-    int64_t t0 = mono_ns();
+    int64_t t0 = ds_mono_ns();
     atomic_store(&d->stop, 1);
     struct timespec dl;
     clock_gettime(CLOCK_REALTIME, &dl);
@@ -247,7 +201,7 @@ static double drv_stop(drv_thread *d)
         fflush(stdout);
         _exit(2);
     }
-    double took = (double)(mono_ns() - t0) / 1e9;
+    double took = (double)(ds_mono_ns() - t0) / 1e9;
     drv_modbus.counters(d->inst, &d->final);
     d->skipped = d->final.skipped;
     drv_modbus.fini(d->inst);
@@ -264,8 +218,8 @@ static drv_counters counters(drv_thread *d)
 /* wait for cond (an expression) at most ms milliseconds */
 #define WAIT_FOR(cond, ms)                                                                         \
     do {                                                                                           \
-        int64_t until_ = mono_ns() + (int64_t)(ms) * 1000000LL;                                  \
-        while (!(cond) && mono_ns() < until_) sleep_ms(5);                                         \
+        int64_t until_ = ds_mono_ns() + (int64_t)(ms) * 1000000LL;                                  \
+        while (!(cond) && ds_mono_ns() < until_) ds_sleep_ms(5);                                         \
     } while (0)
 
 /* ---- configurations ---- */
@@ -340,15 +294,15 @@ static void test_samples_values_and_period(void)
     uint32_t s_i = add_sensor(c, link, 3, 102, CFG_INT16, CFG_ABCD, 0.1, 0);
     uint32_t s_u = add_sensor(c, link, 3, 104, CFG_UINT32, CFG_CDAB, 0.001, -10);
     uint32_t s_in = add_sensor(c, link, 4, 200, CFG_UINT16, CFG_ABCD, 0.01, 1);
-    sink_reset(0);
+    ds_reset(0);
 
     drv_thread d;
-    int64_t t_start = mono_ns();
+    int64_t t_start = ds_mono_ns();
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s_in) >= 12, 3000);
     drv_counters mid = counters(&d);
     double took = drv_stop(&d);
-    int64_t t_end = mono_ns();
+    int64_t t_end = ds_mono_ns();
     tcp_server_stop(&sv);
 
     CHECK(mid.connected == 1);
@@ -365,8 +319,8 @@ static void test_samples_values_and_period(void)
 
     int64_t prev[CFG_MAX_SENSORS] = {0}, first = 0, last = 0;
     uint32_t cycles = 0;
-    for (uint32_t i = 0; i < sink.n; i++) {
-        const fkfd_sample *s = &sink.s[i];
+    for (uint32_t i = 0; i < ds_sink.n; i++) {
+        const fkfd_sample *s = &ds_sink.s[i];
         CHECK(s->t_ns >= t_start && s->t_ns <= t_end);
         CHECK(s->t_ns >= prev[s->sensor]);
         prev[s->sensor] = s->t_ns;
@@ -391,7 +345,7 @@ static void test_samples_values_and_period(void)
     }
     /* on the absolute schedule, cycles (polled or skipped) are exactly one
      * period apart: no drift, whatever each read took */
-    CHECK(d.final.samples == sink.n);
+    CHECK(d.final.samples == ds_sink.n);
     double span = (double)(last - first) / 1e9;
     CHECK(fabs(span - (double)(cycles - 1 + d.skipped) * 0.05) < 0.02);
     free(c);
@@ -407,7 +361,7 @@ static void test_silent_server_times_out(void)
     uint32_t link = add_link(c, sv.port, 0.05, 0.1, 0.2);
     add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
     add_sensor(c, link, 4, 200, CFG_UINT16, CFG_ABCD, 1, 0);
-    sink_reset(0);
+    ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
@@ -421,7 +375,7 @@ static void test_silent_server_times_out(void)
 
     CHECK(k.timeouts >= MB_TCP_TIMEOUTS_RECONNECT);
     CHECK(k.reconnects >= 1 && accepted >= 2);
-    CHECK(k.responses == 0 && k.samples == 0 && sink.n == 0);
+    CHECK(k.responses == 0 && k.samples == 0 && ds_sink.n == 0);
     /* one timeout per cycle, not one per request: the second read of a
      * silent unit is not even sent (one request may be in flight) */
     CHECK(k.requests == k.timeouts || k.requests == k.timeouts + 1);
@@ -437,7 +391,7 @@ static void test_server_gone_and_back(void)
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.2, 0.2);
     uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    sink_reset(0);
+    ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
@@ -448,7 +402,7 @@ static void test_server_gone_and_back(void)
     atomic_store(&sv.mode, SRV_DOWN);
     WAIT_FOR(counters(&d).connected == 0, 3000);
     drv_counters down = counters(&d);
-    sleep_ms(400); /* several refused reconnects, with backoff */
+    ds_sleep_ms(400); /* several refused reconnects, with backoff */
     uint32_t during = sink_count(s);
     drv_counters later = counters(&d);
 
@@ -475,7 +429,7 @@ static void test_exception_counted(void)
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
     uint32_t good = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
     uint32_t bad = add_sensor(c, link, 3, 150, CFG_UINT16, CFG_ABCD, 1, 0); /* not mapped */
-    sink_reset(0);
+    ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
@@ -501,7 +455,7 @@ static void test_overrun_skips_cycles(void)
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
     uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    sink_reset(0);
+    ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
@@ -516,8 +470,8 @@ static void test_overrun_skips_cycles(void)
     /* a 120 ms reply in a 50 ms period: two cycles skipped each time, and
      * the next read starts on the schedule (150 ms apart), not at once */
     CHECK(skipped >= 2 * (sink_count(s) - 1));
-    for (uint32_t i = 1; i < sink.n; i++) {
-        double dt = (double)(sink.s[i].t_ns - sink.s[i - 1].t_ns) / 1e9;
+    for (uint32_t i = 1; i < ds_sink.n; i++) {
+        double dt = (double)(ds_sink.s[i].t_ns - ds_sink.s[i - 1].t_ns) / 1e9;
         CHECK(dt > 0.12);
     }
     free(c);
@@ -532,7 +486,7 @@ static void test_dropped_counted(void)
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
     add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
     add_sensor(c, link, 3, 102, CFG_INT16, CFG_ABCD, 1, 0);
-    sink_reset(1);
+    ds_reset(1);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
@@ -541,7 +495,7 @@ static void test_dropped_counted(void)
     tcp_server_stop(&sv);
     const drv_counters *k = &d.final;
     CHECK(k->dropped >= 6 && k->samples == 0 && k->dropped == 2 * k->responses);
-    sink_reset(0);
+    ds_reset(0);
     free(c);
 }
 
@@ -556,10 +510,10 @@ static void test_stop_is_prompt(void)
     /* asleep between polls of a long period */
     uint32_t link = add_link(c, sv.port, 5.0, 0.5, 10);
     uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    sink_reset(0);
+    ds_reset(0);
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s) >= 1, 3000);
-    sleep_ms(100);
+    ds_sleep_ms(100);
     CHECK(drv_stop(&d) < 0.25);
 
     /* waiting for a reply that never comes: at most one timeout */
@@ -572,11 +526,11 @@ static void test_stop_is_prompt(void)
 
     /* backing off from a server that is not there */
     atomic_store(&sv.mode, SRV_DOWN);
-    sleep_ms(50);
+    ds_sleep_ms(50);
     c->links[link].poll_period = 1.0;
     c->links[link].timeout = 0.5;
     CHECK(drv_start(&d, c, link) == 0);
-    sleep_ms(300);
+    ds_sleep_ms(300);
     CHECK(counters(&d).connected == 0);
     CHECK(drv_stop(&d) < 0.25);
     tcp_server_stop(&sv);
@@ -587,7 +541,7 @@ static void test_init_refuses_bad_links(void)
 {
     fkfd_config *c = cfg_new();
     char err[256];
-    fkfd_sink s = {.add_sample = sink_add};
+    fkfd_sink s = {.add_sample = ds_add};
     CHECK(drv_modbus.init(c, 0, s, err, sizeof err) == NULL);
     uint32_t link = add_link(c, 1502, 0, 0.5, 1);
     CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
@@ -653,7 +607,7 @@ static void *rtu_server_main(void *p)
             modbus_free(ctx);
             ctx = rtu_ctx(sv->master);
         } else {
-            sleep_ms(5);
+            ds_sleep_ms(5);
         }
     }
     modbus_free(ctx);
@@ -715,7 +669,7 @@ static void test_rtu_over_pty(void)
     /* unit 9 is not on the bus: its reads time out, the link stays up */
     uint32_t ghost = add_sensor(c, link, 3, 100, CFG_UINT16, CFG_ABCD, 1, 0);
     c->sensors[ghost].unit_id = 9;
-    sink_reset(0);
+    ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
@@ -727,9 +681,9 @@ static void test_rtu_over_pty(void)
     CHECK(sink_count(f) >= 5 && sink_count(i) >= 5);
     CHECK(sink_count(ghost) == 0);
     CHECK(k.timeouts >= 4 && k.reconnects == 0 && k.connected == 1 && k.bad_data == 0);
-    for (uint32_t n = 0; n < sink.n; n++) {
-        if (sink.s[n].sensor == f) CHECK(sink.s[n].value == 21.75);
-        if (sink.s[n].sensor == i) CHECK_CLOSE(sink.s[n].value, -50.0, 1e-12);
+    for (uint32_t n = 0; n < ds_sink.n; n++) {
+        if (ds_sink.s[n].sensor == f) CHECK(ds_sink.s[n].value == 21.75);
+        if (ds_sink.s[n].sensor == i) CHECK_CLOSE(ds_sink.s[n].value, -50.0, 1e-12);
     }
     free(c);
 }
