@@ -114,8 +114,3 @@ void bl_counters_get(const block_loop *bl, bl_counters *out)
     out->late = bl->as.late;
     out->overflow = bl->as.overflow;
 }
-
-estimator *bl_estimator(block_loop *bl)
-{
-    return bl->est;
-}

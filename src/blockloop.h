@@ -43,6 +43,5 @@ int64_t bl_next_close(const block_loop *bl);
 /* Replay: close the blocks up to the last sample's. */
 void bl_finish(block_loop *bl);
 void bl_counters_get(const block_loop *bl, bl_counters *out);
-estimator *bl_estimator(block_loop *bl);
 
 #endif

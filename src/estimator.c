@@ -165,11 +165,6 @@ void est_destroy(estimator *e)
     free(e);
 }
 
-fkf *est_core(estimator *e)
-{
-    return e->core;
-}
-
 /* The drift term's time: the block's end, seconds since t0. */
 static double drift_time(const estimator *e, int64_t block_index)
 {

@@ -19,7 +19,7 @@ typedef struct estimator estimator;
 
 /* Samples one block can hold: every sensor's polls in a block, plus two. */
 uint32_t est_block_capacity(const fkfd_config *cfg);
-/* Fills the core model for cfg (arrays owned by the caller's buffers). */
+/* Bytes the estimator takes for cfg: the core's arena and the row buffers. */
 size_t est_memory(const fkfd_config *cfg);
 
 estimator *est_create(const fkfd_config *cfg, char *err, size_t err_size);
@@ -28,6 +28,5 @@ void est_destroy(estimator *e);
  * fill snap (everything but the register image).  Returns 0 or a core
  * error code (the block is then counted and the snapshot not filled). */
 int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap);
-fkf *est_core(estimator *e);
 
 #endif
