@@ -37,9 +37,43 @@ EIGEN_DEFS := -DEIGEN_STACK_ALLOCATION_LIMIT=4194304 -DEIGEN_MPL2_ONLY
 WARN     := -Wall -Wextra -Werror
 CFLAGS   ?= -O2 -g
 CXXFLAGS ?= -O2 -g
-ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS) -Icore -Isrc -Idrivers -I$(LCM_GEN_DIR) \
-               $(shell pkg-config --cflags $(DAEMON_PKGS) 2>/dev/null) $(LCM_CFLAGS)
-ALL_CXXFLAGS = -std=c++17 $(WARN) $(CXXFLAGS) -Icore $(EIGEN_DEFS) \
+
+# The layers (README, "Layout").  Each folder is compiled with its own
+# and the lower layers' include paths only, so that a backward include
+# (an engine file including a driver's header, an output including
+# drivers/) does not compile:
+#     base, core  <-  engine  <-  drivers  <-  outputs  <-  app
+# Outputs never see drivers/: bus counters reach them as engine/stats.h.
+LIB_PKGS_CFLAGS := $(shell pkg-config --cflags $(DAEMON_PKGS) 2>/dev/null)
+INC_base    := -Isrc/base
+INC_core    := -Icore/include
+INC_engine  := -Isrc/engine $(INC_base) $(INC_core) $(LIB_PKGS_CFLAGS)
+INC_drivers := -Idrivers $(INC_engine)
+INC_outputs := -Isrc/outputs $(INC_engine) -I$(LCM_GEN_DIR) $(LCM_CFLAGS)
+INC_app     := -Isrc/app $(INC_outputs) -Idrivers
+INC_tools   := -Itools $(INC_app)
+INC_support := -Itests/unit/support
+# TRANSITION (issue 8, being refactored): every folder sees every other.
+INC_all := -Isrc/base -Icore/include -Isrc/engine -Idrivers -Idrivers/modbus -Idrivers/can \
+    -Isrc/outputs -Isrc/outputs/modbus_server -Isrc/outputs/lcm -Isrc/outputs/csv -Isrc/app \
+    -Itests/unit/support -Itools -I$(LCM_GEN_DIR) $(LCM_CFLAGS) $(LIB_PKGS_CFLAGS)
+inc_of = $(INC_all)
+# the include path of the folder a source file is in
+inc_strict = $(strip \
+    $(if $(filter src/base/%,$1),$(INC_base),\
+    $(if $(filter core/% tests/ref/% bench/% tests/unit/core/%,$1),$(INC_core) $(INC_support),\
+    $(if $(filter src/engine/%,$1),$(INC_engine),\
+    $(if $(filter drivers/%,$1),$(INC_drivers),\
+    $(if $(filter src/outputs/%,$1),$(INC_outputs),\
+    $(if $(filter tests/unit/base/%,$1),$(INC_base) $(INC_support),\
+    $(if $(filter tests/unit/engine/%,$1),$(INC_engine) $(INC_support),\
+    $(if $(filter tests/unit/drivers/%,$1),$(INC_drivers) $(INC_support),\
+    $(if $(filter tests/unit/outputs/%,$1),$(INC_outputs) $(INC_support),\
+    $(if $(filter tools/%,$1),$(INC_tools),\
+    $(INC_app) $(INC_support))))))))))))
+
+ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS)
+ALL_CXXFLAGS = -std=c++17 $(WARN) $(CXXFLAGS) $(INC_core) $(EIGEN_DEFS) \
                $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 LDLIBS   = -lstdc++ -lm
 DAEMON_LIBS = $(shell pkg-config --libs $(DAEMON_PKGS) 2>/dev/null) $(LCM_LIBS) -lpthread
@@ -47,12 +81,14 @@ DAEMON_LIBS = $(shell pkg-config --libs $(DAEMON_PKGS) 2>/dev/null) $(LCM_LIBS) 
 SAN_FLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer \
              -fno-sanitize-recover=all
 
+# every C file below a folder
+csrc = $(shell find $1 -name '*.c' 2>/dev/null | sort)
 CORE_SRC := $(wildcard core/*.cpp)
 # the daemon's objects, in a library that the unit tests link as well
-FKFD_SRC := $(filter-out src/main.c,$(wildcard src/*.c drivers/*.c))
+FKFD_SRC := $(filter-out src/app/main.c,$(call csrc,src drivers))
 TOOL_SRC := $(wildcard tools/*.c)
-UNIT_SRC := $(wildcard tests/unit/test_*.c) $(wildcard tests/unit/test_*.cpp)
-UNIT_SUP := $(filter-out $(UNIT_SRC),$(wildcard tests/unit/*.c))
+UNIT_SRC := $(shell find tests/unit -name 'test_*.c' -o -name 'test_*.cpp' | sort)
+UNIT_SUP := $(call csrc,tests/unit/support)
 REF_SRC  := $(wildcard tests/ref/*.c)
 BENCH_SRC:= $(wildcard bench/*.cpp)
 
@@ -74,7 +110,7 @@ $(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ) $$($(1)_LCM_OBJ)
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 
-$(BUILD)/$(1)/fkfd: $(BUILD)/$(1)/src/main.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
+$(BUILD)/$(1)/fkfd: $(BUILD)/$(1)/src/app/main.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
 	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/tools/%: $(BUILD)/$(1)/tools/%.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
@@ -88,11 +124,11 @@ $(BUILD)/$(1)/%.o: %.cpp
 # build there is no .d file yet to say which.
 $(BUILD)/$(1)/%.o: %.c | $(LCM_GEN)
 	@mkdir -p $$(@D)
-	$$(CC) $$(ALL_CFLAGS) $(2) -MMD -MP -c -o $$@ $$<
+	$$(CC) $$(ALL_CFLAGS) $$(call inc_of,$$<) $(2) -MMD -MP -c -o $$@ $$<
 
 $(BUILD)/$(1)/gen/lcm/%.o: $(LCM_GEN_DIR)/%.c
 	@mkdir -p $$(@D)
-	$$(CC) $$(ALL_CFLAGS) $(2) -MMD -MP -c -o $$@ $$<
+	$$(CC) $$(ALL_CFLAGS) $$(LCM_CFLAGS) -I$(LCM_GEN_DIR) $(2) -MMD -MP -c -o $$@ $$<
 
 $(BUILD)/$(1)/tests/unit/%: $(BUILD)/$(1)/tests/unit/%.o $$($(1)_SUP_OBJ) $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
 	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
@@ -108,7 +144,7 @@ $(eval $(call flavour,plain,))
 # The allocation-counting test interposes malloc, as the sanitizers do.
 # test_can_poll runs inside user-mode Linux (no SocketCAN on the host),
 # whose smaller address space leaves no room for ASan's shadow memory.
-$(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/test_alloc_% tests/unit/test_can_poll.c))
+$(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/core/test_alloc_% tests/unit/drivers/test_can_poll.c))
 
 # lcm-gen writes into an existing folder only.
 $(LCM_GEN) &: lcm/fkf.lcm
@@ -118,7 +154,7 @@ $(LCM_GEN) &: lcm/fkf.lcm
 REF_BIN   := $(basename $(REF_SRC:%=$(BUILD)/plain/%))
 TOOL_BIN  := $(basename $(TOOL_SRC:%=$(BUILD)/plain/%))
 HARNESS_BIN := $(basename $(patsubst %,$(BUILD)/plain/%,$(wildcard tests/harness/*.c)))
-DAEMON_BIN := $(if $(wildcard src/main.c),$(BUILD)/plain/fkfd $(BUILD)/san/fkfd)
+DAEMON_BIN := $(BUILD)/plain/fkfd $(BUILD)/san/fkfd
 BENCH_BIN := $(basename $(BENCH_SRC:%=$(BUILD)/bench/%))
 
 $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a

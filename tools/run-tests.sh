@@ -21,7 +21,7 @@ count() { # count FILE: add the "N passed, N failed" line of FILE
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 for flavour in plain san; do
-    for t in "$BUILD/$flavour"/tests/unit/test_*; do
+    for t in $(find "$BUILD/$flavour/tests/unit" -type f -name 'test_*' ! -name '*.[od]' 2>/dev/null | sort); do
         [ -x "$t" ] || continue
         name="$flavour/$(basename "$t")"
         echo "== unit $name"
