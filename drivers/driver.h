@@ -9,23 +9,11 @@
 
 #include "config.h"
 #include "sample.h"
+#include "stats.h"
 
 #include <stdatomic.h>
 #include <stdint.h>
 
-typedef struct drv_counters {
-    uint64_t requests;      /* reads sent (Modbus) / frames received (CAN) */
-    uint64_t responses;     /* good replies */
-    uint64_t timeouts;
-    uint64_t exceptions;    /* Modbus exception replies / CAN error frames */
-    uint64_t bad_data;      /* malformed replies or frames */
-    uint64_t reconnects;    /* successful reconnections after the link was up */
-    uint64_t samples;       /* delivered to the sink */
-    uint64_t dropped;       /* refused by the sink */
-    uint64_t skipped;       /* poll cycles skipped: an earlier one overran */
-    uint32_t connected;     /* 1 while the link is up */
-    uint32_t pad;
-} drv_counters;
 
 typedef struct drv_ops {
     const char *name;
@@ -35,7 +23,7 @@ typedef struct drv_ops {
     void (*run)(void *inst, const atomic_int *stop);
     void (*fini)(void *inst);
     /* safe to call from another thread while run() is active */
-    void (*counters)(void *inst, drv_counters *out);
+    void (*counters)(void *inst, link_stats *out);
 } drv_ops;
 
 extern const drv_ops drv_modbus;

@@ -379,7 +379,7 @@ static void can_fini(void *inst)
     free(l);
 }
 
-static void can_counters(void *inst, drv_counters *out)
+static void can_counters(void *inst, link_stats *out)
 {
     struct can_link *l = inst;
     memset(out, 0, sizeof *out);

@@ -2,7 +2,7 @@
  * can.h - the SocketCAN driver (drv_can in driver.h): one instance and
  * thread per CAN link, listening on a CAN_RAW socket bound to the link's
  * interface and turning every configured signal of a matching frame into
- * a sample.  How its counters read (driver.h's drv_counters):
+ * a sample.  How its counters read (driver.h's link_stats):
  *   requests   frames received (data and error frames)
  *   responses  data frames that gave at least one sample
  *   exceptions error frames (bus-off, controller problems, restarts)

@@ -28,7 +28,7 @@ unsigned mbd_reg_count(enum cfg_reg_type type)
     return 0;
 }
 
-double mbd_raw(const uint16_t *regs, enum cfg_reg_type type, enum cfg_word_order order)
+double mbd_raw(const uint16_t *regs, enum cfg_reg_type type, enum word_order order)
 {
     switch (type) {
     case CFG_UINT16:

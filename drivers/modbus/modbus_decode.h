@@ -17,7 +17,7 @@
  * that a driver does not keep the (large) configuration alive. */
 typedef struct mbd_format {
     enum cfg_reg_type type;
-    enum cfg_word_order order; /* 32-bit types only */
+    enum word_order order; /* 32-bit types only */
     double scale, offset;
 } mbd_format;
 
@@ -27,7 +27,7 @@ void mbd_format_of(mbd_format *f, const cfg_sensor *s);
 unsigned mbd_reg_count(enum cfg_reg_type type);
 
 /* The raw number in regs[0..count-1], before scale and offset. */
-double mbd_raw(const uint16_t *regs, enum cfg_reg_type type, enum cfg_word_order order);
+double mbd_raw(const uint16_t *regs, enum cfg_reg_type type, enum word_order order);
 
 /* raw * scale + offset.  NaN and infinities in a float32 come through as
  * they are: range checks are the caller's business. */

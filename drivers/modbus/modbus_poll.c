@@ -359,7 +359,7 @@ static void mb_fini(void *inst)
     free(l);
 }
 
-static void mb_counters(void *inst, drv_counters *out)
+static void mb_counters(void *inst, link_stats *out)
 {
     struct mb_link *l = inst;
     memset(out, 0, sizeof *out);

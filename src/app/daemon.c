@@ -215,7 +215,7 @@ static void report_status(daemon_state *d, int to_log)
     uint64_t blocks = atomic_load(&d->published), drops = 0, timeouts = 0, reconnects = 0;
     uint32_t up = 0;
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
-        drv_counters c;
+        link_stats c;
         d->links[i].ops->counters(d->links[i].inst, &c);
         drops += atomic_load(&d->links[i].queue.dropped);
         timeouts += c.timeouts;

@@ -112,7 +112,7 @@ static int check(const fkfd_config *cfg)
                    s->unit_id, s->function, s->address, config_reg_type_name(s->type));
         }
         if (cfg->links[s->link].type != CFG_LINK_CAN && config_reg_count(s->type) == 2)
-            printf(" %s", config_word_order_name(s->word_order));
+            printf(" %s", word_order_name(s->word_order));
         if (s->scale != 1 || s->offset != 0)
             printf(" x %g %+g", s->scale, s->offset);
         printf(", sigma %g %s: ", s->sigma, s->unit);

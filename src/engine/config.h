@@ -6,6 +6,8 @@
 #ifndef FKFD_CONFIG_H
 #define FKFD_CONFIG_H
 
+#include "words.h"
+
 #include <stddef.h>
 #include <stdint.h>
 
@@ -43,10 +45,6 @@ enum cfg_reg_type {
     CFG_INT32,
     CFG_FLOAT32
 };
-
-/* Byte order of a 32-bit value over two registers: A is the most
- * significant byte.  ABCD: high word first, big-endian bytes. */
-enum cfg_word_order { CFG_ABCD = 0, CFG_CDAB, CFG_BADC, CFG_DCBA };
 
 typedef struct cfg_state {
     char name[CFG_NAME_MAX];
@@ -86,7 +84,7 @@ typedef struct cfg_sensor {
     uint8_t function;          /* 3 holding, 4 input */
     uint16_t address;          /* 0-based PDU address */
     enum cfg_reg_type type;
-    enum cfg_word_order word_order;
+    enum word_order word_order;
     double scale, offset;      /* engineering = raw * scale + offset */
     double sigma;              /* noise sd, engineering units */
     double h[CFG_MAX_STATES];  /* the state combination it measures */
@@ -119,7 +117,7 @@ typedef struct cfg_modbus_server {
     uint8_t unit_id;
     uint32_t max_clients;
     double idle_timeout;       /* s */
-    enum cfg_word_order word_order;
+    enum word_order word_order;
 } cfg_modbus_server;
 
 /* LCM publishing (lcmpub.h).  The URL is checked by config_lcm.c: fkfd
@@ -179,7 +177,6 @@ int config_link_index(const fkfd_config *cfg, const char *name);
 int config_sensor_index(const fkfd_config *cfg, const char *name);
 
 const char *config_reg_type_name(enum cfg_reg_type t);
-const char *config_word_order_name(enum cfg_word_order w);
 /* Registers a value of this type occupies. */
 unsigned config_reg_count(enum cfg_reg_type t);
 

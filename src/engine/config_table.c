@@ -103,7 +103,7 @@ static const cfg_key sensor_keys[] = {
      NULL, "first register, 0-based PDU address"},
     {"type", CK_ENUM, CK_TCP | CK_RTU, "float32", CFG_FLOAT32, 0, 0, NULL, "uint16|int16|uint32|int32|float32",
      AT(cfg_sensor, type), NULL, "how the raw value sits in the registers (32-bit: 2 registers)"},
-    {"word_order", CK_ENUM, CK_TCP | CK_RTU, "ABCD", CFG_ABCD, 0, 0, NULL, "ABCD|CDAB|BADC|DCBA",
+    {"word_order", CK_ENUM, CK_TCP | CK_RTU, "ABCD", WORD_ABCD, 0, 0, NULL, "ABCD|CDAB|BADC|DCBA",
      AT(cfg_sensor, word_order), NULL, "byte order of 32-bit types, A most significant"},
     {"scale", CK_FLOAT, CK_NONZERO, "1", 1, -INF, INF, "!= 0", NULL, AT(cfg_sensor, scale), NULL,
      "engineering value = raw * scale + offset"},
@@ -177,7 +177,7 @@ static const cfg_key modbus_keys[] = {
      NULL, "most simultaneous client connections"},
     {"idle_timeout", CK_FLOAT, 0, "60", 60, 0.1, 86400, NULL, NULL,
      AT(cfg_modbus_server, idle_timeout), NULL, "seconds before an idle client is dropped"},
-    {"word_order", CK_ENUM, 0, "ABCD", CFG_ABCD, 0, 0, NULL, "ABCD|CDAB|BADC|DCBA",
+    {"word_order", CK_ENUM, 0, "ABCD", WORD_ABCD, 0, 0, NULL, "ABCD|CDAB|BADC|DCBA",
      AT(cfg_modbus_server, word_order), NULL, "word order of the served 32-bit values"},
 };
 
@@ -334,12 +334,6 @@ const char *config_reg_type_name(enum cfg_reg_type t)
 {
     static const char *const names[] = {"uint16", "int16", "uint32", "int32", "float32"};
     return (unsigned)t < sizeof names / sizeof names[0] ? names[t] : "?";
-}
-
-const char *config_word_order_name(enum cfg_word_order w)
-{
-    static const char *const names[] = {"ABCD", "CDAB", "BADC", "DCBA"};
-    return (unsigned)w < sizeof names / sizeof names[0] ? names[w] : "?";
 }
 
 unsigned config_reg_count(enum cfg_reg_type t)

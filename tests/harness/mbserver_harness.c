@@ -66,7 +66,7 @@ static void builtin_plant(fkfd_config *cfg, uint32_t n, uint32_t k)
     cfg->modbus.max_clients = 16;
     cfg->modbus.idle_timeout = 5;
     cfg->modbus.unit_id = 1;
-    cfg->modbus.word_order = CFG_ABCD;
+    cfg->modbus.word_order = WORD_ABCD;
 }
 
 /* The inverse of regmap_encode for the synthetic values: each float field
@@ -111,12 +111,12 @@ static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
     regmap_encode(map, s);
 }
 
-static int parse_order(const char *s, enum cfg_word_order *wo)
+static int parse_order(const char *s, enum word_order *wo)
 {
     static const char *const names[] = {"ABCD", "CDAB", "BADC", "DCBA"};
     for (int i = 0; i < 4; i++)
         if (strcmp(s, names[i]) == 0) {
-            *wo = (enum cfg_word_order)i;
+            *wo = (enum word_order)i;
             return 0;
         }
     return -1;

@@ -189,8 +189,8 @@ void lm_fill_health(lm_msgs *m, const fkfd_snapshot *snap, const lm_stats *st)
     h->utime = wall_us(snap->wall_time);
     h->block = (int64_t)snap->block;
     for (uint32_t l = 0; l < L; l++) {
-        static const drv_counters none;
-        const drv_counters *c = l < st->n_links ? &st->link[l] : &none;
+        static const link_stats none;
+        const link_stats *c = l < st->n_links ? &st->link[l] : &none;
         h->link_connected[l] = c->connected ? 1 : 0;
         h->requests[l] = (int64_t)c->requests;
         h->responses[l] = (int64_t)c->responses;

@@ -24,7 +24,7 @@
  * sent (the late-sample count comes from the snapshot itself). */
 typedef struct lm_stats {
     uint32_t n_links;
-    drv_counters link[CFG_MAX_LINKS];
+    link_stats link[CFG_MAX_LINKS];
     uint64_t queue_drops[CFG_MAX_LINKS]; /* samples the link's queue refused */
     uint64_t overflow, block_errors;     /* block loop */
     int have_server;                     /* 0: the Modbus server is off */

@@ -101,7 +101,7 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
                  cfg->n_states, cfg->n_sensors, CFG_MAX_STATES, CFG_MAX_SENSORS);
         return -1;
     }
-    if ((unsigned)cfg->modbus.word_order > CFG_DCBA) {
+    if ((unsigned)cfg->modbus.word_order > WORD_DCBA) {
         snprintf(err, err_size, "register map: unknown word order %d", (int)cfg->modbus.word_order);
         return -1;
     }
@@ -227,7 +227,7 @@ static void wall_split(double t, uint32_t *sec, uint16_t *ms)
 
 void regmap_encode(const regmap *map, fkfd_snapshot *snap)
 {
-    const enum cfg_word_order wo = map->word_order;
+    const enum word_order wo = map->word_order;
     const uint32_t n = snap->n_states, k = snap->n_sensors;
     uint32_t time_s;
     uint16_t time_ms;

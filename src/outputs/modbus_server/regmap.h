@@ -59,7 +59,7 @@ typedef struct regmap {
     rm_entry *entries;
     uint32_t n_entries;
     uint32_t n_regs;
-    enum cfg_word_order word_order;
+    enum word_order word_order;
 } regmap;
 
 /* Build the map for cfg; returns -1 (and err) if it would exceed 65536. */

@@ -10,36 +10,36 @@
 static void test_u32_orders(void)
 {
     uint16_t r[2];
-    words_put_u32(r, 0x11223344u, CFG_ABCD);
+    words_put_u32(r, 0x11223344u, WORD_ABCD);
     CHECK(r[0] == 0x1122 && r[1] == 0x3344);
-    words_put_u32(r, 0x11223344u, CFG_CDAB);
+    words_put_u32(r, 0x11223344u, WORD_CDAB);
     CHECK(r[0] == 0x3344 && r[1] == 0x1122);
-    words_put_u32(r, 0x11223344u, CFG_BADC);
+    words_put_u32(r, 0x11223344u, WORD_BADC);
     CHECK(r[0] == 0x2211 && r[1] == 0x4433);
-    words_put_u32(r, 0x11223344u, CFG_DCBA);
+    words_put_u32(r, 0x11223344u, WORD_DCBA);
     CHECK(r[0] == 0x4433 && r[1] == 0x2211);
-    for (int o = CFG_ABCD; o <= CFG_DCBA; o++) {
-        words_put_u32(r, 0xDEADBEEFu, (enum cfg_word_order)o);
-        CHECK(words_get_u32(r, (enum cfg_word_order)o) == 0xDEADBEEFu);
+    for (int o = WORD_ABCD; o <= WORD_DCBA; o++) {
+        words_put_u32(r, 0xDEADBEEFu, (enum word_order)o);
+        CHECK(words_get_u32(r, (enum word_order)o) == 0xDEADBEEFu);
     }
 }
 
 static void test_f32_orders(void)
 {
     uint16_t r[2];
-    words_put_f32(r, 1.0f, CFG_ABCD);
+    words_put_f32(r, 1.0f, WORD_ABCD);
     CHECK(r[0] == 0x3F80 && r[1] == 0x0000);
-    words_put_f32(r, 1.0f, CFG_CDAB);
+    words_put_f32(r, 1.0f, WORD_CDAB);
     CHECK(r[0] == 0x0000 && r[1] == 0x3F80);
-    words_put_f32(r, 1.0f, CFG_BADC);
+    words_put_f32(r, 1.0f, WORD_BADC);
     CHECK(r[0] == 0x803F && r[1] == 0x0000);
-    words_put_f32(r, 1.0f, CFG_DCBA);
+    words_put_f32(r, 1.0f, WORD_DCBA);
     CHECK(r[0] == 0x0000 && r[1] == 0x803F);
-    for (int o = CFG_ABCD; o <= CFG_DCBA; o++) {
-        words_put_f32(r, -123.456f, (enum cfg_word_order)o);
-        CHECK(words_get_f32(r, (enum cfg_word_order)o) == -123.456f);
-        words_put_f32(r, NAN, (enum cfg_word_order)o);
-        CHECK(isnan(words_get_f32(r, (enum cfg_word_order)o)));
+    for (int o = WORD_ABCD; o <= WORD_DCBA; o++) {
+        words_put_f32(r, -123.456f, (enum word_order)o);
+        CHECK(words_get_f32(r, (enum word_order)o) == -123.456f);
+        words_put_f32(r, NAN, (enum word_order)o);
+        CHECK(isnan(words_get_f32(r, (enum word_order)o)));
     }
 }
 

@@ -73,9 +73,9 @@ static void *drv_main(void *p)
     return NULL;
 }
 
-static drv_counters counters(void)
+static link_stats counters(void)
 {
-    drv_counters c;
+    link_stats c;
     drv_can.counters(inst, &c);
     return c;
 }

@@ -42,7 +42,7 @@ static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t unit, uint8_t 
     s->function = fc;
     s->address = addr;
     s->type = type;
-    s->word_order = CFG_ABCD;
+    s->word_order = WORD_ABCD;
     s->scale = 1;
     s->offset = 0;
     s->sigma = 1;
@@ -224,7 +224,7 @@ static void test_plan_other_links_and_errors(void)
     free(c);
 }
 
-static double dec(const uint16_t *r, enum cfg_reg_type t, enum cfg_word_order o, double scale,
+static double dec(const uint16_t *r, enum cfg_reg_type t, enum word_order o, double scale,
                   double offset)
 {
     mbd_format f = {.type = t, .order = o, .scale = scale, .offset = offset};
@@ -234,19 +234,19 @@ static double dec(const uint16_t *r, enum cfg_reg_type t, enum cfg_word_order o,
 static void test_decode_16bit(void)
 {
     uint16_t r[1] = {0xFFFE};
-    CHECK(dec(r, CFG_UINT16, CFG_ABCD, 1, 0) == 65534);
-    CHECK(dec(r, CFG_INT16, CFG_ABCD, 1, 0) == -2);
+    CHECK(dec(r, CFG_UINT16, WORD_ABCD, 1, 0) == 65534);
+    CHECK(dec(r, CFG_INT16, WORD_ABCD, 1, 0) == -2);
     /* word order means nothing to one register */
-    CHECK(dec(r, CFG_INT16, CFG_DCBA, 1, 0) == -2);
+    CHECK(dec(r, CFG_INT16, WORD_DCBA, 1, 0) == -2);
     r[0] = 0x8000;
-    CHECK(dec(r, CFG_INT16, CFG_ABCD, 1, 0) == -32768);
+    CHECK(dec(r, CFG_INT16, WORD_ABCD, 1, 0) == -32768);
     r[0] = 0x7FFF;
-    CHECK(dec(r, CFG_INT16, CFG_ABCD, 1, 0) == 32767);
+    CHECK(dec(r, CFG_INT16, WORD_ABCD, 1, 0) == 32767);
     /* engineering = raw * scale + offset: -2 * 0.1 + 20 */
     r[0] = 0xFFFE;
-    CHECK_CLOSE(dec(r, CFG_INT16, CFG_ABCD, 0.1, 20), 19.8, 1e-12);
+    CHECK_CLOSE(dec(r, CFG_INT16, WORD_ABCD, 0.1, 20), 19.8, 1e-12);
     r[0] = 1234;
-    CHECK_CLOSE(dec(r, CFG_UINT16, CFG_ABCD, 0.01, -5), 7.34, 1e-12);
+    CHECK_CLOSE(dec(r, CFG_UINT16, WORD_ABCD, 0.01, -5), 7.34, 1e-12);
     CHECK(mbd_reg_count(CFG_UINT16) == 1 && mbd_reg_count(CFG_INT16) == 1);
 }
 
@@ -255,33 +255,33 @@ static void test_decode_32bit_orders(void)
     /* 0x11223344 = 287454020; as int32 0xFFFFFFFE = -2 */
     uint16_t abcd[2] = {0x1122, 0x3344}, cdab[2] = {0x3344, 0x1122};
     uint16_t badc[2] = {0x2211, 0x4433}, dcba[2] = {0x4433, 0x2211};
-    CHECK(dec(abcd, CFG_UINT32, CFG_ABCD, 1, 0) == 287454020.0);
-    CHECK(dec(cdab, CFG_UINT32, CFG_CDAB, 1, 0) == 287454020.0);
-    CHECK(dec(badc, CFG_UINT32, CFG_BADC, 1, 0) == 287454020.0);
-    CHECK(dec(dcba, CFG_UINT32, CFG_DCBA, 1, 0) == 287454020.0);
+    CHECK(dec(abcd, CFG_UINT32, WORD_ABCD, 1, 0) == 287454020.0);
+    CHECK(dec(cdab, CFG_UINT32, WORD_CDAB, 1, 0) == 287454020.0);
+    CHECK(dec(badc, CFG_UINT32, WORD_BADC, 1, 0) == 287454020.0);
+    CHECK(dec(dcba, CFG_UINT32, WORD_DCBA, 1, 0) == 287454020.0);
     /* read in the wrong order it is another number */
-    CHECK(dec(abcd, CFG_UINT32, CFG_CDAB, 1, 0) == (double)0x33441122u);
+    CHECK(dec(abcd, CFG_UINT32, WORD_CDAB, 1, 0) == (double)0x33441122u);
 
     uint16_t m2_abcd[2] = {0xFFFF, 0xFFFE}, m2_cdab[2] = {0xFFFE, 0xFFFF};
     uint16_t m2_badc[2] = {0xFFFF, 0xFEFF}, m2_dcba[2] = {0xFEFF, 0xFFFF};
-    CHECK(dec(m2_abcd, CFG_INT32, CFG_ABCD, 1, 0) == -2);
-    CHECK(dec(m2_cdab, CFG_INT32, CFG_CDAB, 1, 0) == -2);
-    CHECK(dec(m2_badc, CFG_INT32, CFG_BADC, 1, 0) == -2);
-    CHECK(dec(m2_dcba, CFG_INT32, CFG_DCBA, 1, 0) == -2);
-    CHECK(dec(m2_abcd, CFG_UINT32, CFG_ABCD, 1, 0) == 4294967294.0);
-    CHECK_CLOSE(dec(m2_abcd, CFG_INT32, CFG_ABCD, 0.5, 1), 0.0, 1e-15);
+    CHECK(dec(m2_abcd, CFG_INT32, WORD_ABCD, 1, 0) == -2);
+    CHECK(dec(m2_cdab, CFG_INT32, WORD_CDAB, 1, 0) == -2);
+    CHECK(dec(m2_badc, CFG_INT32, WORD_BADC, 1, 0) == -2);
+    CHECK(dec(m2_dcba, CFG_INT32, WORD_DCBA, 1, 0) == -2);
+    CHECK(dec(m2_abcd, CFG_UINT32, WORD_ABCD, 1, 0) == 4294967294.0);
+    CHECK_CLOSE(dec(m2_abcd, CFG_INT32, WORD_ABCD, 0.5, 1), 0.0, 1e-15);
 
     /* -2.5f = 0xC0200000: A=C0 B=20 C=00 D=00 */
     uint16_t f_abcd[2] = {0xC020, 0x0000}, f_cdab[2] = {0x0000, 0xC020};
     uint16_t f_badc[2] = {0x20C0, 0x0000}, f_dcba[2] = {0x0000, 0x20C0};
-    CHECK(dec(f_abcd, CFG_FLOAT32, CFG_ABCD, 1, 0) == -2.5);
-    CHECK(dec(f_cdab, CFG_FLOAT32, CFG_CDAB, 1, 0) == -2.5);
-    CHECK(dec(f_badc, CFG_FLOAT32, CFG_BADC, 1, 0) == -2.5);
-    CHECK(dec(f_dcba, CFG_FLOAT32, CFG_DCBA, 1, 0) == -2.5);
-    CHECK(dec(f_abcd, CFG_FLOAT32, CFG_ABCD, 2, 10) == 5.0);
+    CHECK(dec(f_abcd, CFG_FLOAT32, WORD_ABCD, 1, 0) == -2.5);
+    CHECK(dec(f_cdab, CFG_FLOAT32, WORD_CDAB, 1, 0) == -2.5);
+    CHECK(dec(f_badc, CFG_FLOAT32, WORD_BADC, 1, 0) == -2.5);
+    CHECK(dec(f_dcba, CFG_FLOAT32, WORD_DCBA, 1, 0) == -2.5);
+    CHECK(dec(f_abcd, CFG_FLOAT32, WORD_ABCD, 2, 10) == 5.0);
     /* 123.456f = 0x42F6E979 */
     uint16_t g[2] = {0xE979, 0x42F6};
-    CHECK(dec(g, CFG_FLOAT32, CFG_CDAB, 1, 0) == (double)123.456f);
+    CHECK(dec(g, CFG_FLOAT32, WORD_CDAB, 1, 0) == (double)123.456f);
     CHECK(mbd_reg_count(CFG_FLOAT32) == 2 && mbd_reg_count(CFG_INT32) == 2);
 }
 
@@ -289,16 +289,16 @@ static void test_decode_nan_passes(void)
 {
     /* a device's NaN or infinity is delivered, not filtered, here */
     uint16_t nan_r[2] = {0x7FC0, 0x0000}, inf_r[2] = {0xFF80, 0x0000};
-    CHECK(isnan(dec(nan_r, CFG_FLOAT32, CFG_ABCD, 1, 0)));
-    CHECK(isnan(dec(nan_r, CFG_FLOAT32, CFG_ABCD, 2, 5)));
-    double v = dec(inf_r, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    CHECK(isnan(dec(nan_r, CFG_FLOAT32, WORD_ABCD, 1, 0)));
+    CHECK(isnan(dec(nan_r, CFG_FLOAT32, WORD_ABCD, 2, 5)));
+    double v = dec(inf_r, CFG_FLOAT32, WORD_ABCD, 1, 0);
     CHECK(isinf(v) && v < 0);
 }
 
 static void test_encode_round_trip(void)
 {
     uint16_t r[2];
-    mbd_format f = {.type = CFG_INT16, .order = CFG_ABCD, .scale = 0.1, .offset = 0};
+    mbd_format f = {.type = CFG_INT16, .order = WORD_ABCD, .scale = 0.1, .offset = 0};
     CHECK(mbd_encode(r, &f, -12.34) == 0);
     CHECK(r[0] == (uint16_t)(int16_t)-123);
     CHECK_CLOSE(mbd_decode(r, &f), -12.3, 1e-12);
@@ -309,8 +309,8 @@ static void test_encode_round_trip(void)
     f.type = CFG_UINT16;
     CHECK(mbd_encode(r, &f, -1) == -1 && r[0] == 0);
 
-    for (int o = CFG_ABCD; o <= CFG_DCBA; o++) {
-        f = (mbd_format){.type = CFG_INT32, .order = (enum cfg_word_order)o, .scale = 0.001,
+    for (int o = WORD_ABCD; o <= WORD_DCBA; o++) {
+        f = (mbd_format){.type = CFG_INT32, .order = (enum word_order)o, .scale = 0.001,
                          .offset = 100};
         CHECK(mbd_encode(r, &f, 42.5) == 0);
         CHECK_CLOSE(mbd_decode(r, &f), 42.5, 1e-12);
@@ -322,7 +322,7 @@ static void test_encode_round_trip(void)
         f.offset = 0;
         CHECK(mbd_encode(r, &f, -2.5) == 0);
         uint16_t want[2];
-        words_put_f32(want, -2.5f, (enum cfg_word_order)o);
+        words_put_f32(want, -2.5f, (enum word_order)o);
         CHECK(r[0] == want[0] && r[1] == want[1]);
         CHECK(mbd_encode(r, &f, NAN) == 0 && isnan(mbd_decode(r, &f)));
         CHECK(mbd_encode(r, &f, 1e300) == -1 && isinf(mbd_decode(r, &f)));

@@ -162,7 +162,7 @@ typedef struct drv_thread {
     void *inst;
     atomic_int stop;
     pthread_t th;
-    drv_counters final; /* as run() left them */
+    link_stats final; /* as run() left them */
     uint64_t skipped;
 } drv_thread;
 
@@ -208,9 +208,9 @@ static double drv_stop(drv_thread *d)
     return took;
 }
 
-static drv_counters counters(drv_thread *d)
+static link_stats counters(drv_thread *d)
 {
-    drv_counters c;
+    link_stats c;
     drv_modbus.counters(d->inst, &c);
     return c;
 }
@@ -249,7 +249,7 @@ static uint32_t add_link(fkfd_config *c, uint16_t port, double period, double ti
 }
 
 static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t fc, uint16_t addr,
-                           enum cfg_reg_type type, enum cfg_word_order order, double scale,
+                           enum cfg_reg_type type, enum word_order order, double scale,
                            double offset)
 {
     uint32_t i = c->n_sensors++;
@@ -272,9 +272,9 @@ static void fill_map(tcp_server *sv)
 {
     pthread_mutex_lock(&sv->lock);
     uint16_t *h = sv->map->tab_registers, *in = sv->map->tab_input_registers;
-    words_put_f32(h + 0, -2.5f, CFG_ABCD);      /* 100,101 */
+    words_put_f32(h + 0, -2.5f, WORD_ABCD);      /* 100,101 */
     h[2] = (uint16_t)(int16_t)-123;             /* 102 */
-    words_put_u32(h + 4, 70000u, CFG_CDAB);     /* 104,105 */
+    words_put_u32(h + 4, 70000u, WORD_CDAB);     /* 104,105 */
     in[0] = 5000;                               /* 200 */
     pthread_mutex_unlock(&sv->lock);
 }
@@ -289,18 +289,18 @@ static void test_samples_values_and_period(void)
     fkfd_config *c = cfg_new();
     uint32_t other = add_link(c, 1, 1, 1, 1); /* never started */
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t s_other = add_sensor(c, other, 3, 103, CFG_UINT16, CFG_ABCD, 1, 0);
-    uint32_t s_f = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    uint32_t s_i = add_sensor(c, link, 3, 102, CFG_INT16, CFG_ABCD, 0.1, 0);
-    uint32_t s_u = add_sensor(c, link, 3, 104, CFG_UINT32, CFG_CDAB, 0.001, -10);
-    uint32_t s_in = add_sensor(c, link, 4, 200, CFG_UINT16, CFG_ABCD, 0.01, 1);
+    uint32_t s_other = add_sensor(c, other, 3, 103, CFG_UINT16, WORD_ABCD, 1, 0);
+    uint32_t s_f = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t s_i = add_sensor(c, link, 3, 102, CFG_INT16, WORD_ABCD, 0.1, 0);
+    uint32_t s_u = add_sensor(c, link, 3, 104, CFG_UINT32, WORD_CDAB, 0.001, -10);
+    uint32_t s_in = add_sensor(c, link, 4, 200, CFG_UINT16, WORD_ABCD, 0.01, 1);
     ds_reset(0);
 
     drv_thread d;
     int64_t t_start = ds_mono_ns();
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s_in) >= 12, 3000);
-    drv_counters mid = counters(&d);
+    link_stats mid = counters(&d);
     double took = drv_stop(&d);
     int64_t t_end = ds_mono_ns();
     tcp_server_stop(&sv);
@@ -312,7 +312,7 @@ static void test_samples_values_and_period(void)
     CHECK(nf >= 12);
     CHECK(sink_count(s_i) == nf && sink_count(s_u) == nf);
     /* two reads per cycle: holding 100..105 and input 200 */
-    const drv_counters *k = &d.final;
+    const link_stats *k = &d.final;
     CHECK(k->requests == k->responses && k->requests == nf + sink_count(s_in));
     CHECK(k->timeouts == 0 && k->exceptions == 0 && k->bad_data == 0);
     CHECK(k->reconnects == 0 && k->dropped == 0 && k->connected == 0);
@@ -359,8 +359,8 @@ static void test_silent_server_times_out(void)
     atomic_store(&sv.mode, SRV_SILENT);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.1, 0.2);
-    add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    add_sensor(c, link, 4, 200, CFG_UINT16, CFG_ABCD, 1, 0);
+    add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 4, 200, CFG_UINT16, WORD_ABCD, 1, 0);
     ds_reset(0);
 
     drv_thread d;
@@ -368,7 +368,7 @@ static void test_silent_server_times_out(void)
     /* three timeouts in a row on TCP: the connection is given up and made
      * again (the server accepts the new one) */
     WAIT_FOR(counters(&d).reconnects >= 1, 3000);
-    drv_counters k = counters(&d);
+    link_stats k = counters(&d);
     double took = drv_stop(&d);
     int accepted = atomic_load(&sv.accepted);
     tcp_server_stop(&sv);
@@ -390,7 +390,7 @@ static void test_server_gone_and_back(void)
     fill_map(&sv);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.2, 0.2);
-    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
     ds_reset(0);
 
     drv_thread d;
@@ -401,14 +401,14 @@ static void test_server_gone_and_back(void)
 
     atomic_store(&sv.mode, SRV_DOWN);
     WAIT_FOR(counters(&d).connected == 0, 3000);
-    drv_counters down = counters(&d);
+    link_stats down = counters(&d);
     ds_sleep_ms(400); /* several refused reconnects, with backoff */
     uint32_t during = sink_count(s);
-    drv_counters later = counters(&d);
+    link_stats later = counters(&d);
 
     atomic_store(&sv.mode, SRV_NORMAL);
     WAIT_FOR(sink_count(s) >= during + 5, 3000);
-    drv_counters back = counters(&d);
+    link_stats back = counters(&d);
     drv_stop(&d);
     tcp_server_stop(&sv);
 
@@ -427,14 +427,14 @@ static void test_exception_counted(void)
     fill_map(&sv);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t good = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    uint32_t bad = add_sensor(c, link, 3, 150, CFG_UINT16, CFG_ABCD, 1, 0); /* not mapped */
+    uint32_t good = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t bad = add_sensor(c, link, 3, 150, CFG_UINT16, WORD_ABCD, 1, 0); /* not mapped */
     ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(counters(&d).exceptions >= 5, 3000);
-    drv_counters k = counters(&d);
+    link_stats k = counters(&d);
     drv_stop(&d);
     tcp_server_stop(&sv);
 
@@ -454,13 +454,13 @@ static void test_overrun_skips_cycles(void)
     atomic_store(&sv.mode, SRV_SLOW);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
     ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s) >= 4, 3000);
-    drv_counters k = counters(&d);
+    link_stats k = counters(&d);
     uint64_t skipped = k.skipped;
     drv_stop(&d);
     tcp_server_stop(&sv);
@@ -484,8 +484,8 @@ static void test_dropped_counted(void)
     fill_map(&sv);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
-    add_sensor(c, link, 3, 102, CFG_INT16, CFG_ABCD, 1, 0);
+    add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 3, 102, CFG_INT16, WORD_ABCD, 1, 0);
     ds_reset(1);
 
     drv_thread d;
@@ -493,7 +493,7 @@ static void test_dropped_counted(void)
     WAIT_FOR(counters(&d).dropped >= 6, 3000);
     drv_stop(&d);
     tcp_server_stop(&sv);
-    const drv_counters *k = &d.final;
+    const link_stats *k = &d.final;
     CHECK(k->dropped >= 6 && k->samples == 0 && k->dropped == 2 * k->responses);
     ds_reset(0);
     free(c);
@@ -509,7 +509,7 @@ static void test_stop_is_prompt(void)
 
     /* asleep between polls of a long period */
     uint32_t link = add_link(c, sv.port, 5.0, 0.5, 10);
-    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, CFG_ABCD, 1, 0);
+    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
     ds_reset(0);
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s) >= 1, 3000);
@@ -547,7 +547,7 @@ static void test_init_refuses_bad_links(void)
     CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
     CHECK(strstr(err, "poll_period") != NULL);
     c->links[link].poll_period = 0.1;
-    add_sensor(c, link, 5, 100, CFG_UINT16, CFG_ABCD, 1, 0);
+    add_sensor(c, link, 5, 100, CFG_UINT16, WORD_ABCD, 1, 0);
     CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
     c->sensors[0].function = 3;
     c->links[link].type = CFG_LINK_RTU;
@@ -646,8 +646,8 @@ static void test_rtu_over_pty(void)
 {
     rtu_server sv;
     CHECK(rtu_server_start(&sv) == 0);
-    words_put_f32(sv.map->tab_registers + 2, 21.75f, CFG_BADC); /* 102,103 */
-    words_put_u32(sv.map->tab_input_registers, (uint32_t)-5000, CFG_DCBA); /* 200,201 */
+    words_put_f32(sv.map->tab_registers + 2, 21.75f, WORD_BADC); /* 102,103 */
+    words_put_u32(sv.map->tab_input_registers, (uint32_t)-5000, WORD_DCBA); /* 200,201 */
 
     fkfd_config *c = cfg_new();
     uint32_t link = c->n_links++;
@@ -664,17 +664,17 @@ static void test_rtu_over_pty(void)
     l->timeout = 0.1;
     l->reconnect_max = 1;
     l->max_gap = 4;
-    uint32_t f = add_sensor(c, link, 3, 102, CFG_FLOAT32, CFG_BADC, 1, 0);
-    uint32_t i = add_sensor(c, link, 4, 200, CFG_INT32, CFG_DCBA, 0.01, 0);
+    uint32_t f = add_sensor(c, link, 3, 102, CFG_FLOAT32, WORD_BADC, 1, 0);
+    uint32_t i = add_sensor(c, link, 4, 200, CFG_INT32, WORD_DCBA, 0.01, 0);
     /* unit 9 is not on the bus: its reads time out, the link stays up */
-    uint32_t ghost = add_sensor(c, link, 3, 100, CFG_UINT16, CFG_ABCD, 1, 0);
+    uint32_t ghost = add_sensor(c, link, 3, 100, CFG_UINT16, WORD_ABCD, 1, 0);
     c->sensors[ghost].unit_id = 9;
     ds_reset(0);
 
     drv_thread d;
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(i) >= 5 && counters(&d).timeouts >= 4, 3000);
-    drv_counters k = counters(&d);
+    link_stats k = counters(&d);
     drv_stop(&d);
     rtu_server_stop(&sv);
 

@@ -104,9 +104,9 @@ static void test_health_round_trip(void)
     memset(&st, 0, sizeof st);
     st.n_links = cfg->n_links;
     for (uint32_t l = 0; l < st.n_links; l++) {
-        drv_counters *c = &st.link[l];
+        link_stats *c = &st.link[l];
         uint64_t b = 1000 * (l + 1);
-        *c = (drv_counters){.requests = b + 1, .responses = b + 2, .timeouts = b + 3,
+        *c = (link_stats){.requests = b + 1, .responses = b + 2, .timeouts = b + 3,
                             .exceptions = b + 4, .bad_data = b + 5, .reconnects = b + 6,
                             .samples = b + 7, .dropped = b + 8, .skipped = b + 9,
                             .connected = l == 0};

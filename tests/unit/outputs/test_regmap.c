@@ -21,7 +21,7 @@ static const char *const sensor_names[] = {"LT101", "FT201"};
 static const char *const sensor_units[] = {"m", "m3/h"};
 
 /* fkfd_config is large (1024 sensors): on the heap. */
-static fkfd_config *make_config(uint32_t n, uint32_t k, enum cfg_word_order wo)
+static fkfd_config *make_config(uint32_t n, uint32_t k, enum word_order wo)
 {
     fkfd_config *cfg = calloc(1, sizeof *cfg);
     if (!cfg)
@@ -79,7 +79,7 @@ static int at(const regmap *m, const char *name, unsigned addr, enum rm_type typ
 
 static void test_layout(void)
 {
-    fkfd_config *cfg = make_config(3, 2, CFG_ABCD);
+    fkfd_config *cfg = make_config(3, 2, WORD_ABCD);
     CHECK(cfg);
     regmap m;
     char err[256];
@@ -89,7 +89,7 @@ static void test_layout(void)
     /* 16 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 2 */
     CHECK(m.n_regs == 86);
     CHECK(m.n_entries == 13 + 6 + 24 + 6 + 1);
-    CHECK(m.word_order == CFG_ABCD);
+    CHECK(m.word_order == WORD_ABCD);
 
     CHECK(at(&m, "magic", 0, RM_U16, NULL));
     CHECK(at(&m, "version", 1, RM_U16, NULL));
@@ -159,7 +159,7 @@ static void test_sizes(void)
 {
     char err[256];
     regmap m;
-    fkfd_config *cfg = make_config(0, 0, CFG_ABCD);
+    fkfd_config *cfg = make_config(0, 0, WORD_ABCD);
     CHECK(cfg);
     int rc = regmap_build(&m, cfg, err, sizeof err);
     free(cfg);
@@ -167,7 +167,7 @@ static void test_sizes(void)
     regmap_free(&m);
 
     /* the largest configuration fits: 16 + 256 + 22528 + 4160 + 2 */
-    cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, CFG_DCBA);
+    cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
     rc = regmap_build(&m, cfg, err, sizeof err);
     free(cfg);
@@ -183,7 +183,7 @@ static void test_limit(void)
     /* The config's maxima cannot reach 65536 registers (see test_sizes),
      * so the counts alone go beyond: the check must come before any
      * array is read.  16 + 1000 + 22528 + 62750 + 2 = 86296. */
-    fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, CFG_ABCD);
+    fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
@@ -200,7 +200,7 @@ static void test_limit(void)
 
     cfg->n_states = 1;
     cfg->n_sensors = 1;
-    cfg->modbus.word_order = (enum cfg_word_order)7;
+    cfg->modbus.word_order = (enum word_order)7;
     err[0] = '\0';
     CHECK(regmap_build(&m, cfg, err, sizeof err) == -1 && err[0]);
     free(cfg);
@@ -244,7 +244,7 @@ static void fill_snapshot(fkfd_snapshot *s)
     s->sensors[0].drift = NAN;
 }
 
-static void check_encoding(enum cfg_word_order wo)
+static void check_encoding(enum word_order wo)
 {
     fkfd_config *cfg = make_config(3, 2, wo);
     CHECK(cfg);
@@ -259,7 +259,7 @@ static void check_encoding(enum cfg_word_order wo)
     memset(s->regs, 0xAB, m.n_regs * sizeof *s->regs); /* every register must be written */
     regmap_encode(&m, s);
     const uint16_t *r = s->regs;
-    const int abcd = wo == CFG_ABCD;
+    const int abcd = wo == WORD_ABCD;
 
     /* header, register by register; 32-bit words written out by hand */
     CHECK(r[0] == 0x464B);
@@ -323,12 +323,12 @@ static void check_encoding(enum cfg_word_order wo)
 
 static void test_encode_abcd(void)
 {
-    check_encoding(CFG_ABCD);
+    check_encoding(WORD_ABCD);
 }
 
 static void test_encode_cdab(void)
 {
-    check_encoding(CFG_CDAB);
+    check_encoding(WORD_CDAB);
 }
 
 /* Split one CSV line (RFC 4180 quoting) into at most max fields. */
@@ -370,7 +370,7 @@ static int csv_split(const char *line, char fields[][128], int max)
 
 static void test_csv(void)
 {
-    fkfd_config *cfg = make_config(3, 2, CFG_ABCD);
+    fkfd_config *cfg = make_config(3, 2, WORD_ABCD);
     CHECK(cfg);
     /* a name that needs quoting, quotes doubled */
     snprintf(cfg->sensors[1].name, CFG_NAME_MAX, "odd,\"name\"");

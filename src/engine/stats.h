@@ -1,0 +1,28 @@
+/*
+ * stats.h - what the layers above the engine learn of the buses and of
+ * each other: neutral counters.  A bus driver fills a link_stats for each
+ * link; the outputs (LCM health, the status line) read them without
+ * knowing which bus they came from.
+ */
+#ifndef FKFD_STATS_H
+#define FKFD_STATS_H
+
+#include <stdint.h>
+
+/* One link's counters, as every bus reads them (each driver's header says
+ * what its events are). */
+typedef struct link_stats {
+    uint64_t requests;      /* requests sent, or messages received */
+    uint64_t responses;     /* good replies or messages */
+    uint64_t timeouts;
+    uint64_t exceptions;    /* error replies, or error messages from the bus */
+    uint64_t bad_data;      /* malformed replies or messages */
+    uint64_t reconnects;    /* successful reconnections after the link was up */
+    uint64_t samples;       /* delivered to the sink */
+    uint64_t dropped;       /* refused by the sink */
+    uint64_t skipped;       /* poll cycles skipped: an earlier one overran */
+    uint32_t connected;     /* 1 while the link is up */
+    uint32_t pad;
+} link_stats;
+
+#endif
