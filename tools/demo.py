@@ -13,8 +13,6 @@ import argparse
 import csv
 import os
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -22,70 +20,22 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import fkfdmap  # noqa: E402
+import fkfdrun  # noqa: E402
 
 CONF = "conf/demo.conf"
 PLANT = "conf/demo-plant.conf"
 RTU_FKFD = "/tmp/fkfd-demo-rtu"        # the device conf/demo.conf names
 RTU_PLANT = "/tmp/fkfd-demo-rtu-plant"  # the simulator's end of the pair
+PLANT_PORTS = (15020, 15021)             # conf/demo.conf's TCP links
 SERVER_PORT = 15502
 # sensor status bits (README, register map): stale, rejected, out of range,
 # no data this block
 NOT_FRESH = 1 | 2 | 8 | 16
 
 
-class Procs:
-    def __init__(self):
-        self.procs = []
-
-    def start(self, name, argv, **kw):
-        p = subprocess.Popen(argv, **kw)
-        self.procs.append((name, p))
-        return p
-
-    def stop_all(self):
-        for name, p in reversed(self.procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-
-
-def wait_for(cond, what, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise SystemExit("demo: %s did not come up within %g s" % (what, timeout))
-
-
-def port_open(port):
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def first_block(reader):
-    """fkfd answers SERVER_DEVICE_BUSY until its first block is estimated."""
-    try:
-        return reader.read_snapshot()["block"] > 0
-    except IOError:
-        return False
-
-
 def read_truth(path):
     """name -> (wall times, values)"""
-    data = {}
-    with open(path) as f:
-        for row in csv.DictReader(f):
-            t, v = data.setdefault(row["name"], ([], []))
-            t.append(float(row["time"]))
-            v.append(float(row["value"]))
-    return {k: (np.array(t), np.array(v)) for k, (t, v) in data.items()}
+    return {k: tuple(np.array(rows).T) for k, rows in fkfdrun.read_truth(path).items()}
 
 
 def truth_at(truth, sensor, t):
@@ -209,47 +159,36 @@ def main():
     ap.add_argument("--duration", type=int, default=60)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
-    fkfd = os.path.join(args.build, "plain", "fkfd")
-    plantsim = os.path.join(args.build, "plain", "tools", "plantsim")
     out = os.path.join(args.build, "demo")
     shutil.rmtree(out, ignore_errors=True)
     os.makedirs(out)
     for p in (RTU_FKFD, RTU_PLANT):
         if os.path.lexists(p):
             os.unlink(p)
-    procs = Procs()
+    stack = fkfdrun.Stack(out, build=args.build)
+    fkfd = stack.fkfd_bin
     try:
-        procs.start("socat", ["socat", "pty,raw,echo=0,link=" + RTU_FKFD,
-                              "pty,raw,echo=0,link=" + RTU_PLANT],
-                    stderr=subprocess.DEVNULL)
-        wait_for(lambda: os.path.exists(RTU_FKFD) and os.path.exists(RTU_PLANT), "socat pty pair")
-        truth_path = os.path.join(out, "truth.csv")
-        procs.start("plantsim", [plantsim, "-c", CONF, "-p", PLANT, "--seed", str(args.seed),
-                                 "--truth", truth_path, "--rtu-device", "rtu1=" + RTU_PLANT],
-                    stderr=open(os.path.join(out, "plantsim.log"), "w"))
-        wait_for(lambda: port_open(15020) and port_open(15021), "the plant simulator")
-        regmap = fkfdmap.map_from_config(fkfd, CONF)
+        stack.start("socat", ["socat", "pty,raw,echo=0,link=" + RTU_FKFD,
+                              "pty,raw,echo=0,link=" + RTU_PLANT]).wait_up(
+            lambda: os.path.exists(RTU_FKFD) and os.path.exists(RTU_PLANT), "socat pty pair")
+        sim = stack.serve_plant(CONF, PLANT, PLANT_PORTS, seed=args.seed,
+                                extra=["--rtu-device", "rtu1=" + RTU_PLANT])
         with open(os.path.join(out, "map.csv"), "w") as f:
             f.write(subprocess.run([fkfd, "-c", CONF, "--register-map"], check=True,
                                    capture_output=True, text=True).stdout)
-        daemon = procs.start("fkfd", [fkfd, "-c", CONF, "--record",
-                                      os.path.join(out, "samples.csv")],
-                             stderr=open(os.path.join(out, "fkfd.log"), "w"))
-        wait_for(lambda: port_open(SERVER_PORT), "fkfd's Modbus server")
-        reader = fkfdmap.Reader(regmap, port=SERVER_PORT)
-        if not reader.connect():
-            raise SystemExit("demo: cannot connect to fkfd")
-        sensors = sensors_of(regmap)
-        wait_for(lambda: first_block(reader), "fkfd's first block")
+        daemon, reader = stack.serve_fkfd(CONF, SERVER_PORT,
+                                          record=os.path.join(out, "samples.csv"))
+        sensors = sensors_of(reader.map)
         cols, series = watch(reader, sensors, args.duration, os.path.join(out, "series.csv"))
         reader.close()
-        daemon.send_signal(signal.SIGTERM)
-        rc = daemon.wait(timeout=10)
+        rc = daemon.stop()
         if rc != 0:
             raise SystemExit("demo: fkfd exited with %d (see %s/fkfd.log)" % (rc, out))
+    except fkfdrun.NotReady as e:
+        raise SystemExit("demo: %s" % e)
     finally:
-        procs.stop_all()
-    truth = read_truth(truth_path)
+        stack.close()
+    truth = read_truth(sim.truth)
     report(cols, series, truth, sensors)
     png = plot(cols, series, truth, sensors, os.path.abspath(os.path.join(out, "demo.png")), out)
     print()

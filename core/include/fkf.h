@@ -6,7 +6,7 @@
  * creation (one allocation, or a caller-provided arena of fkf_memory_size()
  * bytes); fkf_step() allocates nothing.  No C++ exception crosses this API.
  *
- * The numerical contract is shared/design/fkf-math.md: per block, the
+ * The numerical contract is core/fkf-math.md: per block, the
  * bias-free state x, its covariance C and the sensitivity D (so that
  * E[s | data, c] = x - D c) are propagated; the calibration c is solved
  * from the prior plus the information of the blocks in the window.
@@ -193,7 +193,9 @@ void fkf_destroy(fkf *f);
 /* Apply one block (rows may be 0).  On error the filter is unchanged. */
 int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary);
 
-/* Results of the last applied block.  Any output pointer may be NULL. */
+/* Results of the last applied block.  Where a getter has two outputs,
+ * either may be NULL (it is not filled); a getter's only output must not
+ * be NULL (FKF_EINVAL), nor an array with a count above 0. */
 int fkf_get_state(const fkf *f, double *s, double *cov_s /* n x n */);
 int fkf_get_cal(const fkf *f, double *c, double *cov_c /* m x m */);
 int fkf_get_cal_sd(const fkf *f, double *c_sd /* m */);

@@ -44,7 +44,7 @@ typedef struct can_sig {
 
 struct can_link {
     char name[CFG_NAME_MAX];
-    char ifname[CFG_IFNAME_MAX];
+    char ifname[CAN_IFNAME_MAX];
     int fd_frames;
     int64_t reconnect_max_ns;
     fkfd_sink sink;
@@ -94,26 +94,21 @@ static int sleep_ms(int64_t ms, const atomic_int *stop)
     return stopped(stop);
 }
 
-static void *can_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, char *err,
-                      size_t err_size)
+void *can_init(const cfg_link *cl, const cfg_sensor *const *sensors, uint32_t n, fkfd_sink sink,
+               char *err, size_t err_size)
 {
-    const cfg_link *cl = &cfg->links[link];
+    const can_link_cfg *c = can_link_of(cl);
     struct can_link *l = calloc(1, sizeof *l);
-    if (!l || cl->type != CFG_LINK_CAN) {
-        snprintf(err, err_size, "link %s: %s", cl->name,
-                 l ? "not a can link" : "out of memory");
-        free(l);
+    if (!l) {
+        snprintf(err, err_size, "link %s: out of memory", cl->name);
         return NULL;
     }
     snprintf(l->name, sizeof l->name, "%s", cl->name);
-    snprintf(l->ifname, sizeof l->ifname, "%s", cl->interface);
-    l->fd_frames = cl->fd;
+    snprintf(l->ifname, sizeof l->ifname, "%.*s", (int)sizeof l->ifname - 1, c->interface);
+    l->fd_frames = c->fd;
     l->reconnect_max_ns = (int64_t)(cl->reconnect_max * NS_PER_S);
     l->sink = sink;
     l->sock = -1;
-    uint32_t n = 0;
-    for (uint32_t i = 0; i < cfg->n_sensors; i++)
-        n += cfg->sensors[i].link == link;
     l->sigs = calloc(n ? n : 1, sizeof *l->sigs);
     l->filters = calloc(n ? n : 1, sizeof *l->filters);
     if (!l->sigs || !l->filters) {
@@ -123,15 +118,13 @@ static void *can_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, cha
         free(l);
         return NULL;
     }
-    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        const cfg_sensor *s = &cfg->sensors[i];
-        if (s->link != link)
-            continue;
+    for (uint32_t i = 0; i < n; i++) {
+        const can_sensor_cfg *s = can_sensor_of(sensors[i]);
         can_sig *g = &l->sigs[l->n_sigs++];
-        g->sensor = i;
+        g->sensor = sensors[i]->index;
         g->id = s->extended ? (s->can_id & CAN_EFF_MASK) | CAN_EFF_FLAG : s->can_id & CAN_SFF_MASK;
-        g->sig = (cd_signal){s->start_bit, s->length, s->byte_order, s->is_signed, s->scale,
-                             s->offset};
+        g->sig = (cd_signal){s->start_bit, s->length, s->byte_order, s->is_signed,
+                             sensors[i]->scale, sensors[i]->offset};
         g->has_mux = s->has_mux;
         g->mux = (cd_signal){s->mux.start_bit, s->mux.length, s->mux.byte_order, 0, 1, 0};
         g->mux_value = s->mux.value;
@@ -324,7 +317,7 @@ static int read_frames(struct can_link *l)
     return 0;
 }
 
-static void can_run(void *inst, const atomic_int *stop)
+void can_run(void *inst, const atomic_int *stop)
 {
     struct can_link *l = inst;
     int64_t backoff_ms = CAN_BACKOFF_MIN_MS;
@@ -367,7 +360,7 @@ static void can_run(void *inst, const atomic_int *stop)
     atomic_store(&l->connected, 0);
 }
 
-static void can_fini(void *inst)
+void can_fini(void *inst)
 {
     struct can_link *l = inst;
     if (!l)
@@ -379,7 +372,7 @@ static void can_fini(void *inst)
     free(l);
 }
 
-static void can_counters(void *inst, link_stats *out)
+void can_counters(void *inst, link_stats *out)
 {
     struct can_link *l = inst;
     memset(out, 0, sizeof *out);
@@ -392,11 +385,3 @@ static void can_counters(void *inst, link_stats *out)
     out->dropped = atomic_load_explicit(&l->dropped, memory_order_relaxed);
     out->connected = atomic_load_explicit(&l->connected, memory_order_relaxed);
 }
-
-const drv_ops drv_can = {
-    .name = "can",
-    .init = can_init,
-    .run = can_run,
-    .fini = can_fini,
-    .counters = can_counters,
-};

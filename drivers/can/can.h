@@ -1,8 +1,8 @@
 /*
- * can.h - the SocketCAN driver (drv_can in driver.h): one instance and
+ * can.h - the SocketCAN driver (bus_can's hooks, bus.h): one instance and
  * thread per CAN link, listening on a CAN_RAW socket bound to the link's
  * interface and turning every configured signal of a matching frame into
- * a sample.  How its counters read (driver.h's link_stats):
+ * a sample.  How its counters read (stats.h's link_stats):
  *   requests   frames received (data and error frames)
  *   responses  data frames that gave at least one sample
  *   exceptions error frames (bus-off, controller problems, restarts)
@@ -16,7 +16,8 @@
 #ifndef FKFD_DRIVERS_CAN_H
 #define FKFD_DRIVERS_CAN_H
 
-#include "driver.h"
+#include "bus.h"
+#include "can_conf.h"
 
 /* the longest the driver sleeps or waits in poll() between looks at the
  * stop flag */
@@ -25,6 +26,14 @@
  * link's reconnect_max */
 #define CAN_BACKOFF_MIN_MS 50
 
-extern const drv_ops drv_can;
+/* The bus table's hooks (bus.h says what each does). */
+void *can_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n, fkfd_sink sink,
+               char *err, size_t err_size);
+void can_run(void *inst, const atomic_int *stop);
+void can_fini(void *inst);
+void can_counters(void *inst, link_stats *out);
+
+/* The bus table's entry (can_bus.c). */
+extern const fkfd_bus bus_can;
 
 #endif

@@ -5,7 +5,7 @@
  */
 #include "can_decode.h"
 
-#include "config.h"
+#include "can_conf.h"
 
 /* Motorola: from a bit to the next less significant one in DBC's
  * sawtooth numbering (bit 7 of byte n is 8n+7; after bit 0 of a byte
@@ -27,7 +27,7 @@ int cd_extract(const uint8_t *data, size_t len, const cd_signal *sig, uint64_t *
         if (pos >= 8 * len)
             return CD_EBOUNDS;
         uint64_t bit = (data[pos / 8] >> (pos % 8)) & 1u;
-        if (sig->byte_order == CFG_MOTOROLA) {
+        if (sig->byte_order == CAN_MOTOROLA) {
             v = (v << 1) | bit;    /* most significant first */
             pos = moto_next(pos);
         } else {

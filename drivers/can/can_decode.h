@@ -1,6 +1,6 @@
 /*
  * can_decode.h - a signal out of a CAN or CAN FD payload, in DBC's bit
- * numbering (cfg_byte_order in config.h), and the multiplexor test.
+ * numbering (can_byte_order in can_conf.h), and the multiplexor test.
  * Pure functions: the driver and the tests use the same code.
  */
 #ifndef FKFD_DRIVERS_CAN_DECODE_H
@@ -14,7 +14,7 @@
 typedef struct cd_signal {
     uint16_t start_bit;        /* intel: LSB; motorola: MSB (DBC sawtooth) */
     uint8_t length;            /* 1..64 */
-    uint8_t byte_order;        /* enum cfg_byte_order */
+    uint8_t byte_order;        /* enum can_byte_order */
     int is_signed;
     double factor, offset;
 } cd_signal;

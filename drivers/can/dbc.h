@@ -23,7 +23,7 @@ typedef struct dbc_signal {
     uint32_t message;        /* index into dbc_file.messages */
     uint16_t start_bit;
     uint8_t length;
-    uint8_t byte_order;      /* enum cfg_byte_order: 0 intel (@1), 1 motorola (@0) */
+    uint8_t byte_order;      /* enum can_byte_order: 0 intel (@1), 1 motorola (@0) */
     int is_signed;
     int mux;                 /* 0 plain, 1 the multiplexor (M), 2 multiplexed (m<k>) */
     uint32_t mux_value;      /* mux == 2: the k of m<k> */

@@ -8,38 +8,44 @@
 
 void mbd_format_of(mbd_format *f, const cfg_sensor *s)
 {
-    f->type = s->type;
-    f->order = s->word_order;
+    f->type = mb_sensor_of(s)->type;
+    f->order = mb_sensor_of(s)->word_order;
     f->scale = s->scale;
     f->offset = s->offset;
 }
 
-unsigned mbd_reg_count(enum cfg_reg_type type)
+const char *mb_reg_type_name(enum mb_reg_type t)
+{
+    static const char *const names[] = {"uint16", "int16", "uint32", "int32", "float32"};
+    return (unsigned)t < sizeof names / sizeof names[0] ? names[t] : "?";
+}
+
+unsigned mbd_reg_count(enum mb_reg_type type)
 {
     switch (type) {
-    case CFG_UINT16:
-    case CFG_INT16:
+    case MB_UINT16:
+    case MB_INT16:
         return 1;
-    case CFG_UINT32:
-    case CFG_INT32:
-    case CFG_FLOAT32:
+    case MB_UINT32:
+    case MB_INT32:
+    case MB_FLOAT32:
         return 2;
     }
     return 0;
 }
 
-double mbd_raw(const uint16_t *regs, enum cfg_reg_type type, enum word_order order)
+double mbd_raw(const uint16_t *regs, enum mb_reg_type type, enum word_order order)
 {
     switch (type) {
-    case CFG_UINT16:
+    case MB_UINT16:
         return regs[0];
-    case CFG_INT16:
+    case MB_INT16:
         return (int16_t)regs[0];
-    case CFG_UINT32:
+    case MB_UINT32:
         return words_get_u32(regs, order);
-    case CFG_INT32:
+    case MB_INT32:
         return (int32_t)words_get_u32(regs, order);
-    case CFG_FLOAT32:
+    case MB_FLOAT32:
         return words_get_f32(regs, order);
     }
     return NAN;
@@ -77,20 +83,20 @@ int mbd_encode(uint16_t *regs, const mbd_format *f, double value)
     int clamped = 0;
 
     switch (f->type) {
-    case CFG_UINT16:
+    case MB_UINT16:
         regs[0] = (uint16_t)to_int_range(raw, 0, UINT16_MAX, &clamped);
         break;
-    case CFG_INT16:
+    case MB_INT16:
         regs[0] = (uint16_t)(int16_t)to_int_range(raw, INT16_MIN, INT16_MAX, &clamped);
         break;
-    case CFG_UINT32:
+    case MB_UINT32:
         words_put_u32(regs, (uint32_t)to_int_range(raw, 0, UINT32_MAX, &clamped), f->order);
         break;
-    case CFG_INT32:
+    case MB_INT32:
         words_put_u32(regs, (uint32_t)(int32_t)to_int_range(raw, INT32_MIN, INT32_MAX, &clamped),
                       f->order);
         break;
-    case CFG_FLOAT32:
+    case MB_FLOAT32:
         /* out of float's range the conversion is undefined in C: say inf */
         if (fabs(raw) > FLT_MAX) {
             clamped = 1;

@@ -30,42 +30,34 @@ void mb_plan_free(mb_plan *plan)
     memset(plan, 0, sizeof *plan);
 }
 
-static int check_sensor(const cfg_sensor *s, char *err, size_t err_size)
+static int check_sensor(const cfg_sensor *cs, char *err, size_t err_size)
 {
+    const mb_sensor_cfg *s = mb_sensor_of(cs);
     unsigned n = mbd_reg_count(s->type);
     if (s->function != 3 && s->function != 4) {
-        snprintf(err, err_size, "sensor %s: function %u is not 3 or 4", s->name,
+        snprintf(err, err_size, "sensor %s: function %u is not 3 or 4", cs->name,
                  (unsigned)s->function);
         return -1;
     }
     if (n == 0) {
-        snprintf(err, err_size, "sensor %s: unknown register type %d", s->name, (int)s->type);
+        snprintf(err, err_size, "sensor %s: unknown register type %d", cs->name, (int)s->type);
         return -1;
     }
     if ((uint32_t)s->address + n > 65536u) {
-        snprintf(err, err_size, "sensor %s: registers %u..%u pass 65535", s->name,
+        snprintf(err, err_size, "sensor %s: registers %u..%u pass 65535", cs->name,
                  (unsigned)s->address, (unsigned)s->address + n - 1);
         return -1;
     }
     return 0;
 }
 
-int mb_plan_build(mb_plan *plan, const fkfd_config *cfg, uint32_t link, char *err,
-                  size_t err_size)
+int mb_plan_build(mb_plan *plan, const cfg_link *link, const cfg_sensor *const *sensors,
+                  uint32_t n, char *err, size_t err_size)
 {
-    uint32_t n = 0, max_gap;
+    const uint32_t max_gap = mb_link_of(link)->max_gap;
     plan_key *keys = NULL;
 
     memset(plan, 0, sizeof *plan);
-    if (link >= cfg->n_links) {
-        snprintf(err, err_size, "link %u does not exist (%u links)", (unsigned)link,
-                 (unsigned)cfg->n_links);
-        return -1;
-    }
-    max_gap = cfg->links[link].max_gap;
-
-    for (uint32_t i = 0; i < cfg->n_sensors; i++)
-        if (cfg->sensors[i].link == link) n++;
     if (n == 0) return 0;
 
     keys = calloc(n, sizeof *keys);
@@ -77,23 +69,21 @@ int mb_plan_build(mb_plan *plan, const fkfd_config *cfg, uint32_t link, char *er
         goto fail;
     }
 
-    n = 0;
-    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        const cfg_sensor *s = &cfg->sensors[i];
-        if (s->link != link) continue;
-        if (check_sensor(s, err, err_size) < 0) goto fail;
-        keys[n].unit_id = s->unit_id;
-        keys[n].function = s->function;
-        keys[n].address = s->address;
-        keys[n].sensor = i;
-        n++;
+    for (uint32_t i = 0; i < n; i++) {
+        const mb_sensor_cfg *s = mb_sensor_of(sensors[i]);
+        if (check_sensor(sensors[i], err, err_size) < 0) goto fail;
+        keys[i].unit_id = s->unit_id;
+        keys[i].function = s->function;
+        keys[i].address = s->address;
+        keys[i].sensor = i;
     }
     qsort(keys, n, sizeof *keys, key_cmp);
 
     mb_request *r = NULL;
     uint32_t end = 0; /* one past the last register r covers */
     for (uint32_t k = 0; k < n; k++) {
-        const cfg_sensor *s = &cfg->sensors[keys[k].sensor];
+        const cfg_sensor *cs = sensors[keys[k].sensor];
+        const mb_sensor_cfg *s = mb_sensor_of(cs);
         uint32_t a = s->address, e = a + mbd_reg_count(s->type);
         /* sorted by address, so a >= r->address; overlapping sensors
          * (a < end) always fit in the same read */
@@ -113,9 +103,9 @@ int mb_plan_build(mb_plan *plan, const fkfd_config *cfg, uint32_t link, char *er
         r->count = (uint16_t)(end - r->address);
 
         mb_item *it = &plan->items[plan->n_items++];
-        it->sensor = keys[k].sensor;
+        it->sensor = cs->index;
         it->offset = (uint16_t)(a - r->address);
-        mbd_format_of(&it->format, s);
+        mbd_format_of(&it->format, cs);
         r->n_items++;
     }
     free(keys);

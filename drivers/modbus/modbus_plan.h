@@ -19,7 +19,7 @@
 
 /* One sensor inside a request. */
 typedef struct mb_item {
-    uint32_t sensor;   /* global index into cfg->sensors */
+    uint32_t sensor;   /* the sample's sensor: its index in the configuration */
     uint16_t offset;   /* first register, relative to the request's address */
     uint16_t pad;
     mbd_format format;
@@ -41,11 +41,11 @@ typedef struct mb_plan {
     mb_item *items;
 } mb_plan;
 
-/* Plan cfg->links[link].  Returns 0, or -1 with a reason in err (a sensor
- * with a function other than 3/4, an unknown type, or registers past
- * 65535).  A link without sensors gives an empty plan. */
-int mb_plan_build(mb_plan *plan, const fkfd_config *cfg, uint32_t link, char *err,
-                  size_t err_size);
+/* Plan the link's n sensors.  Returns 0, or -1 with a reason in err (a
+ * sensor with a function other than 3/4, an unknown type, or registers
+ * past 65535).  A link without sensors gives an empty plan. */
+int mb_plan_build(mb_plan *plan, const cfg_link *link, const cfg_sensor *const *sensors,
+                  uint32_t n, char *err, size_t err_size);
 void mb_plan_free(mb_plan *plan);
 
 #endif

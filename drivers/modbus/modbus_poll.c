@@ -33,7 +33,7 @@
 
 struct mb_link {
     char name[CFG_NAME_MAX];
-    enum cfg_link_type type;
+    enum mb_link_type type;
     int64_t period_ns, reconnect_max_ns;
     fkfd_sink sink;
     mb_plan plan;
@@ -95,10 +95,11 @@ static void set_timeout(modbus_t *ctx, int (*set)(modbus_t *, uint32_t, uint32_t
     set(ctx, (uint32_t)(ns / NS_PER_S), (uint32_t)(ns % NS_PER_S / 1000));
 }
 
-static modbus_t *new_context(const cfg_link *c, char *err, size_t err_size)
+static modbus_t *new_context(const cfg_link *link, char *err, size_t err_size)
 {
+    const mb_link_cfg *c = mb_link_of(link);
     modbus_t *ctx;
-    if (c->type == CFG_LINK_TCP) {
+    if (link->bus_type == MB_TCP) {
         struct in_addr a;
         /* modbus_new_tcp takes only a dotted IPv4 address; names and IPv6
          * go through getaddrinfo in the _pi variant */
@@ -112,72 +113,65 @@ static modbus_t *new_context(const cfg_link *c, char *err, size_t err_size)
     } else {
         ctx = modbus_new_rtu(c->device, (int)c->baud, c->parity, c->data_bits, c->stop_bits);
     }
-    if (!ctx && c->type == CFG_LINK_TCP) {
-        snprintf(err, err_size, "link %s: host %s port %u: %s", c->name, c->host,
+    if (!ctx && link->bus_type == MB_TCP) {
+        snprintf(err, err_size, "link %s: host %s port %u: %s", link->name, c->host,
                  (unsigned)c->port, modbus_strerror(errno));
     } else if (!ctx) {
         snprintf(err, err_size, "link %s: device %s, %u baud, parity %c, %u data, %u stop bits: %s",
-                 c->name, c->device, (unsigned)c->baud, c->parity ? c->parity : '?',
+                 link->name, c->device, (unsigned)c->baud, c->parity ? c->parity : '?',
                  (unsigned)c->data_bits, (unsigned)c->stop_bits, modbus_strerror(errno));
     }
     return ctx;
 }
 
-static void mb_fini(void *inst);
-
-static void *mb_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, char *err,
-                     size_t err_size)
+void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n, fkfd_sink sink,
+              char *err, size_t err_size)
 {
-    if (link >= cfg->n_links) {
-        snprintf(err, err_size, "link %u does not exist (%u links)", (unsigned)link,
-                 (unsigned)cfg->n_links);
-        return NULL;
-    }
-    const cfg_link *c = &cfg->links[link];
+    const mb_link_cfg *c = mb_link_of(link);
     if (!sink.add_sample) {
-        snprintf(err, err_size, "link %s: no sink", c->name);
+        snprintf(err, err_size, "link %s: no sink", link->name);
         return NULL;
     }
     if (!(c->poll_period > 0) || !(c->timeout > 0) || c->poll_period > 86400 ||
         c->timeout > 3600) {
         snprintf(err, err_size,
                  "link %s: poll_period %g s must be in (0, 86400], timeout %g s in (0, 3600]",
-                 c->name, c->poll_period, c->timeout);
+                 link->name, c->poll_period, c->timeout);
         return NULL;
     }
 
     struct mb_link *l = calloc(1, sizeof *l);
     if (!l) {
-        snprintf(err, err_size, "link %s: out of memory", c->name);
+        snprintf(err, err_size, "link %s: out of memory", link->name);
         return NULL;
     }
-    snprintf(l->name, sizeof l->name, "%s", c->name);
-    l->type = c->type;
+    snprintf(l->name, sizeof l->name, "%s", link->name);
+    l->type = (enum mb_link_type)link->bus_type;
     l->sink = sink;
     l->period_ns = (int64_t)(c->poll_period * NS_PER_S);
     if (l->period_ns < 1000000) l->period_ns = 1000000;
     /* backoff starts at the poll period; a ceiling below it means "retry
      * every poll period" */
-    l->reconnect_max_ns = c->reconnect_max > c->poll_period && c->reconnect_max < 86400
-                              ? (int64_t)(c->reconnect_max * NS_PER_S)
+    l->reconnect_max_ns = link->reconnect_max > c->poll_period && link->reconnect_max < 86400
+                              ? (int64_t)(link->reconnect_max * NS_PER_S)
                               : l->period_ns;
 
-    if (mb_plan_build(&l->plan, cfg, link, err, err_size) < 0) {
+    if (mb_plan_build(&l->plan, link, sensors, n, err, err_size) < 0) {
         free(l);
         return NULL;
     }
     for (uint32_t i = 0; i < l->plan.n_requests; i++) {
         unsigned u = l->plan.requests[i].unit_id;
         /* 0 is broadcast on a serial line: nobody answers a read to it */
-        if (c->type == CFG_LINK_RTU && (u < 1 || u > 247)) {
+        if (l->type == MB_RTU && (u < 1 || u > 247)) {
             snprintf(err, err_size, "link %s: unit id %u is not 1..247 on a serial link",
-                     c->name, u);
+                     link->name, u);
             mb_fini(l);
             return NULL;
         }
     }
 
-    l->ctx = new_context(c, err, err_size);
+    l->ctx = new_context(link, err, err_size);
     if (!l->ctx) {
         mb_fini(l);
         return NULL;
@@ -278,7 +272,7 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
             add(&l->timeouts);
             modbus_flush(l->ctx);
             silent[r->unit_id / 8] |= (uint8_t)(1u << (r->unit_id % 8));
-            if (l->type == CFG_LINK_TCP && ++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
+            if (l->type == MB_TCP && ++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
                 link_down(l, "no reply to several requests in a row");
                 return -1;
             }
@@ -299,7 +293,7 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
     return 0;
 }
 
-static void mb_run(void *inst, const atomic_int *stop)
+void mb_run(void *inst, const atomic_int *stop)
 {
     struct mb_link *l = inst;
     int64_t backoff = l->period_ns, next = mono_ns();
@@ -347,7 +341,7 @@ static void mb_run(void *inst, const atomic_int *stop)
     }
 }
 
-static void mb_fini(void *inst)
+void mb_fini(void *inst)
 {
     struct mb_link *l = inst;
     if (!l) return;
@@ -359,7 +353,7 @@ static void mb_fini(void *inst)
     free(l);
 }
 
-static void mb_counters(void *inst, link_stats *out)
+void mb_counters(void *inst, link_stats *out)
 {
     struct mb_link *l = inst;
     memset(out, 0, sizeof *out);
@@ -374,11 +368,3 @@ static void mb_counters(void *inst, link_stats *out)
     out->skipped = atomic_load_explicit(&l->skipped, memory_order_relaxed);
     out->connected = atomic_load_explicit(&l->connected, memory_order_relaxed);
 }
-
-const drv_ops drv_modbus = {
-    .name = "modbus",
-    .init = mb_init,
-    .run = mb_run,
-    .fini = mb_fini,
-    .counters = mb_counters,
-};

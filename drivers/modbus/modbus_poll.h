@@ -1,15 +1,16 @@
 /*
- * modbus_poll.h - the Modbus client driver (drv_modbus in driver.h): one
- * instance per configured link, polling its coalesced plan every
- * poll_period from the link's own thread.  What the tests need beyond
- * drv_ops is here too.
+ * modbus_poll.h - the Modbus client driver (bus_modbus's init / run /
+ * fini / counters, bus.h): one instance per configured link, polling its
+ * coalesced plan every poll_period from the link's own thread.  What the
+ * tests need beyond the bus table is here too.
  */
 #ifndef FKFD_DRIVERS_MODBUS_H
 #define FKFD_DRIVERS_MODBUS_H
 
 #include <modbus/modbus.h>
 
-#include "driver.h"
+#include "bus.h"
+#include "modbus_conf.h"
 #include "modbus_decode.h"
 #include "modbus_plan.h"
 
@@ -28,5 +29,15 @@ enum mb_error_class {
 };
 
 enum mb_error_class mb_classify(int errnum);
+
+/* The bus table's hooks (bus.h says what each does). */
+void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n, fkfd_sink sink,
+              char *err, size_t err_size);
+void mb_run(void *inst, const atomic_int *stop);
+void mb_fini(void *inst);
+void mb_counters(void *inst, link_stats *out);
+
+/* The bus table's entry (modbus_bus.c). */
+extern const fkfd_bus bus_modbus;
 
 #endif

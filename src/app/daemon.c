@@ -6,12 +6,14 @@
 #include "daemon.h"
 
 #include "blockloop.h"
-#include "driver.h"
-#include "lcmpub.h"
+#include "bus.h"
+#include "lcm/lcm_config.h"
+#include "lcm/lcmpub.h"
 #include "log.h"
-#include "mbserver.h"
+#include "modbus_server/mbs_config.h"
+#include "modbus_server/mbserver.h"
 #include "queue.h"
-#include "regmap.h"
+#include "modbus_server/regmap.h"
 #include "snapshot.h"
 
 #include <errno.h>
@@ -26,7 +28,7 @@
 #include <time.h>
 
 typedef struct link_thread {
-    const drv_ops *ops;
+    const fkfd_bus *bus;
     void *inst;
     sample_queue queue;
     pthread_t thread;
@@ -106,7 +108,7 @@ static void lcm_stats(void *ctx, lm_stats *out)
     daemon_state *d = ctx;
     out->n_links = d->cfg->n_links;
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
-        d->links[i].ops->counters(d->links[i].inst, &out->link[i]);
+        d->links[i].bus->counters(d->links[i].inst, &out->link[i]);
         /* a driver's `dropped` counts what its sink (this queue) refused
          * and what was lost before it (CAN: the kernel's socket queue) */
         uint64_t q = atomic_load(&d->links[i].queue.dropped);
@@ -164,7 +166,7 @@ struct link_arg {
 static void *link_thread_main(void *arg)
 {
     struct link_arg *la = arg;
-    la->lt->ops->run(la->lt->inst, la->stop);
+    la->lt->bus->run(la->lt->inst, la->stop);
     free(la);
     return NULL;
 }
@@ -197,7 +199,7 @@ static void teardown(daemon_state *d)
         if (lt->started)
             pthread_join(lt->thread, NULL);
         if (lt->inst)
-            lt->ops->fini(lt->inst);
+            lt->bus->fini(lt->inst);
         sq_free(&lt->queue);
     }
     mbs_destroy(d->server);
@@ -216,7 +218,7 @@ static void report_status(daemon_state *d, int to_log)
     uint32_t up = 0;
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
         link_stats c;
-        d->links[i].ops->counters(d->links[i].inst, &c);
+        d->links[i].bus->counters(d->links[i].inst, &c);
         drops += atomic_load(&d->links[i].queue.dropped);
         timeouts += c.timeouts;
         reconnects += c.reconnects;
@@ -275,25 +277,37 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     d->bl = bl_create(cfg, (bl_output){pub_begin, pub_publish, d}, d->record, err, err_size);
     if (!d->bl)
         goto fail;
-    if (cfg->modbus.enabled) {
-        d->server = mbs_create(&cfg->modbus, d->pub, d->map.n_regs, err, err_size);
+    const cfg_modbus_server *mbs = mbs_config_of(cfg);
+    const cfg_lcm *lcm = lcm_config_of(cfg);
+    if (mbs->enabled) {
+        d->server = mbs_create(mbs, d->pub, d->map.n_regs, err, err_size);
         if (!d->server)
             goto fail;
     }
+    const cfg_sensor **sensors = calloc(cfg->n_sensors ? cfg->n_sensors : 1, sizeof *sensors);
+    if (!sensors) {
+        snprintf(err, err_size, "out of memory");
+        goto fail;
+    }
     for (uint32_t i = 0; i < cfg->n_links; i++) {
         link_thread *lt = &d->links[i];
-        lt->ops = cfg->links[i].type == CFG_LINK_CAN ? &drv_can : &drv_modbus;
+        lt->bus = bus_of(&cfg->links[i]);
         if (sq_init(&lt->queue, cfg->queue_size) != 0) {
             snprintf(err, err_size, "out of memory");
-            goto fail;
+            break;
         }
-        lt->inst = lt->ops->init(cfg, i, sq_sink(&lt->queue), err, err_size);
+        uint32_t n = bus_link_sensors(cfg, i, sensors);
+        lt->inst = lt->bus->init(&cfg->links[i], sensors, n, sq_sink(&lt->queue), err, err_size);
         if (!lt->inst)
-            goto fail;
+            break;
     }
+    free(sensors);
+    for (uint32_t i = 0; i < cfg->n_links; i++)
+        if (!d->links[i].inst)
+            goto fail;
     /* a user who enabled LCM wants it: a URL that does not open stops
      * start-up rather than running without */
-    if (cfg->lcm.enabled) {
+    if (lcm->enabled) {
         d->lp = lp_create(cfg, lcm_stats, d, err, err_size);
         if (!d->lp)
             goto fail;
@@ -331,14 +345,12 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     pr_notice("running: %u states, %u sensors on %u links, block %.3f s", cfg->n_states,
               cfg->n_sensors, cfg->n_links, cfg->block_period);
     if (d->server)
-        pr_notice("modbus server on %s:%d, unit %u, %u registers", cfg->modbus.listen,
-                  mbs_port(d->server), cfg->modbus.unit_id, d->map.n_regs);
+        pr_notice("modbus server on %s:%d, unit %u, %u registers", mbs->listen,
+                  mbs_port(d->server), mbs->unit_id, d->map.n_regs);
     if (d->lp)
-        pr_notice("lcm: %s on %s, %s%s%s, up to %u blocks queued", cfg->lcm.url,
-                  cfg->lcm.estimate_channel, cfg->lcm.health_channel,
-                  cfg->lcm.publish_samples ? ", " : "",
-                  cfg->lcm.publish_samples ? cfg->lcm.samples_channel : "",
-                  cfg->lcm.queue_blocks);
+        pr_notice("lcm: %s on %s, %s%s%s, up to %u blocks queued", lcm->url,
+                  lcm->estimate_channel, lcm->health_channel, lcm->publish_samples ? ", " : "",
+                  lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
 
     /* Main thread: signals, readiness, watchdog.  The watchdog is fed
      * only while the estimator loop is alive. */

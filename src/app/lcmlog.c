@@ -8,6 +8,7 @@
  * is input like any other (a logger killed mid-write, a wrong file).
  */
 #include "lcmlog.h"
+#include "lcm/lcm_config.h"
 
 #include "fkf_samples_t.h"
 
@@ -145,7 +146,7 @@ static const char *quote(const char *s, char *buf, size_t size)
  * the end of the log, -1 with err. */
 static int next_event(ll_reader *r, char *err, size_t err_size)
 {
-    const char *channel = r->cfg->lcm.samples_channel;
+    const char *channel = lcm_config_of(r->cfg)->samples_channel;
     char why[128];
     for (;;) {
         off_t before = ftello(r->log->f);

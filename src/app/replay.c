@@ -1,5 +1,6 @@
 /* replay.c - see replay.h */
 #include "replay.h"
+#include "lcm/lcm_config.h"
 
 #include "blockloop.h"
 #include "csvio.h"
@@ -82,7 +83,7 @@ static void report_log(const ll_reader *lr, const fkfd_config *cfg, const char *
 {
     ll_counts c;
     ll_counts_get(lr, &c);
-    const char *ch = cfg->lcm.samples_channel;
+    const char *ch = lcm_config_of(cfg)->samples_channel;
     pr_info("replay: %s: %" PRIu64 " events, %" PRIu64 " fkf.samples_t on %s, %" PRIu64
             " on other channels ignored",
             in, c.events, c.sample_events, ch, c.ignored);

@@ -6,8 +6,6 @@
 #ifndef FKFD_CONFIG_H
 #define FKFD_CONFIG_H
 
-#include "words.h"
-
 #include <stddef.h>
 #include <stdint.h>
 
@@ -17,34 +15,17 @@
 #define CFG_MAX_STATES 64
 #define CFG_MAX_LINKS 64
 #define CFG_MAX_SENSORS 1024
+#define CFG_MAX_SECTIONS 4
 #define CFG_ERROR_MAX 512
+/* Room for a bus's own part of a link, of a sensor, and for an output's
+ * group (cfg_bus.link_size, .sensor_size, cfg_section.size must fit). */
+#define CFG_LINK_BUS_MAX 512
+#define CFG_SENSOR_BUS_MAX 192
+#define CFG_SECTION_MAX 1024
 
-enum cfg_link_type { CFG_LINK_TCP = 0, CFG_LINK_RTU = 1, CFG_LINK_CAN = 2 };
-
-/* Bit numbering of a CAN signal, as in DBC files: intel is little-endian
- * (start = least significant bit), motorola big-endian (start = most
- * significant bit, in DBC's sawtooth numbering). */
-enum cfg_byte_order { CFG_INTEL = 0, CFG_MOTOROLA = 1 };
-
-/* The multiplexor of a multiplexed CAN signal: the signal is in a frame
- * only when the multiplexor field holds value. */
-typedef struct cfg_can_mux {
-    uint16_t start_bit;
-    uint8_t length;
-    uint8_t byte_order;        /* enum cfg_byte_order */
-    uint32_t value;
-} cfg_can_mux;
-
-#define CFG_IFNAME_MAX 16      /* IFNAMSIZ */
-
-/* How a value sits in Modbus registers. */
-enum cfg_reg_type {
-    CFG_UINT16 = 0,
-    CFG_INT16,
-    CFG_UINT32,
-    CFG_INT32,
-    CFG_FLOAT32
-};
+struct cfg_bus;
+struct cfg_schema;
+struct cfg_section;
 
 typedef struct cfg_state {
     char name[CFG_NAME_MAX];
@@ -55,36 +36,25 @@ typedef struct cfg_state {
                                   process_noise^2 * block_period per block */
 } cfg_state;
 
+/* A link: the engine's part; what its bus needs is in bus_data, laid out
+ * and read by the bus alone. */
 typedef struct cfg_link {
     char name[CFG_NAME_MAX];
-    enum cfg_link_type type;
-    char host[CFG_NAME_MAX];   /* TCP */
-    uint16_t port;
-    char device[CFG_PATH_MAX]; /* RTU */
-    uint32_t baud;
-    char parity;               /* 'N', 'E', 'O' */
-    uint8_t data_bits, stop_bits;
-    uint8_t unit_id;
-    double poll_period;        /* s */
-    double timeout;            /* s, response timeout */
+    uint32_t type;             /* index into the schema's link types */
+    const struct cfg_bus *bus;
+    uint32_t bus_type;         /* index into bus->types */
     double reconnect_max;      /* s, exponential backoff ceiling */
-    uint32_t max_gap;          /* registers a coalesced read may skip */
-    char interface[CFG_IFNAME_MAX]; /* CAN: network interface, e.g. vcan0 */
-    int fd;                    /* CAN: accept CAN FD frames */
-    char dbc[CFG_PATH_MAX];    /* CAN: DBC file, resolved against the config's
-                                  folder; "" if none */
     int line;                  /* where it was configured */
+    _Alignas(16) unsigned char bus_data[CFG_LINK_BUS_MAX];
 } cfg_link;
 
+/* A sensor: the plant model's part (what it measures, how well, its
+ * calibration terms); how its bus reads it is in bus_data. */
 typedef struct cfg_sensor {
     char name[CFG_NAME_MAX];
     char unit[CFG_UNIT_MAX];
+    uint32_t index;            /* in cfg->sensors: the sample's sensor */
     uint32_t link;             /* index into links */
-    uint8_t unit_id;           /* defaults to the link's */
-    uint8_t function;          /* 3 holding, 4 input */
-    uint16_t address;          /* 0-based PDU address */
-    enum cfg_reg_type type;
-    enum word_order word_order;
     double scale, offset;      /* engineering = raw * scale + offset */
     double sigma;              /* noise sd, engineering units */
     double h[CFG_MAX_STATES];  /* the state combination it measures */
@@ -94,43 +64,12 @@ typedef struct cfg_sensor {
     double gain_sigma;         /* prior sd of the span error; 0: none */
     double range_min, range_max;
     double stale_after;        /* s without a sample: stale */
-    /* CAN (on a link of type can); from the DBC when message/signal are set */
-    uint32_t can_id;
-    int extended;              /* 29-bit id */
-    uint16_t start_bit;        /* DBC numbering, see cfg_byte_order */
-    uint8_t length;            /* bits, 1..64 */
-    uint8_t byte_order;        /* enum cfg_byte_order */
-    int is_signed;
-    int has_mux;
-    cfg_can_mux mux;
-    char message[CFG_NAME_MAX], signal[CFG_NAME_MAX]; /* DBC names, "" if none */
-    double period;             /* s, expected message period */
+    double sample_period;      /* s between its samples, as its bus delivers them */
     /* calibration columns in the core, -1 if absent */
     int bias_col, drift_col, gain_col;
     int line;
+    _Alignas(16) unsigned char bus_data[CFG_SENSOR_BUS_MAX];
 } cfg_sensor;
-
-typedef struct cfg_modbus_server {
-    int enabled;
-    char listen[CFG_NAME_MAX];
-    uint16_t port;
-    uint8_t unit_id;
-    uint32_t max_clients;
-    double idle_timeout;       /* s */
-    enum word_order word_order;
-} cfg_modbus_server;
-
-/* LCM publishing (lcmpub.h).  The URL is checked by config_lcm.c: fkfd
- * sends nothing beyond this host unless the user asks for it with a ttl. */
-typedef struct cfg_lcm {
-    int enabled;
-    char url[CFG_PATH_MAX];    /* udpm://, file://...?mode=w|a, memq:// */
-    char estimate_channel[CFG_NAME_MAX];
-    char health_channel[CFG_NAME_MAX];
-    char samples_channel[CFG_NAME_MAX];
-    int publish_samples;
-    uint32_t queue_blocks;     /* blocks the publisher may lag behind */
-} cfg_lcm;
 
 typedef struct fkfd_config {
     char file[CFG_PATH_MAX];
@@ -154,30 +93,32 @@ typedef struct fkfd_config {
     uint32_t n_cal;            /* calibration columns (0 if all sensors are
                                   references; the estimator then keeps one
                                   unused column) */
-    cfg_modbus_server modbus;
-    cfg_lcm lcm;
+    /* the outputs' groups, in the schema's order (config_section) */
+    _Alignas(16) unsigned char section_data[CFG_MAX_SECTIONS][CFG_SECTION_MAX];
+    const struct cfg_schema *schema;
     /* not errors, but worth a line in the log (e.g. a calibration term
      * no sensor can ever observe) */
     uint32_t n_warnings;
     char warnings[16][CFG_ERROR_MAX];
 } fkfd_config;
 
-/* Read and check FILE.  On error returns -1 and writes
- * "FILE:LINE: KEY: reason" into err. */
-int config_load(fkfd_config *cfg, const char *file, char *err, size_t err_size);
+/* Read and check FILE against schema (cfg_schema.h: the buses and the
+ * outputs' groups).  On error returns -1 and writes "FILE:LINE: KEY:
+ * reason" into err. */
+int config_load(fkfd_config *cfg, const struct cfg_schema *schema, const char *file, char *err,
+                size_t err_size);
 /* Same, from a string (tests); name is used in messages. */
-int config_load_string(fkfd_config *cfg, const char *text, const char *name, char *err,
-                       size_t err_size);
+int config_load_string(fkfd_config *cfg, const struct cfg_schema *schema, const char *text,
+                       const char *name, char *err, size_t err_size);
 
-/* Print every key with its type, default and range (the table). */
-void config_print_keys(void *stream);
+/* Print every key with its type, default and range (the tables). */
+void config_print_keys(void *stream, const struct cfg_schema *schema);
 
 int config_state_index(const fkfd_config *cfg, const char *name);
 int config_link_index(const fkfd_config *cfg, const char *name);
 int config_sensor_index(const fkfd_config *cfg, const char *name);
-
-const char *config_reg_type_name(enum cfg_reg_type t);
-/* Registers a value of this type occupies. */
-unsigned config_reg_count(enum cfg_reg_type t);
+/* An output's group as parsed (its defaults if absent from the file);
+ * NULL if the schema has no such section. */
+const void *config_section(const fkfd_config *cfg, const struct cfg_section *sec);
 
 #endif

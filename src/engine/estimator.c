@@ -1,6 +1,8 @@
 /* estimator.c - see estimator.h */
 #include "estimator.h"
 
+#include "terms.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -33,11 +35,8 @@ uint32_t est_block_capacity(const fkfd_config *cfg)
 {
     uint64_t cap = 0;
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        /* a CAN sensor arrives at its message's period, not a poll's */
-        const cfg_sensor *s = &cfg->sensors[i];
-        double poll = cfg->links[s->link].type == CFG_LINK_CAN ? s->period
-                                                               : cfg->links[s->link].poll_period;
-        cap += (uint64_t)floor(cfg->block_period / poll) + 2;
+        /* as often as its bus delivers it (a poll, a message) */
+        cap += (uint64_t)floor(cfg->block_period / cfg->sensors[i].sample_period) + 2;
     }
     return cap > 65536 ? 65536 : (uint32_t)cap;
 }
@@ -171,18 +170,6 @@ static double drift_time(const estimator *e, int64_t block_index)
     return (double)(block_index + 1) * e->period_s;
 }
 
-static uint32_t make_terms(const cfg_sensor *s, double t, fkf_term *terms)
-{
-    uint32_t nt = 0;
-    if (s->bias_col >= 0)
-        terms[nt++] = (fkf_term){.col = (uint32_t)s->bias_col, .kind = FKF_TERM_LINEAR, .coef = 1};
-    if (s->drift_col >= 0)
-        terms[nt++] = (fkf_term){.col = (uint32_t)s->drift_col, .kind = FKF_TERM_LINEAR, .coef = t};
-    if (s->gain_col >= 0)
-        terms[nt++] = (fkf_term){.col = (uint32_t)s->gain_col, .kind = FKF_TERM_GAIN, .coef = 1};
-    return nt;
-}
-
 /* Rows from the block's samples; out-of-range and non-finite values are
  * counted and flagged, not rows. */
 static uint32_t build_rows(estimator *e, const asm_block *b, double t)
@@ -213,17 +200,12 @@ static uint32_t build_rows(estimator *e, const asm_block *b, double t)
         row->value = smp->value;
         row->sigma = s->sigma;
         row->h = s->h;
-        row->terms = &e->terms[(size_t)r * 3];
-        row->n_terms = make_terms(s, t, &e->terms[(size_t)r * 3]);
+        row->terms = &e->terms[(size_t)r * TERMS_MAX];
+        row->n_terms = terms_of(s, t, &e->terms[(size_t)r * TERMS_MAX]);
         e->last_row[smp->sensor] = (int32_t)r;
         r++;
     }
     return r;
-}
-
-static double cov_at(const estimator *e, int i, int j)
-{
-    return e->cov_c[(size_t)i * e->m + (size_t)j];
 }
 
 /* corrected = raw - F c for a sensor without a row this block. */
@@ -235,30 +217,10 @@ static void correct_last(const estimator *e, uint32_t i, const double *s_est, sn
         out->raw = out->corrected = out->corrected_sd = 0;
         return;
     }
-    double hs = 0;
+    double hs = 0, Fc, FSF;
     for (uint32_t q = 0; q < e->n; q++)
         hs += s->h[q] * s_est[q];
-    int col[3];
-    double f[3];
-    int nt = 0;
-    if (s->bias_col >= 0) {
-        col[nt] = s->bias_col;
-        f[nt++] = 1;
-    }
-    if (s->drift_col >= 0) {
-        col[nt] = s->drift_col;
-        f[nt++] = tr->last_drift_t;
-    }
-    if (s->gain_col >= 0) {
-        col[nt] = s->gain_col;
-        f[nt++] = hs;
-    }
-    double Fc = 0, FSF = 0;
-    for (int a = 0; a < nt; a++) {
-        Fc += f[a] * e->c[col[a]];
-        for (int bq = 0; bq < nt; bq++)
-            FSF += f[a] * f[bq] * cov_at(e, col[a], col[bq]);
-    }
+    terms_apply(s, tr->last_drift_t, hs, e->c, e->cov_c, e->m, &Fc, &FSF);
     out->raw = tr->last_value;
     out->corrected = tr->last_value - Fc;
     out->corrected_sd = sqrt(s->sigma * s->sigma + (FSF > 0 ? FSF : 0));
@@ -269,18 +231,8 @@ static void correct_last(const estimator *e, uint32_t i, const double *s_est, sn
 static void offset_now(const estimator *e, const cfg_sensor *s, double t, double *value,
                        double *sd)
 {
-    double v = 0, var = 0;
-    if (s->bias_col >= 0) {
-        v += e->c[s->bias_col];
-        var += cov_at(e, s->bias_col, s->bias_col);
-    }
-    if (s->drift_col >= 0) {
-        v += e->c[s->drift_col] * t;
-        var += t * t * cov_at(e, s->drift_col, s->drift_col);
-        if (s->bias_col >= 0)
-            var += 2 * t * cov_at(e, s->bias_col, s->drift_col);
-    }
-    *value = v;
+    double var;
+    terms_apply(s, t, 0, e->c, e->cov_c, e->m, value, &var);
     *sd = sqrt(var > 0 ? var : 0);
 }
 

@@ -24,10 +24,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 import plantrun as pr  # noqa: E402
+from plantrun import fkfdrun  # noqa: E402
 
 PY = sys.executable
 CANPLANT = os.path.join(pr.ROOT, "tools", "canplant.py")
 DATA = os.path.join(pr.ROOT, "tests", "data", "can")
+CAN_LINK = '{ name = "bus0"; type = "can"; interface = "vcan0"; fd = %s; }'
 
 
 def sh(cmd, timeout=10, check=True):
@@ -52,12 +54,6 @@ def can_receivers(iface="vcan0"):
     return n
 
 
-def logtext(proc):
-    """The log of a plantrun.Proc, also after it was stopped."""
-    with open(proc.log_path) as f:
-        return f.read()
-
-
 def tx_packets(iface="vcan0"):
     return int(open("/sys/class/net/%s/statistics/tx_packets" % iface).read())
 
@@ -65,7 +61,7 @@ def tx_packets(iface="vcan0"):
 class Scenario:
     def __init__(self, outdir):
         self.out = outdir
-        self.stack = pr.Stack(_Dir(outdir))
+        self.stack = pr.Stack(outdir)
         self.f = {}
 
     def write(self, name, text):
@@ -75,17 +71,11 @@ class Scenario:
         return path
 
     def fkfd(self, conf, port, extra=(), blocks=1):
-        daemon = self.stack.fkfd(conf, extra=extra)
-        pr.wait_for(lambda: pr.port_open(port) or not daemon.alive(), "fkfd's Modbus server", 15)
-        assert daemon.alive(), "fkfd exited:\n" + daemon.text()
-        reader = pr.reader_for(conf, port)
-        pr.wait_blocks(reader, blocks, 20)
-        return daemon, reader
+        return self.stack.serve_fkfd(conf, port, extra=extra, blocks=blocks, timeout=15)
 
     def canplant(self, plant_json, name="canplant", extra=()):
         p = self.stack.start(name, [PY, CANPLANT, "--plant", plant_json] + list(extra))
-        pr.wait_for(lambda: "ready" in p.text() or not p.alive(), "canplant", 15)
-        assert p.alive(), "canplant exited:\n" + p.text()
+        p.wait_up(lambda: "ready" in p.text(), "canplant", 15)
         return p
 
     def close(self):
@@ -93,52 +83,32 @@ class Scenario:
         logs = {}
         for p in self.stack.procs:
             try:
-                logs[os.path.basename(p.log_path)] = logtext(p)[-3000:]
+                logs[os.path.basename(p.log_path)] = p.text()[-3000:]
             except OSError:
                 pass
         self.f["logs"] = logs
 
 
-class _Dir:
-    """What plantrun.Stack wants of a pytest tmp_path: '/'."""
-
-    def __init__(self, path):
-        self.path = path
-
-    def __truediv__(self, name):
-        return os.path.join(self.path, name)
-
-
 # ---- a. decoding of known frames sent with cansend ----
 
-DECODE_CONF = """
-block_period = 0.1;
-states = (
-  { name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; process_noise = 0.1; }
-);
-links = (
-  { name = "bus0"; type = "can"; interface = "vcan0"; fd = true; }
-);
-sensors = (
-  { name = "S_I"; link = "bus0"; can_id = 0x123; extended = false; start_bit = 0; length = 16;
+DECODE_SENSORS = [
+    """{ name = "S_I"; link = "bus0"; can_id = 0x123; extended = false; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.01; offset = 0.0; period = 0.1;
-    sigma = 0.05; measures = { level = 1.0; }; reference = true; },
-  { name = "S_M"; link = "bus0"; can_id = 0x123; extended = false; start_bit = 23; length = 16;
+    sigma = 0.05; measures = { level = 1.0; }; reference = true; }""",
+    """{ name = "S_M"; link = "bus0"; can_id = 0x123; extended = false; start_bit = 23; length = 16;
     byte_order = "motorola"; signed = true; scale = 0.01; offset = 0.0; period = 0.1;
-    sigma = 0.05; measures = { level = -1.0; }; bias = 0.5; },
-  { name = "S_X"; link = "bus0"; can_id = 0x1ABCDE01; extended = true; start_bit = 4;
+    sigma = 0.05; measures = { level = -1.0; }; bias = 0.5; }""",
+    """{ name = "S_X"; link = "bus0"; can_id = 0x1ABCDE01; extended = true; start_bit = 4;
     length = 12; byte_order = "intel"; signed = true; scale = 0.01; offset = 3.0; period = 0.1;
-    sigma = 0.05; measures = { level = 1.0; }; bias = 0.5; },
-  { name = "S_F"; link = "bus0"; can_id = 0x201; extended = false; start_bit = 320; length = 16;
-    byte_order = "intel"; signed = false; scale = 0.001; offset = 0.0; period = 0.1;
-    sigma = 0.05; measures = { level = 1.0; }; bias = 0.5; },
-  { name = "S_MX"; link = "bus0"; can_id = 0x300; extended = false; start_bit = 8; length = 16;
+    sigma = 0.05; measures = { level = 1.0; }; bias = 0.5; }""",
+    """{ name = "S_F"; link = "bus0"; can_id = 0x201; extended = false; start_bit = 320;
+    length = 16; byte_order = "intel"; signed = false; scale = 0.001; offset = 0.0; period = 0.1;
+    sigma = 0.05; measures = { level = 1.0; }; bias = 0.5; }""",
+    """{ name = "S_MX"; link = "bus0"; can_id = 0x300; extended = false; start_bit = 8; length = 16;
     byte_order = "intel"; signed = false; scale = 0.01; offset = 0.0; period = 0.1;
     mux = { start_bit = 0; length = 8; byte_order = "intel"; value = 2; };
-    sigma = 0.05; measures = { level = 1.0; }; bias = 0.5; }
-);
-modbus_server = { port = %d; };
-"""
+    sigma = 0.05; measures = { level = 1.0; }; bias = 0.5; }""",
+]
 
 # the frames, written by hand from the signal layouts above (checked
 # against tools/canplant.py --encode when written):
@@ -161,7 +131,8 @@ DECODE_EXPECT = {"S_I": 2.00, "S_M": -2.01, "S_X": 2.02, "S_F": 1.998, "S_MX": 1
 
 def scenario_decode(sc):
     (port,) = pr.free_ports(1)
-    conf = sc.write("decode.conf", DECODE_CONF % port)
+    conf = sc.write("decode.conf", fkfdrun.config_text(
+        [fkfdrun.STATE_LEVEL], [CAN_LINK % "true"], DECODE_SENSORS, port, window=None))
     daemon, reader = sc.fkfd(conf, port)
     pr.wait_for(lambda: can_receivers() >= 1, "fkfd's CAN socket on vcan0", 10)
     end = time.monotonic() + 3.0
@@ -182,36 +153,21 @@ def scenario_decode(sc):
 
 # ---- b. mixed plant: Modbus (plantsim) and CAN (canplant) on the same states ----
 
-MIXED_CONF = """
-block_period = 0.1;
-calibration = { window = 600; };
-states = (
-  { name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; process_noise = 0.1; },
-  { name = "temp"; unit = "degC"; initial = 60.0; initial_sigma = 10.0; process_noise = 0.5; }
-);
-links = (
-  { name = "a"; type = "tcp"; port = %(pa)d; poll_period = 0.1; timeout = 0.05;
-    reconnect_max = 0.5; },
-  { name = "bus0"; type = "can"; interface = "vcan0"; fd = false; }
-);
-sensors = (
-  { name = "L0"; link = "a"; address = 0; sigma = 0.005; measures = { level = 1.0; };
-    reference = true; },
-  { name = "L1"; link = "a"; address = 2; sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; },
-  { name = "T0"; link = "a"; address = 10; sigma = 0.1; measures = { temp = 1.0; };
-    reference = true; },
-  { name = "C1"; link = "bus0"; can_id = 0x181; extended = false; start_bit = 0; length = 16;
+# the Modbus part: the tank's references L0 and T0 (fkfdrun) and L1, on link a
+MIXED_MODBUS = [fkfdrun.SENSOR_L0, """{ name = "L1"; link = "a"; address = 2; sigma = 0.01;
+    measures = { level = 1.0; }; bias = 0.2; }""", fkfdrun.SENSOR_T0]
+MIXED_SENSORS = MIXED_MODBUS + [
+    """{ name = "C1"; link = "bus0"; can_id = 0x181; extended = false; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.001; offset = 0.0; period = 0.1;
-    sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; },
-  { name = "C2"; link = "bus0"; can_id = 0x181; extended = false; start_bit = 23; length = 16;
+    sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; }""",
+    """{ name = "C2"; link = "bus0"; can_id = 0x181; extended = false; start_bit = 23; length = 16;
     byte_order = "motorola"; signed = true; scale = 0.001; offset = 0.0; period = 0.1;
-    sigma = 0.01; measures = { level = -1.0; }; bias = 0.2; },
-  { name = "C3"; link = "bus0"; can_id = 0x18FF0A01; extended = true; start_bit = 0;
+    sigma = 0.01; measures = { level = -1.0; }; bias = 0.2; }""",
+    """{ name = "C3"; link = "bus0"; can_id = 0x18FF0A01; extended = true; start_bit = 0;
     length = 16; byte_order = "intel"; signed = true; scale = 0.01; offset = 0.0; period = 0.1;
-    sigma = 0.2; measures = { temp = 1.0; }; bias = 5.0; }
-);
-modbus_server = { port = %(ps)d; };
-"""
+    sigma = 0.2; measures = { temp = 1.0; }; bias = 5.0; }""",
+]
+MIXED_STATES = [fkfdrun.STATE_LEVEL, fkfdrun.STATE_TEMP]
 
 # walk = 0: plantsim and canplant (on plantsim's clock, --t0-from) then
 # serve the same states.  Slow states: a Modbus value is older than its
@@ -219,13 +175,10 @@ modbus_server = { port = %(ps)d; };
 # frame carries the kernel's receive time, so a slope s shows as a bias
 # error of about s * 15 ms (0.3 m over 20 s gave 0.0015 m, 2 sd); these
 # slopes keep it below 0.3 sd.
-MIXED_PLANT = """
-states = (
-  { name = "level"; mean = 2.0; amplitude = 0.1; period = 40.0; walk = 0.0; },
-  { name = "temp"; mean = 60.0; amplitude = 1.0; period = 60.0; walk = 0.0; }
-);
-sensors = ( { name = "L1"; bias = 0.05; } );
-"""
+MIXED_PLANT = fkfdrun.plant_text(
+    ['{ name = "level"; mean = 2.0; amplitude = 0.1; period = 40.0; walk = 0.0; }',
+     '{ name = "temp"; mean = 60.0; amplitude = 1.0; period = 60.0; walk = 0.0; }'],
+    ['{ name = "L1"; bias = 0.05; }'])
 
 MIXED_CAN = {
     "states": {"level": {"mean": 2.0, "amplitude": 0.1, "period": 40.0, "walk": 0.0},
@@ -248,16 +201,16 @@ MIXED_BIASED = ("L1", "C1", "C2", "C3")
 
 def scenario_mixed(sc, seconds=16.0):
     pa, ps = pr.free_ports(2)
-    conf = sc.write("mixed.conf", MIXED_CONF % {"pa": pa, "ps": ps})
+    link = fkfdrun.tcp_link("a", pa)
+    conf = sc.write("mixed.conf", fkfdrun.config_text(MIXED_STATES, [link, CAN_LINK % "false"],
+                                                      MIXED_SENSORS, ps))
     plant = sc.write("mixed-plant.conf", MIXED_PLANT)
     can_json = sc.write("mixed-can.json", json.dumps(MIXED_CAN))
     # plantsim serves Modbus only: it gets the configuration without the CAN
     # link and sensors (same states, link and Modbus sensors)
-    modbus_only = re.sub(r",\n  \{ name = \"bus0\";[^}]*\}", "", MIXED_CONF)
-    modbus_only = re.sub(r",\n  \{ name = \"C\d\";[^}]*\{[^}]*\}[^}]*\}", "", modbus_only)
-    sim = sc.stack.plant(sc.write("mixed-modbus.conf", modbus_only % {"pa": pa, "ps": ps}),
-                         plant)
-    pr.wait_for(lambda: pr.port_open(pa), "plant simulator", 15)
+    modbus_only = sc.write("mixed-modbus.conf",
+                           fkfdrun.config_text(MIXED_STATES, [link], MIXED_MODBUS, ps))
+    sim = sc.stack.serve_plant(modbus_only, plant, (pa,), timeout=15)
     pr.wait_for(lambda: os.path.exists(sim.truth) and os.path.getsize(sim.truth) > 40,
                 "plantsim's truth", 10)
     can_truth = os.path.join(sc.out, "can-truth.csv")
@@ -292,22 +245,14 @@ def scenario_mixed(sc, seconds=16.0):
 
 # ---- c. interface down/up and deleted/re-created ----
 
-IFACE_CONF = """
-block_period = 0.1;
-states = (
-  { name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; process_noise = 0.1; }
-);
-links = ( { name = "bus0"; type = "can"; interface = "vcan0"; fd = false; } );
-sensors = (
-  { name = "C0"; link = "bus0"; can_id = 0x101; start_bit = 0; length = 16;
+IFACE_SENSORS = [
+    """{ name = "C0"; link = "bus0"; can_id = 0x101; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.001; period = 0.1; sigma = 0.01;
-    measures = { level = 1.0; }; reference = true; },
-  { name = "C1"; link = "bus0"; can_id = 0x102; start_bit = 0; length = 16;
+    measures = { level = 1.0; }; reference = true; }""",
+    """{ name = "C1"; link = "bus0"; can_id = 0x102; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.001; period = 0.1; sigma = 0.01;
-    measures = { level = 1.0; }; bias = 0.2; }
-);
-modbus_server = { port = %d; };
-"""
+    measures = { level = 1.0; }; bias = 0.2; }""",
+]
 
 IFACE_CAN = {
     "states": {"level": {"mean": 2.0, "amplitude": 0.2, "period": 20.0}},
@@ -331,7 +276,8 @@ IFACE_END = 16.0
 
 def scenario_iface(sc):
     (port,) = pr.free_ports(1)
-    conf = sc.write("iface.conf", IFACE_CONF % port)
+    conf = sc.write("iface.conf", fkfdrun.config_text(
+        [fkfdrun.STATE_LEVEL], [CAN_LINK % "false"], IFACE_SENSORS, port, window=None))
     can_json = sc.write("iface-can.json", json.dumps(IFACE_CAN))
     cp = sc.canplant(can_json)
     daemon, reader = sc.fkfd(conf, port)
@@ -362,20 +308,17 @@ def scenario_iface(sc):
 
 # ---- d. burst: cangen at ~8000 frames/s for 10 s ----
 
-BURST_CONF = """
-block_period = 0.1;
-states = (
-  { name = "level"; unit = "m"; initial = 2.0; initial_sigma = 100.0; process_noise = 1000.0; }
-);
-links = ( { name = "bus0"; type = "can"; interface = "vcan0"; fd = false; } );
-sensors = (
-  { name = "B0"; link = "bus0"; can_id = 0x123; start_bit = 0; length = 16;
+def burst_conf(port):
+    """B0, a frame every millisecond; LCM on, for HealthListener."""
+    return fkfdrun.config_text(
+        ['{ name = "level"; unit = "m"; initial = 2.0; initial_sigma = 100.0; '
+         'process_noise = 1000.0; }'],
+        [CAN_LINK % "false"],
+        ["""{ name = "B0"; link = "bus0"; can_id = 0x123; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.001; period = 0.001; sigma = 100.0;
-    measures = { level = 1.0; }; reference = true; }
-);
-modbus_server = { port = %d; };
-lcm = { enabled = true; url = "udpm://239.255.76.67:7667?ttl=0"; };
-"""
+    measures = { level = 1.0; }; reference = true; }"""],
+        port, window=None,
+        more=['lcm = { enabled = true; url = "udpm://239.255.76.67:7667?ttl=0"; };'])
 
 
 BURST_CMD = ["cangen", "vcan0", "-g", "0.8", "-c", "8", "-p", "100", "-I", "123", "-L", "8",
@@ -428,12 +371,19 @@ class HealthListener:
         self.thread.join(timeout=2)
 
 
-def scenario_burst(sc):
+def burst_fkfd(sc, name):
+    """fkfd on burst_conf, once its CAN socket is open, and a HealthListener:
+    (health, daemon, reader)."""
     (port,) = pr.free_ports(1)
-    conf = sc.write("burst.conf", BURST_CONF % port)
+    conf = sc.write(name + ".conf", burst_conf(port))
     health = HealthListener(sc.out)
     daemon, reader = sc.fkfd(conf, port)
     pr.wait_for(lambda: can_receivers() >= 1, "fkfd's CAN socket on vcan0", 10)
+    return health, daemon, reader
+
+
+def scenario_burst(sc):
+    health, daemon, reader = burst_fkfd(sc, "burst")
     health.wait_blocks(3)
     before = health.link("bus0")
     tx0 = tx_packets()
@@ -454,7 +404,7 @@ def scenario_burst(sc):
     reader.close()
     sc.f["B0_raw"] = v["sensor.B0.raw"]
     sc.f["fkfd_rc"] = daemon.stop()
-    sc.f["fkfd_log"] = logtext(daemon)[-3000:]
+    sc.f["fkfd_log"] = daemon.text()[-3000:]
 
 
 # ---- error frames: bus-off and restart, sent by python-can ----
@@ -464,11 +414,7 @@ CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x40, 0x100
 
 def scenario_busoff(sc):
     import can
-    (port,) = pr.free_ports(1)
-    conf = sc.write("busoff.conf", BURST_CONF % port)
-    health = HealthListener(sc.out)
-    daemon, reader = sc.fkfd(conf, port)
-    pr.wait_for(lambda: can_receivers() >= 1, "fkfd's CAN socket on vcan0", 10)
+    health, daemon, reader = burst_fkfd(sc, "busoff")
     bus = can.interface.Bus(channel="vcan0", interface="socketcan")
     data = bytes.fromhex("D007000000000000")
     for _ in range(5):
@@ -487,7 +433,7 @@ def scenario_busoff(sc):
     health.close()
     reader.close()
     sc.f["fkfd_rc"] = daemon.stop()
-    sc.f["fkfd_log"] = logtext(daemon)[-3000:]
+    sc.f["fkfd_log"] = daemon.text()[-3000:]
 
 
 # ---- e. recorded candump log replayed with canplayer ----
@@ -548,7 +494,7 @@ def scenario_canplant_frames(sc):
     time.sleep(0.2)
     sc.f["canplant_rc"] = cp.stop()
     dump.stop()
-    lines = [ln.split()[-1] for ln in logtext(dump).splitlines() if ln.startswith("(")]
+    lines = [ln.split()[-1] for ln in dump.text().splitlines() if ln.startswith("(")]
     counts = {}
     for ln in lines:
         counts[ln] = counts.get(ln, 0) + 1

@@ -29,47 +29,11 @@ sys.path.insert(0, HERE)
 
 import lcmrun  # noqa: E402
 import plantrun as pr  # noqa: E402
+from plantrun import fkfdrun  # noqa: E402
 
-CONF = """
-block_period = 0.1;
-calibration = {{ window = 600; }};
-states = (
-  {{ name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; process_noise = 0.1; }},
-  {{ name = "temp"; unit = "degC"; initial = 60.0; initial_sigma = 10.0; process_noise = 0.5; }}
-);
-links = (
-  {{ name = "a"; type = "tcp"; port = {pa}; poll_period = 0.1; timeout = 0.05;
-     reconnect_max = 0.5; }},
-  {{ name = "b"; type = "tcp"; port = {pb}; poll_period = 0.1; timeout = 0.05;
-     reconnect_max = 0.5; }}
-);
-sensors = (
-  {{ name = "L0"; link = "a"; address = 0; sigma = 0.005; measures = {{ level = 1.0; }};
-     reference = true; }},
-  {{ name = "L1"; link = "b"; address = 0; sigma = 0.01; measures = {{ level = 1.0; }};
-     bias = 0.2; drift = 0.001; }},
-  {{ name = "L2"; link = "a"; address = 2; type = "int16"; scale = 0.001; sigma = 0.01;
-     measures = {{ level = 1.0; }}; bias = 0.2; range = [0.0, 10.0]; }},
-  {{ name = "T0"; link = "a"; address = 10; sigma = 0.1; measures = {{ temp = 1.0; }};
-     reference = true; }},
-  {{ name = "T1"; link = "b"; address = 10; word_order = "CDAB"; sigma = 0.2;
-     measures = {{ temp = 1.0; }}; bias = 5.0; gain = 0.05; }}
-);
-modbus_server = {{ port = {ps}; }};
-lcm = {{ enabled = true; url = "{url}"; publish_samples = true; }};
-"""
-
-PLANT = """
-states = (
-  { name = "level"; mean = 2.0; amplitude = 0.3; period = 20.0; walk = 0.005; },
-  { name = "temp"; mean = 60.0; amplitude = 3.0; period = 30.0; walk = 0.02; }
-);
-sensors = (
-  { name = "L1"; bias = 0.05; },
-  { name = "L2"; bias = -0.08; },
-  { name = "T1"; bias = 1.5; }
-);
-"""
+# the tank of test_daemon.py (fkfdrun.TANK_*) with drift and gain priors and LCM on
+PRIORS = {"L1": "drift = 0.001;", "T1": "gain = 0.05;"}
+LCM = 'lcm = { enabled = true; url = "%s"; publish_samples = true; };'
 
 
 def only_loopback():
@@ -79,26 +43,13 @@ def only_loopback():
     return [line.split(":")[1].strip() for line in out.splitlines()]
 
 
-def log_text(proc, tail=4000):
-    with open(proc.log_path, errors="replace") as f:
-        return f.read()[-tail:]
-
-
-def wait_up(proc, cond, what, timeout=10.0):
-    """wait_for, failing at once with its log when the process exits."""
-    def up():
-        assert proc.alive(), "%s exited:\n%s" % (what, log_text(proc))
-        return cond()
-    pr.wait_for(up, what, timeout)
-
-
 def start_logger(stack, path):
     lcmrun.need_tools(lcmrun.LCM_LOGGER)
     # --lcm-url=, not -l: -l is broken in LCM 1.3.1
     assert lcmrun.lcm_receivers() == (0, False), "LCM already in use in this namespace"
     p = stack.start("lcm-logger", [lcmrun.LCM_LOGGER, "--lcm-url=" + lcmrun.URL, path])
     # it says nothing when ready: wait until its socket has joined the group
-    wait_up(p, lambda: lcmrun.lcm_receivers() == (1, True), "lcm-logger")
+    p.wait_up(lambda: lcmrun.lcm_receivers() == (1, True), "lcm-logger")
     time.sleep(0.1)
     return p
 
@@ -135,34 +86,23 @@ def spy_runs(out, stack_alive):
     return found
 
 
-class _Path(str):
-    """plantrun.Stack wants a pathlib-like folder: folder / name."""
-
-    def __truediv__(self, name):
-        return os.path.join(self, name)
-
-
 def fkfd_run(args, out, findings):
     pa, pb, ps = pr.free_ports(3)  # free inside this namespace
     conf = os.path.join(out, "fkfd.conf")
     with open(conf, "w") as f:
-        f.write(CONF.format(pa=pa, pb=pb, ps=ps, url=lcmrun.URL))
+        f.write(fkfdrun.tank_config(pa, pb, ps, PRIORS, more=[LCM % lcmrun.URL]))
     plant = os.path.join(out, "plant.conf")
     with open(plant, "w") as f:
-        f.write(PLANT)
+        f.write(fkfdrun.tank_plant())
     findings["conf"] = conf
     record = os.path.join(out, "samples.csv")
     log = os.path.join(out, "run.lcmlog")
-    stack = pr.Stack(_Path(out))
+    stack = pr.Stack(out)
     snaps = []
     try:
         logger = start_logger(stack, log)
-        sim = stack.plant(conf, plant)
-        wait_up(sim, lambda: pr.port_open(pa) and pr.port_open(pb), "plant simulator")
-        daemon = stack.fkfd(conf, record=record)
-        wait_up(daemon, lambda: pr.port_open(ps), "fkfd's Modbus server")
-        reader = pr.reader_for(conf, ps)
-        pr.wait_blocks(reader, 1)
+        stack.serve_plant(conf, plant, (pa, pb))
+        daemon, reader = stack.serve_fkfd(conf, ps, record=record)
         t0 = time.monotonic()
         spy = {}
         t = threading.Thread(target=lambda: spy.update(spy_runs(out, daemon.alive)))
@@ -176,10 +116,10 @@ def fkfd_run(args, out, findings):
         findings["spy"] = spy
         reader.close()
         findings["fkfd_rc"] = daemon.stop()
-        findings["fkfd_log"] = log_text(daemon)
+        findings["fkfd_log"] = daemon.text()[-4000:]
         time.sleep(0.5)  # the last messages reach the logger
         findings["logger_rc"] = logger.stop(sig=signal.SIGINT)
-        findings["logger_log"] = log_text(logger)
+        findings["logger_log"] = logger.text()[-4000:]
     finally:
         stack.close()
     findings["snapshots"] = snaps

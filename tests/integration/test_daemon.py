@@ -17,57 +17,18 @@ import time
 import pytest
 
 import plantrun as pr
+from plantrun import fkfdrun
 
 STALE = 1
 OUT_OF_RANGE = 8
 
-CONF = """
-block_period = 0.1;
-calibration = {{ window = 600; }};
-states = (
-  {{ name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; process_noise = 0.1; }},
-  {{ name = "temp"; unit = "degC"; initial = 60.0; initial_sigma = 10.0; process_noise = 0.5; }}
-);
-links = (
-  {{ name = "a"; type = "tcp"; port = {pa}; poll_period = 0.1; timeout = 0.05;
-     reconnect_max = 0.5; }},
-  {{ name = "b"; type = "tcp"; port = {pb}; poll_period = 0.1; timeout = 0.05;
-     reconnect_max = 0.5; }}{rtu_link}
-);
-sensors = (
-  {{ name = "L0"; link = "a"; address = 0; sigma = 0.005; measures = {{ level = 1.0; }};
-     reference = true; }},
-  {{ name = "L1"; link = "b"; address = 0; sigma = 0.01; measures = {{ level = 1.0; }};
-     bias = 0.2; }},
-  {{ name = "L2"; link = "a"; address = 2; type = "int16"; scale = 0.001; sigma = 0.01;
-     measures = {{ level = 1.0; }}; bias = 0.2; range = [0.0, 10.0]; }},
-  {{ name = "T0"; link = "a"; address = 10; sigma = 0.1; measures = {{ temp = 1.0; }};
-     reference = true; }},
-  {{ name = "T1"; link = "b"; address = 10; word_order = "CDAB"; sigma = 0.2;
-     measures = {{ temp = 1.0; }}; bias = 5.0; }}{rtu_sensor}
-);
-modbus_server = {{ port = {ps}; }};
-"""
-
-RTU_LINK = """,
-  { name = "r"; type = "rtu"; device = "%s"; baud = 19200; unit_id = 7; poll_period = 0.2;
-    timeout = 0.15; reconnect_max = 0.5; }"""
-RTU_SENSOR = """,
-  { name = "L3"; link = "r"; function = 3; address = 5; type = "uint32"; word_order = "CDAB";
-    scale = 0.0001; sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; }"""
-
-PLANT = """
-states = (
-  {{ name = "level"; mean = 2.0; amplitude = 0.3; period = 20.0; walk = 0.005; }},
-  {{ name = "temp"; mean = 60.0; amplitude = 3.0; period = 30.0; walk = 0.02; }}
-);
-sensors = (
-  {{ name = "L1"; bias = 0.05; }},
-  {{ name = "L2"; bias = -0.08; {failure} }},
-  {{ name = "T1"; bias = 1.5; }}{rtu_sensor}
-);
-links = ( {{ name = "b"; {outage} }} );
-"""
+# the tank (fkfdrun.TANK_*), and an RTU sensor through a socat pty pair
+RTU_LINK = ('{ name = "r"; type = "rtu"; device = "%s"; baud = 19200; unit_id = 7;\n'
+            '    poll_period = 0.2; timeout = 0.15; reconnect_max = 0.5; }')
+RTU_SENSOR = ('{ name = "L3"; link = "r"; function = 3; address = 5; type = "uint32";\n'
+              '    word_order = "CDAB"; scale = 0.0001; sigma = 0.01;\n'
+              '    measures = { level = 1.0; }; bias = 0.2; }')
+RTU_PLANT_SENSOR = '{ name = "L3"; bias = 0.03; }'
 
 BIASED = ("L1", "L2", "T1")
 
@@ -75,12 +36,12 @@ BIASED = ("L1", "L2", "T1")
 def write_plant(tmp_path, outage="", rtu=None, failure=""):
     pa, pb, ps = pr.free_ports(3)
     conf = tmp_path / "plant.conf"
-    conf.write_text(CONF.format(pa=pa, pb=pb, ps=ps,
-                                rtu_link=RTU_LINK % rtu if rtu else "",
-                                rtu_sensor=RTU_SENSOR if rtu else ""))
+    conf.write_text(fkfdrun.tank_config(pa, pb, ps, links=[RTU_LINK % rtu] if rtu else [],
+                                        sensors=[RTU_SENSOR] if rtu else []))
     plant = tmp_path / "truth.conf"
-    plant.write_text(PLANT.format(outage=outage, failure=failure,
-                                  rtu_sensor=',\n  { name = "L3"; bias = 0.03; }' if rtu else ""))
+    plant.write_text(fkfdrun.tank_plant({"L2": failure},
+                                        sensors=[RTU_PLANT_SENSOR] if rtu else [],
+                                        links=[fkfdrun.with_keys('{ name = "b"; }', outage)]))
     return str(conf), str(plant), (pa, pb, ps)
 
 
@@ -101,12 +62,8 @@ def read_csv(path):
 
 
 def start(stack, tmp_path, conf, plant, ports, record=None, extra_plant=()):
-    sim = stack.plant(conf, plant, extra=extra_plant)
-    pr.wait_for(lambda: pr.port_open(ports[0]) and pr.port_open(ports[1]), "plant simulator")
-    daemon = stack.fkfd(conf, record=record)
-    pr.wait_for(lambda: pr.port_open(ports[2]), "fkfd's Modbus server")
-    reader = pr.reader_for(conf, ports[2])
-    pr.wait_blocks(reader, 1)
+    sim = stack.serve_plant(conf, plant, ports[:2], extra=extra_plant)
+    daemon, reader = stack.serve_fkfd(conf, ports[2], record=record)
     return sim, daemon, reader
 
 

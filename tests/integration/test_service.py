@@ -10,15 +10,15 @@ import subprocess
 import time
 
 import plantrun as pr
+from plantrun import fkfdrun
 
-CONF = """
-block_period = 0.1;
-states = ( { name = "x"; } );
-links = ( { name = "a"; type = "tcp"; port = %d; timeout = 0.05; } );
-sensors = ( { name = "s"; link = "a"; address = 0; sigma = 1.0; measures = { x = 1.0; };
-              reference = true; } );
-modbus_server = { port = %d; };
-"""
+
+def conf_text(dead, port):
+    """One sensor on a link nothing answers on; fkfd's server on port."""
+    return fkfdrun.config_text(
+        ['{ name = "x"; }'], ['{ name = "a"; type = "tcp"; port = %d; timeout = 0.05; }' % dead],
+        ['{ name = "s"; link = "a"; address = 0; sigma = 1.0; measures = { x = 1.0; };\n'
+         '    reference = true; }'], port, window=None)
 
 
 def unit_for(tmp_path, binary, conf):
@@ -62,7 +62,7 @@ def test_make_install_into_destdir(tmp_path):
 def test_notify_ready_watchdog_stopping(tmp_path):
     dead, port = pr.free_ports(2)
     conf = tmp_path / "c.conf"
-    conf.write_text(CONF % (dead, port))
+    conf.write_text(conf_text(dead, port))
     sock_path = str(tmp_path / "notify")
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(sock_path)

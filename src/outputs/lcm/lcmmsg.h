@@ -8,7 +8,7 @@
 #define FKFD_LCMMSG_H
 
 #include "config.h"
-#include "driver.h"
+#include "stats.h"
 #include "mbserver.h"
 #include "sample.h"
 #include "snapshot.h"

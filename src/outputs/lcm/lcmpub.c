@@ -12,6 +12,7 @@
  * condition variable with its mutex, sits on the estimator's path.
  */
 #include "lcmpub.h"
+#include "lcm_config.h"
 
 #include "estimator.h"
 #include "log.h"
@@ -68,7 +69,7 @@ static void send_encoded(lp_publisher *p, const char *channel, const char *type,
 
 static void send_block(lp_publisher *p, const lp_slot *s)
 {
-    const cfg_lcm *c = &p->cfg->lcm;
+    const cfg_lcm *c = lcm_config_of(p->cfg);
     const int size = (int)p->buf_size;
     lm_fill_estimate(&p->msgs, s->snap);
     send_encoded(p, c->estimate_channel, "fkf.estimate_t",
@@ -147,7 +148,7 @@ lp_publisher *lp_create(const fkfd_config *cfg, lp_stats_fn stats, void *ctx, ch
     p->cfg = cfg;
     p->stats_fn = stats;
     p->stats_ctx = ctx;
-    p->n_slots = cfg->lcm.queue_blocks ? cfg->lcm.queue_blocks : 1;
+    p->n_slots = lcm_config_of(cfg)->queue_blocks ? lcm_config_of(cfg)->queue_blocks : 1;
     p->cap = est_block_capacity(cfg);
     atomic_init(&p->head, 0);
     atomic_init(&p->tail, 0);
@@ -173,12 +174,12 @@ lp_publisher *lp_create(const fkfd_config *cfg, lp_stats_fn stats, void *ctx, ch
         free_all(p);
         return NULL;
     }
-    p->lcm = lcm_create(cfg->lcm.url);
+    p->lcm = lcm_create(lcm_config_of(cfg)->url);
     if (!p->lcm) {
         snprintf(err, err_size,
                  "lcm.url \"%s\": LCM does not open it (lcm_create failed; LCM's own reason, "
                  "if any, is above)",
-                 cfg->lcm.url);
+                 lcm_config_of(cfg)->url);
         free_all(p);
         return NULL;
     }
@@ -240,7 +241,7 @@ lcm_t *lp_lcm(lp_publisher *p)
 
 size_t lp_memory(const fkfd_config *cfg)
 {
-    const uint32_t slots = cfg->lcm.queue_blocks ? cfg->lcm.queue_blocks : 1;
+    const uint32_t slots = lcm_config_of(cfg)->queue_blocks ? lcm_config_of(cfg)->queue_blocks : 1;
     const uint32_t cap = est_block_capacity(cfg);
     /* the encode buffer's size depends on the names: measure it */
     lm_msgs m;

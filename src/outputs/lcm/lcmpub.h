@@ -37,7 +37,7 @@ typedef struct lp_counters {
  * the lcm_* fields are the publisher's and filled by it afterwards. */
 typedef void (*lp_stats_fn)(void *ctx, lm_stats *out);
 
-/* lcm_create(cfg->lcm.url) and the thread.  stats may be NULL (health
+/* lcm_create(the lcm group's url) and the thread.  stats may be NULL (health
  * then has zero link and server counters).  NULL with err on failure:
  * an LCM URL that does not open is an error, never silently no LCM. */
 lp_publisher *lp_create(const fkfd_config *cfg, lp_stats_fn stats, void *ctx, char *err,

@@ -36,6 +36,7 @@
 #define FKFD_MBSERVER_H
 
 #include "config.h"
+#include "mbs_config.h"
 #include "snapshot.h"
 
 #include <stdatomic.h>

@@ -4,6 +4,7 @@
  * --register-map prints it, so the CSV cannot drift from what is served.
  */
 #include "regmap.h"
+#include "mbs_config.h"
 
 #include <float.h>
 #include <inttypes.h>
@@ -101,8 +102,8 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
                  cfg->n_states, cfg->n_sensors, CFG_MAX_STATES, CFG_MAX_SENSORS);
         return -1;
     }
-    if ((unsigned)cfg->modbus.word_order > WORD_DCBA) {
-        snprintf(err, err_size, "register map: unknown word order %d", (int)cfg->modbus.word_order);
+    if ((unsigned)mbs_config_of(cfg)->word_order > WORD_DCBA) {
+        snprintf(err, err_size, "register map: unknown word order %d", (int)mbs_config_of(cfg)->word_order);
         return -1;
     }
 
@@ -115,7 +116,7 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
         snprintf(err, err_size, "register map: out of memory for %" PRIu32 " entries", n_entries);
         return -1;
     }
-    map->word_order = cfg->modbus.word_order;
+    map->word_order = mbs_config_of(cfg)->word_order;
 
     uint32_t addr = 0;
     for (size_t i = 0; i < sizeof header / sizeof header[0]; i++) {

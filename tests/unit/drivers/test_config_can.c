@@ -55,13 +55,13 @@ static void test_given_signal(void)
     CHECK(l->type == CFG_LINK_CAN && !strcmp(l->interface, "vcan0") && !l->fd && !l->dbc[0]);
     const cfg_sensor *s = &cfg->sensors[0];
     CHECK(s->can_id == 0x1ABCDEF && s->extended && s->start_bit == 7 && s->length == 12);
-    CHECK(s->byte_order == CFG_MOTOROLA && s->is_signed && s->scale == 0.5 && s->offset == 0);
+    CHECK(s->byte_order == CAN_MOTOROLA && s->is_signed && s->scale == 0.5 && s->offset == 0);
     CHECK(s->has_mux && s->mux.start_bit == 56 && s->mux.length == 4 && s->mux.value == 3 &&
-          s->mux.byte_order == CFG_INTEL);
+          s->mux.byte_order == CAN_INTEL);
     CHECK(s->period == 0.2 && s->stale_after == 3 * 0.2 + 0 * s->period);
     EXPECT_OK(load(HEAD SENSOR("link = \"c\"; can_id = 5; start_bit = 0; length = 8; "
                                "period = 1.5;")));
-    CHECK(!cfg->sensors[0].has_mux && cfg->sensors[0].byte_order == CFG_INTEL);
+    CHECK(!cfg->sensors[0].has_mux && cfg->sensors[0].byte_order == CAN_INTEL);
     CHECK(cfg->sensors[0].period == 1.5 && cfg->sensors[0].stale_after == 4.5);
 }
 
@@ -145,7 +145,7 @@ static void test_dbc_sensors(void)
     snprintf(path, sizeof path, "%s/p.conf", dir);
     EXPECT_OK(config_load(cfg, path, err, sizeof err));
     const cfg_sensor *p = &cfg->sensors[0], *l = &cfg->sensors[1];
-    CHECK(p->can_id == 0x200 && p->extended && p->byte_order == CFG_MOTOROLA && p->is_signed);
+    CHECK(p->can_id == 0x200 && p->extended && p->byte_order == CAN_MOTOROLA && p->is_signed);
     CHECK(p->scale == 0.1 && p->offset == -10 && !strcmp(p->unit, "kPa"));
     CHECK(l->has_mux && l->mux.start_bit == 0 && l->mux.length == 8 && l->mux.value == 0);
     CHECK(!strcmp(l->unit, "mm") && l->is_signed && l->length == 32);

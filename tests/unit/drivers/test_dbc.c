@@ -5,7 +5,7 @@
 #include "unit.h"
 
 #include "can_decode.h"
-#include "config.h"
+#include "can_conf.h"
 #include "dbc.h"
 
 #include <math.h>
@@ -26,10 +26,10 @@ static void test_demo_dbc(void)
     CHECK(d->messages[tl].id == 0x100 && !d->messages[tl].extended && d->messages[tl].dlc == 8);
     CHECK(d->messages[pf].id == 0x200 && d->messages[pf].extended);
     const dbc_signal *lv = &d->signals[dbc_signal_index(d, (uint32_t)tl, "Level")];
-    CHECK(lv->start_bit == 0 && lv->length == 16 && lv->byte_order == CFG_INTEL &&
+    CHECK(lv->start_bit == 0 && lv->length == 16 && lv->byte_order == CAN_INTEL &&
           !lv->is_signed && lv->factor == 0.001 && lv->offset == 0 && !strcmp(lv->unit, "m"));
     const dbc_signal *pr = &d->signals[dbc_signal_index(d, (uint32_t)pf, "Pressure")];
-    CHECK(pr->start_bit == 23 && pr->byte_order == CFG_MOTOROLA && pr->is_signed &&
+    CHECK(pr->start_bit == 23 && pr->byte_order == CAN_MOTOROLA && pr->is_signed &&
           pr->factor == 0.1 && pr->offset == -10 && pr->min == -3286.8 && pr->max == 3266.7);
     CHECK(dbc_signal_index(d, (uint32_t)tl, "Pressure") == -1);
     int mx = dbc_multiplexor(d, (uint32_t)ta);

@@ -32,7 +32,7 @@ static fkfd_config *new_config(uint32_t n_links, uint32_t max_gap)
 }
 
 static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t unit, uint8_t fc,
-                           uint16_t addr, enum cfg_reg_type type)
+                           uint16_t addr, enum mb_reg_type type)
 {
     uint32_t i = c->n_sensors++;
     cfg_sensor *s = &c->sensors[i];
@@ -67,10 +67,10 @@ static void test_plan_gaps(void)
 {
     /* max_gap 2: 10,11 | gap 2 | 14 -> one read 10..14; 18 is 3 past 15 */
     fkfd_config *c = new_config(1, 2);
-    uint32_t a = add_sensor(c, 0, 1, 3, 14, CFG_UINT16);
-    uint32_t b = add_sensor(c, 0, 1, 3, 10, CFG_UINT16);
-    uint32_t d = add_sensor(c, 0, 1, 3, 18, CFG_UINT16);
-    uint32_t e = add_sensor(c, 0, 1, 3, 11, CFG_INT16);
+    uint32_t a = add_sensor(c, 0, 1, 3, 14, MB_UINT16);
+    uint32_t b = add_sensor(c, 0, 1, 3, 10, MB_UINT16);
+    uint32_t d = add_sensor(c, 0, 1, 3, 18, MB_UINT16);
+    uint32_t e = add_sensor(c, 0, 1, 3, 11, MB_INT16);
     mb_plan p;
     char err[128];
     CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
@@ -105,7 +105,7 @@ static void test_plan_125_limit(void)
     /* float32 every 2 registers from 0: 62 fit in 124, the 63rd (124,125)
      * would make 126 */
     fkfd_config *c = new_config(1, 10);
-    for (uint16_t a = 0; a < 200; a += 2) add_sensor(c, 0, 1, 4, a, CFG_FLOAT32);
+    for (uint16_t a = 0; a < 200; a += 2) add_sensor(c, 0, 1, 4, a, MB_FLOAT32);
     mb_plan p;
     char err[128];
     CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
@@ -119,16 +119,16 @@ static void test_plan_125_limit(void)
 
     /* uint16 at 0..124 is exactly 125; 125 starts a new read */
     fkfd_config *d = new_config(1, 0);
-    for (uint16_t a = 0; a < 126; a++) add_sensor(d, 0, 1, 3, a, CFG_UINT16);
+    for (uint16_t a = 0; a < 126; a++) add_sensor(d, 0, 1, 3, a, MB_UINT16);
     CHECK(mb_plan_build(&p, d, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2 && p.requests[0].count == 125 && p.requests[1].address == 125);
     mb_plan_free(&p);
 
     /* a big gap allowed by max_gap still obeys 125 */
     fkfd_config *g = new_config(1, 1000);
-    add_sensor(g, 0, 1, 3, 0, CFG_UINT16);
-    add_sensor(g, 0, 1, 3, 124, CFG_UINT16);
-    add_sensor(g, 0, 1, 3, 125, CFG_UINT16);
+    add_sensor(g, 0, 1, 3, 0, MB_UINT16);
+    add_sensor(g, 0, 1, 3, 124, MB_UINT16);
+    add_sensor(g, 0, 1, 3, 125, MB_UINT16);
     CHECK(mb_plan_build(&p, g, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2 && p.requests[0].count == 125 && p.requests[1].address == 125);
     mb_plan_free(&p);
@@ -140,10 +140,10 @@ static void test_plan_125_limit(void)
 static void test_plan_units_functions_apart(void)
 {
     fkfd_config *c = new_config(1, 10);
-    uint32_t h1 = add_sensor(c, 0, 1, 3, 100, CFG_UINT16);
-    uint32_t i1 = add_sensor(c, 0, 1, 4, 101, CFG_UINT16);
-    uint32_t h2 = add_sensor(c, 0, 2, 3, 102, CFG_UINT16);
-    uint32_t h1b = add_sensor(c, 0, 1, 3, 103, CFG_UINT16);
+    uint32_t h1 = add_sensor(c, 0, 1, 3, 100, MB_UINT16);
+    uint32_t i1 = add_sensor(c, 0, 1, 4, 101, MB_UINT16);
+    uint32_t h2 = add_sensor(c, 0, 2, 3, 102, MB_UINT16);
+    uint32_t h1b = add_sensor(c, 0, 1, 3, 103, MB_UINT16);
     mb_plan p;
     char err[128];
     CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
@@ -164,10 +164,10 @@ static void test_plan_32bit_and_overlap(void)
     /* a float32 at 10 covers 10,11; a uint16 at 12 touches it; an int32 at
      * 11 overlaps it (two views of one register are allowed) */
     fkfd_config *c = new_config(1, 0);
-    uint32_t f = add_sensor(c, 0, 1, 3, 10, CFG_FLOAT32);
-    uint32_t u = add_sensor(c, 0, 1, 3, 12, CFG_UINT16);
-    uint32_t i = add_sensor(c, 0, 1, 3, 11, CFG_INT32);
-    uint32_t far = add_sensor(c, 0, 1, 3, 14, CFG_UINT32);
+    uint32_t f = add_sensor(c, 0, 1, 3, 10, MB_FLOAT32);
+    uint32_t u = add_sensor(c, 0, 1, 3, 12, MB_UINT16);
+    uint32_t i = add_sensor(c, 0, 1, 3, 11, MB_INT32);
+    uint32_t far = add_sensor(c, 0, 1, 3, 14, MB_UINT32);
     mb_plan p;
     char err[128];
     uint16_t off;
@@ -183,11 +183,11 @@ static void test_plan_32bit_and_overlap(void)
 
     /* a 32-bit value at 65534 ends at 65535: allowed; at 65535 it is not */
     fkfd_config *d = new_config(1, 0);
-    add_sensor(d, 0, 1, 3, 65534, CFG_FLOAT32);
+    add_sensor(d, 0, 1, 3, 65534, MB_FLOAT32);
     CHECK(mb_plan_build(&p, d, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 1 && p.requests[0].count == 2);
     mb_plan_free(&p);
-    add_sensor(d, 0, 1, 3, 65535, CFG_UINT32);
+    add_sensor(d, 0, 1, 3, 65535, MB_UINT32);
     CHECK(mb_plan_build(&p, d, 0, err, sizeof err) == -1);
     CHECK(strstr(err, "s1") != NULL);
     CHECK(p.requests == NULL && p.n_requests == 0);
@@ -198,9 +198,9 @@ static void test_plan_32bit_and_overlap(void)
 static void test_plan_other_links_and_errors(void)
 {
     fkfd_config *c = new_config(3, 10);
-    add_sensor(c, 1, 1, 3, 0, CFG_UINT16);
-    uint32_t mine = add_sensor(c, 0, 1, 3, 5, CFG_UINT16);
-    add_sensor(c, 2, 1, 3, 6, CFG_UINT16);
+    add_sensor(c, 1, 1, 3, 0, MB_UINT16);
+    uint32_t mine = add_sensor(c, 0, 1, 3, 5, MB_UINT16);
+    add_sensor(c, 2, 1, 3, 6, MB_UINT16);
     mb_plan p;
     char err[128];
     CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
@@ -219,12 +219,12 @@ static void test_plan_other_links_and_errors(void)
     CHECK(mb_plan_build(&p, c, 1, err, sizeof err) == -1);
     CHECK(strstr(err, "function 6") != NULL);
     c->sensors[mine].function = 3;
-    c->sensors[mine].type = (enum cfg_reg_type)42;
+    c->sensors[mine].type = (enum mb_reg_type)42;
     CHECK(mb_plan_build(&p, c, 1, err, sizeof err) == -1);
     free(c);
 }
 
-static double dec(const uint16_t *r, enum cfg_reg_type t, enum word_order o, double scale,
+static double dec(const uint16_t *r, enum mb_reg_type t, enum word_order o, double scale,
                   double offset)
 {
     mbd_format f = {.type = t, .order = o, .scale = scale, .offset = offset};
@@ -234,20 +234,20 @@ static double dec(const uint16_t *r, enum cfg_reg_type t, enum word_order o, dou
 static void test_decode_16bit(void)
 {
     uint16_t r[1] = {0xFFFE};
-    CHECK(dec(r, CFG_UINT16, WORD_ABCD, 1, 0) == 65534);
-    CHECK(dec(r, CFG_INT16, WORD_ABCD, 1, 0) == -2);
+    CHECK(dec(r, MB_UINT16, WORD_ABCD, 1, 0) == 65534);
+    CHECK(dec(r, MB_INT16, WORD_ABCD, 1, 0) == -2);
     /* word order means nothing to one register */
-    CHECK(dec(r, CFG_INT16, WORD_DCBA, 1, 0) == -2);
+    CHECK(dec(r, MB_INT16, WORD_DCBA, 1, 0) == -2);
     r[0] = 0x8000;
-    CHECK(dec(r, CFG_INT16, WORD_ABCD, 1, 0) == -32768);
+    CHECK(dec(r, MB_INT16, WORD_ABCD, 1, 0) == -32768);
     r[0] = 0x7FFF;
-    CHECK(dec(r, CFG_INT16, WORD_ABCD, 1, 0) == 32767);
+    CHECK(dec(r, MB_INT16, WORD_ABCD, 1, 0) == 32767);
     /* engineering = raw * scale + offset: -2 * 0.1 + 20 */
     r[0] = 0xFFFE;
-    CHECK_CLOSE(dec(r, CFG_INT16, WORD_ABCD, 0.1, 20), 19.8, 1e-12);
+    CHECK_CLOSE(dec(r, MB_INT16, WORD_ABCD, 0.1, 20), 19.8, 1e-12);
     r[0] = 1234;
-    CHECK_CLOSE(dec(r, CFG_UINT16, WORD_ABCD, 0.01, -5), 7.34, 1e-12);
-    CHECK(mbd_reg_count(CFG_UINT16) == 1 && mbd_reg_count(CFG_INT16) == 1);
+    CHECK_CLOSE(dec(r, MB_UINT16, WORD_ABCD, 0.01, -5), 7.34, 1e-12);
+    CHECK(mbd_reg_count(MB_UINT16) == 1 && mbd_reg_count(MB_INT16) == 1);
 }
 
 static void test_decode_32bit_orders(void)
@@ -255,50 +255,50 @@ static void test_decode_32bit_orders(void)
     /* 0x11223344 = 287454020; as int32 0xFFFFFFFE = -2 */
     uint16_t abcd[2] = {0x1122, 0x3344}, cdab[2] = {0x3344, 0x1122};
     uint16_t badc[2] = {0x2211, 0x4433}, dcba[2] = {0x4433, 0x2211};
-    CHECK(dec(abcd, CFG_UINT32, WORD_ABCD, 1, 0) == 287454020.0);
-    CHECK(dec(cdab, CFG_UINT32, WORD_CDAB, 1, 0) == 287454020.0);
-    CHECK(dec(badc, CFG_UINT32, WORD_BADC, 1, 0) == 287454020.0);
-    CHECK(dec(dcba, CFG_UINT32, WORD_DCBA, 1, 0) == 287454020.0);
+    CHECK(dec(abcd, MB_UINT32, WORD_ABCD, 1, 0) == 287454020.0);
+    CHECK(dec(cdab, MB_UINT32, WORD_CDAB, 1, 0) == 287454020.0);
+    CHECK(dec(badc, MB_UINT32, WORD_BADC, 1, 0) == 287454020.0);
+    CHECK(dec(dcba, MB_UINT32, WORD_DCBA, 1, 0) == 287454020.0);
     /* read in the wrong order it is another number */
-    CHECK(dec(abcd, CFG_UINT32, WORD_CDAB, 1, 0) == (double)0x33441122u);
+    CHECK(dec(abcd, MB_UINT32, WORD_CDAB, 1, 0) == (double)0x33441122u);
 
     uint16_t m2_abcd[2] = {0xFFFF, 0xFFFE}, m2_cdab[2] = {0xFFFE, 0xFFFF};
     uint16_t m2_badc[2] = {0xFFFF, 0xFEFF}, m2_dcba[2] = {0xFEFF, 0xFFFF};
-    CHECK(dec(m2_abcd, CFG_INT32, WORD_ABCD, 1, 0) == -2);
-    CHECK(dec(m2_cdab, CFG_INT32, WORD_CDAB, 1, 0) == -2);
-    CHECK(dec(m2_badc, CFG_INT32, WORD_BADC, 1, 0) == -2);
-    CHECK(dec(m2_dcba, CFG_INT32, WORD_DCBA, 1, 0) == -2);
-    CHECK(dec(m2_abcd, CFG_UINT32, WORD_ABCD, 1, 0) == 4294967294.0);
-    CHECK_CLOSE(dec(m2_abcd, CFG_INT32, WORD_ABCD, 0.5, 1), 0.0, 1e-15);
+    CHECK(dec(m2_abcd, MB_INT32, WORD_ABCD, 1, 0) == -2);
+    CHECK(dec(m2_cdab, MB_INT32, WORD_CDAB, 1, 0) == -2);
+    CHECK(dec(m2_badc, MB_INT32, WORD_BADC, 1, 0) == -2);
+    CHECK(dec(m2_dcba, MB_INT32, WORD_DCBA, 1, 0) == -2);
+    CHECK(dec(m2_abcd, MB_UINT32, WORD_ABCD, 1, 0) == 4294967294.0);
+    CHECK_CLOSE(dec(m2_abcd, MB_INT32, WORD_ABCD, 0.5, 1), 0.0, 1e-15);
 
     /* -2.5f = 0xC0200000: A=C0 B=20 C=00 D=00 */
     uint16_t f_abcd[2] = {0xC020, 0x0000}, f_cdab[2] = {0x0000, 0xC020};
     uint16_t f_badc[2] = {0x20C0, 0x0000}, f_dcba[2] = {0x0000, 0x20C0};
-    CHECK(dec(f_abcd, CFG_FLOAT32, WORD_ABCD, 1, 0) == -2.5);
-    CHECK(dec(f_cdab, CFG_FLOAT32, WORD_CDAB, 1, 0) == -2.5);
-    CHECK(dec(f_badc, CFG_FLOAT32, WORD_BADC, 1, 0) == -2.5);
-    CHECK(dec(f_dcba, CFG_FLOAT32, WORD_DCBA, 1, 0) == -2.5);
-    CHECK(dec(f_abcd, CFG_FLOAT32, WORD_ABCD, 2, 10) == 5.0);
+    CHECK(dec(f_abcd, MB_FLOAT32, WORD_ABCD, 1, 0) == -2.5);
+    CHECK(dec(f_cdab, MB_FLOAT32, WORD_CDAB, 1, 0) == -2.5);
+    CHECK(dec(f_badc, MB_FLOAT32, WORD_BADC, 1, 0) == -2.5);
+    CHECK(dec(f_dcba, MB_FLOAT32, WORD_DCBA, 1, 0) == -2.5);
+    CHECK(dec(f_abcd, MB_FLOAT32, WORD_ABCD, 2, 10) == 5.0);
     /* 123.456f = 0x42F6E979 */
     uint16_t g[2] = {0xE979, 0x42F6};
-    CHECK(dec(g, CFG_FLOAT32, WORD_CDAB, 1, 0) == (double)123.456f);
-    CHECK(mbd_reg_count(CFG_FLOAT32) == 2 && mbd_reg_count(CFG_INT32) == 2);
+    CHECK(dec(g, MB_FLOAT32, WORD_CDAB, 1, 0) == (double)123.456f);
+    CHECK(mbd_reg_count(MB_FLOAT32) == 2 && mbd_reg_count(MB_INT32) == 2);
 }
 
 static void test_decode_nan_passes(void)
 {
     /* a device's NaN or infinity is delivered, not filtered, here */
     uint16_t nan_r[2] = {0x7FC0, 0x0000}, inf_r[2] = {0xFF80, 0x0000};
-    CHECK(isnan(dec(nan_r, CFG_FLOAT32, WORD_ABCD, 1, 0)));
-    CHECK(isnan(dec(nan_r, CFG_FLOAT32, WORD_ABCD, 2, 5)));
-    double v = dec(inf_r, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    CHECK(isnan(dec(nan_r, MB_FLOAT32, WORD_ABCD, 1, 0)));
+    CHECK(isnan(dec(nan_r, MB_FLOAT32, WORD_ABCD, 2, 5)));
+    double v = dec(inf_r, MB_FLOAT32, WORD_ABCD, 1, 0);
     CHECK(isinf(v) && v < 0);
 }
 
 static void test_encode_round_trip(void)
 {
     uint16_t r[2];
-    mbd_format f = {.type = CFG_INT16, .order = WORD_ABCD, .scale = 0.1, .offset = 0};
+    mbd_format f = {.type = MB_INT16, .order = WORD_ABCD, .scale = 0.1, .offset = 0};
     CHECK(mbd_encode(r, &f, -12.34) == 0);
     CHECK(r[0] == (uint16_t)(int16_t)-123);
     CHECK_CLOSE(mbd_decode(r, &f), -12.3, 1e-12);
@@ -306,18 +306,18 @@ static void test_encode_round_trip(void)
     CHECK(mbd_encode(r, &f, 1e9) == -1 && r[0] == 0x7FFF);
     CHECK(mbd_encode(r, &f, -1e9) == -1 && r[0] == 0x8000);
     CHECK(mbd_encode(r, &f, NAN) == -1 && r[0] == 0x7FFF);
-    f.type = CFG_UINT16;
+    f.type = MB_UINT16;
     CHECK(mbd_encode(r, &f, -1) == -1 && r[0] == 0);
 
     for (int o = WORD_ABCD; o <= WORD_DCBA; o++) {
-        f = (mbd_format){.type = CFG_INT32, .order = (enum word_order)o, .scale = 0.001,
+        f = (mbd_format){.type = MB_INT32, .order = (enum word_order)o, .scale = 0.001,
                          .offset = 100};
         CHECK(mbd_encode(r, &f, 42.5) == 0);
         CHECK_CLOSE(mbd_decode(r, &f), 42.5, 1e-12);
-        f.type = CFG_UINT32;
+        f.type = MB_UINT32;
         CHECK(mbd_encode(r, &f, 4e6) == 0);
         CHECK_CLOSE(mbd_decode(r, &f), 4e6, 1e-12);
-        f.type = CFG_FLOAT32;
+        f.type = MB_FLOAT32;
         f.scale = 1;
         f.offset = 0;
         CHECK(mbd_encode(r, &f, -2.5) == 0);

@@ -249,7 +249,7 @@ static uint32_t add_link(fkfd_config *c, uint16_t port, double period, double ti
 }
 
 static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t fc, uint16_t addr,
-                           enum cfg_reg_type type, enum word_order order, double scale,
+                           enum mb_reg_type type, enum word_order order, double scale,
                            double offset)
 {
     uint32_t i = c->n_sensors++;
@@ -289,11 +289,11 @@ static void test_samples_values_and_period(void)
     fkfd_config *c = cfg_new();
     uint32_t other = add_link(c, 1, 1, 1, 1); /* never started */
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t s_other = add_sensor(c, other, 3, 103, CFG_UINT16, WORD_ABCD, 1, 0);
-    uint32_t s_f = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
-    uint32_t s_i = add_sensor(c, link, 3, 102, CFG_INT16, WORD_ABCD, 0.1, 0);
-    uint32_t s_u = add_sensor(c, link, 3, 104, CFG_UINT32, WORD_CDAB, 0.001, -10);
-    uint32_t s_in = add_sensor(c, link, 4, 200, CFG_UINT16, WORD_ABCD, 0.01, 1);
+    uint32_t s_other = add_sensor(c, other, 3, 103, MB_UINT16, WORD_ABCD, 1, 0);
+    uint32_t s_f = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t s_i = add_sensor(c, link, 3, 102, MB_INT16, WORD_ABCD, 0.1, 0);
+    uint32_t s_u = add_sensor(c, link, 3, 104, MB_UINT32, WORD_CDAB, 0.001, -10);
+    uint32_t s_in = add_sensor(c, link, 4, 200, MB_UINT16, WORD_ABCD, 0.01, 1);
     ds_reset(0);
 
     drv_thread d;
@@ -359,8 +359,8 @@ static void test_silent_server_times_out(void)
     atomic_store(&sv.mode, SRV_SILENT);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.1, 0.2);
-    add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
-    add_sensor(c, link, 4, 200, CFG_UINT16, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 4, 200, MB_UINT16, WORD_ABCD, 1, 0);
     ds_reset(0);
 
     drv_thread d;
@@ -390,7 +390,7 @@ static void test_server_gone_and_back(void)
     fill_map(&sv);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.2, 0.2);
-    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t s = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
     ds_reset(0);
 
     drv_thread d;
@@ -427,8 +427,8 @@ static void test_exception_counted(void)
     fill_map(&sv);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t good = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
-    uint32_t bad = add_sensor(c, link, 3, 150, CFG_UINT16, WORD_ABCD, 1, 0); /* not mapped */
+    uint32_t good = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t bad = add_sensor(c, link, 3, 150, MB_UINT16, WORD_ABCD, 1, 0); /* not mapped */
     ds_reset(0);
 
     drv_thread d;
@@ -454,7 +454,7 @@ static void test_overrun_skips_cycles(void)
     atomic_store(&sv.mode, SRV_SLOW);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t s = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
     ds_reset(0);
 
     drv_thread d;
@@ -484,8 +484,8 @@ static void test_dropped_counted(void)
     fill_map(&sv);
     fkfd_config *c = cfg_new();
     uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
-    add_sensor(c, link, 3, 102, CFG_INT16, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 3, 102, MB_INT16, WORD_ABCD, 1, 0);
     ds_reset(1);
 
     drv_thread d;
@@ -509,7 +509,7 @@ static void test_stop_is_prompt(void)
 
     /* asleep between polls of a long period */
     uint32_t link = add_link(c, sv.port, 5.0, 0.5, 10);
-    uint32_t s = add_sensor(c, link, 3, 100, CFG_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t s = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
     ds_reset(0);
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s) >= 1, 3000);
@@ -547,7 +547,7 @@ static void test_init_refuses_bad_links(void)
     CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
     CHECK(strstr(err, "poll_period") != NULL);
     c->links[link].poll_period = 0.1;
-    add_sensor(c, link, 5, 100, CFG_UINT16, WORD_ABCD, 1, 0);
+    add_sensor(c, link, 5, 100, MB_UINT16, WORD_ABCD, 1, 0);
     CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
     c->sensors[0].function = 3;
     c->links[link].type = CFG_LINK_RTU;
@@ -664,10 +664,10 @@ static void test_rtu_over_pty(void)
     l->timeout = 0.1;
     l->reconnect_max = 1;
     l->max_gap = 4;
-    uint32_t f = add_sensor(c, link, 3, 102, CFG_FLOAT32, WORD_BADC, 1, 0);
-    uint32_t i = add_sensor(c, link, 4, 200, CFG_INT32, WORD_DCBA, 0.01, 0);
+    uint32_t f = add_sensor(c, link, 3, 102, MB_FLOAT32, WORD_BADC, 1, 0);
+    uint32_t i = add_sensor(c, link, 4, 200, MB_INT32, WORD_DCBA, 0.01, 0);
     /* unit 9 is not on the bus: its reads time out, the link stays up */
-    uint32_t ghost = add_sensor(c, link, 3, 100, CFG_UINT16, WORD_ABCD, 1, 0);
+    uint32_t ghost = add_sensor(c, link, 3, 100, MB_UINT16, WORD_ABCD, 1, 0);
     c->sensors[ghost].unit_id = 9;
     ds_reset(0);
 

@@ -140,7 +140,7 @@ static void test_defaults(void)
     CHECK(r->unit_id == 1 && r->line == 3);
     const cfg_sensor *s = &cfg->sensors[0];
     CHECK(s->link == 0 && s->unit_id == 1 && s->function == 4 && s->address == 7);
-    CHECK(s->type == CFG_FLOAT32 && s->word_order == WORD_ABCD);
+    CHECK(s->type == MB_FLOAT32 && s->word_order == WORD_ABCD);
     CHECK(s->scale == 1 && s->offset == 0 && strcmp(s->unit, "") == 0 && s->sigma == 2);
     CHECK(s->reference == 1 && s->bias_sigma == 0 && s->drift_sigma == 0 && s->gain_sigma == 0);
     CHECK(s->bias_col == -1 && s->drift_col == -1 && s->gain_col == -1);
@@ -255,10 +255,10 @@ static void test_demo_conf(void)
         drifts += s->drift_col >= 0;
         links_used[s->link]++;
         CHECK(s->reference || s->bias_col >= 0);
-        f32_abcd += s->type == CFG_FLOAT32 && s->word_order == WORD_ABCD;
-        f32_cdab += s->type == CFG_FLOAT32 && s->word_order == WORD_CDAB;
-        i16_001 += s->type == CFG_INT16 && s->scale == 0.01;
-        u32_0001 += s->type == CFG_UINT32 && s->scale == 0.001;
+        f32_abcd += s->type == MB_FLOAT32 && s->word_order == WORD_ABCD;
+        f32_cdab += s->type == MB_FLOAT32 && s->word_order == WORD_CDAB;
+        i16_001 += s->type == MB_INT16 && s->scale == 0.01;
+        u32_0001 += s->type == MB_UINT32 && s->scale == 0.001;
         fc3 += s->function == 3;
         fc4 += s->function == 4;
         if (s->link == (uint32_t)config_link_index(cfg, "rtu1"))
@@ -325,7 +325,7 @@ static void test_sensor_fields(void)
                    .rtu = "baud = 9600; parity = \"E\"; data_bits = 7; stop_bits = 2;"));
     const cfg_sensor *s = sensor("LT103");
     CHECK(s && s->link == 1 && s->unit_id == 5 && s->function == 3 && s->address == 300);
-    CHECK(s->type == CFG_INT32 && s->word_order == WORD_DCBA && s->scale == -0.5);
+    CHECK(s->type == MB_INT32 && s->word_order == WORD_DCBA && s->scale == -0.5);
     CHECK(s->offset == 4 && strcmp(s->unit, "bar") == 0 && s->sigma == 0.2);
     CHECK(s->drift_col == 0 && s->range_min == -5 && s->range_max == 5.5);
     CHECK(s->stale_after == 2 && s->line == 16);
@@ -335,14 +335,14 @@ static void test_sensor_fields(void)
 
 static void test_names_and_counts(void)
 {
-    CHECK(strcmp(config_reg_type_name(CFG_UINT16), "uint16") == 0);
-    CHECK(strcmp(config_reg_type_name(CFG_FLOAT32), "float32") == 0);
+    CHECK(strcmp(mb_reg_type_name(MB_UINT16), "uint16") == 0);
+    CHECK(strcmp(mb_reg_type_name(MB_FLOAT32), "float32") == 0);
     CHECK(strcmp(word_order_name(WORD_CDAB), "CDAB") == 0);
     CHECK(strcmp(word_order_name(WORD_DCBA), "DCBA") == 0);
-    CHECK(config_reg_count(CFG_UINT16) == 1 && config_reg_count(CFG_INT16) == 1);
-    CHECK(config_reg_count(CFG_UINT32) == 2 && config_reg_count(CFG_INT32) == 2);
-    CHECK(config_reg_count(CFG_FLOAT32) == 2);
-    CHECK(strcmp(config_reg_type_name((enum cfg_reg_type)99), "?") == 0);
+    CHECK(mbd_reg_count(MB_UINT16) == 1 && mbd_reg_count(MB_INT16) == 1);
+    CHECK(mbd_reg_count(MB_UINT32) == 2 && mbd_reg_count(MB_INT32) == 2);
+    CHECK(mbd_reg_count(MB_FLOAT32) == 2);
+    CHECK(strcmp(mb_reg_type_name((enum mb_reg_type)99), "?") == 0);
 }
 
 /* ---- errors: exact messages -------------------------------------------- */

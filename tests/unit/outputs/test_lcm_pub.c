@@ -6,6 +6,7 @@
  * is queued; a URL LCM cannot open is an error.
  */
 #include "lcmpub.h"
+#include "lcm/lcm_config.h"
 #include "lcmplant.h"
 #include "unit.h"
 
@@ -81,9 +82,9 @@ typedef struct subs {
 
 static subs subscribe(lcm_t *lcm, const fkfd_config *cfg, seen *s)
 {
-    subs u = {lcm, fkf_estimate_t_subscribe(lcm, cfg->lcm.estimate_channel, on_estimate, s),
-              fkf_health_t_subscribe(lcm, cfg->lcm.health_channel, on_health, s),
-              fkf_samples_t_subscribe(lcm, cfg->lcm.samples_channel, on_samples, s)};
+    subs u = {lcm, fkf_estimate_t_subscribe(lcm, lcm_config_of(cfg)->estimate_channel, on_estimate, s),
+              fkf_health_t_subscribe(lcm, lcm_config_of(cfg)->health_channel, on_health, s),
+              fkf_samples_t_subscribe(lcm, lcm_config_of(cfg)->samples_channel, on_samples, s)};
     return u;
 }
 

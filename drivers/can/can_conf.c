@@ -1,13 +1,16 @@
 /*
- * config_can.c - what the tables cannot say about CAN: a link's DBC file,
+ * can_conf.c - what the tables cannot say about CAN: a link's DBC file,
  * and a sensor's signal, either given bit by bit or looked up in that
  * file, never half of each (two sources for one bit position would
  * disagree sooner or later).
  */
-#include "config_priv.h"
+#include "can_conf.h"
 
+#include "can.h"
 #include "can_decode.h"
 #include "dbc.h"
+
+#include <stdbool.h>
 
 #include <stdio.h>
 #include <string.h>
@@ -16,23 +19,62 @@
 static const char *const from_dbc[] = {"can_id", "extended", "start_bit", "length",
                                        "byte_order", "signed", "mux", "scale", "offset"};
 
-int cfg_parse_can_link(cfg_ctx *ctx, const cfg_seen *seen, const char *path, uint32_t link)
+static const cfg_key mux_keys[] = {
+    KEY_NEED("start_bit", CK_INT, 0, CK_AT(can_mux_cfg, start_bit),
+             "start bit of the multiplexor signal", .min = 0, .max = 511),
+    KEY_NEED("length", CK_INT, 0, CK_AT(can_mux_cfg, length), "its length in bits", .min = 1,
+             .max = 32),
+    KEY_ENUM("byte_order", "intel", "intel|motorola", 0, CK_AT(can_mux_cfg, byte_order),
+             "its byte order"),
+    KEY_NEED("value", CK_INT, 0, CK_AT(can_mux_cfg, value),
+             "the multiplexor value that selects this signal", .min = 0, .max = 4294967295.0),
+};
+const cfg_table can_mux_table = CK_TABLE(mux_keys);
+
+/* The DBC file a link names, loaded for its sensors during one load. */
+static dbc_file *link_dbc(cfg_ctx *ctx, uint32_t link)
 {
-    cfg_link *l = &ctx->cfg->links[link];
-    const config_setting_t *m = cfg_seen_key(seen, &cfg_link_table, "dbc");
+    void **p = cfg_link_scratch(ctx, link);
+    return p ? *p : NULL;
+}
+
+int can_parse_link(cfg_ctx *ctx, cfg_link *link, const cfg_seen *seen, const char *path)
+{
+    can_link_cfg *l = can_link_edit(link);
+    const config_setting_t *m = cfg_seen_key(seen, "dbc");
+    const char *dir = cfg_dir(ctx);
     char key[128];
     l->dbc[0] = 0;
     if (!m)
         return 0;
     const char *p = config_setting_get_string(m);
-    int n = p[0] == '/' || !ctx->dir ? snprintf(l->dbc, sizeof l->dbc, "%s", p)
-                                     : snprintf(l->dbc, sizeof l->dbc, "%s/%s", ctx->dir, p);
+    int n = p[0] == '/' || !dir ? snprintf(l->dbc, sizeof l->dbc, "%s", p)
+                                : snprintf(l->dbc, sizeof l->dbc, "%s/%s", dir, p);
     snprintf(key, sizeof key, "%s.dbc", path);
     if (n < 0 || (size_t)n >= sizeof l->dbc)
         return cfg_fail(ctx, m, key, "path too long (at most %d characters)", CFG_PATH_MAX - 1);
     /* a DBC error has its own file and line: "DBCFILE:LINE: reason" */
-    ctx->dbc[link] = dbc_load(l->dbc, ctx->err, ctx->err_size);
-    return ctx->dbc[link] ? 0 : -1;
+    size_t err_size;
+    char *err = cfg_err_buf(ctx, &err_size);
+    dbc_file *d = dbc_load(l->dbc, err, err_size);
+    void **slot = cfg_link_scratch(ctx, (uint32_t)(link - cfg_config(ctx)->links));
+    if (!d || !slot) {
+        dbc_free(d);
+        return -1;
+    }
+    *slot = d;
+    return 0;
+}
+
+void can_load_end(cfg_ctx *ctx)
+{
+    for (uint32_t i = 0; i < CFG_MAX_LINKS; i++) {
+        void **p = cfg_link_scratch(ctx, i);
+        if (p && *p && cfg_config(ctx)->links[i].bus == &bus_can.config) {
+            dbc_free(*p);
+            *p = NULL;
+        }
+    }
 }
 
 /* 0 if sig fits a payload of len bytes */
@@ -44,15 +86,16 @@ static int fits(size_t len, uint16_t start, uint8_t length, uint8_t order)
     return cd_extract(zero, len, &sig, &raw);
 }
 
-static int from_dbc_file(cfg_ctx *ctx, const cfg_seen *seen, const char *path, cfg_sensor *s)
+static int from_dbc_file(cfg_ctx *ctx, const cfg_seen *seen, const char *path, cfg_sensor *cs)
 {
-    const cfg_table *t = &cfg_sensor_table;
-    const dbc_file *d = ctx->dbc[s->link];
-    const config_setting_t *mm = cfg_seen_key(seen, t, "message");
-    const config_setting_t *sm = cfg_seen_key(seen, t, "signal");
+    can_sensor_cfg *s = can_sensor_edit(cs);
+    const cfg_link *link = &cfg_config(ctx)->links[cs->link];
+    const dbc_file *d = link_dbc(ctx, cs->link);
+    const config_setting_t *mm = cfg_seen_key(seen, "message");
+    const config_setting_t *sm = cfg_seen_key(seen, "signal");
     char key[128];
     for (size_t j = 0; j < sizeof from_dbc / sizeof from_dbc[0]; j++) {
-        const config_setting_t *x = cfg_seen_key(seen, t, from_dbc[j]);
+        const config_setting_t *x = cfg_seen_key(seen, from_dbc[j]);
         if (x) {
             snprintf(key, sizeof key, "%s.%s", path, from_dbc[j]);
             return cfg_fail(ctx, x, key, "not allowed with message and signal (the dbc gives it)");
@@ -64,19 +107,19 @@ static int from_dbc_file(cfg_ctx *ctx, const cfg_seen *seen, const char *path, c
     }
     if (!d) {
         snprintf(key, sizeof key, "%s.message", path);
-        return cfg_fail(ctx, mm, key, "link %s has no dbc file", ctx->cfg->links[s->link].name);
+        return cfg_fail(ctx, mm, key, "link %s has no dbc file", link->name);
     }
     int mi = dbc_message_index(d, s->message);
     if (mi < 0) {
         snprintf(key, sizeof key, "%s.message", path);
         return cfg_fail(ctx, mm, key, "no message \"%s\" in %s", s->message,
-                        ctx->cfg->links[s->link].dbc);
+                        can_link_of(link)->dbc);
     }
     int si = dbc_signal_index(d, (uint32_t)mi, s->signal);
     if (si < 0) {
         snprintf(key, sizeof key, "%s.signal", path);
         return cfg_fail(ctx, sm, key, "no signal \"%s\" in message %s of %s", s->signal,
-                        s->message, ctx->cfg->links[s->link].dbc);
+                        s->message, can_link_of(link)->dbc);
     }
     const dbc_message *m = &d->messages[mi];
     const dbc_signal *g = &d->signals[si];
@@ -86,10 +129,10 @@ static int from_dbc_file(cfg_ctx *ctx, const cfg_seen *seen, const char *path, c
     s->length = g->length;
     s->byte_order = g->byte_order;
     s->is_signed = g->is_signed;
-    s->scale = g->factor;
-    s->offset = g->offset;
-    if (!cfg_seen_key(seen, t, "unit"))
-        snprintf(s->unit, sizeof s->unit, "%s", g->unit);
+    cs->scale = g->factor;
+    cs->offset = g->offset;
+    if (!cfg_seen_key(seen, "unit"))
+        snprintf(cs->unit, sizeof cs->unit, "%s", g->unit);
     if (g->mux == 2) {
         int xi = dbc_multiplexor(d, (uint32_t)mi);
         if (xi < 0) {
@@ -112,47 +155,46 @@ static int from_dbc_file(cfg_ctx *ctx, const cfg_seen *seen, const char *path, c
 }
 
 static int given(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *seen, const char *path,
-                 cfg_sensor *s)
+                 can_sensor_cfg *s)
 {
-    const cfg_table *t = &cfg_sensor_table;
     static const char *const need[] = {"can_id", "start_bit", "length"};
     const config_setting_t *m;
     char key[128];
     cfg_seen sub;
     for (size_t j = 0; j < 3; j++)
-        if (!cfg_seen_key(seen, t, need[j])) {
+        if (!cfg_seen_key(seen, need[j])) {
             snprintf(key, sizeof key, "%s.%s", path, need[j]);
             return cfg_fail(ctx, e, key, "missing required key (or give message and signal)");
         }
-    m = cfg_seen_key(seen, t, "can_id");
+    m = cfg_seen_key(seen, "can_id");
     if (!s->extended && s->can_id > 0x7FF) {
         snprintf(key, sizeof key, "%s.can_id", path);
         return cfg_fail(ctx, m, key,
                         "0x%X is above 0x7FF, the largest standard id (extended = true for 29 "
                         "bits)", s->can_id);
     }
-    if ((m = cfg_seen_key(seen, t, "mux"))) {
+    if ((m = cfg_seen_key(seen, "mux"))) {
         snprintf(key, sizeof key, "%s.mux", path);
-        if (cfg_parse_group(ctx, m, key, &cfg_mux_table, &s->mux, -1, &sub))
+        if (cfg_parse_group(ctx, m, key, &can_mux_table, &s->mux, &sub))
             return -1;
         s->has_mux = 1;
         if (s->mux.length < 32 && s->mux.value >> s->mux.length) {
             snprintf(key, sizeof key, "%s.mux.value", path);
-            return cfg_fail(ctx, cfg_seen_key(&sub, &cfg_mux_table, "value"), key,
+            return cfg_fail(ctx, cfg_seen_key(&sub, "value"), key,
                             "%u does not fit in %u bits", s->mux.value, s->mux.length);
         }
     }
     return 0;
 }
 
-int cfg_parse_can_sensor(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *seen,
-                         const char *path, cfg_sensor *s)
+int can_parse_sensor(cfg_ctx *ctx, cfg_sensor *cs, const config_setting_t *e,
+                     const cfg_seen *seen, const char *path)
 {
-    const cfg_table *t = &cfg_sensor_table;
-    const cfg_link *l = &ctx->cfg->links[s->link];
+    can_sensor_cfg *s = can_sensor_edit(cs);
+    const can_link_cfg *l = can_link_of(&cfg_config(ctx)->links[cs->link]);
     char key[128];
-    int rc = cfg_seen_key(seen, t, "message") || cfg_seen_key(seen, t, "signal")
-                 ? from_dbc_file(ctx, seen, path, s)
+    int rc = cfg_seen_key(seen, "message") || cfg_seen_key(seen, "signal")
+                 ? from_dbc_file(ctx, seen, path, cs)
                  : given(ctx, e, seen, path, s);
     if (rc)
         return rc;
@@ -161,22 +203,18 @@ int cfg_parse_can_sensor(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen
     const char *what = l->fd ? "a CAN FD frame (64 bytes)"
                              : "a classic CAN frame (8 bytes; fd = true on the link for more)";
     if (fits(max, s->start_bit, s->length, s->byte_order)) {
-        snprintf(key, sizeof key, "%s.%s", path, cfg_seen_key(seen, t, "signal") ? "signal"
-                                                                                 : "start_bit");
-        return cfg_fail(ctx,
-                        cfg_seen_key(seen, t, cfg_seen_key(seen, t, "signal") ? "signal"
-                                                                              : "start_bit"),
-                        key, "bits %u, %u long, do not fit in %s", s->start_bit, s->length, what);
+        const char *at = cfg_seen_key(seen, "signal") ? "signal" : "start_bit";
+        snprintf(key, sizeof key, "%s.%s", path, at);
+        return cfg_fail(ctx, cfg_seen_key(seen, at), key, "bits %u, %u long, do not fit in %s",
+                        s->start_bit, s->length, what);
     }
     if (s->has_mux && fits(max, s->mux.start_bit, s->mux.length, s->mux.byte_order)) {
         snprintf(key, sizeof key, "%s.mux", path);
         return cfg_fail(ctx, e, key, "multiplexor bits do not fit in %s", what);
     }
-    if (!cfg_seen_key(seen, t, "period"))
-        s->period = ctx->cfg->block_period;
-    if (!cfg_seen_key(seen, t, "stale_after"))
-        s->stale_after = 3 * s->period;
-    if (s->stale_after > 86400)
-        s->stale_after = 86400;
+    if (!cfg_seen_key(seen, "period"))
+        s->period = cfg_config(ctx)->block_period;
+    /* a signal arrives with its message (stale_after's default: 3 periods) */
+    cs->sample_period = s->period;
     return 0;
 }

@@ -1,6 +1,6 @@
 /*
- * config_lcm.c - what the lcm group's table cannot say: which LCM URLs
- * fkfd accepts, and channel names.
+ * lcm_config.c - the lcm group of the configuration: its keys, and what
+ * its table cannot say: which LCM URLs fkfd accepts, and channel names.
  *
  * The policy: fkfd never sends beyond this host unless the user asks for
  * it in the URL.  Accepted:
@@ -21,9 +21,10 @@
  * warning, and an empty URL, with which LCM would take LCM_DEFAULT_URL
  * from the environment and with it a ttl nobody wrote in this file.
  */
-#include "config_priv.h"
+#include "lcm_config.h"
 
 #include <arpa/inet.h>
+#include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -133,15 +134,15 @@ static int check_channel(cfg_ctx *ctx, const cfg_seen *seen, const char *key, co
     snprintf(path, sizeof path, "lcm.%s", key);
     for (const char *c = ch; *c; c++)
         if (*c <= ' ' || *c > '~')
-            return cfg_fail(ctx, cfg_seen_key(seen, &cfg_lcm_table, key), path,
+            return cfg_fail(ctx, cfg_seen_key(seen, key), path,
                             "a channel name has printable characters and no spaces");
     return 0;
 }
 
-int cfg_check_lcm(cfg_ctx *ctx, const cfg_seen *seen)
+static int check_lcm(cfg_ctx *ctx, void *data, const cfg_seen *seen)
 {
-    const cfg_lcm *l = &ctx->cfg->lcm;
-    const config_setting_t *s = cfg_seen_key(seen, &cfg_lcm_table, "url");
+    const cfg_lcm *l = data;
+    const config_setting_t *s = cfg_seen_key(seen, "url");
     char url[CFG_PATH_MAX], q[48];
     snprintf(url, sizeof url, "%s", l->url);
 
@@ -181,10 +182,45 @@ int cfg_check_lcm(cfg_ctx *ctx, const cfg_seen *seen)
                 char path[64];
                 snprintf(path, sizeof path, "lcm.%s", keys[i]);
                 /* one type per channel: receivers pick the decoder by channel */
-                return cfg_fail(ctx, cfg_seen_key(seen, &cfg_lcm_table, keys[i]), path,
+                return cfg_fail(ctx, cfg_seen_key(seen, keys[i]), path,
                                 "same channel as lcm.%s (each message type needs its own)",
                                 keys[j]);
             }
     }
     return 0;
+}
+
+/* channel names: check_channel says what they may hold */
+#define CHANNEL "printable, no spaces, < " CK_STR(CFG_NAME_MAX) " chars, distinct"
+
+static const cfg_key lcm_keys[] = {
+    KEY_BOOL("enabled", false, 0, CK_AT(cfg_lcm, enabled),
+             "publish every block's estimate and health (and samples) on LCM"),
+    KEY_STRING("url", "udpm://239.255.76.67:7667?ttl=0", CK_NONEMPTY, CK_AT(cfg_lcm, url),
+               "LCM provider URL; a udpm ttl > 0 (warned) sends beyond this host",
+               .range_text = "udpm://, file://PATH?mode=w|a, memq://"),
+    KEY_STRING("estimate_channel", "FKF_ESTIMATE", CK_NONEMPTY, CK_AT(cfg_lcm, estimate_channel),
+               "channel of fkf.estimate_t, one per block", .range_text = CHANNEL),
+    KEY_STRING("health_channel", "FKF_HEALTH", CK_NONEMPTY, CK_AT(cfg_lcm, health_channel),
+               "channel of fkf.health_t (counters), one per block", .range_text = CHANNEL),
+    KEY_STRING("samples_channel", "FKF_SAMPLES", CK_NONEMPTY, CK_AT(cfg_lcm, samples_channel),
+               "channel of fkf.samples_t, the block's samples (what --replay reads from a log)",
+               .range_text = CHANNEL),
+    KEY_BOOL("publish_samples", false, 0, CK_AT(cfg_lcm, publish_samples),
+             "also publish each block's samples on samples_channel"),
+    KEY_INT("queue_blocks", 16, 1, 4096, 0, CK_AT(cfg_lcm, queue_blocks),
+            "blocks the publisher may lag behind the estimator; more are dropped and counted"),
+};
+
+const cfg_section lcm_section = {
+    .name = "lcm",
+    .desc = "publishing on LCM (lcm-spy, lcm-logger)",
+    .keys = CK_TABLE(lcm_keys),
+    .size = sizeof(cfg_lcm),
+    .check = check_lcm,
+};
+
+const cfg_lcm *lcm_config_of(const fkfd_config *cfg)
+{
+    return config_section(cfg, &lcm_section);
 }

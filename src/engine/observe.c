@@ -1,10 +1,11 @@
 /*
- * config_check.c - checks across sensors: overlapping registers,
- * calibration columns, and which calibration terms the data can ever
- * determine (warnings: the filter still runs, but such a term keeps its
- * prior sigma forever, and an engineer should know before trusting it).
+ * observe.c - calibration columns, and which calibration terms the data
+ * can ever determine (warnings: the filter still runs, but such a term
+ * keeps its prior sigma forever, and an engineer should know before
+ * trusting it).
  */
-#include "config_priv.h"
+#include "cfg_ctx.h"
+#include "terms.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -17,34 +18,6 @@
 /* Relative to the (row-equilibrated) entries: far above rounding, far
  * below any real coefficient ratio in a plant model. */
 #define OBS_TOL 1e-9
-
-int cfg_check_overlaps(cfg_ctx *ctx)
-{
-    const fkfd_config *cfg = ctx->cfg;
-    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        const cfg_sensor *a = &cfg->sensors[i];
-        unsigned a0 = a->address, a1 = a0 + config_reg_count(a->type) - 1;
-        for (uint32_t j = 0; j < i; j++) {
-            const cfg_sensor *b = &cfg->sensors[j];
-            unsigned b0 = b->address, b1 = b0 + config_reg_count(b->type) - 1;
-            /* CAN signals may share bits on purpose (a raw and a filtered
-             * view of one value); only registers are exclusive */
-            if (cfg->links[a->link].type == CFG_LINK_CAN ||
-                a->link != b->link || a->unit_id != b->unit_id || a->function != b->function ||
-                a0 > b1 || b0 > a1)
-                continue;
-            char key[96], regs[32];
-            snprintf(key, sizeof key, "sensors.%s.address", a->name);
-            if (a0 == a1)
-                snprintf(regs, sizeof regs, "register %u overlaps", a0);
-            else
-                snprintf(regs, sizeof regs, "registers %u-%u overlap", a0, a1);
-            return cfg_fail(ctx, ctx->addr[i], key, "%s sensor %s (line %d)", regs, b->name,
-                            b->line);
-        }
-    }
-    return 0;
-}
 
 void cfg_assign_columns(fkfd_config *cfg)
 {
@@ -173,11 +146,12 @@ void cfg_check_observability(cfg_ctx *ctx)
         for (size_t i = 0; i < cfg->n_sensors; i++) {
             const cfg_sensor *s = &cfg->sensors[i];
             double *row = M + (t * cfg->n_sensors + i) * cols;
+            fkf_term term[TERMS_MAX];
+            const uint32_t nt = terms_of(s, (double)(t + 1), term);
             for (size_t k = 0; k < n; k++)
                 row[t * n + k] = s->h[k];
-            if (s->bias_col >= 0) row[3 * n + (size_t)s->bias_col] = 1;
-            if (s->drift_col >= 0) row[3 * n + (size_t)s->drift_col] = (double)(t + 1);
-            if (s->gain_col >= 0) row[3 * n + (size_t)s->gain_col] = gain_at[t];
+            for (uint32_t j = 0; j < nt; j++)
+                row[3 * n + term[j].col] = terms_coef(&term[j], gain_at[t]);
         }
     size_t rank = echelon(M, rows, cols, piv);
     double *v = M + rows * cols;
@@ -190,8 +164,8 @@ void cfg_check_observability(cfg_ctx *ctx)
                 continue;
             char key[96];
             snprintf(key, sizeof key, "sensors.%s.%s", s->name, term[j]);
-            /* the address setting knows the sensor's file (@include) */
-            cfg_warn(ctx, cfg_file_of(ctx, ctx->addr[i]), s->line, key,
+            /* the sensor's group knows its file (@include) */
+            cfg_warn(ctx, cfg_file_of(ctx, ctx->sensor_group[i]), s->line, key,
                      "cannot be determined from the data (no redundant sensor or reference on "
                      "its states); its prior sigma stays");
         }

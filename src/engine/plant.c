@@ -1,10 +1,11 @@
 /*
- * config_plant.c - the plant: states, dynamics, links and sensors, each a
- * list of groups checked against its table (config_table.c), plus what a
- * table cannot say: unique names, references between lists, defaults
- * taken from other keys.
+ * plant.c - the plant in the configuration: states, dynamics, links and
+ * sensors, each a list of groups checked against its keys (plant_keys.c
+ * and the buses'), plus what a table cannot say: unique names, references
+ * between lists, defaults taken from other keys.  What only a bus knows
+ * (its derived defaults, files, checks across its keys) its hooks do.
  */
-#include "config_priv.h"
+#include "cfg_ctx.h"
 
 #include <stdio.h>
 #include <string.h>
@@ -45,12 +46,11 @@ static int check_list(cfg_ctx *ctx, const config_setting_t *list, const char *na
     return 0;
 }
 
-static int duplicate(cfg_ctx *ctx, const cfg_seen *seen, const cfg_table *t, const char *path,
-                     int first_line)
+static int duplicate(cfg_ctx *ctx, const cfg_seen *seen, const char *path, int first_line)
 {
     char key[128];
     snprintf(key, sizeof key, "%s.name", path);
-    return cfg_fail(ctx, cfg_seen_key(seen, t, "name"), key, "duplicate name (first at line %d)",
+    return cfg_fail(ctx, cfg_seen_key(seen, "name"), key, "duplicate name (first at line %d)",
                     first_line);
 }
 
@@ -82,18 +82,18 @@ int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list)
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
         cfg_state *st = &cfg->states[i];
         elem_path(e, "states", i, path, sizeof path);
-        if (cfg_parse_group(ctx, e, path, t, st, -1, &seen))
+        if (cfg_parse_group(ctx, e, path, t, st, &seen))
             return -1;
         /* sensors name states as keys of their measures group, and a
          * libconfig key cannot start with "_" */
         if (st->name[0] == '_') {
             snprintf(key, sizeof key, "%s.name", path);
-            return cfg_fail(ctx, cfg_seen_key(&seen, t, "name"), key,
+            return cfg_fail(ctx, cfg_seen_key(&seen, "name"), key,
                             "must start with a letter: it is used as a key in measures");
         }
         int first = config_state_index(cfg, st->name);
         if (first >= 0)
-            return duplicate(ctx, &seen, t, path, ctx->state_line[first]);
+            return duplicate(ctx, &seen, path, ctx->state_line[first]);
         ctx->state_line[i] = cfg_line(e);
         cfg->n_states = (uint32_t)i + 1;
     }
@@ -126,46 +126,60 @@ int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s)
     return 0;
 }
 
+/* The link type named by a group's "type" key (read before the table
+ * check, since it decides which keys are valid): its index in the
+ * merged link types, -1 if missing or unknown (the table check says so). */
+static int link_type_of(const cfg_ctx *ctx, const config_setting_t *e)
+{
+    const config_setting_t *ty = config_setting_get_member(e, "type");
+    if (!ty || config_setting_type(ty) != CONFIG_TYPE_STRING)
+        return -1;
+    const char *s = config_setting_get_string(ty);
+    for (size_t i = 0; i < ctx->m.n_link_types; i++) {
+        const cfg_merged *m = &ctx->m;
+        if (strcmp(m->link_types[i].bus->types[m->link_types[i].bus_type].name, s) == 0)
+            return (int)i;
+    }
+    return -1;
+}
+
+static void scope_of(const cfg_ctx *ctx, int type, void *base, void *bus_base, cfg_scope *sc)
+{
+    *sc = (cfg_scope){.bus_type = -1, .owner_unknown = 1, .base = base, .bus_base = bus_base};
+    if (type >= 0) {
+        sc->owner = ctx->m.link_types[type].bus;
+        sc->bus_type = (int)ctx->m.link_types[type].bus_type;
+        sc->owner_unknown = 0;
+        sc->a_name = sc->owner->types[sc->bus_type].a_name;
+    }
+}
+
 int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list)
 {
     fkfd_config *cfg = ctx->cfg;
-    const cfg_table *t = &cfg_link_table;
+    const cfg_list_keys *keys = &ctx->m.links;
     char path[96];
     cfg_seen seen;
+    cfg_scope sc;
 
     if (check_list(ctx, list, "links", CFG_MAX_LINKS, "link"))
         return -1;
     for (int i = 0; i < config_setting_length(list); i++) {
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
-        const config_setting_t *ty = config_setting_get_member(e, "type");
         cfg_link *l = &cfg->links[i];
-        /* the type decides which keys are valid, so read it first; a bad
-         * or missing type is reported by the table check */
-        int lt = -1;
-        if (ty && config_setting_type(ty) == CONFIG_TYPE_STRING) {
-            const char *s = config_setting_get_string(ty);
-            lt = !strcmp(s, "tcp")   ? CFG_LINK_TCP
-                 : !strcmp(s, "rtu") ? CFG_LINK_RTU
-                 : !strcmp(s, "can") ? CFG_LINK_CAN
-                                     : -1;
-        }
+        int type = link_type_of(ctx, e);
+        scope_of(ctx, type, l, l->bus_data, &sc);
         elem_path(e, "links", i, path, sizeof path);
-        if (cfg_parse_group(ctx, e, path, t, l, lt, &seen))
+        if (cfg_parse_keys(ctx, e, path, keys->keys, keys->owner, keys->n, &sc, &seen))
             return -1;
         int first = config_link_index(cfg, l->name);
         if (first >= 0)
-            return duplicate(ctx, &seen, t, path, cfg->links[first].line);
+            return duplicate(ctx, &seen, path, cfg->links[first].line);
         l->line = cfg_line(e);
-        if (!cfg_seen_key(&seen, t, "poll_period"))
-            l->poll_period = cfg->block_period;
-        if (!cfg_seen_key(&seen, t, "timeout")) {
-            /* half the poll period, kept inside the key's range */
-            l->timeout = 0.5 * l->poll_period;
-            if (l->timeout > 60) l->timeout = 60;
-            if (l->timeout < 0.001) l->timeout = 0.001;
-        }
+        l->bus = sc.owner;
+        l->bus_type = (uint32_t)sc.bus_type;
         cfg->n_links = (uint32_t)i + 1;
-        if (l->type == CFG_LINK_CAN && cfg_parse_can_link(ctx, &seen, path, (uint32_t)i))
+        if (l->bus->parse_link && l->bus->parse_link(ctx, l, &seen, path))
             return -1;
     }
     return 0;
@@ -233,7 +247,7 @@ static int check_terms(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *
         for (int j = 0; j < 3; j++)
             if (v[j] != 0) {
                 snprintf(key, sizeof key, "%s.%s", path, terms[j]);
-                return cfg_fail(ctx, cfg_seen_key(seen, &cfg_sensor_table, terms[j]), key,
+                return cfg_fail(ctx, cfg_seen_key(seen, terms[j]), key,
                                 "must be absent or 0 for a reference sensor (got %s)",
                                 cfg_num(v[j], got, sizeof got));
             }
@@ -249,9 +263,10 @@ static int check_terms(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *
 int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
 {
     fkfd_config *cfg = ctx->cfg;
-    const cfg_table *t = &cfg_sensor_table;
+    const cfg_list_keys *keys = &ctx->m.sensors;
     char path[96], key[128], others[200];
     cfg_seen seen;
+    cfg_scope sc;
 
     if (check_list(ctx, list, "sensors", CFG_MAX_SENSORS, "sensor"))
         return -1;
@@ -259,24 +274,24 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i), *m;
         cfg_sensor *s = &cfg->sensors[i];
         elem_path(e, "sensors", i, path, sizeof path);
-        /* the link's type decides which keys are valid (Modbus or CAN); an
-         * unknown link is reported below, after the table check */
+        /* the link's bus decides which keys are valid; an unknown link is
+         * reported below, after the table check */
         const config_setting_t *lk = config_setting_get_member(e, "link");
-        int lt = -1;
-        if (lk && config_setting_type(lk) == CONFIG_TYPE_STRING) {
-            int j = config_link_index(cfg, config_setting_get_string(lk));
-            lt = j >= 0 ? (int)cfg->links[j].type : -1;
-        }
-        if (cfg_parse_group(ctx, e, path, t, s, lt, &seen))
+        int li = -1;
+        if (lk && config_setting_type(lk) == CONFIG_TYPE_STRING)
+            li = config_link_index(cfg, config_setting_get_string(lk));
+        scope_of(ctx, li >= 0 ? (int)cfg->links[li].type : -1, s, s->bus_data, &sc);
+        if (cfg_parse_keys(ctx, e, path, keys->keys, keys->owner, keys->n, &sc, &seen))
             return -1;
         for (int j = 0; j < i; j++)
             if (strcmp(cfg->sensors[j].name, s->name) == 0)
-                return duplicate(ctx, &seen, t, path, cfg->sensors[j].line);
+                return duplicate(ctx, &seen, path, cfg->sensors[j].line);
         s->line = cfg_line(e);
+        s->index = (uint32_t)i;
+        ctx->sensor_group[i] = e;
 
-        m = cfg_seen_key(&seen, t, "link");
+        m = cfg_seen_key(&seen, "link");
         const char *ln = config_setting_get_string(m);
-        int li = config_link_index(cfg, ln);
         if (li < 0) {
             char q[48];
             names(others, sizeof others, cfg->links[0].name, sizeof cfg->links[0], cfg->n_links);
@@ -285,32 +300,18 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
                             cfg_quote(ln, q, sizeof q), others);
         }
         s->link = (uint32_t)li;
-        if (cfg->links[li].type == CFG_LINK_CAN) {
-            ctx->addr[i] = e;
-            if (cfg_parse_can_sensor(ctx, e, &seen, path, s) ||
-                parse_measures(ctx, cfg_seen_key(&seen, t, "measures"), path, s) ||
-                parse_range(ctx, cfg_seen_key(&seen, t, "range"), path, s) ||
-                check_terms(ctx, e, &seen, path, s))
-                return -1;
-            cfg->n_sensors = (uint32_t)i + 1;
-            continue;
+        const cfg_bus *bus = cfg->links[li].bus;
+        s->sample_period = cfg->block_period;
+        if (bus->parse_sensor && bus->parse_sensor(ctx, s, e, &seen, path))
+            return -1;
+        if (!cfg_seen_key(&seen, "stale_after")) {
+            /* three samples missed; inside the key's range */
+            s->stale_after = 3 * s->sample_period;
+            if (s->stale_after > 86400)
+                s->stale_after = 86400;
         }
-        if (!cfg_seen_key(&seen, t, "unit_id"))
-            s->unit_id = cfg->links[li].unit_id;
-        if (!cfg_seen_key(&seen, t, "stale_after"))
-            s->stale_after = 3 * cfg->links[li].poll_period;
-
-        m = cfg_seen_key(&seen, t, "address");
-        unsigned last = (unsigned)s->address + config_reg_count(s->type) - 1;
-        if (last > 65535) {
-            snprintf(key, sizeof key, "%s.address", path);
-            return cfg_fail(ctx, m, key, "a %s takes registers %u-%u, past the last (65535)",
-                            config_reg_type_name(s->type), (unsigned)s->address, last);
-        }
-        ctx->addr[i] = m;
-
-        if (parse_measures(ctx, cfg_seen_key(&seen, t, "measures"), path, s) ||
-            parse_range(ctx, cfg_seen_key(&seen, t, "range"), path, s) ||
+        if (parse_measures(ctx, cfg_seen_key(&seen, "measures"), path, s) ||
+            parse_range(ctx, cfg_seen_key(&seen, "range"), path, s) ||
             check_terms(ctx, e, &seen, path, s))
             return -1;
         cfg->n_sensors = (uint32_t)i + 1;

@@ -1,10 +1,12 @@
 /*
- * config_group.c - the generic check of one group against its key table
- * (config_table.c): unknown keys, types, ranges, choices, required keys
- * and defaults, with the messages for each.  What a table cannot express
- * (names across lists, derived defaults) is in config_plant.c.
+ * cfg_group.c - the generic check of one group against its keys (cfg_keys.h):
+ * unknown keys, types, ranges, choices, required keys and defaults, with
+ * the messages for each.  In links[] and sensors[] the keys are the
+ * engine's and every bus's (cfg_merge), and a key applies only to the
+ * links of its own bus (and type).  What a table cannot express (names
+ * across lists, derived defaults) is in plant.c and the buses' hooks.
  */
-#include "config_priv.h"
+#include "cfg_ctx.h"
 
 #include <arpa/inet.h>
 #include <math.h>
@@ -40,27 +42,30 @@ static int distance(const char *a, const char *b)
     return row[lb];
 }
 
-static int applicable(const cfg_key *k, int link_type)
+/* Does key i apply in this group?  The engine's keys always do; a bus's
+ * only on its own links (of its type, if the key names one). */
+static int applicable(const cfg_bus *owner, const cfg_key *k, const cfg_scope *sc)
 {
-    static const unsigned only[] = {CK_TCP, CK_RTU, CK_CAN};
-    if (!(k->flags & (CK_TCP | CK_RTU | CK_CAN)))
+    if (!owner)
         return 1;
-    if (link_type < 0 || link_type > CFG_LINK_CAN)
+    if (!sc || sc->owner_unknown || owner != sc->owner)
         return 0;
-    return (k->flags & only[link_type]) != 0;
+    return !k->only || (sc->bus_type >= 0 && (size_t)sc->bus_type < owner->n_types &&
+                        strcmp(k->only, owner->types[sc->bus_type].name) == 0);
 }
 
 static int unknown_key(cfg_ctx *ctx, const config_setting_t *m, const char *key,
-                       const cfg_table *t, int link_type)
+                       const cfg_key *const *keys, const cfg_bus *const *owner, size_t n,
+                       const cfg_scope *sc)
 {
     const char *name = config_setting_name(m), *best = NULL;
     int best_d = 3;
-    for (size_t i = 0; i < t->n; i++) {
-        int d = distance(name, t->keys[i].name);
-        if (d < best_d && applicable(&t->keys[i], link_type) &&
-            (size_t)d < strlen(t->keys[i].name)) {
+    for (size_t i = 0; i < n; i++) {
+        int d = distance(name, keys[i]->name);
+        if (d < best_d && applicable(owner ? owner[i] : NULL, keys[i], sc) &&
+            (size_t)d < strlen(keys[i]->name)) {
             best_d = d;
-            best = t->keys[i].name;
+            best = keys[i]->name;
         }
     }
     if (best)
@@ -254,55 +259,84 @@ static void store_default(const cfg_key *k, void *base)
     case CK_BOOL: store_uint(p, k->size, (unsigned long long)k->def); break;
     case CK_STRING: snprintf(p, k->size, "%s", k->def_text ? k->def_text : ""); break;
     case CK_ENUM:
+        if (!k->def_text)
+            break;
         if (k->flags & CK_LETTER)
             *p = k->def_text[0];
         else
-            store_uint(p, k->size, (unsigned long long)k->def);
+            store_uint(p, k->size, (unsigned long long)choice_index(k->choices, k->def_text));
         break;
     default: break;
     }
 }
 
-int cfg_parse_group(cfg_ctx *ctx, const config_setting_t *group, const char *path,
-                    const cfg_table *t, void *base, int link_type, cfg_seen *seen)
+int cfg_parse_keys(cfg_ctx *ctx, const config_setting_t *group, const char *path,
+                   const cfg_key *const *keys, const cfg_bus *const *owner, size_t n,
+                   const cfg_scope *sc, cfg_seen *seen)
 {
     char key[160];
-    int n = group ? config_setting_length(group) : 0;
+    int len = group ? config_setting_length(group) : 0;
     memset(seen, 0, sizeof *seen);
+    seen->keys = keys;
+    seen->n = n;
     /* in file order, so that the first error reported is the first in the file */
-    for (int i = 0; i < n; i++) {
+    for (int i = 0; i < len; i++) {
         const config_setting_t *m = config_setting_get_elem(group, (unsigned)i);
         const char *name = config_setting_name(m);
         join(key, sizeof key, path, name ? name : "?");
-        int ki = name ? cfg_key_index(t, name) : -1;
-        if (ki < 0)
-            return unknown_key(ctx, m, key, t, link_type);
-        const cfg_key *k = &t->keys[ki];
-        if (!applicable(k, link_type) && link_type >= 0)
-            return cfg_fail(ctx, m, key, "key not valid for %s link",
-                            link_type == CFG_LINK_TCP ? "a tcp"
-                            : link_type == CFG_LINK_RTU ? "an rtu"
-                                                        : "a can");
+        size_t ki = 0;
+        while (name && ki < n && strcmp(keys[ki]->name, name) != 0)
+            ki++;
+        if (!name || ki == n)
+            return unknown_key(ctx, m, key, keys, owner, n, sc);
+        const cfg_key *k = keys[ki];
+        const cfg_bus *o = owner ? owner[ki] : NULL;
+        if (!applicable(o, k, sc) && !sc->owner_unknown)
+            return cfg_fail(ctx, m, key, "key not valid for %s link", sc->a_name);
         seen->s[ki] = m;
-        if (check_value(ctx, m, key, k, base))
+        if (check_value(ctx, m, key, k, o ? sc->bus_base : sc->base))
             return -1;
     }
-    for (size_t ki = 0; ki < t->n; ki++) {
-        const cfg_key *k = &t->keys[ki];
-        if (seen->s[ki] || !applicable(k, link_type))
+    for (size_t ki = 0; ki < n; ki++) {
+        const cfg_key *k = keys[ki];
+        const cfg_bus *o = owner ? owner[ki] : NULL;
+        if (seen->s[ki] || !applicable(o, k, sc))
             continue;
         if ((k->flags & CK_REQUIRED) && !(k->flags & CK_LATE)) {
             join(key, sizeof key, path, k->name);
             return cfg_fail(ctx, group, key, "missing required key");
         }
         if (!(k->flags & CK_DERIVED) && k->size)
-            store_default(k, base);
+            store_default(k, o ? sc->bus_base : sc->base);
     }
     return 0;
 }
 
-const config_setting_t *cfg_seen_key(const cfg_seen *seen, const cfg_table *t, const char *name)
+int cfg_parse_group(cfg_ctx *ctx, const config_setting_t *group, const char *path,
+                    const cfg_table *t, void *base, cfg_seen *seen)
 {
-    int i = cfg_key_index(t, name);
-    return i < 0 ? NULL : seen->s[i];
+    const cfg_key *keys[CK_MAX_KEYS];
+    const cfg_scope sc = {.bus_type = -1, .base = base};
+    size_t n = t->n < CK_MAX_KEYS ? t->n : CK_MAX_KEYS;
+    for (size_t i = 0; i < n; i++)
+        keys[i] = &t->keys[i];
+    if (cfg_parse_keys(ctx, group, path, keys, NULL, n, &sc, seen))
+        return -1;
+    /* seen must not point at this frame's array: name lookups only */
+    seen->keys = NULL;
+    seen->n = 0;
+    seen->table = t;
+    return 0;
+}
+
+const config_setting_t *cfg_seen_key(const cfg_seen *seen, const char *name)
+{
+    if (seen->table) {
+        int i = cfg_key_index(seen->table, name);
+        return i < 0 ? NULL : seen->s[i];
+    }
+    for (size_t i = 0; i < seen->n; i++)
+        if (strcmp(seen->keys[i]->name, name) == 0)
+            return seen->s[i];
+    return NULL;
 }

@@ -1,0 +1,123 @@
+/*
+ * plant_keys.c - the engine's own keys: the top level, calibration, the
+ * states and the bus-independent part of links and sensors.  The buses'
+ * keys are in drivers/<bus>/, the outputs' groups in src/outputs/.
+ * conf/fkfd.conf sets every key; tests/unit/app/test_config.c checks that
+ * in both directions.
+ */
+#include "cfg_ctx.h"
+
+#include <stdbool.h>
+#include <string.h>
+
+static const cfg_key calibration_keys[] = {
+    KEY_INT("window", 600, 0, 1e7, 0, CK_AT(fkfd_config, window),
+            "moving window of the calibration, in blocks; 0: use forgetting instead"),
+    KEY_FLOAT("forgetting", 0.999, 0, 1, CK_MIN_OPEN, CK_AT(fkfd_config, forgetting),
+              "forgetting factor per block, used only when window = 0"),
+    KEY_FLOAT("snoop_threshold", 3.29, 0, 100, 0, CK_AT(fkfd_config, snoop_threshold),
+              "|w| above this rejects a measurement as an outlier (3.29: alpha 0.001); 0: off"),
+    KEY_INT("snoop_max_iter", 5, 0, 1000, 0, CK_AT(fkfd_config, snoop_max_iter),
+            "most measurements rejected per block"),
+    KEY_INT("fault_blocks", 10, 0, 1e6, 0, CK_AT(fkfd_config, fault_blocks),
+            "a sensor rejected in this many consecutive blocks is flagged faulty"),
+    KEY_BOOL("reweight", false, 0, CK_AT(fkfd_config, reweight),
+             "scale each sensor's variance by its estimated variance factor"),
+};
+
+static const cfg_key state_keys[] = {
+    /* a letter first: states are keys of measures, and libconfig keys
+     * cannot start with "_" (plant.c checks it) */
+    KEY_NEED("name", CK_STRING, CK_IDENT, CK_AT(cfg_state, name),
+             "state name, unique; used in output columns and measures",
+             .range_text = "[A-Za-z][A-Za-z0-9_]*, < " CK_STR(CFG_NAME_MAX) " chars"),
+    KEY_STRING("unit", "", 0, CK_AT(cfg_state, unit), "engineering unit, for display only"),
+    KEY_FLOAT("initial", 0, -INF, INF, 0, CK_AT(cfg_state, initial), "initial estimate x0"),
+    KEY_FLOAT("initial_sigma", 1000, 0, INF, CK_MIN_OPEN, CK_AT(cfg_state, initial_sigma),
+              "standard deviation of the initial estimate"),
+    KEY_FLOAT("process_noise", 0.01, 0, INF, 0, CK_AT(cfg_state, process_noise),
+              "random walk, unit per sqrt(s): variance grows by process_noise^2 * block_period "
+              "per block"),
+};
+
+/* links[] and sensors[]: the engine's keys; each bus adds its own, and
+ * .order places them all in one list (cfg_merge) */
+static const cfg_key link_keys[] = {
+    KEY_NEED("name", CK_STRING, CK_IDENT, CK_AT(cfg_link, name),
+             "link name, unique; sensors refer to it", .order = 10),
+    /* choices and description come from the buses' link types */
+    KEY_NEED("type", CK_ENUM, CK_LINK_TYPE, CK_AT(cfg_link, type), NULL, .order = 20),
+    KEY_FLOAT("reconnect_max", 10, 0.01, 3600, 0, CK_AT(cfg_link, reconnect_max),
+              "ceiling of the exponential reconnect backoff, seconds", .order = 160),
+};
+
+static const cfg_key sensor_keys[] = {
+    KEY_NEED("name", CK_STRING, CK_IDENT, CK_AT(cfg_sensor, name),
+             "sensor name (tag), unique; used in replay input and output", .order = 10),
+    KEY_NEED("link", CK_STRING, 0, CK_CODE, "the link it is polled over",
+             .range_text = "a link's name", .order = 20),
+    KEY_FLOAT("scale", 1, -INF, INF, CK_NONZERO, CK_AT(cfg_sensor, scale),
+              "engineering value = raw * scale + offset", .range_text = "!= 0", .order = 80),
+    KEY_FLOAT("offset", 0, -INF, INF, 0, CK_AT(cfg_sensor, offset),
+              "engineering value = raw * scale + offset", .order = 90),
+    KEY_STRING("unit", "", 0, CK_AT(cfg_sensor, unit), "engineering unit, for display only",
+               .order = 100),
+    KEY_NEED("sigma", CK_FLOAT, CK_MIN_OPEN, CK_AT(cfg_sensor, sigma),
+             "noise standard deviation, engineering units", .min = 0, .max = INF, .order = 110),
+    KEY_NEED("measures", CK_MAP, 0, CK_CODE,
+             "what it measures: sum of coefficient * state (the row h)",
+             .range_text = "{ state = coefficient; ... }", .order = 120),
+    KEY_BOOL("reference", false, 0, CK_AT(cfg_sensor, reference),
+             "trusted: no calibration terms (bias, drift, gain must be absent or 0)", .order = 130),
+    KEY_FLOAT("bias", 0, 0, INF, 0, CK_AT(cfg_sensor, bias_sigma),
+              "prior sd of a constant offset, engineering units; 0: no bias term", .order = 140),
+    KEY_FLOAT("drift", 0, 0, INF, 0, CK_AT(cfg_sensor, drift_sigma),
+              "prior sd of a drift rate, engineering units per second; 0: no drift term",
+              .order = 150),
+    KEY_FLOAT("gain", 0, 0, INF, 0, CK_AT(cfg_sensor, gain_sigma),
+              "prior sd of the span error, a fraction (0.01 = 1 %); 0: no gain term", .order = 160),
+    KEY_NEST("range", CK_ARRAY, 0, NULL, "values outside are discarded as implausible",
+             .def_text = "[-1e30, 1e30]", .range_text = "[min, max], min < max", .order = 170),
+    /* the default is 3 sample periods of the sensor's bus (plant.c); the
+     * buses add their notes to the description (cfg_merge) */
+    KEY_DERIVED("stale_after", CK_FLOAT, "3*poll_period", 0.001, 86400, 0,
+                CK_AT(cfg_sensor, stale_after),
+                "seconds without a sample before it is marked stale", .order = 180),
+};
+
+const cfg_table cfg_calibration_table = CK_TABLE(calibration_keys);
+const cfg_table cfg_state_table = CK_TABLE(state_keys);
+const cfg_table cfg_link_table = CK_TABLE(link_keys);
+const cfg_table cfg_sensor_table = CK_TABLE(sensor_keys);
+
+static const cfg_key top_keys[] = {
+    KEY_FLOAT("block_period", 0.1, 0.001, 3600, 0, CK_AT(fkfd_config, block_period),
+              "length T of a time block, seconds"),
+    KEY_DERIVED("grace", CK_FLOAT, "0.25*block_period", 0, INF, 0, CK_AT(fkfd_config, grace),
+                "seconds after a block's end before it is closed",
+                .range_text = "[0, block_period)"),
+    KEY_INT("queue_size", 4096, 16, 1048576, 0, CK_AT(fkfd_config, queue_size),
+            "samples each driver queue holds (fixed at start)"),
+    KEY_NEST("calibration", CK_GROUP, 0, &cfg_calibration_table,
+             "how the calibration is estimated"),
+    KEY_NEST("states", CK_LIST, CK_REQUIRED | CK_LATE, &cfg_state_table, "the process states",
+             .range_text = "1.." CK_STR(CFG_MAX_STATES) " groups"),
+    KEY_NEST("dynamics", CK_ARRAY, 0, NULL,
+             "per-block transition matrix A, row-major (n = number of states)",
+             .def_text = "identity", .range_text = "n*n numbers"),
+    /* the description is the buses' (cfg_merge) */
+    KEY_NEST("links", CK_LIST, CK_REQUIRED | CK_LATE, &cfg_link_table, NULL,
+             .range_text = "1.." CK_STR(CFG_MAX_LINKS) " groups"),
+    KEY_NEST("sensors", CK_LIST, CK_REQUIRED | CK_LATE, &cfg_sensor_table, "the measurements",
+             .range_text = "1.." CK_STR(CFG_MAX_SENSORS) " groups"),
+};
+
+const cfg_table cfg_top_table = CK_TABLE(top_keys);
+
+int cfg_key_index(const cfg_table *t, const char *name)
+{
+    for (size_t i = 0; i < t->n; i++)
+        if (strcmp(t->keys[i].name, name) == 0)
+            return (int)i;
+    return -1;
+}

@@ -1,0 +1,37 @@
+/* terms.c - see terms.h */
+#include "terms.h"
+
+uint32_t terms_of(const cfg_sensor *s, double t, fkf_term out[TERMS_MAX])
+{
+    uint32_t n = 0;
+    if (s->bias_col >= 0)
+        out[n++] = (fkf_term){.col = (uint32_t)s->bias_col, .kind = FKF_TERM_LINEAR, .coef = 1};
+    if (s->drift_col >= 0)
+        out[n++] = (fkf_term){.col = (uint32_t)s->drift_col, .kind = FKF_TERM_LINEAR, .coef = t};
+    if (s->gain_col >= 0)
+        out[n++] = (fkf_term){.col = (uint32_t)s->gain_col, .kind = FKF_TERM_GAIN, .coef = 1};
+    return n;
+}
+
+double terms_coef(const fkf_term *term, double hs)
+{
+    return term->kind == FKF_TERM_GAIN ? term->coef * hs : term->coef;
+}
+
+void terms_apply(const cfg_sensor *s, double t, double hs, const double *c, const double *cov,
+                 uint32_t m, double *Fc, double *FSF)
+{
+    fkf_term term[TERMS_MAX];
+    double f[TERMS_MAX];
+    const uint32_t n = terms_of(s, t, term);
+    double v = 0, var = 0;
+    for (uint32_t a = 0; a < n; a++) {
+        f[a] = terms_coef(&term[a], hs);
+        v += f[a] * c[term[a].col];
+    }
+    for (uint32_t a = 0; a < n; a++)
+        for (uint32_t b = 0; b < n; b++)
+            var += f[a] * f[b] * cov[(size_t)term[a].col * m + term[b].col];
+    *Fc = v;
+    *FSF = var;
+}
