@@ -74,7 +74,8 @@ static void sleep_until(int64_t t_ns)
         ;
 }
 
-/* ---- outputs of the block loop: the published snapshot, LCM ---- */
+/* ---- outputs of the block loop: the published snapshot, the Modbus
+ * server's register image, LCM ---- */
 
 static fkfd_snapshot *pub_begin(void *ctx)
 {
@@ -89,7 +90,8 @@ static void pub_publish(void *ctx, fkfd_snapshot *snap, const asm_block *block)
     for (uint32_t i = 0; i < d->cfg->n_links; i++)
         drops += atomic_load(&d->links[i].queue.dropped);
     snap->queue_drops = drops;
-    regmap_encode(&d->map, snap);
+    if (d->server)
+        mbs_publish(d->server, snap);
     snap_publish(d->pub);
     atomic_fetch_add(&d->published, 1);
     /* snap is the front buffer now: readers copy it, but only this thread
@@ -267,7 +269,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     }
     if (regmap_build(&d->map, cfg, err, err_size) != 0)
         goto fail;
-    d->pub = snap_create(cfg->n_states, cfg->n_sensors, d->map.n_regs);
+    d->pub = snap_create(cfg->n_states, cfg->n_sensors);
     if (!d->pub) {
         snprintf(err, err_size, "out of memory");
         goto fail;
@@ -276,7 +278,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     if (!d->bl)
         goto fail;
     if (cfg->modbus.enabled) {
-        d->server = mbs_create(&cfg->modbus, d->pub, d->map.n_regs, err, err_size);
+        d->server = mbs_create(&cfg->modbus, &d->map, err, err_size);
         if (!d->server)
             goto fail;
     }

@@ -6,6 +6,7 @@
 #include "config.h"
 #include "daemon.h"
 #include "estimator.h"
+#include "image.h"
 #include "lcmpub.h"
 #include "log.h"
 #include "queue.h"
@@ -142,8 +143,10 @@ static int check(const fkfd_config *cfg)
     const size_t est = est_memory(cfg);
     const size_t queues = (size_t)cfg->n_links * sq_memory(cfg->queue_size);
     const size_t blocks = asm_memory(est_block_capacity(cfg));
-    const size_t snaps = snap_memory(cfg->n_states, cfg->n_sensors, map.n_regs);
-    const size_t mapm = (size_t)map.n_entries * sizeof(rm_entry);
+    const size_t snaps = snap_memory(cfg->n_states, cfg->n_sensors);
+    /* the map, and the server's register image encoded through it */
+    const size_t mapm = (size_t)map.n_entries * sizeof(rm_entry) +
+                        (cfg->modbus.enabled ? mbs_image_memory(map.n_regs) : 0);
     const size_t lcm = cfg->lcm.enabled ? lp_memory(cfg) : 0;
     printf("memory (fixed at start-up):\n");
     printf("  estimator      %s\n", mib(est, b1, sizeof b1));

@@ -113,7 +113,7 @@ int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *er
     FILE *fi = NULL, *fo = NULL;
     ll_reader *lr = NULL;
     csv_reader rd;
-    replay_out ro = {snap_alloc(cfg->n_states, cfg->n_sensors, 0), NULL, cfg};
+    replay_out ro = {snap_alloc(cfg->n_states, cfg->n_sensors), NULL, cfg};
     if (is_log) {
         lr = ll_open(in, cfg, err, err_size);
         if (!lr)

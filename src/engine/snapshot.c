@@ -26,7 +26,7 @@ struct snap_pub {
     fkfd_snapshot *buf[2];
     int front;                  /* index of the readers' buffer */
     uint64_t block;             /* front buffer's block counter; 0: none yet */
-    uint32_t n_states, n_sensors, n_regs;
+    uint32_t n_states, n_sensors;
 };
 
 /* a * b + c with overflow detection (sizes come from the configuration). */
@@ -39,9 +39,9 @@ static int size_mul_add(size_t a, size_t b, size_t c, size_t *out)
 }
 
 /* Bytes of one snapshot with its arrays, laid out in this order:
- * struct, s, s_sd, cov_s (doubles), sensors, regs.  Each part's size is
- * a multiple of 8 up to the sensors, so every array is aligned. */
-static int snapshot_bytes(uint32_t n, uint32_t k, uint32_t r, size_t *out)
+ * struct, s, s_sd, cov_s (doubles), sensors.  Each part's size is a
+ * multiple of 8, so every array is aligned. */
+static int snapshot_bytes(uint32_t n, uint32_t k, size_t *out)
 {
     size_t total = sizeof(fkfd_snapshot), nn;
     if (size_mul_add(n, n, 0, &nn) || nn > SIZE_MAX - 2 * (size_t)n)
@@ -50,16 +50,14 @@ static int snapshot_bytes(uint32_t n, uint32_t k, uint32_t r, size_t *out)
         return -1;
     if (size_mul_add(k, sizeof(snap_sensor), total, &total))
         return -1;
-    if (size_mul_add(r, sizeof(uint16_t), total, &total))
-        return -1;
     *out = total;
     return 0;
 }
 
-fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
+fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors)
 {
     size_t bytes;
-    if (snapshot_bytes(n_states, n_sensors, n_regs, &bytes))
+    if (snapshot_bytes(n_states, n_sensors, &bytes))
         return NULL;
     unsigned char *mem = calloc(1, bytes);
     if (!mem)
@@ -68,12 +66,10 @@ fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs
     double *d = (double *)(mem + sizeof *s);
     s->n_states = n_states;
     s->n_sensors = n_sensors;
-    s->n_regs = n_regs;
     s->s = d;
     s->s_sd = d + n_states;
     s->cov_s = d + 2 * (size_t)n_states;
     s->sensors = (snap_sensor *)(d + 2 * (size_t)n_states + (size_t)n_states * n_states);
-    s->regs = (uint16_t *)(s->sensors + n_sensors);
     return s;
 }
 
@@ -85,8 +81,7 @@ void snap_free(fkfd_snapshot *s)
 /* Copy src's contents into dst, keeping dst's own array pointers and
  * sizes; arrays are copied as far as both hold them, the rest of dst's
  * arrays is zeroed (a dst of another shape still gets no stale data). */
-static void copy_contents(fkfd_snapshot *dst, const fkfd_snapshot *src, uint32_t n, uint32_t k,
-                          uint32_t r)
+static void copy_contents(fkfd_snapshot *dst, const fkfd_snapshot *src, uint32_t n, uint32_t k)
 {
     fkfd_snapshot keep = *dst;
     *dst = *src;
@@ -94,14 +89,11 @@ static void copy_contents(fkfd_snapshot *dst, const fkfd_snapshot *src, uint32_t
     dst->s_sd = keep.s_sd;
     dst->cov_s = keep.cov_s;
     dst->sensors = keep.sensors;
-    dst->regs = keep.regs;
     dst->n_states = keep.n_states;
     dst->n_sensors = keep.n_sensors;
-    dst->n_regs = keep.n_regs;
 
     uint32_t cn = n < keep.n_states ? n : keep.n_states;
     uint32_t ck = k < keep.n_sensors ? k : keep.n_sensors;
-    uint32_t cr = r < keep.n_regs ? r : keep.n_regs;
     memset(dst->s, 0, (size_t)keep.n_states * sizeof(double));
     memset(dst->s_sd, 0, (size_t)keep.n_states * sizeof(double));
     memset(dst->cov_s, 0, (size_t)keep.n_states * keep.n_states * sizeof(double));
@@ -113,22 +105,20 @@ static void copy_contents(fkfd_snapshot *dst, const fkfd_snapshot *src, uint32_t
                (size_t)cn * sizeof(double));
     memset(dst->sensors, 0, (size_t)keep.n_sensors * sizeof(snap_sensor));
     memcpy(dst->sensors, src->sensors, (size_t)ck * sizeof(snap_sensor));
-    memset(dst->regs, 0, (size_t)keep.n_regs * sizeof(uint16_t));
-    memcpy(dst->regs, src->regs, (size_t)cr * sizeof(uint16_t));
 }
 
 void snap_assign(fkfd_snapshot *dst, const fkfd_snapshot *src)
 {
-    copy_contents(dst, src, src->n_states, src->n_sensors, src->n_regs);
+    copy_contents(dst, src, src->n_states, src->n_sensors);
 }
 
-size_t snap_size(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
+size_t snap_size(uint32_t n_states, uint32_t n_sensors)
 {
     size_t bytes;
-    return snapshot_bytes(n_states, n_sensors, n_regs, &bytes) ? SIZE_MAX : bytes;
+    return snapshot_bytes(n_states, n_sensors, &bytes) ? SIZE_MAX : bytes;
 }
 
-snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
+snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors)
 {
     snap_pub *p = calloc(1, sizeof *p);
     if (!p)
@@ -152,15 +142,14 @@ snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
         free(p);
         return NULL;
     }
-    p->buf[0] = snap_alloc(n_states, n_sensors, n_regs);
-    p->buf[1] = snap_alloc(n_states, n_sensors, n_regs);
+    p->buf[0] = snap_alloc(n_states, n_sensors);
+    p->buf[1] = snap_alloc(n_states, n_sensors);
     if (!p->buf[0] || !p->buf[1]) {
         snap_destroy(p);
         return NULL;
     }
     p->n_states = n_states;
     p->n_sensors = n_sensors;
-    p->n_regs = n_regs;
     return p;
 }
 
@@ -189,7 +178,6 @@ void snap_publish(snap_pub *p)
      * fields must not make readers copy past the arrays. */
     fresh->n_states = p->n_states;
     fresh->n_sensors = p->n_sensors;
-    fresh->n_regs = p->n_regs;
 
     pthread_mutex_lock(&p->lock);
     p->front = !p->front;
@@ -202,32 +190,13 @@ void snap_publish(snap_pub *p)
      * without rows) carries the latest value rather than one two blocks
      * old.  No lock: readers only read the front buffer, and the back
      * buffer is the writer's alone. */
-    copy_contents(p->buf[!p->front], fresh, p->n_states, p->n_sensors, p->n_regs);
-}
-
-uint64_t snap_read_regs(snap_pub *p, uint32_t addr, uint32_t count, uint16_t *out)
-{
-    /* Callers check the range against the map; anything outside the image
-     * still reads as zeros rather than past the array. */
-    uint32_t inside = 0;
-    if (addr < p->n_regs)
-        inside = p->n_regs - addr < count ? p->n_regs - addr : count;
-    if (inside < count)
-        memset(out + inside, 0, (size_t)(count - inside) * sizeof *out);
-
-    pthread_mutex_lock(&p->lock);
-    const fkfd_snapshot *f = p->buf[p->front];
-    if (inside)
-        memcpy(out, f->regs + addr, (size_t)inside * sizeof *out);
-    uint64_t block = p->block;
-    pthread_mutex_unlock(&p->lock);
-    return block;
+    copy_contents(p->buf[!p->front], fresh, p->n_states, p->n_sensors);
 }
 
 uint64_t snap_copy(snap_pub *p, fkfd_snapshot *dst)
 {
     pthread_mutex_lock(&p->lock);
-    copy_contents(dst, p->buf[p->front], p->n_states, p->n_sensors, p->n_regs);
+    copy_contents(dst, p->buf[p->front], p->n_states, p->n_sensors);
     uint64_t block = p->block;
     pthread_mutex_unlock(&p->lock);
     return block;
@@ -259,10 +228,10 @@ uint64_t snap_wait(snap_pub *p, uint64_t seen, int timeout_ms)
     return block;
 }
 
-size_t snap_memory(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
+size_t snap_memory(uint32_t n_states, uint32_t n_sensors)
 {
     size_t one;
-    if (snapshot_bytes(n_states, n_sensors, n_regs, &one) || one > (SIZE_MAX - sizeof(snap_pub)) / 2)
+    if (snapshot_bytes(n_states, n_sensors, &one) || one > (SIZE_MAX - sizeof(snap_pub)) / 2)
         return SIZE_MAX;
     return sizeof(snap_pub) + 2 * one;
 }

@@ -1,8 +1,9 @@
 /*
  * snapshot.h - one block's published results, double-buffered.  The
  * estimator fills the back buffer, then publishes it in one swap; readers
- * (Modbus server, LCM) copy what they need under a short lock, so every
- * read sees exactly one block, never a mix.
+ * copy it under a short lock, so every read sees exactly one block, never
+ * a mix.  Bus- and output-neutral: what an output makes of a block (the
+ * Modbus server's register image, an LCM message) is the output's own.
  */
 #ifndef FKFD_SNAPSHOT_H
 #define FKFD_SNAPSHOT_H
@@ -47,34 +48,30 @@ typedef struct fkfd_snapshot {
     uint32_t n_states, n_sensors;
     double *s, *s_sd, *cov_s;   /* n, n, n x n */
     snap_sensor *sensors;       /* k */
-    uint16_t *regs;             /* the Modbus register image of this block */
-    uint32_t n_regs;
 } fkfd_snapshot;
 
 typedef struct snap_pub snap_pub;
 
-snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors);
 void snap_destroy(snap_pub *p);
 /* Writer: the buffer to fill, then publish it. */
 fkfd_snapshot *snap_back(snap_pub *p);
 void snap_publish(snap_pub *p);
-/* Readers.  Copy registers [addr, addr + count) of the current block;
+/* Readers.  Copy the whole current snapshot into dst (made by snap_alloc);
  * returns the block counter (0 before the first block). */
-uint64_t snap_read_regs(snap_pub *p, uint32_t addr, uint32_t count, uint16_t *out);
-/* Copy the whole current snapshot into dst (made by snap_alloc). */
 uint64_t snap_copy(snap_pub *p, fkfd_snapshot *dst);
 /* Wait until a block newer than `seen` is published or timeout_ms passes;
  * returns the current block counter. */
 uint64_t snap_wait(snap_pub *p, uint64_t seen, int timeout_ms);
-fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors);
 void snap_free(fkfd_snapshot *s);
 /* Copy src's contents into dst (made by snap_alloc, of any shape: arrays
  * are copied as far as both hold them); dst keeps its own arrays.  The
  * LCM publisher's queue copies blocks with it. */
 void snap_assign(fkfd_snapshot *dst, const fkfd_snapshot *src);
 /* Bytes of one snap_alloc (SIZE_MAX if it cannot be allocated). */
-size_t snap_size(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+size_t snap_size(uint32_t n_states, uint32_t n_sensors);
 /* Bytes held by one publisher (for --check). */
-size_t snap_memory(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
+size_t snap_memory(uint32_t n_states, uint32_t n_sensors);
 
 #endif

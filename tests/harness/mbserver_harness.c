@@ -108,7 +108,6 @@ static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
     for (uint32_t i = 0; i < map->n_entries; i++)
         if (map->entries[i].type == RM_F32)
             set_float(s, &map->entries[i], (double)b + map->entries[i].address / 1000.0);
-    regmap_encode(map, s);
 }
 
 static int parse_order(const char *s, enum word_order *wo)
@@ -210,12 +209,13 @@ int main(int argc, char **argv)
         regmap_free(&map);
         return 0;
     }
-    snap_pub *pub = snap_create(cfg.n_states, cfg.n_sensors, map.n_regs);
-    if (!pub) {
+    /* the daemon's way: fill a snapshot, hand it to the server */
+    fkfd_snapshot *snap = snap_alloc(cfg.n_states, cfg.n_sensors);
+    if (!snap) {
         fprintf(stderr, "mbserver_harness: out of memory\n");
         return 1;
     }
-    mbs_server *srv = mbs_create(&cfg.modbus, pub, map.n_regs, err, sizeof err);
+    mbs_server *srv = mbs_create(&cfg.modbus, &map, err, sizeof err);
     if (!srv) {
         fprintf(stderr, "mbserver_harness: %s\n", err);
         return 1;
@@ -249,8 +249,8 @@ int main(int argc, char **argv)
     struct timespec next;
     clock_gettime(CLOCK_MONOTONIC, &next);
     if (delay == 0) {
-        fill_block(&map, snap_back(pub), b++);
-        snap_publish(pub);
+        fill_block(&map, snap, b++);
+        mbs_publish(srv, snap);
         add_ms(&next, period);
     } else {
         add_ms(&next, delay);
@@ -261,8 +261,8 @@ int main(int argc, char **argv)
     fflush(stdout);
 
     for (sleep_until(&next); !atomic_load(&stop); b++) {
-        fill_block(&map, snap_back(pub), b);
-        snap_publish(pub);
+        fill_block(&map, snap, b);
+        mbs_publish(srv, snap);
         add_ms(&next, period);
         sleep_until(&next);
     }
@@ -285,7 +285,7 @@ int main(int argc, char **argv)
            (unsigned long long)c.clients_closed, c.clients_now);
     fflush(stdout);
     mbs_destroy(srv);
-    snap_destroy(pub);
+    snap_free(snap);
     regmap_free(&map);
     return 0;
 }

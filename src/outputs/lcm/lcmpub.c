@@ -159,7 +159,7 @@ lp_publisher *lp_create(const fkfd_config *cfg, lp_stats_fn stats, void *ctx, ch
     p->slots = calloc(p->n_slots, sizeof *p->slots);
     int bad = !p->sem_ok || !p->slots || lm_init(&p->msgs, cfg, p->cap) != 0;
     for (uint32_t i = 0; !bad && i < p->n_slots; i++) {
-        p->slots[i].snap = snap_alloc(cfg->n_states, cfg->n_sensors, 0);
+        p->slots[i].snap = snap_alloc(cfg->n_states, cfg->n_sensors);
         p->slots[i].samples = calloc(p->cap ? p->cap : 1, sizeof(fkfd_sample));
         bad = !p->slots[i].snap || !p->slots[i].samples;
     }
@@ -250,7 +250,7 @@ size_t lp_memory(const fkfd_config *cfg)
         lm_free(&m);
     }
     return sizeof(lp_publisher) + (size_t)slots * (sizeof(lp_slot) + snap_size(cfg->n_states,
-                                                                                cfg->n_sensors, 0) +
+                                                                                cfg->n_sensors) +
                                                    (size_t)cap * sizeof(fkfd_sample)) +
            lm_memory(cfg, cap) + enc;
 }

@@ -5,6 +5,7 @@
  */
 #include "mbserver.h"
 
+#include "image.h"
 #include "log.h"
 
 #include <arpa/inet.h>
@@ -45,7 +46,7 @@ typedef struct mbs_client {
 } mbs_client;
 
 struct mbs_server {
-    snap_pub *pub;
+    mbs_image *image;
     int listen_fd;
     int spare_fd;              /* given up to accept-and-close when out of fds */
     int port;
@@ -77,9 +78,10 @@ static void count(atomic_uint_fast64_t *c)
     atomic_fetch_add_explicit(c, 1, memory_order_relaxed);
 }
 
-mbs_server *mbs_create(const cfg_modbus_server *cfg, snap_pub *pub, uint32_t n_regs, char *err,
+mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, char *err,
                        size_t err_size)
 {
+    const uint32_t n_regs = map->n_regs;
     struct sockaddr_in sa;
     memset(&sa, 0, sizeof sa);
     sa.sin_family = AF_INET;
@@ -108,7 +110,6 @@ mbs_server *mbs_create(const cfg_modbus_server *cfg, snap_pub *pub, uint32_t n_r
     }
     s->listen_fd = -1;
     s->spare_fd = -1;
-    s->pub = pub;
     s->unit_id = cfg->unit_id;
     s->n_regs = n_regs;
     s->max_clients = cfg->max_clients;
@@ -122,7 +123,8 @@ mbs_server *mbs_create(const cfg_modbus_server *cfg, snap_pub *pub, uint32_t n_r
             s->clients[i].fd = -1;
     s->pfd = calloc((size_t)s->max_clients + 1, sizeof *s->pfd);
     s->pfd_slot = calloc((size_t)s->max_clients + 1, sizeof *s->pfd_slot);
-    if (!s->clients || !s->pfd || !s->pfd_slot) {
+    s->image = mbs_image_create(map);
+    if (!s->clients || !s->pfd || !s->pfd_slot || !s->image) {
         snprintf(err, err_size, "modbus server: out of memory for %u clients", s->max_clients);
         mbs_destroy(s);
         return NULL;
@@ -167,7 +169,13 @@ void mbs_destroy(mbs_server *s)
     free(s->clients);
     free(s->pfd);
     free(s->pfd_slot);
+    mbs_image_destroy(s->image);
     free(s);
+}
+
+void mbs_publish(mbs_server *s, const fkfd_snapshot *snap)
+{
+    mbs_image_publish(s->image, snap);
 }
 
 int mbs_port(mbs_server *s)
@@ -275,8 +283,9 @@ static int answer(mbs_server *s, mbs_client *c, const uint8_t *req, size_t n)
         return send_exception(s, c, req, EXC_ILLEGAL_ADDRESS);
 
     uint16_t regs[READ_MAX_QUANTITY];
+    uint64_t block;
     /* one call: every register of the reply from the same block */
-    if (snap_read_regs(s->pub, addr, qty, regs) == 0)
+    if (mbs_image_read(s->image, addr, qty, regs, &block) != 0)
         return send_exception(s, c, req, EXC_BUSY);
 
     uint8_t rsp[9 + 2 * READ_MAX_QUANTITY];

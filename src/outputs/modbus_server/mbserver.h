@@ -1,18 +1,20 @@
 /*
  * mbserver.h - fkfd's Modbus TCP server: serves the register image of the
- * current snapshot, read-only.
+ * latest published block (image.h, its own, encoded through the register
+ * map), read-only.
  *
  * The framing is our own (MBAP over non-blocking sockets and poll), not
  * libmodbus' modbus_receive: that one stalls the whole loop on a partial
- * request and is bound to FD_SETSIZE (platform-facts.md).  One thread runs
- * the loop (mbs_run); every client gets an input buffer, so a client that
- * sends a request byte by byte delays nobody else.
+ * request, and libmodbus 3.1.6 waits with select(), where a descriptor
+ * >= FD_SETSIZE (1024) aborts the process (../shared/design/platform-facts.md).
+ * One thread runs the loop (mbs_run); every client gets an input buffer,
+ * so a client that sends a request byte by byte delays nobody else.
  *
  * What is answered:
  *   - FC 4 (input registers) and FC 3 (holding registers) read the same
  *     map.  Quantity 1..125, else exception 3 (ILLEGAL DATA VALUE); a
  *     range outside the map, exception 2 (ILLEGAL DATA ADDRESS).  All the
- *     registers of one reply come from one block (one snap_read_regs).
+ *     registers of one reply come from one block (one mbs_image_read).
  *   - Before the first block is published, reads get exception 6 (SERVER
  *     DEVICE BUSY): there is nothing true to serve yet, and zeros would
  *     look like measurements to a client that does not check the block
@@ -36,6 +38,7 @@
 #define FKFD_MBSERVER_H
 
 #include "config.h"
+#include "regmap.h"
 #include "snapshot.h"
 
 #include <stdatomic.h>
@@ -67,11 +70,15 @@ struct mbs_counters {
 
 /* Create the server and start listening on cfg->listen (a numeric IPv4
  * address; empty means any) and cfg->port (0: an ephemeral port, see
- * mbs_port).  n_regs: the register map's size (addresses served are
- * [0, n_regs)), at most the snapshot's register image.  Returns NULL and
- * a message in err on failure. */
-mbs_server *mbs_create(const cfg_modbus_server *cfg, snap_pub *pub, uint32_t n_regs, char *err,
+ * mbs_port).  map: the register map served (addresses [0, map->n_regs)),
+ * which must outlive the server.  Returns NULL and a message in err on
+ * failure. */
+mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, char *err,
                        size_t err_size);
+/* The estimator thread, once per estimated block: encode it into the
+ * server's register image and serve it from the next request on.  Never
+ * waits for a client; allocates nothing. */
+void mbs_publish(mbs_server *s, const fkfd_snapshot *snap);
 /* The server loop, the body of its own thread: returns within about
  * 100 ms once *stop is non-zero.  Clients stay connected until
  * mbs_destroy. */

@@ -225,7 +225,8 @@ static void wall_split(double t, uint32_t *sec, uint16_t *ms)
     *ms = (uint16_t)(m < 0 ? 0 : m);
 }
 
-void regmap_encode(const regmap *map, fkfd_snapshot *snap)
+void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
+                   uint32_t n_regs)
 {
     const enum word_order wo = map->word_order;
     const uint32_t n = snap->n_states, k = snap->n_sensors;
@@ -243,9 +244,9 @@ void regmap_encode(const regmap *map, fkfd_snapshot *snap)
 
     for (uint32_t i = 0; i < map->n_entries; i++) {
         const rm_entry *e = &map->entries[i];
-        /* a snapshot smaller than the map (never with snap_create sizes)
-         * gets what fits */
-        if ((uint32_t)e->address + e->registers > snap->n_regs)
+        /* an image smaller than the map (never the server's) gets what
+         * fits */
+        if ((uint32_t)e->address + e->registers > n_regs)
             continue;
         uint64_t u = 0;
         double f = 0;
@@ -284,7 +285,7 @@ void regmap_encode(const regmap *map, fkfd_snapshot *snap)
             f = in_state && e->index2 < n ? snap->cov_s[(size_t)e->index * n + e->index2] : 0;
             break;
         }
-        uint16_t *r = snap->regs + e->address;
+        uint16_t *r = regs + e->address;
         switch ((enum rm_type)e->type) {
         case RM_U16: r[0] = sat_u16(u); break;
         case RM_U32: words_put_u32(r, (uint32_t)u, wo); break;

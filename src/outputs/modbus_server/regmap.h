@@ -65,8 +65,10 @@ typedef struct regmap {
 /* Build the map for cfg; returns -1 (and err) if it would exceed 65536. */
 int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size);
 void regmap_free(regmap *map);
-/* Encode snapshot values into snap->regs. */
-void regmap_encode(const regmap *map, fkfd_snapshot *snap);
+/* Encode snap's values into regs, an image of n_regs registers (the
+ * map's n_regs; an entry that does not fit in a smaller one is left out). */
+void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
+                   uint32_t n_regs);
 /* address,registers,type,name,unit,description */
 void regmap_print_csv(const regmap *map, FILE *out);
 

@@ -179,7 +179,7 @@ static void test_log_replays_as_live_and_as_csv(void)
     static arrival a[BLOCKS * 6];
     int n = plant(a, BLOCKS);
 
-    live_out o = {cfg, snap_alloc(cfg->n_states, cfg->n_sensors, 0), fopen(live, "w"), NULL, 0};
+    live_out o = {cfg, snap_alloc(cfg->n_states, cfg->n_sensors), fopen(live, "w"), NULL, 0};
     FILE *rec = fopen(record, "w");
     CHECK(o.snap && o.f && rec);
     o.lp = lp_create(cfg, NULL, NULL, err, sizeof err);

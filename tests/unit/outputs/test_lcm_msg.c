@@ -18,7 +18,7 @@ static const fkfd_config *cfg;
 /* Every field a distinct value, so that a swapped field shows. */
 static fkfd_snapshot *hand_made(void)
 {
-    fkfd_snapshot *s = snap_alloc(cfg->n_states, cfg->n_sensors, 0);
+    fkfd_snapshot *s = snap_alloc(cfg->n_states, cfg->n_sensors);
     if (!s)
         return NULL;
     double v = 1.25;

@@ -139,7 +139,7 @@ static void test_memq_every_block_in_order(void)
         printf("    %s\n", err);
     CHECK(p);
     subs u = subscribe(lp_lcm(p), cfg, &s);
-    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors, 0);
+    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors);
     fkfd_sample smp[8];
     uint32_t n;
     enum { BLOCKS = 50 };
@@ -207,7 +207,7 @@ static void test_full_queue_drops_never_blocks(void)
     lp_publisher *p = lp_create(cfg, stalling_stats, NULL, err, sizeof err);
     CHECK(p);
     subs u = subscribe(lp_lcm(p), cfg, &s);
-    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors, 0);
+    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors);
     fkfd_sample smp[8];
     uint32_t n;
 
@@ -282,7 +282,7 @@ static void test_stop_sends_what_is_queued(void)
     CHECK(cfg);
     lp_publisher *p = lp_create(cfg, NULL, NULL, err, sizeof err);
     CHECK(p);
-    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors, 0);
+    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors);
     fkfd_sample smp[8];
     uint32_t n;
     for (int i = 0; i < 30; i++) {

@@ -1,9 +1,11 @@
 /*
  * test_regmap.c - the register map against the layout written out by
  * hand (regmap.h), encoding of a hand-filled snapshot register by register
- * in two word orders, the CSV, the 65536 limit; and the snapshot double
- * buffer the map is served from.
+ * in two word orders, the CSV, the 65536 limit; the snapshot double
+ * buffer the blocks are published in; and the server's register image
+ * (image.h): busy before the first block, one block per read.
  */
+#include "image.h"
 #include "regmap.h"
 #include "snapshot.h"
 #include "unit.h"
@@ -253,12 +255,16 @@ static void check_encoding(enum word_order wo)
     int rc = regmap_build(&m, cfg, err, sizeof err);
     free(cfg);
     CHECK(rc == 0);
-    fkfd_snapshot *s = snap_alloc(3, 2, m.n_regs);
-    CHECK(s);
+    fkfd_snapshot *s = snap_alloc(3, 2);
+    uint16_t *r = malloc(m.n_regs * sizeof *r);
+    if (!s || !r) {
+        snap_free(s);
+        free(r);
+    }
+    CHECK(s && r);
     fill_snapshot(s);
-    memset(s->regs, 0xAB, m.n_regs * sizeof *s->regs); /* every register must be written */
-    regmap_encode(&m, s);
-    const uint16_t *r = s->regs;
+    memset(r, 0xAB, m.n_regs * sizeof *r); /* every register must be written */
+    regmap_encode(&m, s, r, m.n_regs);
     const int abcd = wo == WORD_ABCD;
 
     /* header, register by register; 32-bit words written out by hand */
@@ -309,15 +315,22 @@ static void check_encoding(enum word_order wo)
 
     /* no wall-clock time (replay) and rounding up into the next second */
     s->wall_time = 0;
-    regmap_encode(&m, s);
+    regmap_encode(&m, s, r, m.n_regs);
     CHECK(r[4] == 0 && r[5] == 0 && r[6] == 0);
     s->wall_time = 1700000000.9996;
-    regmap_encode(&m, s);
+    regmap_encode(&m, s, r, m.n_regs);
     CHECK(words_get_u32(r + 4, wo) == 1700000001u && r[6] == 0);
     s->wall_time = NAN;
-    regmap_encode(&m, s);
+    regmap_encode(&m, s, r, m.n_regs);
     CHECK(words_get_u32(r + 4, wo) == 0 && r[6] == 0);
+
+    /* a smaller image gets the entries that fit, nothing past its end */
+    memset(r, 0xAB, m.n_regs * sizeof *r);
+    regmap_encode(&m, s, r, 17); /* chi2 (14, 15) fits, state.level (16, 17) not */
+    CHECK(r[0] == 0x464B && words_get_f32(r + 14, wo) == 12.5f);
+    CHECK(r[16] == 0xABAB && r[17] == 0xABAB);
     snap_free(s);
+    free(r);
     regmap_free(&m);
 }
 
@@ -420,64 +433,56 @@ static void test_csv(void)
     regmap_free(&m);
 }
 
-/* --- the snapshot the map is served from --- */
+/* --- the snapshot the blocks are published in --- */
 
 static void test_snapshot_basics(void)
 {
-    snap_pub *p = snap_create(2, 3, 40);
+    snap_pub *p = snap_create(2, 3);
     CHECK(p);
-    uint16_t out[40];
-    memset(out, 0xFF, sizeof out);
-    CHECK(snap_read_regs(p, 0, 40, out) == 0); /* nothing published yet */
-    for (int i = 0; i < 40; i++)
-        CHECK(out[i] == 0);
+    fkfd_snapshot *c = snap_alloc(2, 3);
+    CHECK(c);
+    c->block = 77;
+    c->s[1] = 1;
+    CHECK(snap_copy(p, c) == 0); /* nothing published yet: an empty block */
+    CHECK(c->block == 0 && c->s[1] == 0);
     CHECK(snap_wait(p, 0, 0) == 0);
 
     fkfd_snapshot *b = snap_back(p);
-    CHECK(b && b->n_states == 2 && b->n_sensors == 3 && b->n_regs == 40);
+    CHECK(b && b->n_states == 2 && b->n_sensors == 3);
     b->block = 1;
     b->s[1] = 4.5;
     b->cov_s[3] = 7;
     b->sensors[2].bias = -3;
     b->late_samples = 11;
-    for (int i = 0; i < 40; i++)
-        b->regs[i] = (uint16_t)(100 + i);
     snap_publish(p);
-    CHECK(snap_read_regs(p, 5, 3, out) == 1);
-    CHECK(out[0] == 105 && out[2] == 107);
-    /* beyond the image: zeros, never past the array */
-    CHECK(snap_read_regs(p, 38, 4, out) == 1);
-    CHECK(out[0] == 138 && out[1] == 139 && out[2] == 0 && out[3] == 0);
-    CHECK(snap_read_regs(p, 70000, 2, out) == 1 && out[0] == 0 && out[1] == 0);
+    CHECK(snap_copy(p, c) == 1 && c->block == 1 && c->s[1] == 4.5);
 
     /* the next back buffer starts as a copy of the block just published */
     fkfd_snapshot *b2 = snap_back(p);
     CHECK(b2 != b);
     CHECK(b2->block == 1 && b2->s[1] == 4.5 && b2->cov_s[3] == 7 && b2->late_samples == 11);
-    CHECK(b2->sensors[2].bias == -3 && b2->regs[39] == 139);
+    CHECK(b2->sensors[2].bias == -3);
     b2->block = 2;
-    b2->regs[0] = 9;
+    b2->s[0] = 9;
     /* filling the back buffer does not show until published */
-    CHECK(snap_read_regs(p, 0, 1, out) == 1 && out[0] == 100);
+    CHECK(snap_copy(p, c) == 1 && c->block == 1 && c->s[0] == 0);
     snap_publish(p);
     CHECK(snap_wait(p, 1, 1000) == 2);
 
-    fkfd_snapshot *c = snap_alloc(2, 3, 40);
-    CHECK(c);
     CHECK(snap_copy(p, c) == 2);
-    CHECK(c->block == 2 && c->s[1] == 4.5 && c->regs[0] == 9 && c->regs[1] == 101);
-    CHECK(c->s != b2->s && c->regs != b2->regs); /* its own arrays */
+    CHECK(c->block == 2 && c->s[0] == 9 && c->s[1] == 4.5 && c->sensors[2].bias == -3);
+    CHECK(c->s != b2->s && c->sensors != b2->sensors); /* its own arrays */
     snap_free(c);
 
-    CHECK(snap_memory(2, 3, 40) > 2 * (40 * 2 + 3 * sizeof(snap_sensor)));
-    CHECK(snap_memory(64, 1024, 65536) < 2 * 1024 * 1024);
-    CHECK(snap_memory(UINT32_MAX, UINT32_MAX, UINT32_MAX) == SIZE_MAX);
+    CHECK(snap_memory(2, 3) > 2 * (3 * sizeof(snap_sensor)));
+    CHECK(snap_memory(64, 1024) < 2 * 1024 * 1024);
+    CHECK(snap_memory(UINT32_MAX, UINT32_MAX) == SIZE_MAX);
     snap_destroy(p);
 }
 
 static void test_snapshot_wait_timeout(void)
 {
-    snap_pub *p = snap_create(1, 1, 4);
+    snap_pub *p = snap_create(1, 1);
     CHECK(p);
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -499,7 +504,7 @@ static void *late_publisher(void *arg)
 
 static void test_snapshot_wait_wakes_on_publish(void)
 {
-    snap_pub *p = snap_create(1, 1, 4);
+    snap_pub *p = snap_create(1, 1);
     CHECK(p);
     pthread_t t;
     CHECK(pthread_create(&t, NULL, late_publisher, p) == 0);
@@ -515,9 +520,9 @@ static void test_snapshot_wait_wakes_on_publish(void)
     snap_destroy(p);
 }
 
-/* A writer publishing blocks whose every register holds the block number
- * while a reader reads the whole image: each read sees one block. */
-#define MIX_REGS 2000
+/* A writer publishing blocks whose every value holds the block number
+ * while a reader copies the whole snapshot: each copy is one block. */
+#define MIX_SENSORS 400
 typedef struct {
     snap_pub *p;
     atomic_int done;
@@ -529,8 +534,9 @@ static void *mix_writer(void *arg)
     for (uint64_t blk = 1; blk <= 3000; blk++) {
         fkfd_snapshot *b = snap_back(m->p);
         b->block = blk;
-        for (int i = 0; i < MIX_REGS; i++)
-            b->regs[i] = (uint16_t)blk;
+        b->s[0] = (double)blk;
+        for (int j = 0; j < MIX_SENSORS; j++)
+            b->sensors[j].bias = (double)blk;
         snap_publish(m->p);
         /* give the reader time to see many blocks, not just the last */
         struct timespec pause = {0, 20000};
@@ -542,30 +548,171 @@ static void *mix_writer(void *arg)
 
 static void test_snapshot_one_block_per_read(void)
 {
-    static uint16_t out[MIX_REGS];
-    mix_ctx m = {snap_create(1, 1, MIX_REGS), 0};
-    CHECK(m.p);
+    mix_ctx m = {snap_create(1, MIX_SENSORS), 0};
+    fkfd_snapshot *c = snap_alloc(1, MIX_SENSORS);
+    CHECK(m.p && c);
     pthread_t t;
     CHECK(pthread_create(&t, NULL, mix_writer, &m) == 0);
     int mixed = 0, reads = 0, distinct = 0;
     uint64_t last = 0;
     while (!atomic_load(&m.done) && reads < 200000) {
-        uint64_t blk = snap_read_regs(m.p, 0, MIX_REGS, out);
+        uint64_t blk = snap_copy(m.p, c);
         reads++;
         if (blk != last)
             distinct++;
         last = blk;
-        for (int i = 0; i < MIX_REGS; i++)
-            if (out[i] != (uint16_t)blk) {
-                mixed++;
-                break;
-            }
+        int bad = c->block != blk || c->s[0] != (double)blk;
+        for (int j = 0; j < MIX_SENSORS && !bad; j++)
+            bad = c->sensors[j].bias != (double)blk;
+        mixed += bad;
     }
     pthread_join(t, NULL);
     CHECK(mixed == 0);
     CHECK(distinct > 10);
     CHECK(snap_wait(m.p, 0, 0) == 3000);
+    snap_free(c);
     snap_destroy(m.p);
+}
+
+/* --- the server's register image --- */
+
+/* A block whose every float in the map is `v`, block counter `blk`. */
+static void fill_all(fkfd_snapshot *s, uint64_t blk, double v)
+{
+    s->block = blk;
+    s->chi2 = v;
+    for (uint32_t i = 0; i < s->n_states; i++) {
+        s->s[i] = s->s_sd[i] = v;
+        for (uint32_t q = 0; q < s->n_states; q++)
+            s->cov_s[i * s->n_states + q] = v;
+    }
+    for (uint32_t j = 0; j < s->n_sensors; j++) {
+        snap_sensor *o = &s->sensors[j];
+        o->corrected = o->corrected_sd = o->raw = o->bias = o->bias_sd = v;
+        o->drift = o->drift_sd = o->gain = o->gain_sd = o->w = v;
+        o->rows = (uint32_t)blk;
+    }
+}
+
+static void test_image_basics(void)
+{
+    fkfd_config *cfg = make_config(3, 2, WORD_ABCD);
+    CHECK(cfg);
+    regmap m;
+    char err[256];
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0 && m.n_regs == 86);
+    mbs_image *img = mbs_image_create(&m);
+    fkfd_snapshot *s = snap_alloc(3, 2);
+    CHECK(img && s && mbs_image_regs(img) == 86);
+
+    /* before the first block: busy, and nothing written */
+    uint16_t out[90];
+    uint64_t blk = 77;
+    memset(out, 0xFF, sizeof out);
+    CHECK(mbs_image_read(img, 0, 86, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[85] == 0xFFFF);
+
+    /* one block: what regmap_encode makes of it, register by register */
+    uint16_t want[86];
+    fill_snapshot(s);
+    regmap_encode(&m, s, want, 86);
+    mbs_image_publish(img, s);
+    CHECK(mbs_image_read(img, 0, 86, out, &blk) == 0 && blk == s->block);
+    CHECK(memcmp(out, want, sizeof want) == 0);
+    CHECK(mbs_image_read(img, 28, 3, out, &blk) == 0);
+    CHECK(out[0] == want[28] && out[1] == want[29] && out[2] == want[30]);
+    /* beyond the image: zeros, never past the array */
+    CHECK(mbs_image_read(img, 84, 4, out, &blk) == 0);
+    CHECK(out[0] == want[84] && out[1] == want[85] && out[2] == 0 && out[3] == 0);
+    CHECK(mbs_image_read(img, 70000, 2, out, &blk) == 0 && out[0] == 0 && out[1] == 0);
+
+    /* the next block replaces it whole; the snapshot may change after */
+    fill_all(s, 5, 2.5);
+    mbs_image_publish(img, s);
+    fill_all(s, 6, 3.5);
+    CHECK(mbs_image_read(img, 0, 86, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 84, WORD_ABCD) == 5);
+    CHECK(words_get_f32(out + 16, WORD_ABCD) == 2.5f && words_get_f32(out + 82, WORD_ABCD) == 2.5f);
+    CHECK(out[8] == 3 && out[9] == 2);
+
+    CHECK(mbs_image_memory(86) >= 2 * 86 * sizeof(uint16_t));
+    CHECK(mbs_image_memory(65536) < 300 * 1024);
+    snap_free(s);
+    mbs_image_destroy(img);
+    mbs_image_destroy(NULL); /* harmless */
+    regmap_free(&m);
+}
+
+/* A writer publishing blocks whose every float holds the block number
+ * while a reader reads the whole image: each read is one block, header
+ * and trailer counter and every value alike. */
+#define MIX_IMAGE_SENSORS 90 /* 16 + 4 + 90 x 22 + 2 + 2 = 2004 registers */
+typedef struct {
+    mbs_image *img;
+    fkfd_snapshot *snap;
+    atomic_int done;
+} image_mix_ctx;
+
+static void *image_mix_writer(void *arg)
+{
+    image_mix_ctx *m = arg;
+    for (uint64_t blk = 1; blk <= 3000; blk++) {
+        fill_all(m->snap, blk, (double)blk);
+        mbs_image_publish(m->img, m->snap);
+        struct timespec pause = {0, 20000};
+        nanosleep(&pause, NULL);
+    }
+    atomic_store(&m->done, 1);
+    return NULL;
+}
+
+static void test_image_one_block_per_read(void)
+{
+    fkfd_config *cfg = make_config(1, MIX_IMAGE_SENSORS, WORD_CDAB);
+    CHECK(cfg);
+    regmap m;
+    char err[256];
+    int rc = regmap_build(&m, cfg, err, sizeof err);
+    free(cfg);
+    CHECK(rc == 0 && m.n_regs == 2004);
+    image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
+    CHECK(x.img && x.snap);
+    static uint16_t out[2004];
+    pthread_t t;
+    CHECK(pthread_create(&t, NULL, image_mix_writer, &x) == 0);
+    int mixed = 0, reads = 0, distinct = 0, busy = 0;
+    uint64_t last = 0;
+    while (!atomic_load(&x.done) && reads < 200000) {
+        uint64_t blk;
+        if (mbs_image_read(x.img, 0, m.n_regs, out, &blk) != 0) {
+            busy++;
+            continue;
+        }
+        reads++;
+        if (blk != last)
+            distinct++;
+        last = blk;
+        int bad = words_get_u32(out + 2, WORD_CDAB) != blk ||
+                  words_get_u32(out + 2002, WORD_CDAB) != blk;
+        for (uint32_t i = 0; i < m.n_entries && !bad; i++) {
+            const rm_entry *e = &m.entries[i];
+            if (e->type == RM_F32)
+                bad = words_get_f32(out + e->address, WORD_CDAB) != (float)blk;
+            else if (e->field == RM_S_ROWS)
+                bad = out[e->address] != (uint16_t)blk;
+        }
+        mixed += bad;
+    }
+    pthread_join(t, NULL);
+    CHECK(mixed == 0);
+    CHECK(distinct > 10);
+    uint64_t blk;
+    CHECK(mbs_image_read(x.img, 0, 1, out, &blk) == 0 && blk == 3000);
+    snap_free(x.snap);
+    mbs_image_destroy(x.img);
+    regmap_free(&m);
 }
 
 int main(void)
@@ -580,5 +727,7 @@ int main(void)
     UNIT_RUN(test_snapshot_wait_timeout);
     UNIT_RUN(test_snapshot_wait_wakes_on_publish);
     UNIT_RUN(test_snapshot_one_block_per_read);
+    UNIT_RUN(test_image_basics);
+    UNIT_RUN(test_image_one_block_per_read);
     return unit_summary("test_regmap");
 }
