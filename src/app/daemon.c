@@ -118,7 +118,7 @@ static void lcm_stats(void *ctx, lm_stats *out)
     out->block_errors = atomic_load(&d->block_errors);
     if (d->server) {
         out->have_server = 1;
-        mbs_counters(d->server, &out->server);
+        mbs_stats(d->server, &out->server);
     }
 }
 

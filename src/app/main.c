@@ -6,7 +6,7 @@
 #include "config.h"
 #include "daemon.h"
 #include "estimator.h"
-#include "image.h"
+#include "modbus_server/image.h"
 #include "lcmpub.h"
 #include "log.h"
 #include "queue.h"

@@ -1,8 +1,9 @@
 /*
  * stats.h - what the layers above the engine learn of the buses and of
  * each other: neutral counters.  A bus driver fills a link_stats for each
- * link; the outputs (LCM health, the status line) read them without
- * knowing which bus they came from.
+ * link, the Modbus server a server_stats; the outputs (LCM health, the
+ * status line) read them without knowing which bus or server they came
+ * from.
  */
 #ifndef FKFD_STATS_H
 #define FKFD_STATS_H
@@ -24,5 +25,15 @@ typedef struct link_stats {
     uint32_t connected;     /* 1 while the link is up */
     uint32_t pad;
 } link_stats;
+
+/* A server's counters as fkf.health_t reports them (the server's header
+ * says what its events are). */
+typedef struct server_stats {
+    uint64_t requests;      /* complete requests */
+    uint64_t exceptions;    /* answered with an error (exception) reply */
+    uint64_t refused;       /* clients refused: too many, or out of descriptors */
+    uint32_t clients;       /* connected now */
+    uint32_t pad;
+} server_stats;
 
 #endif

@@ -213,14 +213,13 @@ void lm_fill_health(lm_msgs *m, const fkfd_snapshot *snap, const lm_stats *st)
     }
     h->rejected_range = (int64_t)range;
     h->rejected_outlier = (int64_t)outlier;
-    const struct mbs_counters *sv = &st->server;
+    const server_stats *sv = &st->server;
     int on = st->have_server;
     h->server_requests = on ? (int64_t)sv->requests : 0;
-    h->server_exceptions =
-        on ? (int64_t)(sv->exc_function + sv->exc_address + sv->exc_value + sv->exc_busy) : 0;
+    h->server_exceptions = on ? (int64_t)sv->exceptions : 0;
     /* clients connected now: what an operator watching the server asks */
-    h->server_clients = on ? (int64_t)sv->clients_now : 0;
-    h->server_refused = on ? (int64_t)sv->clients_refused : 0;
+    h->server_clients = on ? (int64_t)sv->clients : 0;
+    h->server_refused = on ? (int64_t)sv->refused : 0;
     h->lcm_published = (int64_t)st->lcm_published;
     h->lcm_send_errors = (int64_t)st->lcm_send_errors;
     h->lcm_missed_blocks = (int64_t)st->lcm_missed_blocks;

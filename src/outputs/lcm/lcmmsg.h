@@ -8,10 +8,9 @@
 #define FKFD_LCMMSG_H
 
 #include "config.h"
-#include "driver.h"
-#include "mbserver.h"
 #include "sample.h"
 #include "snapshot.h"
+#include "stats.h"
 
 #include "fkf_estimate_t.h"
 #include "fkf_health_t.h"
@@ -21,14 +20,16 @@
 #include <stdint.h>
 
 /* What fkf.health_t reports beside the snapshot, copied when the block is
- * sent (the late-sample count comes from the snapshot itself). */
+ * sent (the late-sample count comes from the snapshot itself).  Neutral
+ * counters only (stats.h): the app copies the drivers' and the server's
+ * in, so LCM knows no bus and no Modbus server. */
 typedef struct lm_stats {
     uint32_t n_links;
     link_stats link[CFG_MAX_LINKS];
     uint64_t queue_drops[CFG_MAX_LINKS]; /* samples the link's queue refused */
     uint64_t overflow, block_errors;     /* block loop */
     int have_server;                     /* 0: the Modbus server is off */
-    struct mbs_counters server;
+    server_stats server;
     uint64_t lcm_published, lcm_send_errors, lcm_missed_blocks;
 } lm_stats;
 

@@ -203,6 +203,18 @@ void mbs_counters(mbs_server *s, struct mbs_counters *out)
 #undef GET
 }
 
+void mbs_stats(mbs_server *s, server_stats *out)
+{
+    struct mbs_counters c;
+    mbs_counters(s, &c);
+    *out = (server_stats){
+        .requests = c.requests,
+        .exceptions = c.exc_function + c.exc_address + c.exc_value + c.exc_busy,
+        .refused = c.clients_refused,
+        .clients = c.clients_now,
+    };
+}
+
 static void drop_client(mbs_server *s, mbs_client *c, atomic_uint_fast64_t *why)
 {
     close(c->fd);

@@ -40,6 +40,7 @@
 #include "config.h"
 #include "regmap.h"
 #include "snapshot.h"
+#include "stats.h"
 
 #include <stdatomic.h>
 #include <stddef.h>
@@ -87,6 +88,9 @@ void mbs_run(mbs_server *s, const atomic_int *stop);
 void mbs_destroy(mbs_server *s);
 /* A consistent-enough copy of the counters, from any thread. */
 void mbs_counters(mbs_server *s, struct mbs_counters *out);
+/* The same counters as the neutral server_stats: requests, exceptions of
+ * every kind summed, clients refused, clients connected now. */
+void mbs_stats(mbs_server *s, server_stats *out);
 /* The bound TCP port. */
 int mbs_port(mbs_server *s);
 

@@ -115,9 +115,7 @@ static void test_health_round_trip(void)
     st.overflow = 21;
     st.block_errors = 22;
     st.have_server = 1;
-    st.server = (struct mbs_counters){.requests = 31, .exc_function = 1, .exc_address = 2,
-                                      .exc_value = 4, .exc_busy = 8, .clients_refused = 33,
-                                      .clients_now = 3, .clients_accepted = 99};
+    st.server = (server_stats){.requests = 31, .exceptions = 15, .refused = 33, .clients = 3};
     st.lcm_published = 41;
     st.lcm_send_errors = 42;
     st.lcm_missed_blocks = 43;

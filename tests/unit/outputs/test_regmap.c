@@ -5,7 +5,7 @@
  * buffer the blocks are published in; and the server's register image
  * (image.h): busy before the first block, one block per read.
  */
-#include "image.h"
+#include "modbus_server/image.h"
 #include "regmap.h"
 #include "snapshot.h"
 #include "unit.h"
