@@ -2,6 +2,7 @@
 #include "replay.h"
 
 #include "blockloop.h"
+#include "csv_in.h"
 #include "csvio.h"
 #include "lcmlog.h"
 #include "log.h"
@@ -39,7 +40,7 @@ typedef struct sample_source {
 
 static int csv_source(void *ctx, fkfd_sample *s, char *err, size_t err_size)
 {
-    return csv_next_sample(ctx, s, err, err_size);
+    return csv_in_next(ctx, s, err, err_size);
 }
 
 static int lcm_source(void *ctx, fkfd_sample *s, char *err, size_t err_size)
@@ -112,7 +113,7 @@ int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *er
     const int is_log = strcmp(in, "-") != 0 && ll_is_log(in);
     FILE *fi = NULL, *fo = NULL;
     ll_reader *lr = NULL;
-    csv_reader rd;
+    csv_in_reader rd;
     replay_out ro = {snap_alloc(cfg->n_states, cfg->n_sensors), NULL, cfg};
     if (is_log) {
         lr = ll_open(in, cfg, err, err_size);
@@ -137,7 +138,7 @@ int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *er
     ro.f = fo;
     sample_source src = {lcm_source, lr};
     if (!is_log) {
-        if (csv_open_samples(&rd, fi, in, cfg, err, err_size) != 0)
+        if (csv_in_open(&rd, fi, in, cfg, err, err_size) != 0)
             goto done;
         src = (sample_source){csv_source, &rd};
     }

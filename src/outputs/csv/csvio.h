@@ -1,10 +1,11 @@
 /*
- * csvio.h - the CSV files of architecture.md.
+ * csvio.h - the CSV files fkfd writes (architecture.md); the samples
+ * reader, replay's input, is the app's (src/app/csv_in.h).
  *
- * Samples (replay input, and what --record writes live): header
- * `time,sensor,value`; time in seconds since t0 (the record writes nine
- * decimals, read back to the nanosecond, so a replay sees exactly the live
- * times), sensor by its configured name, value in engineering units.
+ * Samples (what --record writes live, replay reads back): header
+ * `time,sensor,value`; time in seconds since t0 (nine decimals, read back
+ * to the nanosecond, so a replay sees exactly the live times), sensor by
+ * its configured name, value in engineering units (%.17g: exact).
  *
  * Estimates (replay output): one row per block, `block,time`, then per
  * state `<state>,<state>.sd`, then per sensor `<s>.corrected,
@@ -23,19 +24,6 @@
 /* Parse seconds with up to nine decimals into nanoseconds exactly. */
 int csv_parse_time(const char *text, int64_t *ns);
 void csv_format_time(char *buf, size_t size, int64_t ns);
-
-typedef struct csv_reader {
-    FILE *f;
-    const fkfd_config *cfg;
-    const char *name;
-    unsigned long line;
-} csv_reader;
-
-/* Checks the header.  -1 with err on error. */
-int csv_open_samples(csv_reader *r, FILE *f, const char *name, const fkfd_config *cfg,
-                     char *err, size_t err_size);
-/* 1 and *s, 0 at the end, -1 with err ("FILE:LINE: reason"). */
-int csv_next_sample(csv_reader *r, fkfd_sample *s, char *err, size_t err_size);
 
 void csv_write_sample(FILE *f, const fkfd_config *cfg, const fkfd_sample *s);
 void csv_write_samples_header(FILE *f);

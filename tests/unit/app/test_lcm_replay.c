@@ -12,6 +12,7 @@
  * is complete.
  */
 #include "blockloop.h"
+#include "csv_in.h"
 #include "csvio.h"
 #include "lcmlog.h"
 #include "lcmplant.h"
@@ -222,17 +223,17 @@ static void test_log_replays_as_live_and_as_csv(void)
     /* sample by sample, the log holds exactly the record */
     ll_reader *lr = ll_open(log, cfg, err, sizeof err);
     FILE *fr = fopen(record, "r");
-    csv_reader rd;
-    CHECK(lr && fr && csv_open_samples(&rd, fr, record, cfg, err, sizeof err) == 0);
+    csv_in_reader rd;
+    CHECK(lr && fr && csv_in_open(&rd, fr, record, cfg, err, sizeof err) == 0);
     fkfd_sample x, y;
     int gx, gy, count = 0, equal = 1;
     while ((gx = ll_next(lr, &x, err, sizeof err)) == 1 &&
-           (gy = csv_next_sample(&rd, &y, err, sizeof err)) == 1) {
+           (gy = csv_in_next(&rd, &y, err, sizeof err)) == 1) {
         equal &= x.t_ns == y.t_ns && x.sensor == y.sensor &&
                  memcmp(&x.value, &y.value, sizeof x.value) == 0;
         count++;
     }
-    CHECK(gx == 0 && csv_next_sample(&rd, &y, err, sizeof err) == 0);
+    CHECK(gx == 0 && csv_in_next(&rd, &y, err, sizeof err) == 0);
     CHECK(equal && count == n - 1); /* all but the late one */
     ll_counts lc;
     ll_counts_get(lr, &lc);
