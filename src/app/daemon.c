@@ -6,6 +6,7 @@
 #include "daemon.h"
 
 #include "blockloop.h"
+#include "csvio.h"
 #include "driver.h"
 #include "lcmpub.h"
 #include "log.h"
@@ -98,6 +99,16 @@ static void pub_publish(void *ctx, fkfd_snapshot *snap, const asm_block *block)
      * writes either buffer, and not before the next block */
     if (d->lp)
         lp_publish(d->lp, snap, block->samples, block->n);
+}
+
+/* --record: every closed block's samples, estimated or not (replaying
+ * the record gives the live estimates again), flushed per block so that
+ * a killed fkfd leaves every closed block in the file. */
+static void record_block(void *ctx, const asm_block *block)
+{
+    daemon_state *d = ctx;
+    csv_write_samples(d->record, d->cfg, block->samples, block->n);
+    fflush(d->record);
 }
 
 /* fkf.health_t's counters, called on the LCM publisher's thread: the
@@ -266,6 +277,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
             snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
             return -1;
         }
+        csv_write_samples_header(d->record);
     }
     if (regmap_build(&d->map, cfg, err, err_size) != 0)
         goto fail;
@@ -274,7 +286,9 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
         snprintf(err, err_size, "out of memory");
         goto fail;
     }
-    d->bl = bl_create(cfg, (bl_output){pub_begin, pub_publish, d}, d->record, err, err_size);
+    bl_output out = {.begin = pub_begin, .publish = pub_publish,
+                     .closed = d->record ? record_block : NULL, .ctx = d};
+    d->bl = bl_create(cfg, out, err, err_size);
     if (!d->bl)
         goto fail;
     if (cfg->modbus.enabled) {

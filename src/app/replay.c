@@ -51,7 +51,8 @@ static int lcm_source(void *ctx, fkfd_sample *s, char *err, size_t err_size)
 static int replay_samples(const fkfd_config *cfg, sample_source src, replay_out *ro, char *err,
                           size_t err_size)
 {
-    block_loop *bl = bl_create(cfg, (bl_output){out_begin, out_publish, ro}, NULL, err, err_size);
+    bl_output out = {.begin = out_begin, .publish = out_publish, .ctx = ro};
+    block_loop *bl = bl_create(cfg, out, err, err_size);
     if (!bl)
         return -1;
     csv_write_estimates_header(ro->f, cfg);

@@ -1,34 +1,29 @@
 /* blockloop.c - see blockloop.h */
 #include "blockloop.h"
 
-#include "csvio.h"
 #include "log.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 
 struct block_loop {
-    const fkfd_config *cfg;
     assembler as;
     estimator *est;
     bl_output out;
-    FILE *record;
     int64_t last_sample_index;   /* replay: the last block with a sample */
     uint64_t blocks, block_errors;
     log_limit err_limit;
 };
 
-block_loop *bl_create(const fkfd_config *cfg, bl_output out, FILE *record, char *err,
-                      size_t err_size)
+block_loop *bl_create(const fkfd_config *cfg, bl_output out, char *err, size_t err_size)
 {
     block_loop *bl = calloc(1, sizeof *bl);
     if (!bl) {
         snprintf(err, err_size, "out of memory");
         return NULL;
     }
-    bl->cfg = cfg;
     bl->out = out;
-    bl->record = record;
     bl->last_sample_index = -1;
     const int64_t T = llround(cfg->block_period * 1e9), grace = llround(cfg->grace * 1e9);
     if (asm_init(&bl->as, T, grace, est_block_capacity(cfg)) != 0) {
@@ -42,8 +37,6 @@ block_loop *bl_create(const fkfd_config *cfg, bl_output out, FILE *record, char 
         free(bl);
         return NULL;
     }
-    if (record)
-        csv_write_samples_header(record);
     return bl;
 }
 
@@ -59,11 +52,8 @@ void bl_destroy(block_loop *bl)
 static void close_block(block_loop *bl, double wall_time)
 {
     const asm_block *b = asm_take(&bl->as);
-    if (bl->record) {
-        for (uint32_t i = 0; i < b->n; i++)
-            csv_write_sample(bl->record, bl->cfg, &b->samples[i]);
-        fflush(bl->record);
-    }
+    if (bl->out.closed)
+        bl->out.closed(bl->out.ctx, b);
     fkfd_snapshot *snap = bl->out.begin(bl->out.ctx);
     int rc = est_block(bl->est, b, wall_time, snap);
     snap->late_samples = bl->as.late;

@@ -1,9 +1,8 @@
 /*
  * blockloop.h - samples in, one estimated snapshot per closed block out.
- * The one path that live running and replay share: the assembler, the
- * estimator, and the optional sample record (written per closed block,
- * sorted, exactly the samples that were estimated, so that replaying the
- * record gives the live estimates again).
+ * The one path that live running and replay share: the assembler and the
+ * estimator.  What becomes of a block is its outputs' business (bl_output):
+ * the loop writes no file and knows no output.
  */
 #ifndef FKFD_BLOCKLOOP_H
 #define FKFD_BLOCKLOOP_H
@@ -13,16 +12,21 @@
 #include "estimator.h"
 #include "snapshot.h"
 
-#include <stdio.h>
+#include <stddef.h>
 
 typedef struct block_loop block_loop;
 
-/* Where a block's snapshot goes: get a buffer to fill, then hand it on,
- * with the block whose samples were estimated (what --record writes and
- * LCM's samples_t carries; valid during the call only). */
+/* Where a block goes.  closed (may be NULL) gets every closed block,
+ * estimated or not, before it is estimated: its samples sorted, exactly
+ * those the estimator is given, so that a record of them (--record) gives
+ * the live estimates again when replayed.  Then, for an estimated block
+ * only: begin gives a buffer to fill, publish hands it on with the block
+ * (what LCM's samples_t carries).  The block is valid during the call
+ * only. */
 typedef struct bl_output {
     fkfd_snapshot *(*begin)(void *ctx);
     void (*publish)(void *ctx, fkfd_snapshot *snap, const asm_block *block);
+    void (*closed)(void *ctx, const asm_block *block);
     void *ctx;
 } bl_output;
 
@@ -30,8 +34,7 @@ typedef struct bl_counters {
     uint64_t blocks, block_errors, late, overflow;
 } bl_counters;
 
-block_loop *bl_create(const fkfd_config *cfg, bl_output out, FILE *record, char *err,
-                      size_t err_size);
+block_loop *bl_create(const fkfd_config *cfg, bl_output out, char *err, size_t err_size);
 void bl_destroy(block_loop *bl);
 /* A sample (time relative to t0).  Blocks more than ASM_RING ahead close
  * the blocks before them first. */

@@ -61,6 +61,12 @@ void csv_write_sample(FILE *f, const fkfd_config *cfg, const fkfd_sample *s)
     fprintf(f, "%s,%s,%.17g\n", t, cfg->sensors[s->sensor].name, s->value);
 }
 
+void csv_write_samples(FILE *f, const fkfd_config *cfg, const fkfd_sample *s, uint32_t n)
+{
+    for (uint32_t i = 0; i < n; i++)
+        csv_write_sample(f, cfg, &s[i]);
+}
+
 void csv_write_estimates_header(FILE *f, const fkfd_config *cfg)
 {
     fputs("block,time", f);

@@ -26,6 +26,8 @@ int csv_parse_time(const char *text, int64_t *ns);
 void csv_format_time(char *buf, size_t size, int64_t ns);
 
 void csv_write_sample(FILE *f, const fkfd_config *cfg, const fkfd_sample *s);
+/* n samples, one row each, in their order (a closed block's, for --record). */
+void csv_write_samples(FILE *f, const fkfd_config *cfg, const fkfd_sample *s, uint32_t n);
 void csv_write_samples_header(FILE *f);
 
 void csv_write_estimates_header(FILE *f, const fkfd_config *cfg);

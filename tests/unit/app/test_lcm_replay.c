@@ -150,6 +150,7 @@ typedef struct live_out {
     FILE *f;
     lp_publisher *lp;
     int dropped;
+    FILE *rec;
 } live_out;
 
 static fkfd_snapshot *live_begin(void *ctx)
@@ -162,6 +163,14 @@ static void live_publish(void *ctx, fkfd_snapshot *snap, const asm_block *b)
     live_out *o = ctx;
     csv_write_estimates(o->f, o->cfg, snap);
     o->dropped += lp_publish(o->lp, snap, b->samples, b->n) != 0;
+}
+
+/* the daemon's --record */
+static void live_closed(void *ctx, const asm_block *b)
+{
+    live_out *o = ctx;
+    csv_write_samples(o->rec, o->cfg, b->samples, b->n);
+    fflush(o->rec);
 }
 
 static void test_log_replays_as_live_and_as_csv(void)
@@ -180,13 +189,14 @@ static void test_log_replays_as_live_and_as_csv(void)
     static arrival a[BLOCKS * 6];
     int n = plant(a, BLOCKS);
 
-    live_out o = {cfg, snap_alloc(cfg->n_states, cfg->n_sensors), fopen(live, "w"), NULL, 0};
-    FILE *rec = fopen(record, "w");
-    CHECK(o.snap && o.f && rec);
+    live_out o = {cfg, snap_alloc(cfg->n_states, cfg->n_sensors), fopen(live, "w"), NULL, 0,
+                  fopen(record, "w")};
+    CHECK(o.snap && o.f && o.rec);
+    csv_write_samples_header(o.rec);
     o.lp = lp_create(cfg, NULL, NULL, err, sizeof err);
     CHECK(o.lp);
-    block_loop *bl = bl_create(cfg, (bl_output){live_begin, live_publish, &o}, rec, err,
-                               sizeof err);
+    bl_output out = {.begin = live_begin, .publish = live_publish, .closed = live_closed, .ctx = &o};
+    block_loop *bl = bl_create(cfg, out, err, sizeof err);
     CHECK(bl);
     csv_write_estimates_header(o.f, cfg);
     /* the estimator thread's loop: wake every 50 ms, take what arrived,
@@ -204,7 +214,7 @@ static void test_log_replays_as_live_and_as_csv(void)
     bl_counters c;
     bl_counters_get(bl, &c);
     bl_destroy(bl);
-    fclose(rec);
+    fclose(o.rec);
     fclose(o.f);
     lp_destroy(o.lp);
     snap_free(o.snap);
