@@ -86,7 +86,10 @@ csrc = $(shell find $1 -name '*.c' 2>/dev/null | sort)
 CORE_SRC := $(wildcard core/*.cpp)
 # the daemon's objects, in a library that the unit tests link as well
 FKFD_SRC := $(filter-out src/app/main.c,$(call csrc,src drivers))
+# A tool is one file, tools/NAME.c, or a folder of several, tools/NAME/
+# with its main() in main.c; either becomes $(BUILD)/plain/tools/NAME.
 TOOL_SRC := $(wildcard tools/*.c)
+TOOL_DIRS := $(patsubst %/main.c,%,$(wildcard tools/*/main.c))
 UNIT_SRC := $(shell find tests/unit -name 'test_*.c' -o -name 'test_*.cpp' | sort)
 UNIT_SUP := $(call csrc,tests/unit/support)
 REF_SRC  := $(wildcard tests/ref/*.c)
@@ -146,13 +149,28 @@ $(eval $(call flavour,plain,))
 # whose smaller address space leaves no room for ASan's shadow memory.
 $(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/core/test_alloc_% tests/unit/drivers/test_can_poll.c))
 
+# A multi-file tool: every C file of its folder, compiled on its own,
+# linked with the daemon's library like a one-file tool.  The objects go
+# to NAME.objs/, since the program itself takes the folder's name.
+define tool_dir
+$(BUILD)/$(1)/$(2): $$(patsubst $(2)/%.c,$(BUILD)/$(1)/$(2).objs/%.o,$$(call csrc,$(2))) \
+        $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
+	$$(CXX) $(3) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+
+$(BUILD)/$(1)/$(2).objs/%.o: $(2)/%.c | $(LCM_GEN)
+	@mkdir -p $$(@D)
+	$$(CC) $$(ALL_CFLAGS) $$(call inc_of,$$<) $(3) -MMD -MP -c -o $$@ $$<
+endef
+$(foreach t,$(TOOL_DIRS),$(eval $(call tool_dir,plain,$(t),)))
+$(foreach t,$(TOOL_DIRS),$(eval $(call tool_dir,san,$(t),$(SAN_FLAGS))))
+
 # lcm-gen writes into an existing folder only.
 $(LCM_GEN) &: lcm/fkf.lcm
 	@mkdir -p $(LCM_GEN_DIR)
 	lcm-gen -c --c-cpath $(LCM_GEN_DIR) --c-hpath $(LCM_GEN_DIR) lcm/fkf.lcm
 
 REF_BIN   := $(basename $(REF_SRC:%=$(BUILD)/plain/%))
-TOOL_BIN  := $(basename $(TOOL_SRC:%=$(BUILD)/plain/%))
+TOOL_BIN  := $(basename $(TOOL_SRC:%=$(BUILD)/plain/%)) $(TOOL_DIRS:%=$(BUILD)/plain/%)
 HARNESS_BIN := $(basename $(patsubst %,$(BUILD)/plain/%,$(wildcard tests/harness/*.c)))
 DAEMON_BIN := $(BUILD)/plain/fkfd $(BUILD)/san/fkfd
 BENCH_BIN := $(basename $(BENCH_SRC:%=$(BUILD)/bench/%))

@@ -1,15 +1,14 @@
 /*
  * plant.h - the simulated plant behind tools/plantsim: the truth (states,
  * sensor calibrations, failures, link outages) and the Modbus servers that
- * serve it.  plantsim.c includes the plant_*.c files of this folder into
- * its one translation unit (every .c file in tools/ is a program of its own, and
- * this folder keeps the parts small without a library of their own).
+ * serve it.  What the parts of the program (main.c, plant_conf.c,
+ * plant_model.c, plant_serve.c) share.
  */
 #ifndef PLANT_H
 #define PLANT_H
 
 #include "config.h"
-#include "modbus_decode.h"
+#include "modbus/modbus_decode.h"
 
 #include <modbus/modbus.h>
 #include <pthread.h>

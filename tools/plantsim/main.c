@@ -14,18 +14,21 @@
  * points the link's device path at it.  Logs go to stderr; SIGTERM,
  * SIGINT or the end of --duration stop it cleanly (exit 0).
  *
- * The parts live in tools/plant/ and are compiled into this one program.
+ * This folder is the program: main.c (options, start-up, shutdown), the
+ * plant file (plant_conf.c), the model (plant_model.c) and the Modbus
+ * servers (plant_serve.c), each compiled on its own and linked together.
  */
-#include "plant/plant.h"
+#include "plant.h"
 
-#include "plant/plant_conf.c"
-#include "plant/plant_model.c"
-#include "plant/plant_serve.c"
-
+#include <errno.h>
 #include <getopt.h>
 #include <inttypes.h>
 #include <signal.h>
+#include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
 
 static void usage(void)
 {
