@@ -2,8 +2,9 @@
  * test_lcm_replay.c - `fkfd --replay` from an LCM log.
  *
  * A simulated live run (the daemon's order: samples as they arrive, then
- * bl_advance, one of them late) with the real block loop, its --record
- * CSV and the real publisher writing an LCM log through file://: the
+ * bl_advance, one of them late) with the real block loop, a --record CSV
+ * written the daemon's way (every closed block the loop hands out) and the
+ * real publisher writing an LCM log through file://: the
  * replays of the CSV and of the log, and the live estimates, are the same
  * file byte for byte.  A log written by hand with lcm_eventlog (other
  * channels mixed in) replays like the CSV of its samples.  Broken logs:
