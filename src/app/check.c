@@ -10,6 +10,7 @@
 #include "estimator.h"
 #include "lcm/lcm_config.h"
 #include "lcm/lcmpub.h"
+#include "modbus_server/image.h"
 #include "modbus_server/mbs_config.h"
 #include "modbus_server/regmap.h"
 #include "queue.h"
@@ -101,8 +102,10 @@ int check_print(const fkfd_config *cfg)
     const size_t est = est_memory(cfg);
     const size_t queues = (size_t)cfg->n_links * sq_memory(cfg->queue_size);
     const size_t blocks = asm_memory(est_block_capacity(cfg));
-    const size_t snaps = snap_memory(cfg->n_states, cfg->n_sensors, map.n_regs);
-    const size_t mapm = (size_t)map.n_entries * sizeof(rm_entry);
+    const size_t snaps = snap_memory(cfg->n_states, cfg->n_sensors);
+    /* the map, and the server's register image encoded through it */
+    const size_t mapm = (size_t)map.n_entries * sizeof(rm_entry) +
+                        (mbs->enabled ? mbs_image_memory(map.n_regs) : 0);
     const size_t lcmq = lcm->enabled ? lp_memory(cfg) : 0;
     printf("memory (fixed at start-up):\n");
     printf("  estimator      %s\n", mib(est, b1, sizeof b1));

@@ -7,6 +7,7 @@
 
 #include "blockloop.h"
 #include "bus.h"
+#include "csv/csvio.h"
 #include "lcm/lcm_config.h"
 #include "lcm/lcmpub.h"
 #include "log.h"
@@ -76,7 +77,8 @@ static void sleep_until(int64_t t_ns)
         ;
 }
 
-/* ---- outputs of the block loop: the published snapshot, LCM ---- */
+/* ---- outputs of the block loop: the published snapshot, the Modbus
+ * server's register image, LCM ---- */
 
 static fkfd_snapshot *pub_begin(void *ctx)
 {
@@ -91,13 +93,24 @@ static void pub_publish(void *ctx, fkfd_snapshot *snap, const asm_block *block)
     for (uint32_t i = 0; i < d->cfg->n_links; i++)
         drops += atomic_load(&d->links[i].queue.dropped);
     snap->queue_drops = drops;
-    regmap_encode(&d->map, snap);
+    if (d->server)
+        mbs_publish(d->server, snap);
     snap_publish(d->pub);
     atomic_fetch_add(&d->published, 1);
     /* snap is the front buffer now: readers copy it, but only this thread
      * writes either buffer, and not before the next block */
     if (d->lp)
         lp_publish(d->lp, snap, block->samples, block->n);
+}
+
+/* --record: every closed block's samples, estimated or not (replaying
+ * the record gives the live estimates again), flushed per block so that
+ * a killed fkfd leaves every closed block in the file. */
+static void record_block(void *ctx, const asm_block *block)
+{
+    daemon_state *d = ctx;
+    csv_write_samples(d->record, d->cfg, block->samples, block->n);
+    fflush(d->record);
 }
 
 /* fkf.health_t's counters, called on the LCM publisher's thread: the
@@ -118,7 +131,7 @@ static void lcm_stats(void *ctx, lm_stats *out)
     out->block_errors = atomic_load(&d->block_errors);
     if (d->server) {
         out->have_server = 1;
-        mbs_counters(d->server, &out->server);
+        mbs_stats(d->server, &out->server);
     }
 }
 
@@ -266,21 +279,24 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
             snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
             return -1;
         }
+        csv_write_samples_header(d->record);
     }
     if (regmap_build(&d->map, cfg, err, err_size) != 0)
         goto fail;
-    d->pub = snap_create(cfg->n_states, cfg->n_sensors, d->map.n_regs);
+    d->pub = snap_create(cfg->n_states, cfg->n_sensors);
     if (!d->pub) {
         snprintf(err, err_size, "out of memory");
         goto fail;
     }
-    d->bl = bl_create(cfg, (bl_output){pub_begin, pub_publish, d}, d->record, err, err_size);
+    bl_output out = {.begin = pub_begin, .publish = pub_publish,
+                     .closed = d->record ? record_block : NULL, .ctx = d};
+    d->bl = bl_create(cfg, out, err, err_size);
     if (!d->bl)
         goto fail;
     const cfg_modbus_server *mbs = mbs_config_of(cfg);
     const cfg_lcm *lcm = lcm_config_of(cfg);
     if (mbs->enabled) {
-        d->server = mbs_create(mbs, d->pub, d->map.n_regs, err, err_size);
+        d->server = mbs_create(mbs, &d->map, err, err_size);
         if (!d->server)
             goto fail;
     }

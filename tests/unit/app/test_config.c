@@ -5,7 +5,12 @@
  * table against conf/fkfd.conf in both directions (so that the documented
  * file and the parser cannot drift apart).  Runs from the repository root.
  */
+#include "cfg_schema.h"
 #include "config.h"
+#include "lcm/lcm_config.h"
+#include "modbus_decode.h"
+#include "modbus_server/mbs_config.h"
+#include "schema.h"
 #include "unit.h"
 
 #include <ctype.h>
@@ -22,7 +27,7 @@ static char err[CFG_ERROR_MAX];
 static int load(const char *text)
 {
     err[0] = 0;
-    return config_load_string(cfg, text, "t.conf", err, sizeof err);
+    return config_load_string(cfg, fkfd_schema(), text, "t.conf", err, sizeof err);
 }
 
 /* A small valid plant with slots whose line numbers are fixed (each slot
@@ -84,6 +89,12 @@ static int load_base(struct slots s)
         CHECK(rc_ == 0);                                                                           \
     } while (0)
 
+/* Is the link of that type ("tcp", "rtu", "can")? */
+static int link_is(const cfg_link *l, const char *type)
+{
+    return l->bus && strcmp(l->bus->types[l->bus_type].name, type) == 0;
+}
+
 static int has_warning(const char *text)
 {
     for (uint32_t i = 0; i < cfg->n_warnings; i++)
@@ -131,16 +142,16 @@ static void test_defaults(void)
     CHECK(st->process_noise == 0.01);
     CHECK(cfg->A[0] == 1.0);
     const cfg_link *l = &cfg->links[0];
-    CHECK(l->type == CFG_LINK_TCP && strcmp(l->host, "127.0.0.1") == 0 && l->port == 502);
-    CHECK(l->unit_id == 1 && l->poll_period == 0.1 && l->timeout == 0.05);
-    CHECK(l->reconnect_max == 10 && l->max_gap == 8 && l->line == 2);
+    CHECK(link_is(l, "tcp") && strcmp(mb_link_of(l)->host, "127.0.0.1") == 0 && mb_link_of(l)->port == 502);
+    CHECK(mb_link_of(l)->unit_id == 1 && mb_link_of(l)->poll_period == 0.1 && mb_link_of(l)->timeout == 0.05);
+    CHECK(l->reconnect_max == 10 && mb_link_of(l)->max_gap == 8 && l->line == 2);
     const cfg_link *r = &cfg->links[1];
-    CHECK(r->type == CFG_LINK_RTU && strcmp(r->device, "/dev/ttyS1") == 0);
-    CHECK(r->baud == 19200 && r->parity == 'N' && r->data_bits == 8 && r->stop_bits == 1);
-    CHECK(r->unit_id == 1 && r->line == 3);
+    CHECK(link_is(r, "rtu") && strcmp(mb_link_of(r)->device, "/dev/ttyS1") == 0);
+    CHECK(mb_link_of(r)->baud == 19200 && mb_link_of(r)->parity == 'N' && mb_link_of(r)->data_bits == 8 && mb_link_of(r)->stop_bits == 1);
+    CHECK(mb_link_of(r)->unit_id == 1 && r->line == 3);
     const cfg_sensor *s = &cfg->sensors[0];
-    CHECK(s->link == 0 && s->unit_id == 1 && s->function == 4 && s->address == 7);
-    CHECK(s->type == MB_FLOAT32 && s->word_order == WORD_ABCD);
+    CHECK(s->link == 0 && mb_sensor_of(s)->unit_id == 1 && mb_sensor_of(s)->function == 4 && mb_sensor_of(s)->address == 7);
+    CHECK(mb_sensor_of(s)->type == MB_FLOAT32 && mb_sensor_of(s)->word_order == WORD_ABCD);
     CHECK(s->scale == 1 && s->offset == 0 && strcmp(s->unit, "") == 0 && s->sigma == 2);
     CHECK(s->reference == 1 && s->bias_sigma == 0 && s->drift_sigma == 0 && s->gain_sigma == 0);
     CHECK(s->bias_col == -1 && s->drift_col == -1 && s->gain_col == -1);
@@ -148,11 +159,11 @@ static void test_defaults(void)
     CHECK_CLOSE(s->stale_after, 0.3, 1e-15);
     CHECK(s->h[0] == 1.0 && s->line == 4);
     CHECK(cfg->n_cal == 0);
-    const cfg_modbus_server *m = &cfg->modbus;
+    const cfg_modbus_server *m = mbs_config_of(cfg);
     CHECK(m->enabled == 1 && strcmp(m->listen, "127.0.0.1") == 0 && m->port == 1502);
     CHECK(m->unit_id == 1 && m->max_clients == 16 && m->idle_timeout == 60);
     CHECK(m->word_order == WORD_ABCD);
-    const cfg_lcm *lc = &cfg->lcm;
+    const cfg_lcm *lc = lcm_config_of(cfg);
     CHECK(lc->enabled == 0 && strcmp(lc->url, "udpm://239.255.76.67:7667?ttl=0") == 0);
     CHECK(strcmp(lc->estimate_channel, "FKF_ESTIMATE") == 0);
     CHECK(strcmp(lc->health_channel, "FKF_HEALTH") == 0);
@@ -168,15 +179,15 @@ static void test_derived_defaults(void)
                    .s3 = S3("link = \"bus1\"; address = 0; sigma = 1; measures = { level = 1; }; "
                             "bias = 0.1;")));
     CHECK(cfg->block_period == 2.0 && cfg->grace == 0.5);
-    CHECK(cfg->links[0].poll_period == 2.0 && cfg->links[0].timeout == 1.0);
-    CHECK(cfg->links[1].poll_period == 200 && cfg->links[1].timeout == 60);
-    CHECK(sensor("LT101")->unit_id == 9 && sensor("LT101")->stale_after == 6.0);
-    CHECK(sensor("LT103")->unit_id == 3 && sensor("LT103")->stale_after == 600);
+    CHECK(mb_link_of(&cfg->links[0])->poll_period == 2.0 && mb_link_of(&cfg->links[0])->timeout == 1.0);
+    CHECK(mb_link_of(&cfg->links[1])->poll_period == 200 && mb_link_of(&cfg->links[1])->timeout == 60);
+    CHECK(mb_sensor_of(sensor("LT101"))->unit_id == 9 && sensor("LT101")->stale_after == 6.0);
+    CHECK(mb_sensor_of(sensor("LT103"))->unit_id == 3 && sensor("LT103")->stale_after == 600);
     /* given values win over the derived ones */
     EXPECT_OK(BASE(.top = "grace = 0.01;", .link = "poll_period = 0.5; timeout = 0.2;",
                    .s2 = "unit_id = 4; stale_after = 9;"));
-    CHECK(cfg->grace == 0.01 && cfg->links[0].timeout == 0.2);
-    CHECK(sensor("FT102")->unit_id == 4 && sensor("FT102")->stale_after == 9);
+    CHECK(cfg->grace == 0.01 && mb_link_of(&cfg->links[0])->timeout == 0.2);
+    CHECK(mb_sensor_of(sensor("FT102"))->unit_id == 4 && sensor("FT102")->stale_after == 9);
     CHECK(sensor("LT101")->stale_after == 1.5);
 }
 
@@ -186,14 +197,14 @@ static void test_number_types(void)
     EXPECT_OK(BASE(.top = "queue_size = 100000L; grace = 0;", .state = "initial = 3;",
                    .link = "port = 1502L;"));
     CHECK(cfg->queue_size == 100000 && cfg->grace == 0 && cfg->states[0].initial == 3.0);
-    CHECK(cfg->links[0].port == 1502);
+    CHECK(mb_link_of(&cfg->links[0])->port == 1502);
 }
 
 /* ---- the shipped files ------------------------------------------------- */
 
 static void test_fkfd_conf_loads(void)
 {
-    int rc = config_load(cfg, "conf/fkfd.conf", err, sizeof err);
+    int rc = config_load(cfg, fkfd_schema(), "conf/fkfd.conf", err, sizeof err);
     if (rc)
         printf("    %s\n", err);
     CHECK(rc == 0);
@@ -201,8 +212,8 @@ static void test_fkfd_conf_loads(void)
         printf("    warning: %s\n", cfg->warnings[i]);
     CHECK(cfg->n_warnings == 0);
     CHECK(strcmp(cfg->file, "conf/fkfd.conf") == 0);
-    CHECK(cfg->n_links == 3 && cfg->links[0].type == CFG_LINK_TCP &&
-          cfg->links[1].type == CFG_LINK_RTU && cfg->links[2].type == CFG_LINK_CAN);
+    CHECK(cfg->n_links == 3 && link_is(&cfg->links[0], "tcp") &&
+          link_is(&cfg->links[1], "rtu") && link_is(&cfg->links[2], "can"));
     /* the second sensor has every calibration term */
     const cfg_sensor *s = &cfg->sensors[1];
     CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 5);
@@ -210,7 +221,7 @@ static void test_fkfd_conf_loads(void)
 
 static void test_demo_conf(void)
 {
-    int rc = config_load(cfg, "conf/demo.conf", err, sizeof err);
+    int rc = config_load(cfg, fkfd_schema(), "conf/demo.conf", err, sizeof err);
     if (rc)
         printf("    %s\n", err);
     CHECK(rc == 0);
@@ -224,16 +235,16 @@ static void test_demo_conf(void)
     const cfg_link *p1 = &cfg->links[config_link_index(cfg, "plc1")];
     const cfg_link *p2 = &cfg->links[config_link_index(cfg, "plc2")];
     const cfg_link *r1 = &cfg->links[config_link_index(cfg, "rtu1")];
-    CHECK(p1->type == CFG_LINK_TCP && strcmp(p1->host, "127.0.0.1") == 0 && p1->port == 15020);
-    CHECK(p2->type == CFG_LINK_TCP && strcmp(p2->host, "127.0.0.1") == 0 && p2->port == 15021);
-    CHECK(r1->type == CFG_LINK_RTU && strcmp(r1->device, "/tmp/fkfd-demo-rtu") == 0);
-    CHECK(r1->baud == 19200 && r1->data_bits == 8 && r1->parity == 'N' && r1->stop_bits == 1);
-    CHECK(r1->unit_id == 7);
-    CHECK(cfg->modbus.enabled && strcmp(cfg->modbus.listen, "127.0.0.1") == 0 &&
-          cfg->modbus.port == 15502);
-    CHECK(cfg->lcm.enabled && cfg->lcm.publish_samples);
+    CHECK(link_is(p1, "tcp") && strcmp(mb_link_of(p1)->host, "127.0.0.1") == 0 && mb_link_of(p1)->port == 15020);
+    CHECK(link_is(p2, "tcp") && strcmp(mb_link_of(p2)->host, "127.0.0.1") == 0 && mb_link_of(p2)->port == 15021);
+    CHECK(link_is(r1, "rtu") && strcmp(mb_link_of(r1)->device, "/tmp/fkfd-demo-rtu") == 0);
+    CHECK(mb_link_of(r1)->baud == 19200 && mb_link_of(r1)->data_bits == 8 && mb_link_of(r1)->parity == 'N' && mb_link_of(r1)->stop_bits == 1);
+    CHECK(mb_link_of(r1)->unit_id == 7);
+    CHECK(mbs_config_of(cfg)->enabled && strcmp(mbs_config_of(cfg)->listen, "127.0.0.1") == 0 &&
+          mbs_config_of(cfg)->port == 15502);
+    CHECK(lcm_config_of(cfg)->enabled && lcm_config_of(cfg)->publish_samples);
     /* the demo writes its LCM into a log file: it sends nothing on a network */
-    CHECK(strcmp(cfg->lcm.url, "file://build/demo/fkfd.lcmlog?mode=w") == 0);
+    CHECK(strcmp(lcm_config_of(cfg)->url, "file://build/demo/fkfd.lcmlog?mode=w") == 0);
     CHECK(cfg->n_sensors >= 8 && cfg->n_sensors <= 10);
 
     /* per state: one reference, at least two biased sensors; some drift */
@@ -255,14 +266,14 @@ static void test_demo_conf(void)
         drifts += s->drift_col >= 0;
         links_used[s->link]++;
         CHECK(s->reference || s->bias_col >= 0);
-        f32_abcd += s->type == MB_FLOAT32 && s->word_order == WORD_ABCD;
-        f32_cdab += s->type == MB_FLOAT32 && s->word_order == WORD_CDAB;
-        i16_001 += s->type == MB_INT16 && s->scale == 0.01;
-        u32_0001 += s->type == MB_UINT32 && s->scale == 0.001;
-        fc3 += s->function == 3;
-        fc4 += s->function == 4;
+        f32_abcd += mb_sensor_of(s)->type == MB_FLOAT32 && mb_sensor_of(s)->word_order == WORD_ABCD;
+        f32_cdab += mb_sensor_of(s)->type == MB_FLOAT32 && mb_sensor_of(s)->word_order == WORD_CDAB;
+        i16_001 += mb_sensor_of(s)->type == MB_INT16 && s->scale == 0.01;
+        u32_0001 += mb_sensor_of(s)->type == MB_UINT32 && s->scale == 0.001;
+        fc3 += mb_sensor_of(s)->function == 3;
+        fc4 += mb_sensor_of(s)->function == 4;
         if (s->link == (uint32_t)config_link_index(cfg, "rtu1"))
-            CHECK(s->unit_id == 7);
+            CHECK(mb_sensor_of(s)->unit_id == 7);
     }
     for (int k = 0; k < 3; k++)
         CHECK(refs[k] == 1 && biased[k] >= 2);
@@ -324,13 +335,13 @@ static void test_sensor_fields(void)
                             "drift = 0.01; range = [-5.0, 5.5]; stale_after = 2;"),
                    .rtu = "baud = 9600; parity = \"E\"; data_bits = 7; stop_bits = 2;"));
     const cfg_sensor *s = sensor("LT103");
-    CHECK(s && s->link == 1 && s->unit_id == 5 && s->function == 3 && s->address == 300);
-    CHECK(s->type == MB_INT32 && s->word_order == WORD_DCBA && s->scale == -0.5);
+    CHECK(s && s->link == 1 && mb_sensor_of(s)->unit_id == 5 && mb_sensor_of(s)->function == 3 && mb_sensor_of(s)->address == 300);
+    CHECK(mb_sensor_of(s)->type == MB_INT32 && mb_sensor_of(s)->word_order == WORD_DCBA && s->scale == -0.5);
     CHECK(s->offset == 4 && strcmp(s->unit, "bar") == 0 && s->sigma == 0.2);
     CHECK(s->drift_col == 0 && s->range_min == -5 && s->range_max == 5.5);
     CHECK(s->stale_after == 2 && s->line == 16);
     const cfg_link *r = &cfg->links[1];
-    CHECK(r->baud == 9600 && r->parity == 'E' && r->data_bits == 7 && r->stop_bits == 2);
+    CHECK(mb_link_of(r)->baud == 9600 && mb_link_of(r)->parity == 'E' && mb_link_of(r)->data_bits == 7 && mb_link_of(r)->stop_bits == 2);
 }
 
 static void test_names_and_counts(void)
@@ -473,13 +484,13 @@ static void test_lcm_keys(void)
                           "  estimate_channel = \"E\"; health_channel = \"plant1.H\";\n"
                           "  samples_channel = \"S\"; publish_samples = true;\n"
                           "  queue_blocks = 4096; };"));
-    const cfg_lcm *lc = &cfg->lcm;
+    const cfg_lcm *lc = lcm_config_of(cfg);
     CHECK(lc->enabled == 1 && strcmp(lc->url, "file:///tmp/x.lcmlog?mode=w") == 0);
     CHECK(strcmp(lc->estimate_channel, "E") == 0 && strcmp(lc->health_channel, "plant1.H") == 0);
     CHECK(strcmp(lc->samples_channel, "S") == 0 && lc->publish_samples == 1);
     CHECK(lc->queue_blocks == 4096 && cfg->n_warnings == 0);
     EXPECT_OK(BASE(.end = "lcm = { url = \"memq://\"; queue_blocks = 1; };"));
-    CHECK(cfg->lcm.queue_blocks == 1 && cfg->lcm.enabled == 0);
+    CHECK(lcm_config_of(cfg)->queue_blocks == 1 && lcm_config_of(cfg)->enabled == 0);
     EXPECT_OK(BASE(.end = "lcm = { url = \"udpm://\"; };"));
     EXPECT_OK(BASE(.end = "lcm = { url = \"udpm://239.1.2.3?recv_buf_size=65536&ttl=0\"; };"));
     EXPECT_OK(BASE(.end = "lcm = { url = \"file://rel.log?mode=a\"; };"));
@@ -722,9 +733,9 @@ static void test_err_syntax_and_files(void)
     EXPECT_ERR(load("\nrange = [0, 5.5];\n"),
                "t.conf:2: syntax error: mismatched element type in array (write all numbers of "
                "an [ array ] alike, e.g. [0.0, 5.5], or use a ( list ))");
-    EXPECT_ERR(config_load(cfg, "/nonexistent/fkfd.conf", err, sizeof err),
+    EXPECT_ERR(config_load(cfg, fkfd_schema(), "/nonexistent/fkfd.conf", err, sizeof err),
                "/nonexistent/fkfd.conf: cannot read: No such file or directory");
-    EXPECT_ERR(config_load(cfg, "conf", err, sizeof err), "conf: cannot read: Is a directory");
+    EXPECT_ERR(config_load(cfg, fkfd_schema(), "conf", err, sizeof err), "conf: cannot read: Is a directory");
 
     /* a real file: FILE is the path as given, LINE the file's own */
     char dir[] = "/tmp/test_config.XXXXXX", path[64], part[64];
@@ -737,7 +748,7 @@ static void test_err_syntax_and_files(void)
                "states = ( { name = \"x\"; } );\n"
                "links = ( { name = \"l\"; type = \"tcp\"; port = 0; } );\n");
     fclose(f);
-    int rc = config_load(cfg, path, err, sizeof err);
+    int rc = config_load(cfg, fkfd_schema(), path, err, sizeof err);
     char want[160];
     snprintf(want, sizeof want, "%s:3: links.l.port: out of range [1, 65535] (got 0)", path);
     EXPECT_ERR(rc, want);
@@ -754,7 +765,7 @@ static void test_err_syntax_and_files(void)
     fprintf(f, "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"
                "  sigma = 1; measures = { x = 1; }; reference = true; } );\n");
     fclose(f);
-    rc = config_load(cfg, path, err, sizeof err);
+    rc = config_load(cfg, fkfd_schema(), path, err, sizeof err);
     if (rc)
         printf("    %s\n", err);
     CHECK(rc == 0 && cfg->n_sensors == 1);
@@ -763,7 +774,7 @@ static void test_err_syntax_and_files(void)
     fprintf(f, "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"
                "  sigma = 0; measures = { x = 1; }; reference = true; } );\n");
     fclose(f);
-    EXPECT_ERR(config_load(cfg, path, err, sizeof err),
+    EXPECT_ERR(config_load(cfg, fkfd_schema(), path, err, sizeof err),
                "sensors.conf:2: sensors.s.sigma: must be > 0 (got 0)");
     unlink(part);
     unlink(path);
@@ -773,9 +784,9 @@ static void test_err_syntax_and_files(void)
 /* A config_load with a NULL or zero-size error buffer still fails cleanly. */
 static void test_err_no_buffer(void)
 {
-    CHECK(config_load_string(cfg, "a = ;", "x", NULL, 0) == -1);
-    CHECK(config_load_string(cfg, "states = ();", "x", err, 0) == -1);
-    CHECK(config_load(cfg, "/nonexistent", NULL, 0) == -1);
+    CHECK(config_load_string(cfg, fkfd_schema(), "a = ;", "x", NULL, 0) == -1);
+    CHECK(config_load_string(cfg, fkfd_schema(), "states = ();", "x", err, 0) == -1);
+    CHECK(config_load(cfg, fkfd_schema(), "/nonexistent", NULL, 0) == -1);
 }
 
 /* ---- warnings ---------------------------------------------------------- */
@@ -1008,7 +1019,7 @@ static void test_print_keys_matches_fkfd_conf(void)
     size_t len = 0;
     FILE *f = open_memstream(&out, &len);
     CHECK(f);
-    config_print_keys(f);
+    config_print_keys(f, fkfd_schema());
     fclose(f);
     int nt = 0;
     for (char *line = strtok(out, "\n"); line; line = strtok(NULL, "\n")) {
@@ -1041,7 +1052,7 @@ static void test_print_keys_columns(void)
     size_t len = 0;
     FILE *f = open_memstream(&out, &len);
     CHECK(f);
-    config_print_keys(f);
+    config_print_keys(f, fkfd_schema());
     fclose(f);
     /* type, default and range of a few keys, as the parser applies them */
     CHECK(strstr(out, "\nlinks[].port ") && strstr(out, "502") && strstr(out, "[1, 65535]"));

@@ -2,8 +2,9 @@
  * test_lcm_replay.c - `fkfd --replay` from an LCM log.
  *
  * A simulated live run (the daemon's order: samples as they arrive, then
- * bl_advance, one of them late) with the real block loop, its --record
- * CSV and the real publisher writing an LCM log through file://: the
+ * bl_advance, one of them late) with the real block loop, a --record CSV
+ * written the daemon's way (every closed block the loop hands out) and the
+ * real publisher writing an LCM log through file://: the
  * replays of the CSV and of the log, and the live estimates, are the same
  * file byte for byte.  A log written by hand with lcm_eventlog (other
  * channels mixed in) replays like the CSV of its samples.  Broken logs:
@@ -12,6 +13,7 @@
  * is complete.
  */
 #include "blockloop.h"
+#include "csv_in.h"
 #include "csvio.h"
 #include "lcmlog.h"
 #include "lcmplant.h"
@@ -149,6 +151,7 @@ typedef struct live_out {
     FILE *f;
     lp_publisher *lp;
     int dropped;
+    FILE *rec;
 } live_out;
 
 static fkfd_snapshot *live_begin(void *ctx)
@@ -161,6 +164,14 @@ static void live_publish(void *ctx, fkfd_snapshot *snap, const asm_block *b)
     live_out *o = ctx;
     csv_write_estimates(o->f, o->cfg, snap);
     o->dropped += lp_publish(o->lp, snap, b->samples, b->n) != 0;
+}
+
+/* the daemon's --record */
+static void live_closed(void *ctx, const asm_block *b)
+{
+    live_out *o = ctx;
+    csv_write_samples(o->rec, o->cfg, b->samples, b->n);
+    fflush(o->rec);
 }
 
 static void test_log_replays_as_live_and_as_csv(void)
@@ -179,13 +190,14 @@ static void test_log_replays_as_live_and_as_csv(void)
     static arrival a[BLOCKS * 6];
     int n = plant(a, BLOCKS);
 
-    live_out o = {cfg, snap_alloc(cfg->n_states, cfg->n_sensors, 0), fopen(live, "w"), NULL, 0};
-    FILE *rec = fopen(record, "w");
-    CHECK(o.snap && o.f && rec);
+    live_out o = {cfg, snap_alloc(cfg->n_states, cfg->n_sensors), fopen(live, "w"), NULL, 0,
+                  fopen(record, "w")};
+    CHECK(o.snap && o.f && o.rec);
+    csv_write_samples_header(o.rec);
     o.lp = lp_create(cfg, NULL, NULL, err, sizeof err);
     CHECK(o.lp);
-    block_loop *bl = bl_create(cfg, (bl_output){live_begin, live_publish, &o}, rec, err,
-                               sizeof err);
+    bl_output out = {.begin = live_begin, .publish = live_publish, .closed = live_closed, .ctx = &o};
+    block_loop *bl = bl_create(cfg, out, err, sizeof err);
     CHECK(bl);
     csv_write_estimates_header(o.f, cfg);
     /* the estimator thread's loop: wake every 50 ms, take what arrived,
@@ -203,7 +215,7 @@ static void test_log_replays_as_live_and_as_csv(void)
     bl_counters c;
     bl_counters_get(bl, &c);
     bl_destroy(bl);
-    fclose(rec);
+    fclose(o.rec);
     fclose(o.f);
     lp_destroy(o.lp);
     snap_free(o.snap);
@@ -222,17 +234,17 @@ static void test_log_replays_as_live_and_as_csv(void)
     /* sample by sample, the log holds exactly the record */
     ll_reader *lr = ll_open(log, cfg, err, sizeof err);
     FILE *fr = fopen(record, "r");
-    csv_reader rd;
-    CHECK(lr && fr && csv_open_samples(&rd, fr, record, cfg, err, sizeof err) == 0);
+    csv_in_reader rd;
+    CHECK(lr && fr && csv_in_open(&rd, fr, record, cfg, err, sizeof err) == 0);
     fkfd_sample x, y;
     int gx, gy, count = 0, equal = 1;
     while ((gx = ll_next(lr, &x, err, sizeof err)) == 1 &&
-           (gy = csv_next_sample(&rd, &y, err, sizeof err)) == 1) {
+           (gy = csv_in_next(&rd, &y, err, sizeof err)) == 1) {
         equal &= x.t_ns == y.t_ns && x.sensor == y.sensor &&
                  memcmp(&x.value, &y.value, sizeof x.value) == 0;
         count++;
     }
-    CHECK(gx == 0 && csv_next_sample(&rd, &y, err, sizeof err) == 0);
+    CHECK(gx == 0 && csv_in_next(&rd, &y, err, sizeof err) == 0);
     CHECK(equal && count == n - 1); /* all but the late one */
     ll_counts lc;
     ll_counts_get(lr, &lc);

@@ -6,6 +6,7 @@
  */
 #include "unit.h"
 
+#include "can.h"
 #include "config.h"
 
 #include <stdio.h>
@@ -14,6 +15,9 @@
 #include <unistd.h>
 
 static fkfd_config *cfg;
+/* the buses' keys alone: the outputs' groups are not this layer's */
+static const cfg_bus *buses[BUS_MAX];
+static cfg_schema schema = {buses, 0, NULL, 0};
 static char err[CFG_ERROR_MAX];
 
 #define HEAD                                                                                       \
@@ -25,7 +29,7 @@ static char err[CFG_ERROR_MAX];
 
 static int load(const char *text)
 {
-    return config_load_string(cfg, text, "t.conf", err, sizeof err);
+    return config_load_string(cfg, &schema, text, "t.conf", err, sizeof err);
 }
 
 #define EXPECT_ERR(call, want)                                                                     \
@@ -52,17 +56,18 @@ static void test_given_signal(void)
                           "length = 12; byte_order = \"motorola\"; signed = true; scale = 0.5;\n"
                           "mux = { start_bit = 56; length = 4; value = 3; };")));
     const cfg_link *l = &cfg->links[1];
-    CHECK(l->type == CFG_LINK_CAN && !strcmp(l->interface, "vcan0") && !l->fd && !l->dbc[0]);
+    const can_link_cfg *lc = can_link_of(l);
+    CHECK(l->bus == &bus_can.config && !strcmp(lc->interface, "vcan0") && !lc->fd && !lc->dbc[0]);
     const cfg_sensor *s = &cfg->sensors[0];
-    CHECK(s->can_id == 0x1ABCDEF && s->extended && s->start_bit == 7 && s->length == 12);
-    CHECK(s->byte_order == CAN_MOTOROLA && s->is_signed && s->scale == 0.5 && s->offset == 0);
-    CHECK(s->has_mux && s->mux.start_bit == 56 && s->mux.length == 4 && s->mux.value == 3 &&
-          s->mux.byte_order == CAN_INTEL);
-    CHECK(s->period == 0.2 && s->stale_after == 3 * 0.2 + 0 * s->period);
+    CHECK(can_sensor_of(s)->can_id == 0x1ABCDEF && can_sensor_of(s)->extended && can_sensor_of(s)->start_bit == 7 && can_sensor_of(s)->length == 12);
+    CHECK(can_sensor_of(s)->byte_order == CAN_MOTOROLA && can_sensor_of(s)->is_signed && s->scale == 0.5 && s->offset == 0);
+    CHECK(can_sensor_of(s)->has_mux && can_sensor_of(s)->mux.start_bit == 56 && can_sensor_of(s)->mux.length == 4 && can_sensor_of(s)->mux.value == 3 &&
+          can_sensor_of(s)->mux.byte_order == CAN_INTEL);
+    CHECK(can_sensor_of(s)->period == 0.2 && s->stale_after == 3 * 0.2 + 0 * can_sensor_of(s)->period);
     EXPECT_OK(load(HEAD SENSOR("link = \"c\"; can_id = 5; start_bit = 0; length = 8; "
                                "period = 1.5;")));
-    CHECK(!cfg->sensors[0].has_mux && cfg->sensors[0].byte_order == CAN_INTEL);
-    CHECK(cfg->sensors[0].period == 1.5 && cfg->sensors[0].stale_after == 4.5);
+    CHECK(!can_sensor_of(&cfg->sensors[0])->has_mux && can_sensor_of(&cfg->sensors[0])->byte_order == CAN_INTEL);
+    CHECK(can_sensor_of(&cfg->sensors[0])->period == 1.5 && cfg->sensors[0].stale_after == 4.5);
 }
 
 static void test_keys_per_link_type(void)
@@ -120,12 +125,12 @@ static void test_signal_errors(void)
 static void test_dbc_sensors(void)
 {
     /* conf/fkfd.conf names demo.dbc relative to its own folder */
-    EXPECT_OK(config_load(cfg, "conf/fkfd.conf", err, sizeof err));
+    EXPECT_OK(config_load(cfg, &schema, "conf/fkfd.conf", err, sizeof err));
     int c = config_link_index(cfg, "can1"), s = config_sensor_index(cfg, "LT103");
-    CHECK(c >= 0 && s >= 0 && !strcmp(cfg->links[c].dbc, "conf/demo.dbc"));
+    CHECK(c >= 0 && s >= 0 && !strcmp(can_link_of(&cfg->links[c])->dbc, "conf/demo.dbc"));
     const cfg_sensor *x = &cfg->sensors[s];
-    CHECK(x->can_id == 0x100 && !x->extended && x->start_bit == 0 && x->length == 16);
-    CHECK(x->scale == 0.001 && x->offset == 0 && !strcmp(x->unit, "m") && !x->has_mux);
+    CHECK(can_sensor_of(x)->can_id == 0x100 && !can_sensor_of(x)->extended && can_sensor_of(x)->start_bit == 0 && can_sensor_of(x)->length == 16);
+    CHECK(x->scale == 0.001 && x->offset == 0 && !strcmp(x->unit, "m") && !can_sensor_of(x)->has_mux);
 
     char dir[] = "/tmp/fkfd-cfgcan-XXXXXX", path[128];
     CHECK(mkdtemp(dir));
@@ -143,12 +148,12 @@ static void test_dbc_sensors(void)
             getcwd(path + 64, 64) ? path + 64 : ".");
     fclose(f);
     snprintf(path, sizeof path, "%s/p.conf", dir);
-    EXPECT_OK(config_load(cfg, path, err, sizeof err));
+    EXPECT_OK(config_load(cfg, &schema, path, err, sizeof err));
     const cfg_sensor *p = &cfg->sensors[0], *l = &cfg->sensors[1];
-    CHECK(p->can_id == 0x200 && p->extended && p->byte_order == CAN_MOTOROLA && p->is_signed);
+    CHECK(can_sensor_of(p)->can_id == 0x200 && can_sensor_of(p)->extended && can_sensor_of(p)->byte_order == CAN_MOTOROLA && can_sensor_of(p)->is_signed);
     CHECK(p->scale == 0.1 && p->offset == -10 && !strcmp(p->unit, "kPa"));
-    CHECK(l->has_mux && l->mux.start_bit == 0 && l->mux.length == 8 && l->mux.value == 0);
-    CHECK(!strcmp(l->unit, "mm") && l->is_signed && l->length == 32);
+    CHECK(can_sensor_of(l)->has_mux && can_sensor_of(l)->mux.start_bit == 0 && can_sensor_of(l)->mux.length == 8 && can_sensor_of(l)->mux.value == 0);
+    CHECK(!strcmp(l->unit, "mm") && can_sensor_of(l)->is_signed && can_sensor_of(l)->length == 32);
     unlink(path);
     rmdir(dir);
 }
@@ -172,13 +177,13 @@ static void test_dbc_errors(void)
           "   sigma = 1.0; measures = { x = 1.0; }; reference = true; } );\n", f);
     fclose(f);
     snprintf(want, sizeof want, "%s:5: SG_ t: expected '@1' (intel) or '@0' (motorola)", dbc);
-    EXPECT_ERR(config_load(cfg, conf, err, sizeof err), want);
+    EXPECT_ERR(config_load(cfg, &schema, conf, err, sizeof err), want);
     /* fixed: now the names are looked up */
     f = fopen(dbc, "w");
     CHECK(f);
     fputs("BO_ 256 M: 8 N\n SG_ s : 0|8@1+ (1,0) [0|1] \"\" N\n", f);
     fclose(f);
-    EXPECT_OK(config_load(cfg, conf, err, sizeof err));
+    EXPECT_OK(config_load(cfg, &schema, conf, err, sizeof err));
     f = fopen(conf, "w");
     CHECK(f);
     fputs("states = ( { name = \"x\"; } );\n"
@@ -188,7 +193,7 @@ static void test_dbc_errors(void)
     fclose(f);
     snprintf(want, sizeof want, "%s:4: sensors.S.start_bit: not allowed with message and signal "
              "(the dbc gives it)", conf);
-    EXPECT_ERR(config_load(cfg, conf, err, sizeof err), want);
+    EXPECT_ERR(config_load(cfg, &schema, conf, err, sizeof err), want);
     unlink(conf);
     unlink(dbc);
     rmdir(dir);
@@ -199,6 +204,8 @@ int main(void)
     cfg = calloc(1, sizeof *cfg);
     if (!cfg)
         return 1;
+    for (size_t i = 0; i < bus_count && i < BUS_MAX; i++)
+        buses[schema.n_buses++] = &bus_table[i]->config;
     UNIT_RUN(test_given_signal);
     UNIT_RUN(test_keys_per_link_type);
     UNIT_RUN(test_signal_errors);
