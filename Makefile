@@ -179,6 +179,11 @@ $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
 	$(CXX) $(ALL_CXXFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
 
+# The include path a file in folder F is compiled with (tests/layers).
+.PHONY: print-inc
+print-inc:
+	@echo $(call inc_of,$(F))
+
 .PHONY: all deps check bench demo install clean
 all: $(BUILD)/plain/libfkfcore.a $(plain_UNIT_BIN) $(san_UNIT_BIN) $(REF_BIN) \
      $(DAEMON_BIN) $(TOOL_BIN) $(HARNESS_BIN)

@@ -5,7 +5,7 @@
  */
 #include "csv_in.h"
 
-#include "csvio.h" /* csv_parse_time */
+#include "csv/csvio.h" /* csv_parse_time */
 
 #include <stdlib.h>
 #include <string.h>

@@ -4,7 +4,7 @@
 
 #include "blockloop.h"
 #include "csv_in.h"
-#include "csvio.h"
+#include "csv/csvio.h"
 #include "lcmlog.h"
 #include "log.h"
 

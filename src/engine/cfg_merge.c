@@ -62,10 +62,10 @@ int cfg_merge(cfg_merged *m, const cfg_schema *schema, char *err, size_t err_siz
         return -1;
     for (size_t b = 0; b < schema->n_buses; b++) {
         const cfg_bus *bus = schema->buses[b];
-        if (bus->link_size > CFG_LINK_BUS_MAX || bus->sensor_size > CFG_SENSOR_BUS_MAX) {
+        if (bus->link_size > CFG_BUS_LINK_MAX || bus->sensor_size > CFG_BUS_SENSOR_MAX) {
             snprintf(err, err_size, "configuration schema: a bus needs %zu + %zu bytes (room: %d "
-                     "+ %d)", bus->link_size, bus->sensor_size, CFG_LINK_BUS_MAX,
-                     CFG_SENSOR_BUS_MAX);
+                     "+ %d)", bus->link_size, bus->sensor_size, CFG_BUS_LINK_MAX,
+                     CFG_BUS_SENSOR_MAX);
             return -1;
         }
         if (add_list(&m->links, &bus->link_keys, bus, err, err_size) ||

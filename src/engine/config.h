@@ -19,8 +19,8 @@
 #define CFG_ERROR_MAX 512
 /* Room for a bus's own part of a link, of a sensor, and for an output's
  * group (cfg_bus.link_size, .sensor_size, cfg_section.size must fit). */
-#define CFG_LINK_BUS_MAX 512
-#define CFG_SENSOR_BUS_MAX 192
+#define CFG_BUS_LINK_MAX 512
+#define CFG_BUS_SENSOR_MAX 192
 #define CFG_SECTION_MAX 1024
 
 struct cfg_bus;
@@ -45,7 +45,7 @@ typedef struct cfg_link {
     uint32_t bus_type;         /* index into bus->types */
     double reconnect_max;      /* s, exponential backoff ceiling */
     int line;                  /* where it was configured */
-    _Alignas(16) unsigned char bus_data[CFG_LINK_BUS_MAX];
+    _Alignas(16) unsigned char bus_data[CFG_BUS_LINK_MAX];
 } cfg_link;
 
 /* A sensor: the plant model's part (what it measures, how well, its
@@ -68,7 +68,7 @@ typedef struct cfg_sensor {
     /* calibration columns in the core, -1 if absent */
     int bias_col, drift_col, gain_col;
     int line;
-    _Alignas(16) unsigned char bus_data[CFG_SENSOR_BUS_MAX];
+    _Alignas(16) unsigned char bus_data[CFG_BUS_SENSOR_MAX];
 } cfg_sensor;
 
 typedef struct fkfd_config {

@@ -12,6 +12,9 @@
  *     -u ID       unit id (default 1)
  *     -w ORDER    ABCD, CDAB, BADC or DCBA (default ABCD)
  *     -m          print the register map as CSV and exit
+ *   Without CONFIG the plant and the server settings are written out as
+ *   configuration text and read by fkfd's parser, as fkfd reads its file
+ *   (so -c, -t and -u take what the modbus_server keys take).
  *   CONFIG: an fkfd configuration file for the plant and the server
  *   settings instead (the options given still override it; the address
  *   is always 127.0.0.1).
@@ -29,6 +32,7 @@
 #include "config.h"
 #include "mbserver.h"
 #include "regmap.h"
+#include "schema.h"
 #include "snapshot.h"
 
 #include <errno.h>
@@ -49,24 +53,41 @@ static void on_signal(int sig)
     atomic_store(&stop, 1);
 }
 
-static void builtin_plant(fkfd_config *cfg, uint32_t n, uint32_t k)
+/* The built-in plant as configuration text (malloc'd; NULL: out of
+ * memory): n states x0.. and k sensors S101.. (each a float32 reference
+ * on one Modbus link, never polled here), and the modbus_server group
+ * of the options. */
+static char *builtin_plant(uint32_t n, uint32_t k, long clients, double idle, long unit,
+                           const char *order)
 {
     static const char *const units[] = {"m", "m3/h", "degC", "bar"};
-    cfg->n_states = n;
-    cfg->n_sensors = k;
-    for (uint32_t i = 0; i < n; i++) {
-        snprintf(cfg->states[i].name, CFG_NAME_MAX, "x%u", i);
-        snprintf(cfg->states[i].unit, CFG_UNIT_MAX, "%s", units[i % 4]);
+    char *text = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&text, &len);
+    if (!f)
+        return NULL;
+    fprintf(f, "states = (\n");
+    for (uint32_t i = 0; i < n; i++)
+        fprintf(f, "  { name = \"x%u\"; unit = \"%s\"; }%s\n", (unsigned)i, units[i % 4],
+                i + 1 < n ? "," : "");
+    fprintf(f, ");\nlinks = ( { name = \"plant\"; type = \"tcp\"; } );\nsensors = (\n");
+    for (uint32_t j = 0; j < k; j++)
+        fprintf(f,
+                "  { name = \"S%u\"; unit = \"%s\"; link = \"plant\"; address = %u; sigma = 1.0;\n"
+                "    measures = { x%u = 1.0; }; reference = true; }%s\n",
+                (unsigned)(101 + j), units[j % 4], (unsigned)(2 * j), (unsigned)(j % n),
+                j + 1 < k ? "," : "");
+    fprintf(f,
+            ");\nmodbus_server = {\n  enabled = true;\n  listen = \"127.0.0.1\";\n"
+            "  max_clients = %ld;\n  idle_timeout = %.17g;\n  unit_id = %ld;\n"
+            "  word_order = \"%s\";\n};\n",
+            clients >= 0 ? clients : 16, idle >= 0 ? idle : 5.0, unit >= 0 ? unit : 1,
+            order ? order : "ABCD");
+    if (fclose(f) != 0) {
+        free(text);
+        return NULL;
     }
-    for (uint32_t j = 0; j < k; j++) {
-        snprintf(cfg->sensors[j].name, CFG_NAME_MAX, "S%u", 101 + j);
-        snprintf(cfg->sensors[j].unit, CFG_UNIT_MAX, "%s", units[j % 4]);
-    }
-    cfg->modbus.enabled = 1;
-    cfg->modbus.max_clients = 16;
-    cfg->modbus.idle_timeout = 5;
-    cfg->modbus.unit_id = 1;
-    cfg->modbus.word_order = WORD_ABCD;
+    return text;
 }
 
 /* The inverse of regmap_encode for the synthetic values: each float field
@@ -179,25 +200,50 @@ int main(int argc, char **argv)
 
     static fkfd_config cfg; /* large: not on the stack */
     char err[CFG_ERROR_MAX];
+    enum word_order wo = WORD_ABCD;
+    if (order && parse_order(order, &wo))
+        usage();
     if (optind < argc) {
-        if (config_load(&cfg, argv[optind], err, sizeof err) != 0) {
+        if (config_load(&cfg, fkfd_schema(), argv[optind], err, sizeof err) != 0) {
             fprintf(stderr, "mbserver_harness: %s\n", err);
             return 1;
         }
+        /* the options given override the file (edited after the parse:
+         * the map and the server both read the group) */
+        cfg_modbus_server *over = (cfg_modbus_server *)mbs_config_of(&cfg);
+        if (clients >= 0)
+            over->max_clients = (uint32_t)clients;
+        if (idle >= 0)
+            over->idle_timeout = idle;
+        if (unit >= 0)
+            over->unit_id = (uint8_t)unit;
+        if (order)
+            over->word_order = wo;
     } else {
-        builtin_plant(&cfg, (uint32_t)n, (uint32_t)k);
+        /* the parser wants at least one state and one sensor */
+        char *text = builtin_plant(n ? (uint32_t)n : 1, k ? (uint32_t)k : 1, clients, idle,
+                                   unit, order);
+        if (!text) {
+            fprintf(stderr, "mbserver_harness: out of memory\n");
+            return 1;
+        }
+        int loaded = config_load_string(&cfg, fkfd_schema(), text, "mbserver_harness.conf",
+                                        err, sizeof err);
+        free(text);
+        if (loaded != 0) {
+            fprintf(stderr, "mbserver_harness: %s\n", err);
+            return 1;
+        }
+        /* -n 0, -k 0: an empty map (edited after the parse, which refuses
+         * a plant without states or sensors) */
+        cfg.n_states = (uint32_t)n;
+        cfg.n_sensors = (uint32_t)k;
     }
-    /* tests talk to loopback only */
-    snprintf(cfg.modbus.listen, sizeof cfg.modbus.listen, "127.0.0.1");
-    cfg.modbus.port = (uint16_t)port;
-    if (clients >= 0)
-        cfg.modbus.max_clients = (uint32_t)clients;
-    if (idle >= 0)
-        cfg.modbus.idle_timeout = idle;
-    if (unit >= 0)
-        cfg.modbus.unit_id = (uint8_t)unit;
-    if (order && parse_order(order, &cfg.modbus.word_order))
-        usage();
+    /* What no configuration says: port 0 is an ephemeral port (the key
+     * starts at 1), and tests talk to loopback only. */
+    cfg_modbus_server mbs = *mbs_config_of(&cfg);
+    snprintf(mbs.listen, sizeof mbs.listen, "127.0.0.1");
+    mbs.port = (uint16_t)port;
 
     regmap map;
     if (regmap_build(&map, &cfg, err, sizeof err) != 0) {
@@ -215,7 +261,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "mbserver_harness: out of memory\n");
         return 1;
     }
-    mbs_server *srv = mbs_create(&cfg.modbus, &map, err, sizeof err);
+    mbs_server *srv = mbs_create(&mbs, &map, err, sizeof err);
     if (!srv) {
         fprintf(stderr, "mbserver_harness: %s\n", err);
         return 1;
@@ -257,7 +303,7 @@ int main(int argc, char **argv)
     }
     static const char *const orders[] = {"ABCD", "CDAB", "BADC", "DCBA"};
     printf("port %d\nregs %u\nunit %u\norder %s\n", mbs_port(srv), map.n_regs,
-           cfg.modbus.unit_id, orders[cfg.modbus.word_order]);
+           mbs.unit_id, orders[mbs.word_order]);
     fflush(stdout);
 
     for (sleep_until(&next); !atomic_load(&stop); b++) {

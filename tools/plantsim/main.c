@@ -19,6 +19,7 @@
  * servers (plant_serve.c), each compiled on its own and linked together.
  */
 #include "plant.h"
+#include "schema.h"
 
 #include <errno.h>
 #include <getopt.h>
@@ -43,7 +44,7 @@ static int rtu_device_arg(plant *p, const char *arg)
     if (!eq || eq == arg || (size_t)(eq - arg) >= sizeof name || !eq[1]) return -1;
     snprintf(name, sizeof name, "%.*s", (int)(eq - arg), arg);
     int k = config_link_index(p->cfg, name);
-    if (k < 0 || p->cfg->links[k].type != CFG_LINK_RTU ||
+    if (k < 0 || p->cfg->links[k].bus_type != MB_RTU ||
         strlen(eq + 1) >= sizeof p->links[k].rtu_device)
         return -1;
     snprintf(p->links[k].rtu_device, sizeof p->links[k].rtu_device, "%s", eq + 1);
@@ -105,10 +106,17 @@ int main(int argc, char **argv)
     static fkfd_config cfg;
     char err[CFG_ERROR_MAX + 64];
     int rc = 1;
-    if (config_load(&cfg, conf, err, sizeof err) < 0) {
+    if (config_load(&cfg, fkfd_schema(), conf, err, sizeof err) < 0) {
         fprintf(stderr, "plantsim: %s\n", err);
         return 1;
     }
+    /* the plant serves registers: a link of another bus has nothing here */
+    for (uint32_t k = 0; k < cfg.n_links; k++)
+        if (cfg.links[k].bus != &bus_modbus.config) {
+            fprintf(stderr, "plantsim: %s:%d: links.%s: only Modbus links are simulated\n",
+                    conf, cfg.links[k].line, cfg.links[k].name);
+            return 1;
+        }
     p.cfg = &cfg;
     p.sensors = calloc(cfg.n_sensors ? cfg.n_sensors : 1, sizeof *p.sensors);
     p.links = calloc(cfg.n_links ? cfg.n_links : 1, sizeof *p.links);
@@ -181,7 +189,7 @@ int main(int argc, char **argv)
         plant_server *sv = &servers[started];
         sv->p = &p;
         sv->link = started;
-        void *(*fn)(void *) = cfg.links[started].type == CFG_LINK_TCP ? plant_tcp_main
+        void *(*fn)(void *) = cfg.links[started].bus_type == MB_TCP ? plant_tcp_main
                                                                       : plant_rtu_main;
         if (pthread_create(&sv->th, NULL, fn, sv) != 0) {
             fprintf(stderr, "plantsim: cannot start a thread\n");
@@ -195,12 +203,13 @@ int main(int argc, char **argv)
     tick_started = 1;
     for (uint32_t k = 0; k < cfg.n_links; k++) {
         const cfg_link *c = &cfg.links[k];
-        if (c->type == CFG_LINK_TCP)
-            fprintf(stderr, "plantsim: %s: tcp %s:%u\n", c->name, c->host, (unsigned)c->port);
+        const mb_link_cfg *m = mb_link_of(c);
+        if (c->bus_type == MB_TCP)
+            fprintf(stderr, "plantsim: %s: tcp %s:%u\n", c->name, m->host, (unsigned)m->port);
         else
             fprintf(stderr, "plantsim: %s: rtu %s unit %u\n", c->name,
-                    p.links[k].rtu_device[0] ? p.links[k].rtu_device : c->device,
-                    (unsigned)c->unit_id);
+                    p.links[k].rtu_device[0] ? p.links[k].rtu_device : m->device,
+                    (unsigned)m->unit_id);
     }
     fprintf(stderr, "plantsim: ready: %u states, %u sensors, %u links\n", (unsigned)cfg.n_states,
             (unsigned)cfg.n_sensors, (unsigned)cfg.n_links);

@@ -9,6 +9,7 @@
 
 #include "config.h"
 #include "modbus/modbus_decode.h"
+#include "modbus/modbus_poll.h"
 
 #include <modbus/modbus.h>
 #include <pthread.h>

@@ -209,7 +209,7 @@ static int pc_links(pc_ctx *c, plant *p, const config_setting_t *list)
         const config_setting_t *d = config_setting_get_member(e, "rtu_device");
         if (d) {
             const char *path = config_setting_get_string(d);
-            if (p->cfg->links[k].type != CFG_LINK_RTU)
+            if (p->cfg->links[k].bus_type != MB_RTU)
                 return pc_fail(c, d, n, "rtu_device on a TCP link");
             if (!path || !*path || strlen(path) >= sizeof l->rtu_device)
                 return pc_fail(c, d, n, "rtu_device must be a path");
@@ -231,7 +231,7 @@ static void pc_defaults(plant *p)
         memset(s, 0, sizeof *s);
         s->noise_sd = cfg->sensors[i].sigma;
         mbd_format_of(&s->format, &cfg->sensors[i]);
-        s->n_regs = mbd_reg_count(cfg->sensors[i].type);
+        s->n_regs = mbd_reg_count(mb_sensor_of(&cfg->sensors[i])->type);
     }
     for (uint32_t k = 0; k < cfg->n_links; k++) {
         p->links[k].fd = -1;

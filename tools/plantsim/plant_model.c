@@ -138,10 +138,11 @@ void plant_publish(plant *p)
         for (uint32_t i = 0; i < cfg->n_sensors; i++) {
             const cfg_sensor *c = &cfg->sensors[i];
             const plant_sensor *s = &p->sensors[i];
-            if (c->link != k || !l->map[c->unit_id]) continue;
-            modbus_mapping_t *m = l->map[c->unit_id];
-            put(m, c->function == 3, c->address, s->regs, s->n_regs);
-            if (s->mirror) put(m, c->function != 3, c->address, s->regs, s->n_regs);
+            const mb_sensor_cfg *mc = mb_sensor_of(c);
+            if (c->link != k || !l->map[mc->unit_id]) continue;
+            modbus_mapping_t *m = l->map[mc->unit_id];
+            put(m, mc->function == 3, mc->address, s->regs, s->n_regs);
+            if (s->mirror) put(m, mc->function != 3, mc->address, s->regs, s->n_regs);
         }
         pthread_mutex_unlock(&l->lock);
     }

@@ -41,10 +41,11 @@ int plant_maps_init(plant *p, char *err, size_t err_size)
         for (unsigned u = 0; u < 256; u++) {
             uint32_t lo = 65536, hi = 0;
             for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-                const cfg_sensor *c = &cfg->sensors[i];
-                if (c->link != k || c->unit_id != u) continue;
+                const cfg_sensor *cs = &cfg->sensors[i];
+                const mb_sensor_cfg *c = mb_sensor_of(cs);
+                if (cs->link != k || c->unit_id != u) continue;
                 if (c->function != 3 && c->function != 4) {
-                    snprintf(err, err_size, "sensor %s: function %u is not 3 or 4", c->name,
+                    snprintf(err, err_size, "sensor %s: function %u is not 3 or 4", cs->name,
                              (unsigned)c->function);
                     return -1;
                 }
@@ -63,11 +64,12 @@ int plant_maps_init(plant *p, char *err, size_t err_size)
         }
     }
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        const cfg_sensor *a = &cfg->sensors[i];
+        const mb_sensor_cfg *a = mb_sensor_of(&cfg->sensors[i]);
         p->sensors[i].mirror = 1;
         for (uint32_t j = 0; j < cfg->n_sensors; j++) {
-            const cfg_sensor *b = &cfg->sensors[j];
-            if (b->link != a->link || b->unit_id != a->unit_id || b->function == a->function)
+            const mb_sensor_cfg *b = mb_sensor_of(&cfg->sensors[j]);
+            if (cfg->sensors[j].link != cfg->sensors[i].link || b->unit_id != a->unit_id ||
+                b->function == a->function)
                 continue;
             if (b->address < a->address + p->sensors[i].n_regs &&
                 a->address < b->address + p->sensors[j].n_regs)
@@ -100,27 +102,28 @@ static int is_loopback(const struct sockaddr *sa)
 
 static int tcp_listen(const cfg_link *c, char *err, size_t err_size)
 {
+    const mb_link_cfg *m = mb_link_of(c);
     struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
                              .ai_flags = AI_NUMERICSERV};
     struct addrinfo *ai = NULL;
     char port[8];
-    snprintf(port, sizeof port, "%u", (unsigned)c->port);
-    int rc = c->host[0] ? getaddrinfo(c->host, port, &hints, &ai) : EAI_NONAME;
+    snprintf(port, sizeof port, "%u", (unsigned)m->port);
+    int rc = m->host[0] ? getaddrinfo(m->host, port, &hints, &ai) : EAI_NONAME;
     if (rc != 0) {
-        snprintf(err, err_size, "link %s: host \"%s\": %s", c->name, c->host, gai_strerror(rc));
+        snprintf(err, err_size, "link %s: host \"%s\": %s", c->name, m->host, gai_strerror(rc));
         return -1;
     }
     if (!is_loopback(ai->ai_addr)) {
         snprintf(err, err_size, "link %s: %s is not a loopback address; the simulator serves "
-                 "loopback only", c->name, c->host);
+                 "loopback only", c->name, m->host);
         freeaddrinfo(ai);
         return -1;
     }
     int fd = socket(ai->ai_family, SOCK_STREAM | SOCK_CLOEXEC, 0), one = 1;
     if (fd >= 0) setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
     if (fd < 0 || bind(fd, ai->ai_addr, ai->ai_addrlen) < 0 || listen(fd, 16) < 0) {
-        snprintf(err, err_size, "link %s: cannot listen on %s:%u: %s", c->name, c->host,
-                 (unsigned)c->port, strerror(errno));
+        snprintf(err, err_size, "link %s: cannot listen on %s:%u: %s", c->name, m->host,
+                 (unsigned)m->port, strerror(errno));
         if (fd >= 0) close(fd);
         fd = -1;
     }
@@ -176,7 +179,7 @@ void *plant_tcp_main(void *arg)
     plant *p = sv->p;
     plant_link *l = &p->links[sv->link];
     const cfg_link *c = &p->cfg->links[sv->link];
-    modbus_t *ctx = modbus_new_tcp("127.0.0.1", c->port); /* a backend, never connected */
+    modbus_t *ctx = modbus_new_tcp("127.0.0.1", mb_link_of(c)->port); /* a backend, never connected */
     int cl[PLANT_CLIENTS], down = 0, relisten_logged = 0;
     uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
     char err[256];
@@ -247,8 +250,9 @@ static uint16_t crc16(const uint8_t *b, int n)
     return crc;
 }
 
-static modbus_t *rtu_ctx(const cfg_link *c, int fd)
+static modbus_t *rtu_ctx(const cfg_link *link, int fd)
 {
+    const mb_link_cfg *c = mb_link_of(link);
     /* the device name is never opened: the context is lent our end */
     modbus_t *ctx = modbus_new_rtu(c->device[0] ? c->device : "pty", (int)c->baud,
                                    c->parity ? c->parity : 'N', c->data_bits ? c->data_bits : 8,
@@ -269,35 +273,36 @@ static int set_raw(int fd)
     return tcsetattr(fd, TCSANOW, &t);
 }
 
-static int make_pty(plant_link *l, const cfg_link *c, char *err, size_t err_size)
+static int make_pty(plant_link *l, const cfg_link *link, char *err, size_t err_size)
 {
+    const char *device = mb_link_of(link)->device;
     struct stat st;
     char slave[128];
-    if (lstat(c->device, &st) == 0) {
+    if (lstat(device, &st) == 0) {
         if (!S_ISLNK(st.st_mode)) {
             snprintf(err, err_size, "link %s: %s exists and is not a symlink: not replacing it",
-                     c->name, c->device);
+                     link->name, device);
             return -1;
         }
-        if (stat(c->device, &st) == 0) {
+        if (stat(device, &st) == 0) {
             snprintf(err, err_size, "link %s: %s already leads to a terminal (socat?): give its "
-                     "other end as --rtu-device %s=PATH, or remove it", c->name, c->device,
-                     c->name);
+                     "other end as --rtu-device %s=PATH, or remove it", link->name, device,
+                     link->name);
             return -1;
         }
-        unlink(c->device); /* dangling, from an earlier run */
+        unlink(device); /* dangling, from an earlier run */
     }
     int m = posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
     if (m < 0 || grantpt(m) < 0 || unlockpt(m) < 0 || ptsname_r(m, slave, sizeof slave) != 0) {
-        snprintf(err, err_size, "link %s: no pty: %s", c->name, strerror(errno));
+        snprintf(err, err_size, "link %s: no pty: %s", link->name, strerror(errno));
         if (m >= 0) close(m);
         return -1;
     }
     /* the slave kept open and raw: the master never sees a hang-up when
      * fkfd closes its end, and nothing is echoed back */
     int s = open(slave, O_RDWR | O_NOCTTY | O_CLOEXEC);
-    if (s < 0 || set_raw(s) < 0 || symlink(slave, c->device) < 0) {
-        snprintf(err, err_size, "link %s: %s -> %s: %s", c->name, c->device, slave,
+    if (s < 0 || set_raw(s) < 0 || symlink(slave, device) < 0) {
+        snprintf(err, err_size, "link %s: %s -> %s: %s", link->name, device, slave,
                  strerror(errno));
         if (s >= 0) close(s);
         close(m);
@@ -305,8 +310,8 @@ static int make_pty(plant_link *l, const cfg_link *c, char *err, size_t err_size
     }
     l->fd = m;
     l->pty_slave = s;
-    snprintf(l->pty_link, sizeof l->pty_link, "%s", c->device);
-    fprintf(stderr, "plantsim: %s: %s -> %s\n", c->name, c->device, slave);
+    snprintf(l->pty_link, sizeof l->pty_link, "%s", device);
+    fprintf(stderr, "plantsim: %s: %s -> %s\n", link->name, device, slave);
     return 0;
 }
 
@@ -326,7 +331,7 @@ int plant_open_link(plant *p, uint32_t link, char *err, size_t err_size)
 {
     plant_link *l = &p->links[link];
     const cfg_link *c = &p->cfg->links[link];
-    if (c->type == CFG_LINK_TCP) {
+    if (c->bus_type == MB_TCP) {
         l->fd = tcp_listen(c, err, err_size);
         return l->fd < 0 ? -1 : 0;
     }

@@ -8,7 +8,7 @@
 #include "cfg_schema.h"
 #include "config.h"
 #include "lcm/lcm_config.h"
-#include "modbus_decode.h"
+#include "modbus/modbus_decode.h"
 #include "modbus_server/mbs_config.h"
 #include "schema.h"
 #include "unit.h"

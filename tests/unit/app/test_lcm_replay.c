@@ -14,10 +14,10 @@
  */
 #include "blockloop.h"
 #include "csv_in.h"
-#include "csvio.h"
+#include "csv/csvio.h"
 #include "lcmlog.h"
 #include "lcmplant.h"
-#include "lcmpub.h"
+#include "lcm/lcmpub.h"
 #include "replay.h"
 #include "unit.h"
 

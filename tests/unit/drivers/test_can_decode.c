@@ -5,8 +5,8 @@
  */
 #include "unit.h"
 
-#include "can_decode.h"
-#include "can_conf.h"
+#include "can/can_decode.h"
+#include "can/can_conf.h"
 
 #include <math.h>
 #include <string.h>

@@ -1,5 +1,5 @@
 /*
- * test_can_poll.c - the real CAN driver (drv_can) against real vcan
+ * test_can_poll.c - the real CAN driver (bus_can) against real vcan
  * interfaces.  This host's kernel has no SocketCAN (platform-facts.md),
  * so the binary re-executes itself through tests/vcan/vcan-run (natively
  * in private namespaces where vcan exists, else inside user-mode Linux):
@@ -12,6 +12,7 @@
 
 #include "can.h"
 #include "config.h"
+#include "testplant.h"
 
 #include <errno.h>
 #include <linux/can.h>
@@ -28,7 +29,6 @@
 #include <unistd.h>
 
 #define IFACE "vcan0"
-
 
 /* the last sample of sensor, waiting up to ms for one; 0 if none came */
 static int wait_sample(uint32_t sensor, int ms, fkfd_sample *out)
@@ -60,6 +60,7 @@ static uint32_t sink_n(void)
 /* ---- the driver under test, in its own thread ---- */
 
 static fkfd_config *cfg;
+static const fkfd_bus *bus;
 static void *inst;
 static atomic_int stop_flag;
 static atomic_int done;
@@ -68,7 +69,7 @@ static pthread_t th;
 static void *drv_main(void *p)
 {
     (void)p;
-    drv_can.run(inst, &stop_flag);
+    bus->run(inst, &stop_flag);
     atomic_store(&done, 1);
     return NULL;
 }
@@ -76,7 +77,7 @@ static void *drv_main(void *p)
 static link_stats counters(void)
 {
     link_stats c;
-    drv_can.counters(inst, &c);
+    bus->counters(inst, &c);
     return c;
 }
 
@@ -85,7 +86,7 @@ static link_stats counters(void)
     do {                                                                                           \
         int t_;                                                                                    \
         for (t_ = 0; t_ < (ms) && counters().field < (want); t_ += 5)                              \
-            ds_sleep_ms(5);                                                                           \
+            ds_sleep_ms(5);                                                                        \
     } while (0)
 
 static const char conf[] =
@@ -302,15 +303,18 @@ int main(int argc, char **argv)
     }
     (void)argv;
     char err[CFG_ERROR_MAX];
-    cfg = calloc(1, sizeof *cfg);
-    if (!cfg || config_load_string(cfg, conf, "t.conf", err, sizeof err)) {
-        printf("    config: %s\n", cfg ? err : "out of memory");
+    /* the plant through the real parser; its sensors A..E are 0..4 */
+    cfg = tp_load("%s", conf);
+    if (!cfg) {
         printf("test_can_poll: 0 passed, 1 failed\n");
         return 1;
     }
-    inst = drv_can.init(cfg, 0, (fkfd_sink){ds_add, NULL}, err, sizeof err);
+    /* the link's driver, made as the daemon makes it */
+    bus = tp_bus(cfg, 0);
+    inst = bus == &bus_can ? tp_link_init(cfg, 0, (fkfd_sink){ds_add, NULL}, err, sizeof err)
+                           : NULL;
     if (!inst || tx_open() || pthread_create(&th, NULL, drv_main, NULL)) {
-        printf("    set-up: %s\n", inst ? "socket or thread" : err);
+        printf("    set-up: %s\n", inst ? "socket or thread" : bus == &bus_can ? err : "not CAN");
         printf("test_can_poll: 0 passed, 1 failed\n");
         return 1;
     }
@@ -327,8 +331,7 @@ int main(int argc, char **argv)
         atomic_store(&stop_flag, 1);
         pthread_join(th, NULL);
     }
-    drv_can.fini(inst);
+    bus->fini(inst);
     close(tx);
-    free(cfg);
     return unit_summary("test_can_poll");
 }

@@ -4,9 +4,10 @@
  * or from a DBC file (resolved against the config's folder), defaults,
  * and the errors (FILE:LINE: KEY: reason; DBCFILE:LINE: reason).
  */
+#include "testplant.h"
 #include "unit.h"
 
-#include "can.h"
+#include "can/can.h"
 #include "config.h"
 
 #include <stdio.h>
@@ -125,10 +126,12 @@ static void test_signal_errors(void)
 static void test_dbc_sensors(void)
 {
     /* conf/fkfd.conf names demo.dbc relative to its own folder */
-    EXPECT_OK(config_load(cfg, &schema, "conf/fkfd.conf", err, sizeof err));
-    int c = config_link_index(cfg, "can1"), s = config_sensor_index(cfg, "LT103");
-    CHECK(c >= 0 && s >= 0 && !strcmp(can_link_of(&cfg->links[c])->dbc, "conf/demo.dbc"));
-    const cfg_sensor *x = &cfg->sensors[s];
+    /* the whole file, with its outputs' groups: fkfd's schema */
+    const fkfd_config *full = tp_load_file("conf/fkfd.conf");
+    CHECK(full);
+    int c = config_link_index(full, "can1"), s = config_sensor_index(full, "LT103");
+    CHECK(c >= 0 && s >= 0 && !strcmp(can_link_of(&full->links[c])->dbc, "conf/demo.dbc"));
+    const cfg_sensor *x = &full->sensors[s];
     CHECK(can_sensor_of(x)->can_id == 0x100 && !can_sensor_of(x)->extended && can_sensor_of(x)->start_bit == 0 && can_sensor_of(x)->length == 16);
     CHECK(x->scale == 0.001 && x->offset == 0 && !strcmp(x->unit, "m") && !can_sensor_of(x)->has_mux);
 

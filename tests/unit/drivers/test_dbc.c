@@ -4,9 +4,9 @@
  */
 #include "unit.h"
 
-#include "can_decode.h"
-#include "can_conf.h"
-#include "dbc.h"
+#include "can/can_decode.h"
+#include "can/can_conf.h"
+#include "can/dbc.h"
 
 #include <math.h>
 #include <string.h>

@@ -5,48 +5,93 @@
 #include "unit.h"
 
 #include "modbus_poll.h"
+#include "testplant.h"
 #include "words.h"
 
 #include <errno.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
 
-static fkfd_config *new_config(uint32_t n_links, uint32_t max_gap)
+/* The plant of a case, written out as configuration text and read by the
+ * real parser (testplant.h): one state, n_links tcp links link0, link1,
+ * ... with one max_gap, and the sensors added in order (s0, s1, ...: a
+ * sensor's number is its index in the configuration, the item's sensor). */
+#define PLAN_MAX_SENSORS 200
+typedef struct plan_sensor {
+    uint32_t link;
+    uint8_t unit, fc;
+    uint16_t addr;
+    enum mb_reg_type type;
+} plan_sensor;
+
+static struct {
+    uint32_t n_links, max_gap, n;
+    plan_sensor s[PLAN_MAX_SENSORS];
+} plant;
+
+static void new_plant(uint32_t n_links, uint32_t max_gap)
 {
-    fkfd_config *c = calloc(1, sizeof *c);
-    if (!c) abort(); /* the test's own bug, not input */
-    c->n_links = n_links;
-    for (uint32_t i = 0; i < n_links; i++) {
-        snprintf(c->links[i].name, sizeof c->links[i].name, "link%u", (unsigned)i);
-        c->links[i].type = CFG_LINK_TCP;
-        snprintf(c->links[i].host, sizeof c->links[i].host, "127.0.0.1");
-        c->links[i].port = 1502;
-        c->links[i].unit_id = 1;
-        c->links[i].poll_period = 0.1;
-        c->links[i].timeout = 0.5;
-        c->links[i].reconnect_max = 2;
-        c->links[i].max_gap = max_gap;
-    }
-    return c;
+    plant.n_links = n_links;
+    plant.max_gap = max_gap;
+    plant.n = 0;
 }
 
-static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t unit, uint8_t fc,
-                           uint16_t addr, enum mb_reg_type type)
+static uint32_t add_sensor(uint32_t link, uint8_t unit, uint8_t fc, uint16_t addr,
+                           enum mb_reg_type type)
 {
-    uint32_t i = c->n_sensors++;
-    cfg_sensor *s = &c->sensors[i];
-    snprintf(s->name, sizeof s->name, "s%u", (unsigned)i);
-    s->link = link;
-    s->unit_id = unit;
-    s->function = fc;
-    s->address = addr;
-    s->type = type;
-    s->word_order = WORD_ABCD;
-    s->scale = 1;
-    s->offset = 0;
-    s->sigma = 1;
-    return i;
+    if (plant.n == PLAN_MAX_SENSORS) abort(); /* the test's own bug, not input */
+    plant.s[plant.n] = (plan_sensor){link, unit, fc, addr, type};
+    return plant.n++;
+}
+
+static char text[60000];
+static size_t text_len;
+
+static void put(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void put(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(text + text_len, sizeof text - text_len, fmt, ap);
+    va_end(ap);
+    if (n < 0 || (size_t)n >= sizeof text - text_len) abort(); /* the test's own bug */
+    text_len += (size_t)n;
+}
+
+/* The plant as parsed; NULL (and the parser's message printed) if the
+ * text does not load. */
+static fkfd_config *load_plant(void)
+{
+    text_len = 0;
+    put("states = ( { name = \"x\"; } );\nlinks = (\n");
+    for (uint32_t i = 0; i < plant.n_links; i++)
+        put("  { name = \"link%u\"; type = \"tcp\"; host = \"127.0.0.1\"; port = 1502;\n"
+            "    unit_id = 1; poll_period = 0.1; timeout = 0.5; reconnect_max = 2.0;\n"
+            "    max_gap = %u; }%s\n",
+            (unsigned)i, (unsigned)plant.max_gap, i + 1 < plant.n_links ? "," : "");
+    put(");\nsensors = (\n");
+    for (uint32_t i = 0; i < plant.n; i++) {
+        const plan_sensor *s = &plant.s[i];
+        put("  { name = \"s%u\"; link = \"link%u\"; unit_id = %u; function = %u; address = %u;\n"
+            "    type = \"%s\"; word_order = \"ABCD\"; scale = 1.0; offset = 0.0; sigma = 1.0;\n"
+            "    measures = { x = 1.0; }; reference = true; }%s\n",
+            (unsigned)i, (unsigned)s->link, (unsigned)s->unit, (unsigned)s->fc,
+            (unsigned)s->addr, mb_reg_type_name(s->type), i + 1 < plant.n ? "," : "");
+    }
+    put(");\n");
+    return tp_load("%s", text);
+}
+
+/* The plan of one link, from the link's own sensors as the driver gets
+ * them (bus_link_sensors, as the daemon and tp_link_init do). */
+static int plan_link(mb_plan *p, const fkfd_config *c, uint32_t link, char *err,
+                     size_t err_size)
+{
+    static const cfg_sensor *mine[CFG_MAX_SENSORS];
+    uint32_t n = bus_link_sensors(c, link, mine);
+    return mb_plan_build(p, &c->links[link], mine, n, err, err_size);
 }
 
 /* the request in plan p that carries sensor i, or NULL */
@@ -66,14 +111,16 @@ static const mb_request *request_of(const mb_plan *p, uint32_t sensor, uint16_t 
 static void test_plan_gaps(void)
 {
     /* max_gap 2: 10,11 | gap 2 | 14 -> one read 10..14; 18 is 3 past 15 */
-    fkfd_config *c = new_config(1, 2);
-    uint32_t a = add_sensor(c, 0, 1, 3, 14, MB_UINT16);
-    uint32_t b = add_sensor(c, 0, 1, 3, 10, MB_UINT16);
-    uint32_t d = add_sensor(c, 0, 1, 3, 18, MB_UINT16);
-    uint32_t e = add_sensor(c, 0, 1, 3, 11, MB_INT16);
+    new_plant(1, 2);
+    uint32_t a = add_sensor(0, 1, 3, 14, MB_UINT16);
+    uint32_t b = add_sensor(0, 1, 3, 10, MB_UINT16);
+    uint32_t d = add_sensor(0, 1, 3, 18, MB_UINT16);
+    uint32_t e = add_sensor(0, 1, 3, 11, MB_INT16);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     mb_plan p;
     char err[128];
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2 && p.n_items == 4);
     CHECK(p.requests[0].address == 10 && p.requests[0].count == 5);
     CHECK(p.requests[0].n_items == 3);
@@ -86,29 +133,33 @@ static void test_plan_gaps(void)
     mb_plan_free(&p);
 
     /* max_gap 0: only touching registers merge */
-    c->links[0].max_gap = 0;
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    plant.max_gap = 0;
+    CHECK((c = load_plant()));
+    CHECK(mb_link_of(&c->links[0])->max_gap == 0);
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 3);
     CHECK(p.requests[0].address == 10 && p.requests[0].count == 2);
     mb_plan_free(&p);
 
     /* a gap of exactly max_gap merges, one more does not */
-    c->links[0].max_gap = 3;
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    plant.max_gap = 3;
+    CHECK((c = load_plant()));
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 1 && p.requests[0].address == 10 && p.requests[0].count == 9);
     mb_plan_free(&p);
-    free(c);
 }
 
 static void test_plan_125_limit(void)
 {
     /* float32 every 2 registers from 0: 62 fit in 124, the 63rd (124,125)
      * would make 126 */
-    fkfd_config *c = new_config(1, 10);
-    for (uint16_t a = 0; a < 200; a += 2) add_sensor(c, 0, 1, 4, a, MB_FLOAT32);
+    new_plant(1, 10);
+    for (uint16_t a = 0; a < 200; a += 2) add_sensor(0, 1, 4, a, MB_FLOAT32);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     mb_plan p;
     char err[128];
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2);
     CHECK(p.requests[0].address == 0 && p.requests[0].count == 124);
     CHECK(p.requests[0].n_items == 62);
@@ -118,35 +169,43 @@ static void test_plan_125_limit(void)
     mb_plan_free(&p);
 
     /* uint16 at 0..124 is exactly 125; 125 starts a new read */
-    fkfd_config *d = new_config(1, 0);
-    for (uint16_t a = 0; a < 126; a++) add_sensor(d, 0, 1, 3, a, MB_UINT16);
-    CHECK(mb_plan_build(&p, d, 0, err, sizeof err) == 0);
+    new_plant(1, 0);
+    for (uint16_t a = 0; a < 126; a++) add_sensor(0, 1, 3, a, MB_UINT16);
+    CHECK((c = load_plant()));
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2 && p.requests[0].count == 125 && p.requests[1].address == 125);
     mb_plan_free(&p);
 
-    /* a big gap allowed by max_gap still obeys 125 */
-    fkfd_config *g = new_config(1, 1000);
-    add_sensor(g, 0, 1, 3, 0, MB_UINT16);
-    add_sensor(g, 0, 1, 3, 124, MB_UINT16);
-    add_sensor(g, 0, 1, 3, 125, MB_UINT16);
-    CHECK(mb_plan_build(&p, g, 0, err, sizeof err) == 0);
+    /* a big gap allowed by max_gap still obeys 125: the largest the key
+     * allows (124) ... */
+    new_plant(1, 124);
+    add_sensor(0, 1, 3, 0, MB_UINT16);
+    add_sensor(0, 1, 3, 124, MB_UINT16);
+    add_sensor(0, 1, 3, 125, MB_UINT16);
+    CHECK((c = load_plant()));
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2 && p.requests[0].count == 125 && p.requests[1].address == 125);
     mb_plan_free(&p);
-    free(c);
-    free(d);
-    free(g);
+    /* ... and, edited after the parse (which refuses it), a max_gap of
+     * 1000 */
+    mb_link_edit(&c->links[0])->max_gap = 1000;
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
+    CHECK(p.n_requests == 2 && p.requests[0].count == 125 && p.requests[1].address == 125);
+    mb_plan_free(&p);
 }
 
 static void test_plan_units_functions_apart(void)
 {
-    fkfd_config *c = new_config(1, 10);
-    uint32_t h1 = add_sensor(c, 0, 1, 3, 100, MB_UINT16);
-    uint32_t i1 = add_sensor(c, 0, 1, 4, 101, MB_UINT16);
-    uint32_t h2 = add_sensor(c, 0, 2, 3, 102, MB_UINT16);
-    uint32_t h1b = add_sensor(c, 0, 1, 3, 103, MB_UINT16);
+    new_plant(1, 10);
+    uint32_t h1 = add_sensor(0, 1, 3, 100, MB_UINT16);
+    uint32_t i1 = add_sensor(0, 1, 4, 101, MB_UINT16);
+    uint32_t h2 = add_sensor(0, 2, 3, 102, MB_UINT16);
+    uint32_t h1b = add_sensor(0, 1, 3, 103, MB_UINT16);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     mb_plan p;
     char err[128];
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 3);
     const mb_request *r = request_of(&p, h1, NULL);
     CHECK(r && r->unit_id == 1 && r->function == 3 && r->address == 100 && r->count == 4);
@@ -156,22 +215,28 @@ static void test_plan_units_functions_apart(void)
     r = request_of(&p, h2, NULL);
     CHECK(r && r->unit_id == 2 && r->function == 3 && r->address == 102 && r->count == 1);
     mb_plan_free(&p);
-    free(c);
 }
 
 static void test_plan_32bit_and_overlap(void)
 {
     /* a float32 at 10 covers 10,11; a uint16 at 12 touches it; an int32 at
      * 11 overlaps it (two views of one register are allowed) */
-    fkfd_config *c = new_config(1, 0);
-    uint32_t f = add_sensor(c, 0, 1, 3, 10, MB_FLOAT32);
-    uint32_t u = add_sensor(c, 0, 1, 3, 12, MB_UINT16);
-    uint32_t i = add_sensor(c, 0, 1, 3, 11, MB_INT32);
-    uint32_t far = add_sensor(c, 0, 1, 3, 14, MB_UINT32);
+    new_plant(1, 0);
+    uint32_t f = add_sensor(0, 1, 3, 10, MB_FLOAT32);
+    uint32_t u = add_sensor(0, 1, 3, 12, MB_UINT16);
+    uint32_t i = add_sensor(0, 1, 3, 30, MB_INT32); /* moved to 11 below */
+    uint32_t far = add_sensor(0, 1, 3, 14, MB_UINT32);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    /* Edited after the parse: the configuration refuses two sensors on
+     * one register (modbus_bus.c's overlap check), but the plan is built
+     * for whatever sensors it is given and must keep overlapping ones in
+     * one read. */
+    mb_sensor_edit(&c->sensors[i])->address = 11;
     mb_plan p;
     char err[128];
     uint16_t off;
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 2);
     CHECK(p.requests[0].address == 10 && p.requests[0].count == 3);
     CHECK(request_of(&p, f, &off) == &p.requests[0] && off == 0);
@@ -182,46 +247,59 @@ static void test_plan_32bit_and_overlap(void)
     mb_plan_free(&p);
 
     /* a 32-bit value at 65534 ends at 65535: allowed; at 65535 it is not */
-    fkfd_config *d = new_config(1, 0);
-    add_sensor(d, 0, 1, 3, 65534, MB_FLOAT32);
-    CHECK(mb_plan_build(&p, d, 0, err, sizeof err) == 0);
+    new_plant(1, 0);
+    add_sensor(0, 1, 3, 65534, MB_FLOAT32);
+    CHECK((c = load_plant()));
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 1 && p.requests[0].count == 2);
     mb_plan_free(&p);
-    add_sensor(d, 0, 1, 3, 65535, MB_UINT32);
-    CHECK(mb_plan_build(&p, d, 0, err, sizeof err) == -1);
+    uint32_t last = add_sensor(0, 1, 3, 0, MB_UINT32); /* moved to 65535 below */
+    CHECK((c = load_plant()));
+    /* Edited after the parse, which refuses registers past 65535: the
+     * plan checks them again. */
+    mb_sensor_edit(&c->sensors[last])->address = 65535;
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == -1);
     CHECK(strstr(err, "s1") != NULL);
     CHECK(p.requests == NULL && p.n_requests == 0);
-    free(c);
-    free(d);
 }
 
 static void test_plan_other_links_and_errors(void)
 {
-    fkfd_config *c = new_config(3, 10);
-    add_sensor(c, 1, 1, 3, 0, MB_UINT16);
-    uint32_t mine = add_sensor(c, 0, 1, 3, 5, MB_UINT16);
-    add_sensor(c, 2, 1, 3, 6, MB_UINT16);
+    new_plant(3, 10);
+    add_sensor(1, 1, 3, 0, MB_UINT16);
+    uint32_t mine = add_sensor(0, 1, 3, 5, MB_UINT16);
+    add_sensor(2, 1, 3, 6, MB_UINT16);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    CHECK(tp_bus(c, 0) == &bus_modbus);
     mb_plan p;
     char err[128];
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
+    /* the item names the sensor by its index in the configuration, not by
+     * its place among the link's sensors */
     CHECK(p.n_requests == 1 && p.n_items == 1 && p.items[0].sensor == mine);
     CHECK(p.requests[0].address == 5);
     mb_plan_free(&p);
 
     /* a link with no sensors plans nothing, and that is not an error */
-    c->sensors[mine].link = 1;
-    CHECK(mb_plan_build(&p, c, 0, err, sizeof err) == 0);
+    plant.s[mine].link = 1;
+    CHECK((c = load_plant()));
+    CHECK(plan_link(&p, c, 0, err, sizeof err) == 0);
     CHECK(p.n_requests == 0 && p.n_items == 0);
     mb_plan_free(&p);
 
-    CHECK(mb_plan_build(&p, c, 3, err, sizeof err) == -1);
-    c->sensors[mine].function = 6;
-    CHECK(mb_plan_build(&p, c, 1, err, sizeof err) == -1);
+    /* a link that does not exist has no driver instance */
+    fkfd_sink sink = {0};
+    CHECK(tp_bus(c, 3) == NULL);
+    CHECK(tp_link_init(c, 3, sink, err, sizeof err) == NULL);
+    /* Edited after the parse, which accepts only functions 3 and 4 and
+     * the register types by name: the plan checks them again. */
+    mb_sensor_edit(&c->sensors[mine])->function = 6;
+    CHECK(plan_link(&p, c, 1, err, sizeof err) == -1);
     CHECK(strstr(err, "function 6") != NULL);
-    c->sensors[mine].function = 3;
-    c->sensors[mine].type = (enum mb_reg_type)42;
-    CHECK(mb_plan_build(&p, c, 1, err, sizeof err) == -1);
-    free(c);
+    mb_sensor_edit(&c->sensors[mine])->function = 3;
+    mb_sensor_edit(&c->sensors[mine])->type = (enum mb_reg_type)42;
+    CHECK(plan_link(&p, c, 1, err, sizeof err) == -1);
 }
 
 static double dec(const uint16_t *r, enum mb_reg_type t, enum word_order o, double scale,

@@ -9,6 +9,7 @@
 #include "unit.h"
 
 #include "modbus_poll.h"
+#include "testplant.h"
 #include "words.h"
 
 #include <arpa/inet.h>
@@ -18,6 +19,7 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
@@ -25,7 +27,6 @@
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
-
 
 static uint32_t sink_count(uint32_t sensor)
 {
@@ -159,6 +160,7 @@ static void tcp_server_stop(tcp_server *sv)
 /* ---- the driver on its thread ---- */
 
 typedef struct drv_thread {
+    const fkfd_bus *bus;
     void *inst;
     atomic_int stop;
     pthread_t th;
@@ -169,16 +171,23 @@ typedef struct drv_thread {
 static void *drv_main(void *p)
 {
     drv_thread *d = p;
-    drv_modbus.run(d->inst, &d->stop);
+    d->bus->run(d->inst, &d->stop);
     return NULL;
 }
 
+/* The link's driver, made as the daemon makes it (tp_link_init), on its
+ * own thread.  The configuration must stay as it is until drv_stop. */
 static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
 {
     char err[256];
     fkfd_sink s = {.add_sample = ds_add, .ctx = NULL};
     memset(d, 0, sizeof *d);
-    d->inst = drv_modbus.init(cfg, link, s, err, sizeof err);
+    d->bus = tp_bus(cfg, link);
+    if (d->bus != &bus_modbus) {
+        printf("    link %u is not a Modbus link\n", (unsigned)link);
+        return -1;
+    }
+    d->inst = tp_link_init(cfg, link, s, err, sizeof err);
     if (!d->inst) {
         printf("    init: %s\n", err);
         return -1;
@@ -202,69 +211,137 @@ static double drv_stop(drv_thread *d)
         _exit(2);
     }
     double took = (double)(ds_mono_ns() - t0) / 1e9;
-    drv_modbus.counters(d->inst, &d->final);
+    d->bus->counters(d->inst, &d->final);
     d->skipped = d->final.skipped;
-    drv_modbus.fini(d->inst);
+    d->bus->fini(d->inst);
     return took;
 }
 
 static link_stats counters(drv_thread *d)
 {
     link_stats c;
-    drv_modbus.counters(d->inst, &c);
+    d->bus->counters(d->inst, &c);
     return c;
 }
 
 /* wait for cond (an expression) at most ms milliseconds */
 #define WAIT_FOR(cond, ms)                                                                         \
     do {                                                                                           \
-        int64_t until_ = ds_mono_ns() + (int64_t)(ms) * 1000000LL;                                  \
-        while (!(cond) && ds_mono_ns() < until_) ds_sleep_ms(5);                                         \
+        int64_t until_ = ds_mono_ns() + (int64_t)(ms) * 1000000LL;                                 \
+        while (!(cond) && ds_mono_ns() < until_) ds_sleep_ms(5);                                   \
     } while (0)
 
 /* ---- configurations ---- */
 
-static fkfd_config *cfg_new(void)
+/* A plant written as configuration text and read by the real parser
+ * (testplant.h): one state, the links and sensors added in order, then
+ * load_plant().  A link or sensor's number is its index in the
+ * configuration (the sample's sensor). */
+typedef struct plan_link {
+    int rtu;
+    char device[64];
+    uint16_t port;
+    uint8_t unit;
+    uint32_t baud;
+    double period, timeout, reconnect_max;
+} plan_link;
+
+typedef struct plan_sensor {
+    uint32_t link;
+    int unit; /* -1: the link's */
+    uint8_t fc;
+    uint16_t addr;
+    enum mb_reg_type type;
+    enum word_order order;
+    double scale, offset;
+} plan_sensor;
+
+static struct {
+    uint32_t n_links, n_sensors;
+    plan_link l[4];
+    plan_sensor s[8];
+} plant;
+
+static void new_plant(void)
 {
-    fkfd_config *c = calloc(1, sizeof *c);
-    if (!c) abort(); /* the test's own trouble, not input */
-    return c;
+    memset(&plant, 0, sizeof plant);
 }
 
-static uint32_t add_link(fkfd_config *c, uint16_t port, double period, double timeout,
-                         double reconnect_max)
+static uint32_t add_link(uint16_t port, double period, double timeout, double reconnect_max)
 {
-    uint32_t i = c->n_links++;
-    cfg_link *l = &c->links[i];
-    snprintf(l->name, sizeof l->name, "test%u", (unsigned)i);
-    l->type = CFG_LINK_TCP;
-    snprintf(l->host, sizeof l->host, "127.0.0.1");
-    l->port = port;
-    l->unit_id = 1;
-    l->poll_period = period;
-    l->timeout = timeout;
-    l->reconnect_max = reconnect_max;
-    l->max_gap = 4;
+    if (plant.n_links == 4) abort(); /* the test's own bug, not input */
+    plant.l[plant.n_links] = (plan_link){.port = port, .unit = 1, .period = period,
+                                         .timeout = timeout, .reconnect_max = reconnect_max};
+    return plant.n_links++;
+}
+
+static uint32_t add_rtu_link(const char *device, uint32_t baud, uint8_t unit, double period,
+                             double timeout, double reconnect_max)
+{
+    uint32_t i = add_link(0, period, timeout, reconnect_max);
+    plant.l[i].rtu = 1;
+    plant.l[i].baud = baud;
+    plant.l[i].unit = unit;
+    snprintf(plant.l[i].device, sizeof plant.l[i].device, "%s", device);
     return i;
 }
 
-static uint32_t add_sensor(fkfd_config *c, uint32_t link, uint8_t fc, uint16_t addr,
-                           enum mb_reg_type type, enum word_order order, double scale,
-                           double offset)
+static uint32_t add_sensor(uint32_t link, uint8_t fc, uint16_t addr, enum mb_reg_type type,
+                           enum word_order order, double scale, double offset)
 {
-    uint32_t i = c->n_sensors++;
-    cfg_sensor *s = &c->sensors[i];
-    snprintf(s->name, sizeof s->name, "s%u", (unsigned)i);
-    s->link = link;
-    s->unit_id = c->links[link].unit_id;
-    s->function = fc;
-    s->address = addr;
-    s->type = type;
-    s->word_order = order;
-    s->scale = scale;
-    s->offset = offset;
-    s->sigma = 1;
-    return i;
+    if (plant.n_sensors == 8) abort();
+    plant.s[plant.n_sensors] =
+        (plan_sensor){link, -1, fc, addr, type, order, scale, offset};
+    return plant.n_sensors++;
+}
+
+static char text[16384];
+static size_t text_len;
+
+static void put(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void put(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(text + text_len, sizeof text - text_len, fmt, ap);
+    va_end(ap);
+    if (n < 0 || (size_t)n >= sizeof text - text_len) abort(); /* the test's own bug */
+    text_len += (size_t)n;
+}
+
+/* The plant as parsed; NULL (and the parser's message printed) if the
+ * text does not load.  Every link has max_gap 4; every sensor sigma 1 and
+ * is a reference. */
+static fkfd_config *load_plant(void)
+{
+    text_len = 0;
+    put("states = ( { name = \"x\"; } );\nlinks = (\n");
+    for (uint32_t i = 0; i < plant.n_links; i++) {
+        const plan_link *l = &plant.l[i];
+        put("  { name = \"test%u\"; ", (unsigned)i);
+        if (l->rtu)
+            put("type = \"rtu\"; device = \"%s\"; baud = %u; parity = \"N\";\n"
+                "    data_bits = 8; stop_bits = 1;", l->device, (unsigned)l->baud);
+        else
+            put("type = \"tcp\"; host = \"127.0.0.1\"; port = %u;", (unsigned)l->port);
+        put(" unit_id = %u;\n    poll_period = %.17g; timeout = %.17g; reconnect_max = %.17g;"
+            " max_gap = 4; }%s\n",
+            (unsigned)l->unit, l->period, l->timeout, l->reconnect_max,
+            i + 1 < plant.n_links ? "," : "");
+    }
+    put(");\nsensors = (\n");
+    for (uint32_t i = 0; i < plant.n_sensors; i++) {
+        const plan_sensor *s = &plant.s[i];
+        put("  { name = \"s%u\"; link = \"test%u\"; ", (unsigned)i, (unsigned)s->link);
+        if (s->unit >= 0) put("unit_id = %d; ", s->unit);
+        put("function = %u; address = %u; type = \"%s\";\n"
+            "    word_order = \"%s\"; scale = %.17g; offset = %.17g; sigma = 1.0;\n"
+            "    measures = { x = 1.0; }; reference = true; }%s\n",
+            (unsigned)s->fc, (unsigned)s->addr, mb_reg_type_name(s->type),
+            word_order_name(s->order), s->scale, s->offset, i + 1 < plant.n_sensors ? "," : "");
+    }
+    put(");\n");
+    return tp_load("%s", text);
 }
 
 /* the values served in the standard mapping */
@@ -286,14 +363,16 @@ static void test_samples_values_and_period(void)
     tcp_server sv;
     CHECK(tcp_server_start(&sv) == 0);
     fill_map(&sv);
-    fkfd_config *c = cfg_new();
-    uint32_t other = add_link(c, 1, 1, 1, 1); /* never started */
-    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t s_other = add_sensor(c, other, 3, 103, MB_UINT16, WORD_ABCD, 1, 0);
-    uint32_t s_f = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
-    uint32_t s_i = add_sensor(c, link, 3, 102, MB_INT16, WORD_ABCD, 0.1, 0);
-    uint32_t s_u = add_sensor(c, link, 3, 104, MB_UINT32, WORD_CDAB, 0.001, -10);
-    uint32_t s_in = add_sensor(c, link, 4, 200, MB_UINT16, WORD_ABCD, 0.01, 1);
+    new_plant();
+    uint32_t other = add_link(1, 1, 1, 1); /* never started */
+    uint32_t link = add_link(sv.port, 0.05, 0.5, 1);
+    uint32_t s_other = add_sensor(other, 3, 103, MB_UINT16, WORD_ABCD, 1, 0);
+    uint32_t s_f = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t s_i = add_sensor(link, 3, 102, MB_INT16, WORD_ABCD, 0.1, 0);
+    uint32_t s_u = add_sensor(link, 3, 104, MB_UINT32, WORD_CDAB, 0.001, -10);
+    uint32_t s_in = add_sensor(link, 4, 200, MB_UINT16, WORD_ABCD, 0.01, 1);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
 
     drv_thread d;
@@ -348,7 +427,6 @@ static void test_samples_values_and_period(void)
     CHECK(d.final.samples == ds_sink.n);
     double span = (double)(last - first) / 1e9;
     CHECK(fabs(span - (double)(cycles - 1 + d.skipped) * 0.05) < 0.02);
-    free(c);
 }
 
 static void test_silent_server_times_out(void)
@@ -357,10 +435,12 @@ static void test_silent_server_times_out(void)
     CHECK(tcp_server_start(&sv) == 0);
     fill_map(&sv);
     atomic_store(&sv.mode, SRV_SILENT);
-    fkfd_config *c = cfg_new();
-    uint32_t link = add_link(c, sv.port, 0.05, 0.1, 0.2);
-    add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
-    add_sensor(c, link, 4, 200, MB_UINT16, WORD_ABCD, 1, 0);
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.05, 0.1, 0.2);
+    add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    add_sensor(link, 4, 200, MB_UINT16, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
 
     drv_thread d;
@@ -380,7 +460,6 @@ static void test_silent_server_times_out(void)
      * silent unit is not even sent (one request may be in flight) */
     CHECK(k.requests == k.timeouts || k.requests == k.timeouts + 1);
     CHECK(took < 0.3);
-    free(c);
 }
 
 static void test_server_gone_and_back(void)
@@ -388,9 +467,11 @@ static void test_server_gone_and_back(void)
     tcp_server sv;
     CHECK(tcp_server_start(&sv) == 0);
     fill_map(&sv);
-    fkfd_config *c = cfg_new();
-    uint32_t link = add_link(c, sv.port, 0.05, 0.2, 0.2);
-    uint32_t s = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.05, 0.2, 0.2);
+    uint32_t s = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
 
     drv_thread d;
@@ -417,7 +498,6 @@ static void test_server_gone_and_back(void)
     CHECK(later.reconnects == 0);
     CHECK(sink_count(s) >= during + 5);
     CHECK(back.connected == 1 && back.reconnects == 1);
-    free(c);
 }
 
 static void test_exception_counted(void)
@@ -425,10 +505,12 @@ static void test_exception_counted(void)
     tcp_server sv;
     CHECK(tcp_server_start(&sv) == 0);
     fill_map(&sv);
-    fkfd_config *c = cfg_new();
-    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t good = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
-    uint32_t bad = add_sensor(c, link, 3, 150, MB_UINT16, WORD_ABCD, 1, 0); /* not mapped */
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.05, 0.5, 1);
+    uint32_t good = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t bad = add_sensor(link, 3, 150, MB_UINT16, WORD_ABCD, 1, 0); /* not mapped */
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
 
     drv_thread d;
@@ -442,7 +524,6 @@ static void test_exception_counted(void)
     CHECK(k.timeouts == 0 && k.bad_data == 0 && k.reconnects == 0 && k.connected == 1);
     CHECK(sink_count(bad) == 0);
     CHECK(sink_count(good) >= 4);
-    free(c);
 }
 
 static void test_overrun_skips_cycles(void)
@@ -452,9 +533,11 @@ static void test_overrun_skips_cycles(void)
     fill_map(&sv);
     sv.slow_ms = 120;
     atomic_store(&sv.mode, SRV_SLOW);
-    fkfd_config *c = cfg_new();
-    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    uint32_t s = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.05, 0.5, 1);
+    uint32_t s = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
 
     drv_thread d;
@@ -474,7 +557,6 @@ static void test_overrun_skips_cycles(void)
         double dt = (double)(ds_sink.s[i].t_ns - ds_sink.s[i - 1].t_ns) / 1e9;
         CHECK(dt > 0.12);
     }
-    free(c);
 }
 
 static void test_dropped_counted(void)
@@ -482,10 +564,12 @@ static void test_dropped_counted(void)
     tcp_server sv;
     CHECK(tcp_server_start(&sv) == 0);
     fill_map(&sv);
-    fkfd_config *c = cfg_new();
-    uint32_t link = add_link(c, sv.port, 0.05, 0.5, 1);
-    add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
-    add_sensor(c, link, 3, 102, MB_INT16, WORD_ABCD, 1, 0);
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.05, 0.5, 1);
+    add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    add_sensor(link, 3, 102, MB_INT16, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(1);
 
     drv_thread d;
@@ -496,7 +580,6 @@ static void test_dropped_counted(void)
     const link_stats *k = &d.final;
     CHECK(k->dropped >= 6 && k->samples == 0 && k->dropped == 2 * k->responses);
     ds_reset(0);
-    free(c);
 }
 
 static void test_stop_is_prompt(void)
@@ -504,22 +587,26 @@ static void test_stop_is_prompt(void)
     tcp_server sv;
     CHECK(tcp_server_start(&sv) == 0);
     fill_map(&sv);
-    fkfd_config *c = cfg_new();
+    new_plant();
     drv_thread d;
 
     /* asleep between polls of a long period */
-    uint32_t link = add_link(c, sv.port, 5.0, 0.5, 10);
-    uint32_t s = add_sensor(c, link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t link = add_link(sv.port, 5.0, 0.5, 10);
+    uint32_t s = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s) >= 1, 3000);
     ds_sleep_ms(100);
     CHECK(drv_stop(&d) < 0.25);
 
-    /* waiting for a reply that never comes: at most one timeout */
+    /* waiting for a reply that never comes: at most one timeout (the
+     * plant is loaded again: the driver that had the last one has ended) */
     atomic_store(&sv.mode, SRV_SILENT);
-    c->links[link].poll_period = 0.05;
-    c->links[link].timeout = 0.3;
+    plant.l[link].period = 0.05;
+    plant.l[link].timeout = 0.3;
+    CHECK((c = load_plant()));
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(counters(&d).requests >= 1, 3000);
     CHECK(drv_stop(&d) < 0.5);
@@ -527,45 +614,51 @@ static void test_stop_is_prompt(void)
     /* backing off from a server that is not there */
     atomic_store(&sv.mode, SRV_DOWN);
     ds_sleep_ms(50);
-    c->links[link].poll_period = 1.0;
-    c->links[link].timeout = 0.5;
+    plant.l[link].period = 1.0;
+    plant.l[link].timeout = 0.5;
+    CHECK((c = load_plant()));
     CHECK(drv_start(&d, c, link) == 0);
     ds_sleep_ms(300);
     CHECK(counters(&d).connected == 0);
     CHECK(drv_stop(&d) < 0.25);
     tcp_server_stop(&sv);
-    free(c);
 }
 
 static void test_init_refuses_bad_links(void)
 {
-    fkfd_config *c = cfg_new();
     char err[256];
     fkfd_sink s = {.add_sample = ds_add};
-    CHECK(drv_modbus.init(c, 0, s, err, sizeof err) == NULL);
-    uint32_t link = add_link(c, 1502, 0, 0.5, 1);
-    CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
+    new_plant();
+    uint32_t link = add_link(1502, 0.1, 0.5, 1);
+    uint32_t only = add_sensor(link, 3, 100, MB_UINT16, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    CHECK(tp_link_init(c, link + 1, s, err, sizeof err) == NULL); /* no such link */
+    /* Edited after the parse, which refuses both (poll_period below 0.001,
+     * a function other than 3 or 4): the driver checks them again. */
+    mb_link_edit(&c->links[link])->poll_period = 0;
+    CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
     CHECK(strstr(err, "poll_period") != NULL);
-    c->links[link].poll_period = 0.1;
-    add_sensor(c, link, 5, 100, MB_UINT16, WORD_ABCD, 1, 0);
-    CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
-    c->sensors[0].function = 3;
-    c->links[link].type = CFG_LINK_RTU;
-    snprintf(c->links[link].device, sizeof c->links[link].device, "/dev/null");
-    c->links[link].baud = 9600;
-    c->links[link].parity = 'N';
-    c->links[link].data_bits = 8;
-    c->links[link].stop_bits = 1;
-    c->sensors[0].unit_id = 0; /* broadcast: nobody answers a read */
-    CHECK(drv_modbus.init(c, link, s, err, sizeof err) == NULL);
+    mb_link_edit(&c->links[link])->poll_period = 0.1;
+    mb_sensor_edit(&c->sensors[only])->function = 5;
+    CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
+
+    /* a serial link: unit 0 is broadcast there, nobody answers a read */
+    new_plant();
+    link = add_rtu_link("/dev/null", 9600, 1, 0.1, 0.5, 1);
+    only = add_sensor(link, 3, 100, MB_UINT16, WORD_ABCD, 1, 0);
+    plant.s[only].unit = 0;
+    CHECK((c = load_plant()));
+    CHECK(mb_sensor_of(&c->sensors[only])->unit_id == 0);
+    CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
     CHECK(strstr(err, "unit id") != NULL);
-    c->sensors[0].unit_id = 7;
-    void *inst = drv_modbus.init(c, link, s, err, sizeof err);
+    plant.s[only].unit = 7;
+    CHECK((c = load_plant()));
+    void *inst = tp_link_init(c, link, s, err, sizeof err);
     CHECK(inst != NULL);
-    drv_modbus.fini(inst);
+    tp_bus(c, link)->fini(inst);
     fkfd_sink none = {0};
-    CHECK(drv_modbus.init(c, link, none, err, sizeof err) == NULL);
-    free(c);
+    CHECK(tp_link_init(c, link, none, err, sizeof err) == NULL);
 }
 
 /* ---- Modbus RTU over a pseudo-terminal ---- */
@@ -649,26 +742,15 @@ static void test_rtu_over_pty(void)
     words_put_f32(sv.map->tab_registers + 2, 21.75f, WORD_BADC); /* 102,103 */
     words_put_u32(sv.map->tab_input_registers, (uint32_t)-5000, WORD_DCBA); /* 200,201 */
 
-    fkfd_config *c = cfg_new();
-    uint32_t link = c->n_links++;
-    cfg_link *l = &c->links[link];
-    snprintf(l->name, sizeof l->name, "rtu");
-    l->type = CFG_LINK_RTU;
-    snprintf(l->device, sizeof l->device, "%s", sv.path);
-    l->baud = 19200;
-    l->parity = 'N';
-    l->data_bits = 8;
-    l->stop_bits = 1;
-    l->unit_id = 7;
-    l->poll_period = 0.05;
-    l->timeout = 0.1;
-    l->reconnect_max = 1;
-    l->max_gap = 4;
-    uint32_t f = add_sensor(c, link, 3, 102, MB_FLOAT32, WORD_BADC, 1, 0);
-    uint32_t i = add_sensor(c, link, 4, 200, MB_INT32, WORD_DCBA, 0.01, 0);
+    new_plant();
+    uint32_t link = add_rtu_link(sv.path, 19200, 7, 0.05, 0.1, 1);
+    uint32_t f = add_sensor(link, 3, 102, MB_FLOAT32, WORD_BADC, 1, 0);
+    uint32_t i = add_sensor(link, 4, 200, MB_INT32, WORD_DCBA, 0.01, 0);
     /* unit 9 is not on the bus: its reads time out, the link stays up */
-    uint32_t ghost = add_sensor(c, link, 3, 100, MB_UINT16, WORD_ABCD, 1, 0);
-    c->sensors[ghost].unit_id = 9;
+    uint32_t ghost = add_sensor(link, 3, 100, MB_UINT16, WORD_ABCD, 1, 0);
+    plant.s[ghost].unit = 9;
+    fkfd_config *c = load_plant();
+    CHECK(c);
     ds_reset(0);
 
     drv_thread d;
@@ -685,7 +767,6 @@ static void test_rtu_over_pty(void)
         if (ds_sink.s[n].sensor == f) CHECK(ds_sink.s[n].value == 21.75);
         if (ds_sink.s[n].sensor == i) CHECK_CLOSE(ds_sink.s[n].value, -50.0, 1e-12);
     }
-    free(c);
 }
 
 int main(void)

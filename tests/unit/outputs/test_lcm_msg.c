@@ -5,7 +5,7 @@
  * in the snapshot, and the encode buffer's size is enough for the largest
  * message.
  */
-#include "lcmmsg.h"
+#include "lcm/lcmmsg.h"
 #include "lcmplant.h"
 #include "unit.h"
 

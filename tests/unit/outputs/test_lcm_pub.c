@@ -5,7 +5,7 @@
  * blocks while lp_publish keeps returning at once; stopping sends what
  * is queued; a URL LCM cannot open is an error.
  */
-#include "lcmpub.h"
+#include "lcm/lcmpub.h"
 #include "lcm/lcm_config.h"
 #include "lcmplant.h"
 #include "unit.h"

@@ -7,6 +7,7 @@
  * Every wait is bounded.
  */
 #include "modbus_server/mbserver.h"
+#include "testplant.h"
 #include "unit.h"
 
 #include <arpa/inet.h>
@@ -72,20 +73,21 @@ static void pause_ms(long ms)
 
 static void test_stats_of_every_request(void)
 {
-    static fkfd_config cfg; /* large: not on the stack */
-    memset(&cfg, 0, sizeof cfg);
-    cfg.n_states = 1;
-    cfg.n_sensors = 1;
-    snprintf(cfg.states[0].name, CFG_NAME_MAX, "level");
-    snprintf(cfg.sensors[0].name, CFG_NAME_MAX, "LT101");
-    snprintf(cfg.modbus.listen, sizeof cfg.modbus.listen, "127.0.0.1");
-    cfg.modbus.unit_id = 1;
-    cfg.modbus.max_clients = 1;
-    cfg.modbus.word_order = WORD_ABCD;
+    /* port 0: an ephemeral port (mbs_port) */
+    const fkfd_config *cfg = tp_load(
+        "states = ( { name = \"level\"; } );\n"
+        "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+        "sensors = ( { name = \"LT101\"; link = \"l\"; address = 0; sigma = 1.0;\n"
+        "              measures = { level = 1.0; }; reference = true; } );\n"
+        "modbus_server = { listen = \"127.0.0.1\"; unit_id = 1; max_clients = 1; "
+        "word_order = \"ABCD\"; };\n");
+    CHECK(cfg);
+    cfg_modbus_server mbs = *mbs_config_of(cfg);
+    mbs.port = 0;
     regmap map;
     char err[256];
-    CHECK(regmap_build(&map, &cfg, err, sizeof err) == 0);
-    mbs_server *srv = mbs_create(&cfg.modbus, &map, err, sizeof err);
+    CHECK(regmap_build(&map, cfg, err, sizeof err) == 0);
+    mbs_server *srv = mbs_create(&mbs, &map, err, sizeof err);
     fkfd_snapshot *snap = snap_alloc(1, 1);
     CHECK(srv && snap);
     server_stats st;

@@ -6,49 +6,90 @@
  * (image.h): busy before the first block, one block per read.
  */
 #include "modbus_server/image.h"
+#include "modbus_server/mbs_config.h"
 #include "regmap.h"
 #include "snapshot.h"
+#include "testplant.h"
 #include "unit.h"
 
 #include <math.h>
 #include <pthread.h>
 #include <stdatomic.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 static const char *const state_names[] = {"level", "flow", "temp"};
 static const char *const state_units[] = {"m", "m3/h", ""};
 static const char *const sensor_names[] = {"LT101", "FT201"};
 static const char *const sensor_units[] = {"m", "m3/h"};
 
-/* fkfd_config is large (1024 sensors): on the heap. */
+/* The plant of n states and k sensors (level, flow, temp, then x3, ...;
+ * LT101, FT201, then S2, ...) served in word order wo, written out as
+ * configuration text and read by the real parser (testplant.h): each
+ * sensor a float32 reference on one Modbus link, measuring one state.
+ * NULL (and the parser's message printed) if it does not load. */
 static fkfd_config *make_config(uint32_t n, uint32_t k, enum word_order wo)
 {
-    fkfd_config *cfg = calloc(1, sizeof *cfg);
-    if (!cfg)
+    /* the parser wants at least one state and one sensor */
+    uint32_t n_text = n ? n : 1, k_text = k ? k : 1;
+    char *text = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&text, &len);
+    if (!f)
         return NULL;
-    cfg->n_states = n;
-    cfg->n_sensors = k;
-    for (uint32_t i = 0; i < n && i < CFG_MAX_STATES; i++) {
-        if (i < 3) {
-            snprintf(cfg->states[i].name, CFG_NAME_MAX, "%s", state_names[i]);
-            snprintf(cfg->states[i].unit, CFG_UNIT_MAX, "%s", state_units[i]);
-        } else {
-            snprintf(cfg->states[i].name, CFG_NAME_MAX, "x%u", i);
-            snprintf(cfg->states[i].unit, CFG_UNIT_MAX, "u");
+    fprintf(f, "states = (\n");
+    for (uint32_t i = 0; i < n_text; i++) {
+        if (i < 3)
+            fprintf(f, "  { name = \"%s\"; unit = \"%s\"; }", state_names[i], state_units[i]);
+        else
+            fprintf(f, "  { name = \"x%u\"; unit = \"u\"; }", (unsigned)i);
+        fprintf(f, "%s\n", i + 1 < n_text ? "," : "");
+    }
+    fprintf(f, ");\nlinks = ( { name = \"plc\"; type = \"tcp\"; } );\nsensors = (\n");
+    for (uint32_t j = 0; j < k_text; j++) {
+        uint32_t state = j % n_text;
+        char measured[16];
+        if (state < 3)
+            snprintf(measured, sizeof measured, "%s", state_names[state]);
+        else
+            snprintf(measured, sizeof measured, "x%u", (unsigned)state);
+        if (j < 2)
+            fprintf(f, "  { name = \"%s\"; unit = \"%s\";", sensor_names[j], sensor_units[j]);
+        else
+            fprintf(f, "  { name = \"S%u\"; unit = \"bar\";", (unsigned)j);
+        fprintf(f, " link = \"plc\"; address = %u; sigma = 1.0;\n"
+                   "    measures = { %s = 1.0; }; reference = true; }%s\n",
+                (unsigned)(2 * j), measured, j + 1 < k_text ? "," : "");
+    }
+    fprintf(f, ");\nmodbus_server = { word_order = \"%s\"; };\n", word_order_name(wo));
+    if (fclose(f) != 0) {
+        free(text);
+        return NULL;
+    }
+    fkfd_config *cfg = NULL;
+    if (len < 60000) {
+        cfg = tp_load("%s", text);
+    } else {
+        /* the largest plants are longer than tp_load's text: a file */
+        char path[] = "/tmp/fkfd-regmap-XXXXXX";
+        int fd = mkstemp(path);
+        if (fd >= 0 && write(fd, text, len) == (ssize_t)len)
+            cfg = tp_load_file(path);
+        if (fd >= 0) {
+            close(fd);
+            unlink(path);
         }
     }
-    for (uint32_t j = 0; j < k && j < CFG_MAX_SENSORS; j++) {
-        if (j < 2) {
-            snprintf(cfg->sensors[j].name, CFG_NAME_MAX, "%s", sensor_names[j]);
-            snprintf(cfg->sensors[j].unit, CFG_UNIT_MAX, "%s", sensor_units[j]);
-        } else {
-            snprintf(cfg->sensors[j].name, CFG_NAME_MAX, "S%u", j);
-            snprintf(cfg->sensors[j].unit, CFG_UNIT_MAX, "bar");
-        }
+    free(text);
+    if (cfg && (n == 0 || k == 0)) {
+        /* Edited after the parse, which refuses a plant without states or
+         * sensors: the map of one is its header and trailer. */
+        cfg->n_states = n;
+        cfg->n_sensors = k;
     }
-    cfg->modbus.word_order = wo;
     return cfg;
 }
 
@@ -86,7 +127,6 @@ static void test_layout(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0);
     /* 16 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 2 */
     CHECK(m.n_regs == 86);
@@ -164,7 +204,6 @@ static void test_sizes(void)
     fkfd_config *cfg = make_config(0, 0, WORD_ABCD);
     CHECK(cfg);
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0 && m.n_regs == 18);
     regmap_free(&m);
 
@@ -172,7 +211,6 @@ static void test_sizes(void)
     cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
     rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0 && m.n_regs == 26962);
     CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 26960);
     regmap_free(&m);
@@ -187,6 +225,8 @@ static void test_limit(void)
      * array is read.  16 + 1000 + 22528 + 62750 + 2 = 86296. */
     fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
+    /* Counts edited after the parse, here and below: no configuration
+     * has more than CFG_MAX_STATES states or CFG_MAX_SENSORS sensors. */
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == -1);
@@ -202,10 +242,11 @@ static void test_limit(void)
 
     cfg->n_states = 1;
     cfg->n_sensors = 1;
-    cfg->modbus.word_order = (enum word_order)7;
+    /* Edited after the parse, which knows only the four word orders: the
+     * map refuses any other (the section, cast from the parsed config). */
+    ((cfg_modbus_server *)mbs_config_of(cfg))->word_order = (enum word_order)7;
     err[0] = '\0';
     CHECK(regmap_build(&m, cfg, err, sizeof err) == -1 && err[0]);
-    free(cfg);
 }
 
 /* A snapshot with every value distinct and known. */
@@ -253,7 +294,6 @@ static void check_encoding(enum word_order wo)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0);
     fkfd_snapshot *s = snap_alloc(3, 2);
     uint16_t *r = malloc(m.n_regs * sizeof *r);
@@ -385,12 +425,12 @@ static void test_csv(void)
 {
     fkfd_config *cfg = make_config(3, 2, WORD_ABCD);
     CHECK(cfg);
-    /* a name that needs quoting, quotes doubled */
+    /* a name that needs quoting, quotes doubled (edited after the parse,
+     * whose sensor names are identifiers) */
     snprintf(cfg->sensors[1].name, CFG_NAME_MAX, "odd,\"name\"");
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0);
 
     char *buf = NULL;
@@ -601,7 +641,6 @@ static void test_image_basics(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0 && m.n_regs == 86);
     mbs_image *img = mbs_image_create(&m);
     fkfd_snapshot *s = snap_alloc(3, 2);
@@ -675,7 +714,6 @@ static void test_image_one_block_per_read(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    free(cfg);
     CHECK(rc == 0 && m.n_regs == 2004);
     image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
     CHECK(x.img && x.snap);

@@ -1,6 +1,8 @@
 /* lcmplant.c - see lcmplant.h */
 #include "lcmplant.h"
 
+#include "testplant.h"
+
 #include <stdio.h>
 #include <stdlib.h>
 
@@ -26,15 +28,7 @@ static const char *const PLANT =
 
 const fkfd_config *lcmplant_config(const char *lcm_group)
 {
-    static fkfd_config cfg; /* about 1 MB: not on the stack */
-    static char text[4096];
-    char err[CFG_ERROR_MAX];
-    snprintf(text, sizeof text, "%slcm = { %s };\n", PLANT, lcm_group);
-    if (config_load_string(&cfg, text, "lcmplant.conf", err, sizeof err) != 0) {
-        printf("    lcmplant: %s\n", err);
-        return NULL;
-    }
-    return &cfg;
+    return tp_load("%slcm = { %s };\n", PLANT, lcm_group);
 }
 
 const char *lcmplant_tmpdir(void)

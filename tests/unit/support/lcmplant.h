@@ -9,8 +9,9 @@
 
 #include "config.h"
 
-/* lcm_group: the text inside "lcm = { ... };".  NULL (and the reason
- * printed) if it does not load.  One configuration, reused by each call. */
+/* lcm_group: the text inside "lcm = { ... };".  Loaded by testplant's
+ * tp_load: NULL (and the reason printed) if it does not load; the one
+ * test plant, replaced by the next tp_load or lcmplant_config. */
 const fkfd_config *lcmplant_config(const char *lcm_group);
 
 /* A fresh folder under /tmp for a test's files (NULL: cannot). */
