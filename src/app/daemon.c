@@ -6,6 +6,7 @@
 #include "daemon.h"
 
 #include "blockloop.h"
+#include "clock.h"
 #include "driver.h"
 #include "lcmpub.h"
 #include "log.h"
@@ -52,27 +53,6 @@ typedef struct daemon_state {
      * block loop itself belongs to that thread alone) */
     _Atomic uint64_t late, overflow, block_errors;
 } daemon_state;
-
-static int64_t mono_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
-static double wall_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_REALTIME, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
-}
-
-static void sleep_until(int64_t t_ns)
-{
-    struct timespec ts = {.tv_sec = t_ns / 1000000000LL, .tv_nsec = t_ns % 1000000000LL};
-    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR)
-        ;
-}
 
 /* ---- outputs of the block loop: the published snapshot, LCM ---- */
 
@@ -128,9 +108,9 @@ static void *est_main(void *arg)
     const int64_t half = llround(d->cfg->block_period * 0.5e9);
     while (!atomic_load(&d->stop)) {
         int64_t wake = d->t0_ns + bl_next_close(d->bl);
-        int64_t soon = mono_ns() + half;
-        sleep_until(wake < soon ? wake : soon);
-        double wall = wall_now();
+        int64_t soon = clock_mono_ns() + half;
+        clock_sleep_until(wake < soon ? wake : soon, NULL);
+        double wall = clock_wall_s();
         for (uint32_t i = 0; i < d->cfg->n_links; i++) {
             fkfd_sample s;
             while (sq_pop(&d->links[i].queue, &s)) {
@@ -138,13 +118,13 @@ static void *est_main(void *arg)
                 bl_add(d->bl, &s, wall);
             }
         }
-        bl_advance(d->bl, mono_ns() - d->t0_ns, wall);
+        bl_advance(d->bl, clock_mono_ns() - d->t0_ns, wall);
         bl_counters bc;
         bl_counters_get(d->bl, &bc);
         atomic_store(&d->late, bc.late);
         atomic_store(&d->overflow, bc.overflow);
         atomic_store(&d->block_errors, bc.block_errors);
-        atomic_store(&d->heartbeat_ns, mono_ns());
+        atomic_store(&d->heartbeat_ns, clock_mono_ns());
     }
     return NULL;
 }
@@ -299,7 +279,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
             goto fail;
     }
 
-    d->t0_ns = mono_ns();
+    d->t0_ns = clock_mono_ns();
     atomic_store(&d->heartbeat_ns, d->t0_ns);
     for (uint32_t i = 0; i < cfg->n_links; i++) {
         struct link_arg *la = malloc(sizeof *la);
@@ -345,7 +325,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     uint64_t wd_usec = 0;
     int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
     int ready = 0;
-    int64_t last_status = 0, last_log = mono_ns();
+    int64_t last_status = 0, last_log = clock_mono_ns();
     for (;;) {
         struct timespec tmo = {0, 100000000};
         int sig = sigtimedwait(&sigs, NULL, &tmo);
@@ -355,7 +335,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
         }
         if (sig == SIGHUP)
             pr_notice("SIGHUP: nothing to reload (restart to apply a new configuration)");
-        int64_t now = mono_ns();
+        int64_t now = clock_mono_ns();
         if (!ready && atomic_load(&d->published) > 0) {
             sd_notify(0, "READY=1");
             ready = 1;

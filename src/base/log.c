@@ -1,10 +1,11 @@
 /* log.c - see log.h */
 #include "log.h"
 
+#include "clock.h"
+
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
-#include <time.h>
 
 int log_level = LOG_LVL_INFO;
 static int journal; /* stderr goes to journald: use <N> priority prefixes */
@@ -29,9 +30,7 @@ void log_msg(int level, const char *fmt, ...)
 
 int log_limit_pass(log_limit *lim, int64_t interval_ns, uint32_t *suppressed)
 {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+    int64_t now = clock_mono_ns();
     if (lim->last_ns && now - lim->last_ns < interval_ns) {
         lim->suppressed++;
         return 0;

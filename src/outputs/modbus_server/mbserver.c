@@ -5,6 +5,7 @@
  */
 #include "mbserver.h"
 
+#include "clock.h"
 #include "log.h"
 
 #include <arpa/inet.h>
@@ -18,7 +19,6 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
-#include <time.h>
 #include <unistd.h>
 
 #define MBAP_HEADER 7          /* transaction, protocol, length (2 each), unit */
@@ -64,13 +64,6 @@ struct mbs_server {
         wrong_unit, bad_frames, accepted, refused, timed_out, unwritable, closed;
     atomic_uint_fast32_t clients_now;
 };
-
-static int64_t now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
 
 static void count(atomic_uint_fast64_t *c)
 {
@@ -404,7 +397,7 @@ static void accept_clients(mbs_server *s, int64_t now)
 void mbs_run(mbs_server *s, const atomic_int *stop)
 {
     while (!atomic_load(stop)) {
-        int64_t now = now_ns();
+        int64_t now = clock_mono_ns();
         nfds_t n = 0;
         int listening = now >= s->accept_pause_until_ns;
         s->pfd[0].fd = listening ? s->listen_fd : -1;
@@ -420,11 +413,11 @@ void mbs_run(mbs_server *s, const atomic_int *stop)
         int rc = poll(s->pfd, n + 1, POLL_MS);
         if (rc < 0 && errno != EINTR) {
             pr_err("modbus server: poll: %s", strerror(errno));
-            struct timespec pause = {0, POLL_MS * 1000000L};
-            nanosleep(&pause, NULL);
+            /* a pause, not a spin, until whatever broke poll() passes */
+            clock_sleep_until(clock_mono_ns() + POLL_MS * 1000000LL, stop);
             continue;
         }
-        now = now_ns();
+        now = clock_mono_ns();
         for (nfds_t i = 0; rc > 0 && i < n; i++) {
             mbs_client *c = &s->clients[s->pfd_slot[i]];
             short ev = s->pfd[i + 1].revents;

@@ -1,16 +1,17 @@
 /* drvsink.c - see drvsink.h */
 #include "drvsink.h"
 
+#include "clock.h"
+
 #include <errno.h>
 #include <time.h>
 
 ds_recorder ds_sink = {.lock = PTHREAD_MUTEX_INITIALIZER};
 
+/* the drivers' own clock, so that test and driver times compare */
 int64_t ds_mono_ns(void)
 {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+    return clock_mono_ns();
 }
 
 void ds_sleep_ms(int ms)
