@@ -13,6 +13,8 @@
 #include "can.h"
 
 #include "can_decode.h"
+#include "clock.h"
+#include "linkstats.h"
 #include "log.h"
 
 #include <errno.h>
@@ -56,42 +58,14 @@ struct can_link {
     int down_logged;         /* one log line per outage, not per attempt */
     uint32_t last_ovfl;      /* SO_RXQ_OVFL is cumulative per socket */
     log_limit err_lim, bad_lim;
-
-    _Atomic uint64_t requests, responses, exceptions, bad_data, reconnects, samples, dropped;
-    _Atomic uint32_t connected;
+    link_counters ctr;       /* no timeouts or skipped polls on CAN */
 };
 
 #define can_log(l, level, fmt, ...) LOG_AT(level, "can %s: " fmt, (l)->name, ##__VA_ARGS__)
 
-static int64_t clock_ns(clockid_t c)
-{
-    struct timespec ts;
-    clock_gettime(c, &ts);
-    return (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec;
-}
-
 static int stopped(const atomic_int *stop)
 {
     return atomic_load_explicit(stop, memory_order_relaxed) != 0;
-}
-
-static void add(_Atomic uint64_t *c, uint64_t n)
-{
-    atomic_fetch_add_explicit(c, n, memory_order_relaxed);
-}
-
-/* sleep ms in slices; 1 if the stop flag was seen */
-static int sleep_ms(int64_t ms, const atomic_int *stop)
-{
-    while (ms > 0) {
-        if (stopped(stop))
-            return 1;
-        int64_t d = ms > CAN_SLICE_MS ? CAN_SLICE_MS : ms;
-        struct timespec ts = {0, (long)(d * 1000000)};
-        nanosleep(&ts, NULL);
-        ms -= d;
-    }
-    return stopped(stop);
 }
 
 static void *can_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, char *err,
@@ -206,7 +180,7 @@ static void lose(struct can_link *l, int e)
     if (l->sock >= 0)
         close(l->sock);
     l->sock = -1;
-    atomic_store(&l->connected, 0);
+    atomic_store(&l->ctr.connected, 0);
     can_log(l, LOG_LVL_WARNING, "interface %s %s, waiting for it", l->ifname,
             e == ENODEV ? "is gone" : e == ENETDOWN ? "went down" : strerror(e));
     l->down_logged = 1;
@@ -214,12 +188,12 @@ static void lose(struct can_link *l, int e)
 
 static void error_frame(struct can_link *l, const struct canfd_frame *f)
 {
-    add(&l->exceptions, 1);
+    link_count(&l->ctr.exceptions, 1);
     canid_t c = f->can_id & CAN_ERR_MASK;
     if (c & CAN_ERR_BUSOFF)
-        atomic_store(&l->connected, 0);
+        atomic_store(&l->ctr.connected, 0);
     else if (c & CAN_ERR_RESTARTED)
-        atomic_store(&l->connected, 1);
+        atomic_store(&l->ctr.connected, 1);
     pr_limited(&l->err_lim, LOG_LVL_WARNING, "can %s: error frame:%s%s%s (class 0x%x)", l->name,
                c & CAN_ERR_BUSOFF ? " bus-off" : "", c & CAN_ERR_CRTL ? " controller" : "",
                c & CAN_ERR_RESTARTED ? " restarted" : "", (unsigned)c);
@@ -251,20 +225,20 @@ static void data_frame(struct can_link *l, const struct canfd_frame *f, int64_t 
         }
         fkfd_sample s = {.t_ns = t_ns, .sensor = g->sensor, .value = v};
         if (l->sink.add_sample(l->sink.ctx, &s) == 0)
-            add(&l->samples, 1);
+            link_count(&l->ctr.samples, 1);
         else
-            add(&l->dropped, 1);
+            link_count(&l->ctr.dropped, 1);
         good = 1;
     }
     if (bad) {
         /* counted once per frame: a short frame is one fault, not one per signal */
-        add(&l->bad_data, 1);
+        link_count(&l->ctr.bad_data, 1);
         pr_limited(&l->bad_lim, LOG_LVL_WARNING, "can %s: frame 0x%X of %zu bytes too short for "
                    "its signals", l->name, (unsigned)(id & CAN_EFF_MASK), len);
     }
     if (good) {
-        add(&l->responses, 1);
-        atomic_store(&l->connected, 1);
+        link_count(&l->ctr.responses, 1);
+        atomic_store(&l->ctr.connected, 1);
     }
 }
 
@@ -288,8 +262,8 @@ static int read_frames(struct can_link *l)
          * maps the stamp onto the monotonic clock; the microseconds since
          * the stamp are too short for the offset to change, except across
          * a clock step, which then shifts one sample, not the blocks. */
-        int64_t mono = clock_ns(CLOCK_MONOTONIC), t = mono;
-        int64_t off = clock_ns(CLOCK_REALTIME) - mono;
+        int64_t mono = clock_mono_ns(), t = mono;
+        int64_t off = clock_wall_ns() - mono;
         for (struct cmsghdr *c = CMSG_FIRSTHDR(&mh); c; c = CMSG_NXTHDR(&mh, c)) {
             if (c->cmsg_level != SOL_SOCKET)
                 continue;
@@ -305,13 +279,13 @@ static int read_frames(struct can_link *l)
                 uint32_t o;
                 memcpy(&o, CMSG_DATA(c), sizeof o);
                 if (o != l->last_ovfl)
-                    add(&l->dropped, (uint32_t)(o - l->last_ovfl));
+                    link_count(&l->ctr.dropped, (uint32_t)(o - l->last_ovfl));
                 l->last_ovfl = o;
             }
         }
-        add(&l->requests, 1);
+        link_count(&l->ctr.requests, 1);
         if (n != CAN_MTU && n != CANFD_MTU) {
-            add(&l->bad_data, 1);
+            link_count(&l->ctr.bad_data, 1);
             continue;
         }
         if (n == CAN_MTU && f.len > CAN_MAX_DLEN)
@@ -327,10 +301,10 @@ static int read_frames(struct can_link *l)
 static void can_run(void *inst, const atomic_int *stop)
 {
     struct can_link *l = inst;
-    int64_t backoff_ms = CAN_BACKOFF_MIN_MS;
-    int64_t max_ms = l->reconnect_max_ns / 1000000;
-    if (max_ms < CAN_BACKOFF_MIN_MS)
-        max_ms = CAN_BACKOFF_MIN_MS;
+    /* whole milliseconds of reconnect_max, as the ceiling always was */
+    clock_backoff backoff;
+    clock_backoff_init(&backoff, CAN_BACKOFF_MIN_MS * 1000000LL,
+                       l->reconnect_max_ns / 1000000 * 1000000);
     while (!stopped(stop)) {
         if (l->sock < 0) {
             if (open_bind(l) < 0) {
@@ -339,17 +313,16 @@ static void can_run(void *inst, const atomic_int *stop)
                             strerror(errno));
                     l->down_logged = 1;
                 }
-                if (sleep_ms(backoff_ms, stop))
+                if (clock_sleep_until(clock_mono_ns() + clock_backoff_next(&backoff), stop))
                     break;
-                backoff_ms = backoff_ms * 2 > max_ms ? max_ms : backoff_ms * 2;
                 continue;
             }
             if (l->ever_bound)
-                add(&l->reconnects, 1);
+                link_count(&l->ctr.reconnects, 1);
             l->ever_bound = 1;
             l->down_logged = 0;
-            backoff_ms = CAN_BACKOFF_MIN_MS;
-            atomic_store(&l->connected, 1);
+            clock_backoff_reset(&backoff);
+            atomic_store(&l->ctr.connected, 1);
             can_log(l, LOG_LVL_NOTICE, "listening on %s", l->ifname);
         }
         struct pollfd p = {.fd = l->sock, .events = POLLIN};
@@ -364,7 +337,7 @@ static void can_run(void *inst, const atomic_int *stop)
     if (l->sock >= 0)
         close(l->sock);
     l->sock = -1;
-    atomic_store(&l->connected, 0);
+    atomic_store(&l->ctr.connected, 0);
 }
 
 static void can_fini(void *inst)
@@ -382,15 +355,7 @@ static void can_fini(void *inst)
 static void can_counters(void *inst, link_stats *out)
 {
     struct can_link *l = inst;
-    memset(out, 0, sizeof *out);
-    out->requests = atomic_load_explicit(&l->requests, memory_order_relaxed);
-    out->responses = atomic_load_explicit(&l->responses, memory_order_relaxed);
-    out->exceptions = atomic_load_explicit(&l->exceptions, memory_order_relaxed);
-    out->bad_data = atomic_load_explicit(&l->bad_data, memory_order_relaxed);
-    out->reconnects = atomic_load_explicit(&l->reconnects, memory_order_relaxed);
-    out->samples = atomic_load_explicit(&l->samples, memory_order_relaxed);
-    out->dropped = atomic_load_explicit(&l->dropped, memory_order_relaxed);
-    out->connected = atomic_load_explicit(&l->connected, memory_order_relaxed);
+    link_counters_get(&l->ctr, out);
 }
 
 const drv_ops drv_can = {

@@ -16,11 +16,12 @@
 #ifndef FKFD_DRIVERS_CAN_H
 #define FKFD_DRIVERS_CAN_H
 
+#include "clock.h"
 #include "driver.h"
 
 /* the longest the driver sleeps or waits in poll() between looks at the
- * stop flag */
-#define CAN_SLICE_MS 50
+ * stop flag: the daemon's one slice */
+#define CAN_SLICE_MS (CLOCK_SLICE_NS / 1000000)
 /* first wait before re-binding a lost interface; doubles up to the
  * link's reconnect_max */
 #define CAN_BACKOFF_MIN_MS 50

@@ -10,10 +10,12 @@
  * exception replies are a live device saying no, anything else drops the
  * connection and reconnects with exponential backoff.  Nothing blocks
  * longer than the response timeout, and sleeps are cut into slices so
- * that the stop flag is seen within MB_SLICE_NS.
+ * that the stop flag is seen within CLOCK_SLICE_NS.
  */
 #include "modbus_poll.h"
 
+#include "clock.h"
+#include "linkstats.h"
 #include "log.h"
 
 #include <arpa/inet.h>
@@ -22,10 +24,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/select.h>
-#include <time.h>
 
-/* longest sleep between looks at the stop flag */
-#define MB_SLICE_NS 50000000LL
 /* between bytes of one reply: short, since a reply arrives all at once
  * on TCP and back to back on a serial line */
 #define MB_BYTE_TIMEOUT_NS 50000000LL
@@ -42,44 +41,14 @@ struct mb_link {
     int down_logged;        /* one log line per outage, not per attempt */
     unsigned timeouts_in_row;
     uint16_t regs[MB_MAX_READ];
-
-    _Atomic uint64_t requests, responses, timeouts, exceptions, bad_data, reconnects, samples,
-        dropped, skipped;
-    _Atomic uint32_t connected;
+    link_counters ctr;
 };
 
 #define mb_log(l, level, fmt, ...) LOG_AT(level, "modbus %s: " fmt, (l)->name, ##__VA_ARGS__)
 
-static int64_t mono_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec;
-}
-
 static int stopped(const atomic_int *stop)
 {
     return atomic_load_explicit(stop, memory_order_relaxed) != 0;
-}
-
-/* Sleep until target (CLOCK_MONOTONIC ns); returns 1 as soon as the stop
- * flag is seen. */
-static int sleep_until(int64_t target, const atomic_int *stop)
-{
-    for (;;) {
-        if (stopped(stop)) return 1;
-        int64_t now = mono_ns();
-        if (now >= target) return 0;
-        int64_t wake = target - now > MB_SLICE_NS ? now + MB_SLICE_NS : target;
-        struct timespec ts = {.tv_sec = wake / NS_PER_S, .tv_nsec = wake % NS_PER_S};
-        /* EINTR just goes round again */
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
-    }
-}
-
-static void add(_Atomic uint64_t *c)
-{
-    atomic_fetch_add_explicit(c, 1, memory_order_relaxed);
 }
 
 enum mb_error_class mb_classify(int errnum)
@@ -195,7 +164,7 @@ static void *mb_init(const fkfd_config *cfg, uint32_t link, fkfd_sink sink, char
 static void link_down(struct mb_link *l, const char *why)
 {
     modbus_close(l->ctx);
-    atomic_store(&l->connected, 0);
+    atomic_store(&l->ctr.connected, 0);
     l->timeouts_in_row = 0;
     mb_log(l, LOG_LVL_WARNING, "connection lost (%s), reconnecting", why);
     l->down_logged = 1;
@@ -222,11 +191,11 @@ static int link_up(struct mb_link *l)
     }
     /* bytes left over from before (serial lines keep them) */
     modbus_flush(l->ctx);
-    if (l->ever_connected) add(&l->reconnects);
+    if (l->ever_connected) link_count(&l->ctr.reconnects, 1);
     l->ever_connected = 1;
     l->down_logged = 0;
     l->timeouts_in_row = 0;
-    atomic_store(&l->connected, 1);
+    atomic_store(&l->ctr.connected, 1);
     mb_log(l, LOG_LVL_NOTICE, "connected");
     return 0;
 }
@@ -239,9 +208,9 @@ static void deliver(struct mb_link *l, const mb_request *r, int64_t t_ns)
                          .sensor = it->sensor,
                          .value = mbd_decode(l->regs + it->offset, &it->format)};
         if (l->sink.add_sample(l->sink.ctx, &s) == 0)
-            add(&l->samples);
+            link_count(&l->ctr.samples, 1);
         else
-            add(&l->dropped);
+            link_count(&l->ctr.dropped, 1);
     }
 }
 
@@ -259,14 +228,14 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
         if (silent[r->unit_id / 8] & (1u << (r->unit_id % 8))) continue;
 
         modbus_set_slave(l->ctx, r->unit_id);
-        add(&l->requests);
+        link_count(&l->ctr.requests, 1);
         int rc = r->function == 4
                      ? modbus_read_input_registers(l->ctx, r->address, r->count, l->regs)
                      : modbus_read_registers(l->ctx, r->address, r->count, l->regs);
         int e = errno;
-        int64_t t_ns = mono_ns();
+        int64_t t_ns = clock_mono_ns();
         if (rc == r->count) {
-            add(&l->responses);
+            link_count(&l->ctr.responses, 1);
             l->timeouts_in_row = 0;
             deliver(l, r, t_ns);
             continue;
@@ -275,7 +244,7 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
 
         switch (mb_classify(e)) {
         case MB_ERR_TIMEOUT:
-            add(&l->timeouts);
+            link_count(&l->ctr.timeouts, 1);
             modbus_flush(l->ctx);
             silent[r->unit_id / 8] |= (uint8_t)(1u << (r->unit_id % 8));
             if (l->type == CFG_LINK_TCP && ++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
@@ -284,11 +253,11 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
             }
             break;
         case MB_ERR_EXCEPTION:
-            add(&l->exceptions);
+            link_count(&l->ctr.exceptions, 1);
             l->timeouts_in_row = 0;
             break;
         case MB_ERR_BAD_DATA:
-            add(&l->bad_data);
+            link_count(&l->ctr.bad_data, 1);
             modbus_flush(l->ctx);
             break;
         case MB_ERR_CONNECTION:
@@ -302,48 +271,49 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
 static void mb_run(void *inst, const atomic_int *stop)
 {
     struct mb_link *l = inst;
-    int64_t backoff = l->period_ns, next = mono_ns();
+    int64_t next = clock_mono_ns();
+    /* backoff starts at the poll period (mb_init keeps the ceiling above it) */
+    clock_backoff backoff;
+    clock_backoff_init(&backoff, l->period_ns, l->reconnect_max_ns);
 
     if (l->plan.n_requests == 0) {
         mb_log(l, LOG_LVL_WARNING, "no sensors, nothing to poll");
-        while (!sleep_until(mono_ns() + MB_SLICE_NS, stop)) {
+        while (!clock_sleep_until(clock_mono_ns() + CLOCK_SLICE_NS, stop)) {
         }
         return;
     }
 
     while (!stopped(stop)) {
-        if (!atomic_load(&l->connected)) {
-            if (sleep_until(next, stop)) break;
+        if (!atomic_load(&l->ctr.connected)) {
+            if (clock_sleep_until(next, stop)) break;
             if (link_up(l) < 0) {
-                next = mono_ns() + backoff;
-                backoff = backoff * 2 < l->reconnect_max_ns ? backoff * 2 : l->reconnect_max_ns;
+                next = clock_mono_ns() + clock_backoff_next(&backoff);
                 continue;
             }
-            backoff = l->period_ns;
-            next = mono_ns();
+            clock_backoff_reset(&backoff);
+            next = clock_mono_ns();
         }
 
         if (poll_once(l, stop) < 0) {
-            next = mono_ns() + backoff;
-            backoff = backoff * 2 < l->reconnect_max_ns ? backoff * 2 : l->reconnect_max_ns;
+            next = clock_mono_ns() + clock_backoff_next(&backoff);
             continue;
         }
 
         /* absolute schedule: no drift; an overrun skips the cycles it
          * ate into rather than bursting to catch up */
         next += l->period_ns;
-        int64_t now = mono_ns();
+        int64_t now = clock_mono_ns();
         if (now >= next) {
             int64_t missed = (now - next) / l->period_ns + 1;
-            atomic_fetch_add_explicit(&l->skipped, (uint64_t)missed, memory_order_relaxed);
+            link_count(&l->ctr.skipped, (uint64_t)missed);
             next += missed * l->period_ns;
         }
-        if (sleep_until(next, stop)) break;
+        if (clock_sleep_until(next, stop)) break;
     }
 
-    if (atomic_load(&l->connected)) {
+    if (atomic_load(&l->ctr.connected)) {
         modbus_close(l->ctx);
-        atomic_store(&l->connected, 0);
+        atomic_store(&l->ctr.connected, 0);
     }
 }
 
@@ -362,17 +332,7 @@ static void mb_fini(void *inst)
 static void mb_counters(void *inst, link_stats *out)
 {
     struct mb_link *l = inst;
-    memset(out, 0, sizeof *out);
-    out->requests = atomic_load_explicit(&l->requests, memory_order_relaxed);
-    out->responses = atomic_load_explicit(&l->responses, memory_order_relaxed);
-    out->timeouts = atomic_load_explicit(&l->timeouts, memory_order_relaxed);
-    out->exceptions = atomic_load_explicit(&l->exceptions, memory_order_relaxed);
-    out->bad_data = atomic_load_explicit(&l->bad_data, memory_order_relaxed);
-    out->reconnects = atomic_load_explicit(&l->reconnects, memory_order_relaxed);
-    out->samples = atomic_load_explicit(&l->samples, memory_order_relaxed);
-    out->dropped = atomic_load_explicit(&l->dropped, memory_order_relaxed);
-    out->skipped = atomic_load_explicit(&l->skipped, memory_order_relaxed);
-    out->connected = atomic_load_explicit(&l->connected, memory_order_relaxed);
+    link_counters_get(&l->ctr, out);
 }
 
 const drv_ops drv_modbus = {
