@@ -1,12 +1,28 @@
 /* assembler.c - see assembler.h */
 #include "assembler.h"
 
+#include "arena.h"
+
 #include <stdlib.h>
 #include <string.h>
 
+typedef struct asm_shape {
+    uint32_t cap;
+    fkfd_sample *samples[ASM_RING];
+} asm_shape;
+
+/* every open block's samples, in one allocation (block 0's first) */
+static void asm_layout(arena *ar, void *ctx)
+{
+    asm_shape *sh = ctx;
+    for (int i = 0; i < ASM_RING; i++)
+        sh->samples[i] = arena_array(ar, fkfd_sample, sh->cap);
+}
+
 size_t asm_memory(uint32_t cap)
 {
-    return (size_t)ASM_RING * cap * sizeof(fkfd_sample);
+    asm_shape sh = {.cap = cap};
+    return arena_size_of(asm_layout, &sh);
 }
 
 int asm_init(assembler *a, int64_t period_ns, int64_t grace_ns, uint32_t cap)
@@ -16,24 +32,22 @@ int asm_init(assembler *a, int64_t period_ns, int64_t grace_ns, uint32_t cap)
     a->current = 0;
     a->cap = cap;
     a->late = a->overflow = 0;
+    asm_shape sh = {.cap = cap};
+    void *mem = arena_alloc(asm_layout, &sh, NULL);
     for (int i = 0; i < ASM_RING; i++) {
         a->blocks[i].index = i;
         a->blocks[i].n = 0;
-        a->blocks[i].samples = calloc(cap ? cap : 1, sizeof(fkfd_sample));
-        if (!a->blocks[i].samples) {
-            asm_free(a);
-            return -1;
-        }
+        a->blocks[i].samples = mem ? sh.samples[i] : NULL;
     }
-    return 0;
+    return mem ? 0 : -1;
 }
 
 void asm_free(assembler *a)
 {
-    for (int i = 0; i < ASM_RING; i++) {
-        free(a->blocks[i].samples);
+    /* block 0's samples start the one allocation */
+    free(a->blocks[0].samples);
+    for (int i = 0; i < ASM_RING; i++)
         a->blocks[i].samples = NULL;
-    }
 }
 
 int64_t asm_index(const assembler *a, int64_t t_ns)

@@ -1,6 +1,8 @@
 /* estimator.c - see estimator.h */
 #include "estimator.h"
 
+#include "arena.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -42,14 +44,32 @@ uint32_t est_block_capacity(const fkfd_config *cfg)
     return cap > 65536 ? 65536 : (uint32_t)cap;
 }
 
-/* The core model for cfg; arrays in one block that the caller frees. */
+typedef struct model_arrays {
+    uint32_t n, m;
+    double *A, *Q, *P0, *x0, *cs; /* n x n three times, n, m */
+} model_arrays;
+
+static void model_layout(arena *a, void *ctx)
+{
+    model_arrays *ma = ctx;
+    const size_t nn = (size_t)ma->n * ma->n;
+    ma->A = arena_array(a, double, nn);
+    ma->Q = arena_array(a, double, nn);
+    ma->P0 = arena_array(a, double, nn);
+    ma->x0 = arena_array(a, double, ma->n);
+    ma->cs = arena_array(a, double, ma->m);
+}
+
+/* The core model for cfg; its arrays in one allocation (A first) that the
+ * caller frees. */
 static double *build_model(const fkfd_config *cfg, fkf_model *model)
 {
     const uint32_t n = cfg->n_states, m = cfg->n_cal ? cfg->n_cal : 1;
-    double *buf = calloc((size_t)3 * n * n + n + m, sizeof(double));
+    model_arrays ma = {.n = n, .m = m};
+    double *buf = arena_alloc(model_layout, &ma, NULL);
     if (!buf)
         return NULL;
-    double *A = buf, *Q = A + n * n, *P0 = Q + n * n, *x0 = P0 + n * n, *cs = x0 + n;
+    double *A = ma.A, *Q = ma.Q, *P0 = ma.P0, *x0 = ma.x0, *cs = ma.cs;
     memcpy(A, cfg->A, sizeof(double) * n * n);
     for (uint32_t i = 0; i < n; i++) {
         const cfg_state *st = &cfg->states[i];
@@ -89,31 +109,92 @@ static double *build_model(const fkfd_config *cfg, fkf_model *model)
     return buf;
 }
 
+/* What one estimator holds: the struct, the row buffers and the core's
+ * own arena (fkf_memory_size bytes, 64-aligned as fkf_create asks). */
+typedef struct est_shape {
+    uint32_t max_rows, m, k;
+    size_t core_bytes;
+    estimator *e;
+    void *core_mem;
+} est_shape;
+
+static void est_layout(arena *a, void *ctx)
+{
+    est_shape *sh = ctx;
+    estimator *e = arena_array(a, estimator, 1);
+    fkf_row *rows = arena_array(a, fkf_row, sh->max_rows);
+    fkf_term *terms = arena_array(a, fkf_term, (size_t)sh->max_rows * 3);
+    fkf_row_result *results = arena_array(a, fkf_row_result, sh->max_rows);
+    fkf_sensor_result *sres = arena_array(a, fkf_sensor_result, sh->k);
+    double *c = arena_array(a, double, sh->m);
+    double *c_sd = arena_array(a, double, sh->m);
+    double *cov_c = arena_array(a, double, (size_t)sh->m * sh->m);
+    uint32_t *row_flags = arena_array(a, uint32_t, sh->k);
+    int32_t *last_row = arena_array(a, int32_t, sh->k);
+    sensor_track *track = arena_array(a, sensor_track, sh->k);
+    void *core_mem = arena_take(a, sh->core_bytes, 1, 64);
+    sh->e = NULL;
+    if (!arena_placing(a))
+        return;
+    e->rows = rows;
+    e->terms = terms;
+    e->results = results;
+    e->sres = sres;
+    e->c = c;
+    e->c_sd = c_sd;
+    e->cov_c = cov_c;
+    e->row_flags = row_flags;
+    e->last_row = last_row;
+    e->track = track;
+    sh->e = e;
+    sh->core_mem = core_mem;
+}
+
+static est_shape est_shape_of(const fkfd_config *cfg, const fkf_model *model)
+{
+    est_shape sh = {.max_rows = model->max_rows, .m = model->n_cal, .k = cfg->n_sensors,
+                    .core_bytes = fkf_memory_size(model)};
+    return sh;
+}
+
 size_t est_memory(const fkfd_config *cfg)
 {
     fkf_model model;
     double *buf = build_model(cfg, &model);
     if (!buf)
         return 0;
-    size_t core = fkf_memory_size(&model);
+    est_shape sh = est_shape_of(cfg, &model);
     free(buf);
-    const size_t m = model.n_cal, R = model.max_rows, k = cfg->n_sensors;
-    return core + R * (sizeof(fkf_row) + 3 * sizeof(fkf_term) + sizeof(fkf_row_result)) +
-           k * (sizeof(fkf_sensor_result) + sizeof(sensor_track) + 8) + (m * m + 2 * m) * 8;
+    size_t bytes = arena_size_of(est_layout, &sh);
+    return bytes == SIZE_MAX ? 0 : bytes;
 }
 
 estimator *est_create(const fkfd_config *cfg, char *err, size_t err_size)
 {
-    estimator *e = calloc(1, sizeof *e);
     fkf_model model;
     double *buf = build_model(cfg, &model);
-    if (!e || !buf) {
+    if (!buf) {
         snprintf(err, err_size, "out of memory");
-        free(e);
+        return NULL;
+    }
+    est_shape sh = est_shape_of(cfg, &model);
+    /* no size: the model is not one the core takes, and says why */
+    int rc = sh.core_bytes ? FKF_OK : fkf_model_check(&model);
+    if (!sh.core_bytes && rc == FKF_OK)
+        rc = FKF_EINVAL;
+    if (rc != FKF_OK) {
+        snprintf(err, err_size, "estimator: %s", fkf_strerror(rc));
         free(buf);
         return NULL;
     }
-    int rc = fkf_create(&model, NULL, 0, &e->core);
+    /* the struct is the first piece: est_destroy frees the allocation */
+    if (!arena_alloc(est_layout, &sh, NULL)) {
+        snprintf(err, err_size, "out of memory");
+        free(buf);
+        return NULL;
+    }
+    estimator *e = sh.e;
+    rc = fkf_create(&model, sh.core_mem, sh.core_bytes, &e->core);
     free(buf);
     if (rc != FKF_OK) {
         snprintf(err, err_size, "estimator: %s", fkf_strerror(rc));
@@ -126,22 +207,6 @@ estimator *est_create(const fkfd_config *cfg, char *err, size_t err_size)
     e->k = cfg->n_sensors;
     e->max_rows = model.max_rows;
     e->period_s = cfg->block_period;
-    e->rows = calloc(e->max_rows, sizeof(fkf_row));
-    e->terms = calloc((size_t)e->max_rows * 3, sizeof(fkf_term));
-    e->results = calloc(e->max_rows, sizeof(fkf_row_result));
-    e->sres = calloc(e->k, sizeof(fkf_sensor_result));
-    e->c = calloc(e->m, sizeof(double));
-    e->c_sd = calloc(e->m, sizeof(double));
-    e->cov_c = calloc((size_t)e->m * e->m, sizeof(double));
-    e->row_flags = calloc(e->k, sizeof(uint32_t));
-    e->last_row = calloc(e->k, sizeof(int32_t));
-    e->track = calloc(e->k, sizeof(sensor_track));
-    if (!e->rows || !e->terms || !e->results || !e->sres || !e->c || !e->c_sd || !e->cov_c ||
-        !e->row_flags || !e->last_row || !e->track) {
-        snprintf(err, err_size, "out of memory");
-        est_destroy(e);
-        return NULL;
-    }
     for (uint32_t i = 0; i < e->k; i++)
         e->track[i].last_t_ns = INT64_MIN;
     return e;
@@ -151,17 +216,8 @@ void est_destroy(estimator *e)
 {
     if (!e)
         return;
+    /* the core lives in e's allocation: fkf_destroy frees nothing */
     fkf_destroy(e->core);
-    free(e->rows);
-    free(e->terms);
-    free(e->results);
-    free(e->sres);
-    free(e->c);
-    free(e->c_sd);
-    free(e->cov_c);
-    free(e->row_flags);
-    free(e->last_row);
-    free(e->track);
     free(e);
 }
 

@@ -8,10 +8,13 @@
  * mutex, so a swap can never happen in the middle of a copy, and the
  * buffer the writer gets back after a swap has no reader left in it.
  *
- * Every size is fixed at creation and each buffer is one allocation, so
- * snap_memory() is exact and nothing is allocated after start-up.
+ * Every size is fixed at creation: a publisher with its two buffers is
+ * one allocation, laid out by the code that snap_memory() measures
+ * (arena.h), and nothing is allocated after start-up.
  */
 #include "snapshot.h"
+
+#include "clock.h"
 
 #include <errno.h>
 #include <pthread.h>
@@ -29,52 +32,45 @@ struct snap_pub {
     uint32_t n_states, n_sensors, n_regs;
 };
 
-/* a * b + c with overflow detection (sizes come from the configuration). */
-static int size_mul_add(size_t a, size_t b, size_t c, size_t *out)
+fkfd_snapshot *snap_layout(arena *a, uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
 {
-    if (b != 0 && a > (SIZE_MAX - c) / b)
-        return -1;
-    *out = a * b + c;
-    return 0;
+    fkfd_snapshot *s = arena_array(a, fkfd_snapshot, 1);
+    double *st = arena_array(a, double, n_states);
+    double *sd = arena_array(a, double, n_states);
+    /* n x n as n rows of n: the product's overflow is the arena's to see */
+    double *cov = arena_take(a, n_states, (size_t)n_states * sizeof(double), _Alignof(double));
+    snap_sensor *sensors = arena_array(a, snap_sensor, n_sensors);
+    uint16_t *regs = arena_array(a, uint16_t, n_regs);
+    if (!arena_placing(a))
+        return NULL;
+    s->n_states = n_states;
+    s->n_sensors = n_sensors;
+    s->n_regs = n_regs;
+    s->s = st;
+    s->s_sd = sd;
+    s->cov_s = cov;
+    s->sensors = sensors;
+    s->regs = regs;
+    return s;
 }
 
-/* Bytes of one snapshot with its arrays, laid out in this order:
- * struct, s, s_sd, cov_s (doubles), sensors, regs.  Each part's size is
- * a multiple of 8 up to the sensors, so every array is aligned. */
-static int snapshot_bytes(uint32_t n, uint32_t k, uint32_t r, size_t *out)
+typedef struct snap_shape {
+    uint32_t n, k, r;
+    fkfd_snapshot *snap; /* snap_layout_one's */
+    snap_pub *pub;       /* pub_layout's */
+} snap_shape;
+
+static void snap_layout_one(arena *a, void *ctx)
 {
-    size_t total = sizeof(fkfd_snapshot), nn;
-    if (size_mul_add(n, n, 0, &nn) || nn > SIZE_MAX - 2 * (size_t)n)
-        return -1;
-    if (size_mul_add(nn + 2 * (size_t)n, sizeof(double), total, &total))
-        return -1;
-    if (size_mul_add(k, sizeof(snap_sensor), total, &total))
-        return -1;
-    if (size_mul_add(r, sizeof(uint16_t), total, &total))
-        return -1;
-    *out = total;
-    return 0;
+    snap_shape *sh = ctx;
+    sh->snap = snap_layout(a, sh->n, sh->k, sh->r);
 }
 
 fkfd_snapshot *snap_alloc(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
 {
-    size_t bytes;
-    if (snapshot_bytes(n_states, n_sensors, n_regs, &bytes))
-        return NULL;
-    unsigned char *mem = calloc(1, bytes);
-    if (!mem)
-        return NULL;
-    fkfd_snapshot *s = (fkfd_snapshot *)mem;
-    double *d = (double *)(mem + sizeof *s);
-    s->n_states = n_states;
-    s->n_sensors = n_sensors;
-    s->n_regs = n_regs;
-    s->s = d;
-    s->s_sd = d + n_states;
-    s->cov_s = d + 2 * (size_t)n_states;
-    s->sensors = (snap_sensor *)(d + 2 * (size_t)n_states + (size_t)n_states * n_states);
-    s->regs = (uint16_t *)(s->sensors + n_sensors);
-    return s;
+    snap_shape sh = {n_states, n_sensors, n_regs, NULL, NULL};
+    /* the struct is the first piece: snap_free frees the allocation */
+    return arena_alloc(snap_layout_one, &sh, NULL) ? sh.snap : NULL;
 }
 
 void snap_free(fkfd_snapshot *s)
@@ -124,15 +120,31 @@ void snap_assign(fkfd_snapshot *dst, const fkfd_snapshot *src)
 
 size_t snap_size(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
 {
-    size_t bytes;
-    return snapshot_bytes(n_states, n_sensors, n_regs, &bytes) ? SIZE_MAX : bytes;
+    snap_shape sh = {n_states, n_sensors, n_regs, NULL, NULL};
+    return arena_size_of(snap_layout_one, &sh);
+}
+
+/* The publisher, then its two buffers. */
+static void pub_layout(arena *a, void *ctx)
+{
+    snap_shape *sh = ctx;
+    snap_pub *p = arena_array(a, snap_pub, 1);
+    fkfd_snapshot *b0 = snap_layout(a, sh->n, sh->k, sh->r);
+    fkfd_snapshot *b1 = snap_layout(a, sh->n, sh->k, sh->r);
+    sh->pub = NULL;
+    if (!arena_placing(a))
+        return;
+    p->buf[0] = b0;
+    p->buf[1] = b1;
+    sh->pub = p;
 }
 
 snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
 {
-    snap_pub *p = calloc(1, sizeof *p);
-    if (!p)
+    snap_shape sh = {n_states, n_sensors, n_regs, NULL, NULL};
+    if (!arena_alloc(pub_layout, &sh, NULL))
         return NULL;
+    snap_pub *p = sh.pub;
     pthread_condattr_t ca;
     if (pthread_condattr_init(&ca)) {
         free(p);
@@ -152,12 +164,6 @@ snap_pub *snap_create(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
         free(p);
         return NULL;
     }
-    p->buf[0] = snap_alloc(n_states, n_sensors, n_regs);
-    p->buf[1] = snap_alloc(n_states, n_sensors, n_regs);
-    if (!p->buf[0] || !p->buf[1]) {
-        snap_destroy(p);
-        return NULL;
-    }
     p->n_states = n_states;
     p->n_sensors = n_sensors;
     p->n_regs = n_regs;
@@ -168,8 +174,6 @@ void snap_destroy(snap_pub *p)
 {
     if (!p)
         return;
-    snap_free(p->buf[0]);
-    snap_free(p->buf[1]);
     pthread_cond_destroy(&p->published);
     pthread_mutex_destroy(&p->lock);
     free(p);
@@ -236,16 +240,10 @@ uint64_t snap_copy(snap_pub *p, fkfd_snapshot *dst)
 /* timeout_ms < 0 waits without a limit; 0 only looks. */
 uint64_t snap_wait(snap_pub *p, uint64_t seen, int timeout_ms)
 {
-    struct timespec deadline;
-    clock_gettime(CLOCK_MONOTONIC, &deadline);
-    if (timeout_ms > 0) {
-        deadline.tv_sec += timeout_ms / 1000;
-        deadline.tv_nsec += (long)(timeout_ms % 1000) * 1000000L;
-        if (deadline.tv_nsec >= 1000000000L) {
-            deadline.tv_sec++;
-            deadline.tv_nsec -= 1000000000L;
-        }
-    }
+    /* the condition variable waits on CLOCK_MONOTONIC (snap_create) */
+    int64_t until = clock_mono_ns() + (timeout_ms > 0 ? (int64_t)timeout_ms * 1000000 : 0);
+    struct timespec deadline = {.tv_sec = until / CLOCK_NS_PER_S,
+                                .tv_nsec = until % CLOCK_NS_PER_S};
     pthread_mutex_lock(&p->lock);
     /* loop: wake-ups can be spurious, and a broadcast may precede ours */
     while (p->block <= seen && timeout_ms != 0) {
@@ -261,8 +259,6 @@ uint64_t snap_wait(snap_pub *p, uint64_t seen, int timeout_ms)
 
 size_t snap_memory(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs)
 {
-    size_t one;
-    if (snapshot_bytes(n_states, n_sensors, n_regs, &one) || one > (SIZE_MAX - sizeof(snap_pub)) / 2)
-        return SIZE_MAX;
-    return sizeof(snap_pub) + 2 * one;
+    snap_shape sh = {n_states, n_sensors, n_regs, NULL, NULL};
+    return arena_size_of(pub_layout, &sh);
 }

@@ -7,6 +7,8 @@
 #ifndef FKFD_SNAPSHOT_H
 #define FKFD_SNAPSHOT_H
 
+#include "arena.h"
+
 #include <stddef.h>
 #include <stdint.h>
 
@@ -72,6 +74,11 @@ void snap_free(fkfd_snapshot *s);
  * are copied as far as both hold them); dst keeps its own arrays.  The
  * LCM publisher's queue copies blocks with it. */
 void snap_assign(fkfd_snapshot *dst, const fkfd_snapshot *src);
+/* One snapshot's pieces from a (arena.h): the struct, then s, s_sd,
+ * cov_s, sensors, regs.  The snapshot when placing (its shape set, the
+ * rest as the arena's memory was), NULL when measuring.  snap_alloc, the
+ * publisher's buffers and the LCM queue's slots are laid out by it. */
+fkfd_snapshot *snap_layout(arena *a, uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
 /* Bytes of one snap_alloc (SIZE_MAX if it cannot be allocated). */
 size_t snap_size(uint32_t n_states, uint32_t n_sensors, uint32_t n_regs);
 /* Bytes held by one publisher (for --check). */

@@ -2,32 +2,37 @@
  * lcmmsg.c - see lcmmsg.h.
  *
  * Every array of the three messages lives in one allocation, laid out by
- * layout(): once to measure (no base), once to place.  Names are copied
+ * layout() (arena.h): once to measure, once to place.  Names are copied
  * from the configuration, so the messages' char* fields point at memory
  * of ours rather than at a const configuration.
  */
 #include "lcmmsg.h"
 
+#include "arena.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
-typedef struct carve {
-    unsigned char *base; /* NULL: only measure */
-    size_t off;
-} carve;
+typedef struct lm_shape {
+    lm_msgs *m;
+    uint32_t n, k, L, S;
+} lm_shape;
 
-static void *take(carve *c, size_t count, size_t size)
+/* every array on 8 bytes, the widest element here, so that the layout's
+ * size does not depend on the order of the narrow ones */
+static void *take(arena *c, size_t count, size_t size)
 {
-    size_t off = (c->off + 7) & ~(size_t)7;
-    c->off = off + count * size;
-    return c->base ? c->base + off : NULL;
+    return arena_take(c, count, size, 8);
 }
 
 /* The sizes are bounded by the configuration's limits (CFG_MAX_*, the
  * block capacity's 65536), far from any overflow. */
-static void layout(lm_msgs *m, uint32_t n, uint32_t k, uint32_t L, uint32_t S, carve *c)
+static void layout(arena *c, void *ctx)
 {
+    const lm_shape *sh = ctx;
+    lm_msgs *m = sh->m;
+    const uint32_t n = sh->n, k = sh->k, L = sh->L, S = sh->S;
     fkf_estimate_t *e = &m->est;
     fkf_health_t *h = &m->health;
     fkf_samples_t *s = &m->samples;
@@ -60,9 +65,8 @@ static void layout(lm_msgs *m, uint32_t n, uint32_t k, uint32_t L, uint32_t S, c
 size_t lm_memory(const fkfd_config *cfg, uint32_t max_samples)
 {
     lm_msgs m;
-    carve c = {NULL, 0};
-    layout(&m, cfg->n_states, cfg->n_sensors, cfg->n_links, max_samples, &c);
-    return c.off;
+    lm_shape sh = {&m, cfg->n_states, cfg->n_sensors, cfg->n_links, max_samples};
+    return arena_size_of(layout, &sh);
 }
 
 static void set_name(char *dst, const char *src)
@@ -74,13 +78,11 @@ int lm_init(lm_msgs *m, const fkfd_config *cfg, uint32_t max_samples)
 {
     const uint32_t n = cfg->n_states, k = cfg->n_sensors, L = cfg->n_links;
     memset(m, 0, sizeof *m);
-    carve c = {NULL, 0};
-    layout(m, n, k, L, max_samples, &c);
-    c.base = calloc(1, c.off ? c.off : 1);
-    if (!c.base)
+    lm_shape sh = {m, n, k, L, max_samples};
+    if (!arena_alloc(layout, &sh, NULL)) {
+        memset(m, 0, sizeof *m); /* the measuring pass's NULLs: lm_free-able */
         return -1;
-    c.off = 0;
-    layout(m, n, k, L, max_samples, &c);
+    }
     m->max_samples = max_samples;
 
     fkf_estimate_t *e = &m->est;
