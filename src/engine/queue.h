@@ -1,24 +1,19 @@
 /*
  * queue.h - a bounded single-producer single-consumer queue of samples:
- * one per driver thread, drained by the estimator.  Fixed size at
- * creation; a full queue drops the new sample and counts it.
+ * one per driver thread, drained by the estimator.  The base ring (ring.h)
+ * typed for samples; fixed size at creation, a full queue drops the new
+ * sample and counts it in `dropped`.
  */
 #ifndef FKFD_QUEUE_H
 #define FKFD_QUEUE_H
 
+#include "ring.h"
 #include "sample.h"
 
-#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 
-typedef struct sample_queue {
-    fkfd_sample *slots;
-    uint32_t mask;                 /* capacity - 1 (a power of two) */
-    _Atomic uint64_t head;         /* next to write (producer) */
-    _Atomic uint64_t tail;         /* next to read (consumer) */
-    _Atomic uint64_t dropped;
-} sample_queue;
+typedef spsc_ring sample_queue;
 
 /* capacity is rounded up to a power of two. */
 int sq_init(sample_queue *q, uint32_t capacity);

@@ -1,20 +1,24 @@
 /*
  * lcmpub.c - see lcmpub.h.
  *
- * The queue is single-producer (the estimator thread), single-consumer
- * (the publisher thread): a ring of slots with two counters.  The
- * producer owns slot head % n until it advances head, the consumer owns
- * slot tail % n until it advances tail, so a slot's contents are never
- * touched by both; the counters' release/acquire order makes the copy
- * visible before the index.  The consumer keeps its slot while it sends,
- * so "full" means queue_blocks blocks not yet sent.  A semaphore wakes
- * the consumer: sem_post never blocks, which is why it, and not a
- * condition variable with its mutex, sits on the estimator's path.
+ * The queue is the base SPSC ring (ring.h) of queue_blocks slots, from
+ * the estimator thread to the publisher thread.  A block is copied into
+ * its slot in place (write_slot, commit); the publisher sends straight
+ * from the slot and keeps it while it sends (read_slot, release), so
+ * "full" means queue_blocks blocks not yet sent.  A semaphore wakes the
+ * consumer: sem_post never blocks, which is why it, and not a condition
+ * variable with its mutex, sits on the estimator's path.
+ *
+ * The publisher, the ring's slots, every slot's snapshot and samples and
+ * the encode buffer are one allocation, laid out by lp_layout (arena.h),
+ * which lp_memory measures.
  */
 #include "lcmpub.h"
 
+#include "arena.h"
 #include "estimator.h"
 #include "log.h"
+#include "ring.h"
 
 #include <errno.h>
 #include <inttypes.h>
@@ -34,16 +38,14 @@ typedef struct lp_slot {
 struct lp_publisher {
     const fkfd_config *cfg;
     lcm_t *lcm;
-    lp_slot *slots;
-    uint32_t n_slots, cap;
-    _Atomic uint64_t head;  /* blocks queued (producer) */
-    _Atomic uint64_t tail;  /* blocks sent (consumer) */
+    spsc_ring queue;        /* of lp_slot; its dropped: the missed blocks */
+    uint32_t cap;
     sem_t wake;
     int sem_ok;
     atomic_int stop;
     pthread_t thread;
     int started;
-    _Atomic uint64_t published, send_errors, missed;
+    _Atomic uint64_t published, send_errors;
     /* the publisher thread's alone */
     lp_stats_fn stats_fn;
     void *stats_ctx;
@@ -79,14 +81,14 @@ static void send_block(lp_publisher *p, const lp_slot *s)
         p->stats_fn(p->stats_ctx, &p->stats);
     p->stats.lcm_published = atomic_load(&p->published);
     p->stats.lcm_send_errors = atomic_load(&p->send_errors);
-    p->stats.lcm_missed_blocks = atomic_load(&p->missed);
+    p->stats.lcm_missed_blocks = atomic_load(&p->queue.dropped);
     /* told here, not where blocks are dropped: that is the estimator's
      * thread, which must not spend time on logging */
     if (p->stats.lcm_missed_blocks > p->missed_told) {
         pr_limited(&p->miss_limit, LOG_LVL_WARNING,
                    "lcm: %" PRIu64 " blocks not published so far: the publisher fell %u "
                    "blocks behind (lcm.queue_blocks)",
-                   p->stats.lcm_missed_blocks, p->n_slots);
+                   p->stats.lcm_missed_blocks, p->queue.capacity);
         p->missed_told = p->stats.lcm_missed_blocks;
     }
     lm_fill_health(&p->msgs, s->snap, &p->stats);
@@ -104,8 +106,8 @@ static void *lp_main(void *arg)
 {
     lp_publisher *p = arg;
     for (;;) {
-        uint64_t t = atomic_load_explicit(&p->tail, memory_order_relaxed);
-        if (t == atomic_load_explicit(&p->head, memory_order_acquire)) {
+        const lp_slot *s = ring_read_slot(&p->queue);
+        if (!s) {
             /* stop only when empty: a logger gets every queued block */
             if (atomic_load(&p->stop))
                 break;
@@ -113,21 +115,14 @@ static void *lp_main(void *arg)
                 ;
             continue;
         }
-        send_block(p, &p->slots[t % p->n_slots]);
-        atomic_store_explicit(&p->tail, t + 1, memory_order_release);
+        send_block(p, s);
+        ring_release(&p->queue);
     }
     return NULL;
 }
 
 static void free_all(lp_publisher *p)
 {
-    if (p->slots)
-        for (uint32_t i = 0; i < p->n_slots; i++) {
-            snap_free(p->slots[i].snap);
-            free(p->slots[i].samples);
-        }
-    free(p->slots);
-    free(p->buf);
     lm_free(&p->msgs);
     if (p->lcm)
         lcm_destroy(p->lcm);
@@ -136,40 +131,77 @@ static void free_all(lp_publisher *p)
     free(p);
 }
 
+typedef struct lp_shape {
+    uint32_t n_states, n_sensors, n_slots, cap;
+    size_t buf_size;
+    lp_publisher *p;
+} lp_shape;
+
+static void lp_layout(arena *a, void *ctx)
+{
+    lp_shape *sh = ctx;
+    lp_publisher *p = arena_array(a, lp_publisher, 1);
+    spsc_ring measured;
+    spsc_ring *q = p ? &p->queue : &measured;
+    ring_layout(q, a, sizeof(lp_slot), sh->n_slots);
+    for (uint32_t i = 0; i < sh->n_slots; i++) {
+        /* no register image: LCM does not carry it */
+        fkfd_snapshot *snap = snap_layout(a, sh->n_states, sh->n_sensors, 0);
+        fkfd_sample *samples = arena_array(a, fkfd_sample, sh->cap);
+        lp_slot *slot = ring_slot(q, i);
+        if (slot && snap) {
+            slot->snap = snap;
+            slot->samples = samples;
+        }
+    }
+    unsigned char *buf = arena_take(a, sh->buf_size, 1, 1);
+    sh->p = NULL;
+    if (!arena_placing(a))
+        return;
+    p->buf = buf;
+    p->buf_size = sh->buf_size;
+    p->cap = sh->cap;
+    sh->p = p;
+}
+
+static lp_shape lp_shape_of(const fkfd_config *cfg, size_t buf_size)
+{
+    lp_shape sh = {.n_states = cfg->n_states,
+                   .n_sensors = cfg->n_sensors,
+                   .n_slots = cfg->lcm.queue_blocks ? cfg->lcm.queue_blocks : 1,
+                   .cap = est_block_capacity(cfg),
+                   .buf_size = buf_size};
+    return sh;
+}
+
 lp_publisher *lp_create(const fkfd_config *cfg, lp_stats_fn stats, void *ctx, char *err,
                         size_t err_size)
 {
-    lp_publisher *p = calloc(1, sizeof *p);
-    if (!p) {
-        snprintf(err, err_size, "out of memory");
+    /* the messages first: the encode buffer's size depends on the names */
+    lm_msgs msgs;
+    lp_shape sh = lp_shape_of(cfg, 0);
+    int bad = lm_init(&msgs, cfg, sh.cap) != 0;
+    if (!bad) {
+        sh.buf_size = msgs.max_encoded;
+        bad = !arena_alloc(lp_layout, &sh, NULL);
+        if (bad)
+            lm_free(&msgs);
+    }
+    if (bad) {
+        snprintf(err, err_size, "lcm: out of memory (%u queue slots)", sh.n_slots);
         return NULL;
     }
+    lp_publisher *p = sh.p;
     p->cfg = cfg;
     p->stats_fn = stats;
     p->stats_ctx = ctx;
-    p->n_slots = cfg->lcm.queue_blocks ? cfg->lcm.queue_blocks : 1;
-    p->cap = est_block_capacity(cfg);
-    atomic_init(&p->head, 0);
-    atomic_init(&p->tail, 0);
+    p->msgs = msgs;
     atomic_init(&p->stop, 0);
     atomic_init(&p->published, 0);
     atomic_init(&p->send_errors, 0);
-    atomic_init(&p->missed, 0);
     p->sem_ok = sem_init(&p->wake, 0, 0) == 0;
-    p->slots = calloc(p->n_slots, sizeof *p->slots);
-    int bad = !p->sem_ok || !p->slots || lm_init(&p->msgs, cfg, p->cap) != 0;
-    for (uint32_t i = 0; !bad && i < p->n_slots; i++) {
-        p->slots[i].snap = snap_alloc(cfg->n_states, cfg->n_sensors, 0);
-        p->slots[i].samples = calloc(p->cap ? p->cap : 1, sizeof(fkfd_sample));
-        bad = !p->slots[i].snap || !p->slots[i].samples;
-    }
-    if (!bad) {
-        p->buf_size = p->msgs.max_encoded;
-        p->buf = malloc(p->buf_size ? p->buf_size : 1);
-        bad = !p->buf;
-    }
-    if (bad) {
-        snprintf(err, err_size, "lcm: out of memory (%u queue slots)", p->n_slots);
+    if (!p->sem_ok) {
+        snprintf(err, err_size, "lcm: out of memory (%u queue slots)", sh.n_slots);
         free_all(p);
         return NULL;
     }
@@ -211,17 +243,14 @@ void lp_destroy(lp_publisher *p)
 int lp_publish(lp_publisher *p, const fkfd_snapshot *snap, const fkfd_sample *samples,
                uint32_t n)
 {
-    uint64_t h = atomic_load_explicit(&p->head, memory_order_relaxed);
-    if (h - atomic_load_explicit(&p->tail, memory_order_acquire) >= p->n_slots) {
-        atomic_fetch_add(&p->missed, 1);
-        return -1;
-    }
-    lp_slot *s = &p->slots[h % p->n_slots];
+    lp_slot *s = ring_write_slot(&p->queue);
+    if (!s)
+        return -1; /* the ring counts it: missed_blocks */
     snap_assign(s->snap, snap);
     s->n = n < p->cap ? n : p->cap;
     if (s->n)
         memcpy(s->samples, samples, (size_t)s->n * sizeof *samples);
-    atomic_store_explicit(&p->head, h + 1, memory_order_release);
+    ring_commit(&p->queue);
     sem_post(&p->wake);
     return 0;
 }
@@ -230,7 +259,7 @@ void lp_counters_get(lp_publisher *p, lp_counters *out)
 {
     out->published = atomic_load(&p->published);
     out->send_errors = atomic_load(&p->send_errors);
-    out->missed_blocks = atomic_load(&p->missed);
+    out->missed_blocks = atomic_load(&p->queue.dropped);
 }
 
 lcm_t *lp_lcm(lp_publisher *p)
@@ -240,17 +269,12 @@ lcm_t *lp_lcm(lp_publisher *p)
 
 size_t lp_memory(const fkfd_config *cfg)
 {
-    const uint32_t slots = cfg->lcm.queue_blocks ? cfg->lcm.queue_blocks : 1;
-    const uint32_t cap = est_block_capacity(cfg);
+    lp_shape sh = lp_shape_of(cfg, 0);
     /* the encode buffer's size depends on the names: measure it */
     lm_msgs m;
-    size_t enc = 0;
-    if (lm_init(&m, cfg, cap) == 0) {
-        enc = m.max_encoded;
+    if (lm_init(&m, cfg, sh.cap) == 0) {
+        sh.buf_size = m.max_encoded;
         lm_free(&m);
     }
-    return sizeof(lp_publisher) + (size_t)slots * (sizeof(lp_slot) + snap_size(cfg->n_states,
-                                                                                cfg->n_sensors, 0) +
-                                                   (size_t)cap * sizeof(fkfd_sample)) +
-           lm_memory(cfg, cap) + enc;
+    return arena_size_of(lp_layout, &sh) + lm_memory(cfg, sh.cap);
 }
