@@ -6,49 +6,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-int csv_parse_time(const char *p, int64_t *ns)
-{
-    int neg = 0;
-    while (*p == ' ')
-        p++;
-    if (*p == '-' || *p == '+')
-        neg = *p++ == '-';
-    if (!isdigit((unsigned char)*p) && *p != '.')
-        return -1;
-    int64_t sec = 0, frac = 0;
-    int digits = 0;
-    while (isdigit((unsigned char)*p)) {
-        if (sec > 9000000000LL)
-            return -1; /* beyond what int64 nanoseconds hold */
-        sec = sec * 10 + (*p++ - '0');
-    }
-    if (*p == '.') {
-        p++;
-        while (isdigit((unsigned char)*p)) {
-            if (digits < 9) {
-                frac = frac * 10 + (*p - '0');
-                digits++;
-            }
-            p++;
-        }
-    }
-    while (*p == ' ')
-        p++;
-    if (*p)
-        return -1;
-    for (; digits < 9; digits++)
-        frac *= 10;
-    *ns = (sec * 1000000000LL + frac) * (neg ? -1 : 1);
-    return 0;
-}
-
-void csv_format_time(char *buf, size_t size, int64_t ns)
-{
-    const char *sign = ns < 0 ? "-" : "";
-    uint64_t a = ns < 0 ? (uint64_t)(-(ns + 1)) + 1 : (uint64_t)ns;
-    snprintf(buf, size, "%s%" PRIu64 ".%09" PRIu64, sign, a / 1000000000u, a % 1000000000u);
-}
-
 int csv_open_samples(csv_reader *r, FILE *f, const char *name, const fkfd_config *cfg,
                      char *err, size_t err_size)
 {

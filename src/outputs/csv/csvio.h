@@ -15,14 +15,11 @@
 #define FKFD_CSVIO_H
 
 #include "config.h"
+#include "quote.h" /* the time field: csv_parse_time, csv_format_time */
 #include "sample.h"
 #include "snapshot.h"
 
 #include <stdio.h>
-
-/* Parse seconds with up to nine decimals into nanoseconds exactly. */
-int csv_parse_time(const char *text, int64_t *ns);
-void csv_format_time(char *buf, size_t size, int64_t ns);
 
 typedef struct csv_reader {
     FILE *f;

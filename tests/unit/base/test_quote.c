@@ -1,0 +1,55 @@
+/*
+ * test_quote.c - what a message may quote of a value from outside: at
+ * most 40 printable characters, the rest cut with "...", control and
+ * non-ASCII bytes as '?'; and the CSV time field at its limits.
+ */
+#include "quote.h"
+#include "unit.h"
+
+#include <string.h>
+
+static void test_quote_text(void)
+{
+    char b[64];
+    CHECK(strcmp(quote_text("plain", b, sizeof b), "plain") == 0);
+    CHECK(strcmp(quote_text("a\nb\tc\x7f\xc3\xa9", b, sizeof b), "a?b?c???") == 0);
+    const char *longer = "0123456789012345678901234567890123456789XYZ";
+    CHECK(strcmp(quote_text(longer, b, sizeof b),
+                 "0123456789012345678901234567890123456789...") == 0);
+    /* exactly 40: nothing cut */
+    CHECK(strcmp(quote_text("0123456789012345678901234567890123456789", b, sizeof b),
+                 "0123456789012345678901234567890123456789") == 0);
+    /* a small buffer: cut to fit, always terminated, never past it */
+    char s[8];
+    memset(s, 'x', sizeof s);
+    quote_text("abcdefghijkl", s, 6);
+    CHECK(strcmp(s, "abcde") == 0 && s[6] == 'x');
+    CHECK(strcmp(quote_text("", b, sizeof b), "") == 0);
+    s[0] = 'x';
+    quote_text("abc", s, 0);
+    CHECK(s[0] == 'x');
+}
+
+static void test_time_limits(void)
+{
+    char b[40];
+    int64_t ns;
+    csv_format_time(b, sizeof b, 0);
+    CHECK(strcmp(b, "0.000000000") == 0);
+    csv_format_time(b, sizeof b, -1);
+    CHECK(strcmp(b, "-0.000000001") == 0);
+    csv_format_time(b, sizeof b, INT64_MAX);
+    CHECK(strcmp(b, "9223372036.854775807") == 0);
+    CHECK(csv_parse_time(b, &ns) == 0 && ns == INT64_MAX);
+    CHECK(csv_parse_time(" 1.25 ", &ns) == 0 && ns == 1250000000LL);
+    CHECK(csv_parse_time("+.5", &ns) == 0 && ns == 500000000LL);
+    CHECK(csv_parse_time("1 2", &ns) != 0);
+    CHECK(csv_parse_time("-", &ns) != 0);
+}
+
+int main(void)
+{
+    UNIT_RUN(test_quote_text);
+    UNIT_RUN(test_time_limits);
+    return unit_summary("test_quote");
+}
