@@ -33,7 +33,7 @@ int csv_parse_time(const char *p, int64_t *ns)
     int64_t sec = 0, frac = 0;
     int digits = 0;
     while (isdigit((unsigned char)*p)) {
-        if (sec > 9000000000LL)
+        if (sec > INT64_MAX / 1000000000LL)
             return -1; /* beyond what int64 nanoseconds hold */
         sec = sec * 10 + (*p++ - '0');
     }
@@ -53,6 +53,10 @@ int csv_parse_time(const char *p, int64_t *ns)
         return -1;
     for (; digits < 9; digits++)
         frac *= 10;
+    /* the last digit may still have carried it past (a file's time, not
+     * ours: refused, not wrapped into a negative one) */
+    if (sec > INT64_MAX / 1000000000LL || sec * 1000000000LL > INT64_MAX - frac)
+        return -1;
     *ns = (sec * 1000000000LL + frac) * (neg ? -1 : 1);
     return 0;
 }

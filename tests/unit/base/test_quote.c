@@ -1,7 +1,8 @@
 /*
  * test_quote.c - what a message may quote of a value from outside: at
  * most 40 printable characters, the rest cut with "...", control and
- * non-ASCII bytes as '?'; and the CSV time field at its limits.
+ * non-ASCII bytes as '?'; and the CSV time field at its limits (a time
+ * beyond int64 nanoseconds once parsed as a negative one).
  */
 #include "quote.h"
 #include "unit.h"
@@ -43,6 +44,13 @@ static void test_time_limits(void)
     CHECK(csv_parse_time(b, &ns) == 0 && ns == INT64_MAX);
     CHECK(csv_parse_time(" 1.25 ", &ns) == 0 && ns == 1250000000LL);
     CHECK(csv_parse_time("+.5", &ns) == 0 && ns == 500000000LL);
+    /* past int64 nanoseconds: refused, never wrapped */
+    CHECK(csv_parse_time("9223372036.854775808", &ns) != 0);
+    CHECK(csv_parse_time("-9223372036.854775808", &ns) != 0);
+    CHECK(csv_parse_time("9223372037", &ns) != 0);
+    CHECK(csv_parse_time("90000000000", &ns) != 0);
+    CHECK(csv_parse_time("99999999999999999999999", &ns) != 0);
+    CHECK(csv_parse_time("-9223372036.854775807", &ns) == 0 && ns == -INT64_MAX);
     CHECK(csv_parse_time("1 2", &ns) != 0);
     CHECK(csv_parse_time("-", &ns) != 0);
 }
