@@ -21,11 +21,12 @@
  */
 #include "skeleton.h"
 
+#include "clock.h"
+
 #include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 /* The values links[].type takes for this bus. */
 static const cfg_link_type link_types[] = {
@@ -103,18 +104,13 @@ static void *init(const cfg_link *link, const cfg_sensor *const *sensors, uint32
     return l;
 }
 
-static int64_t now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
+/* On an absolute schedule of the one clock (clock.h); a sleep cut into
+ * slices sees the stop flag promptly. */
 static void run(void *inst, const atomic_int *stop)
 {
     skel_link *l = inst;
-    while (!atomic_load(stop)) {
-        const int64_t t = now_ns();
+    for (int64_t next = clock_mono_ns(); !clock_sleep_until(next, stop); next += l->period_ns) {
+        const int64_t t = clock_mono_ns();
         for (uint32_t i = 0; i < l->n; i++) {
             const cfg_sensor *s = l->sensors[i];
             fkfd_sample smp = {.t_ns = t, .sensor = s->index,
@@ -122,9 +118,6 @@ static void run(void *inst, const atomic_int *stop)
             atomic_fetch_add(l->sink.add_sample(l->sink.ctx, &smp) == 0 ? &l->samples
                                                                         : &l->dropped, 1);
         }
-        /* a real driver sleeps in slices and looks at stop in between */
-        struct timespec d = {l->period_ns / 1000000000LL, l->period_ns % 1000000000LL};
-        nanosleep(&d, NULL);
     }
 }
 

@@ -184,7 +184,7 @@ static int check_string(cfg_ctx *ctx, const config_setting_t *m, const char *key
     if (type != CONFIG_TYPE_STRING)
         return cfg_fail(ctx, m, key, "expected a string, got %s", cfg_type_name(type));
     const char *s = config_setting_get_string(m);
-    cfg_quote(s, q, sizeof q);
+    quote_text(s, q, sizeof q);
     if (k->type == CK_ENUM) {
         int i = choice_index(k->choices, s);
         if (i < 0) {

@@ -113,18 +113,6 @@ const char *cfg_num(double v, char *buf, size_t size)
     return buf;
 }
 
-const char *cfg_quote(const char *s, char *buf, size_t size)
-{
-    enum { MAXLEN = 40 };
-    size_t o = 0, i;
-    for (i = 0; s[i] && i < MAXLEN && o + 1 < size; i++)
-        buf[o++] = (s[i] >= 0x20 && s[i] < 0x7f) ? s[i] : '?';
-    buf[o] = 0;
-    if (s[i] && size > 4 && o + 4 < size)
-        strcat(buf, "...");
-    return buf;
-}
-
 int cfg_is_ident(const char *s)
 {
     if (!((*s >= 'A' && *s <= 'Z') || (*s >= 'a' && *s <= 'z') || *s == '_'))

@@ -14,6 +14,7 @@
 
 #include "cfg_keys.h"
 #include "config.h"
+#include "quote.h" /* quote_text: input made safe for a message */
 
 #include <libconfig.h>
 #include <stddef.h>
@@ -113,9 +114,7 @@ const char *cfg_type_name(int type);
 /* A number as the messages show it (%.15g). */
 const char *cfg_num(double v, char *buf, size_t size);
 int cfg_is_ident(const char *s);
-/* Input text made safe for a one-line message: control characters
- * replaced, long values cut. */
-const char *cfg_quote(const char *s, char *buf, size_t size);
+
 /* A numeric setting as a double (int, int64 or float); 0 if not a number. */
 int cfg_get_number(const config_setting_t *s, double *v);
 

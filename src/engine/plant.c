@@ -297,7 +297,7 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
             names(others, sizeof others, cfg->links[0].name, sizeof cfg->links[0], cfg->n_links);
             snprintf(key, sizeof key, "%s.link", path);
             return cfg_fail(ctx, m, key, "unknown link \"%s\" (links: %s)",
-                            cfg_quote(ln, q, sizeof q), others);
+                            quote_text(ln, q, sizeof q), others);
         }
         s->link = (uint32_t)li;
         const cfg_bus *bus = cfg->links[li].bus;

@@ -16,14 +16,11 @@
 #define FKFD_CSVIO_H
 
 #include "config.h"
+#include "quote.h" /* the time field: csv_parse_time, csv_format_time */
 #include "sample.h"
 #include "snapshot.h"
 
 #include <stdio.h>
-
-/* Parse seconds with up to nine decimals into nanoseconds exactly. */
-int csv_parse_time(const char *text, int64_t *ns);
-void csv_format_time(char *buf, size_t size, int64_t ns);
 
 void csv_write_sample(FILE *f, const fkfd_config *cfg, const fkfd_sample *s);
 /* n samples, one row each, in their order (a closed block's, for --record). */

@@ -60,7 +60,7 @@ static int check_udpm(cfg_ctx *ctx, const config_setting_t *s, char *target, cha
             return cfg_fail(ctx, s, "lcm.url", "udpm port without an address (udpm://ADDR:PORT)");
         if (parse_uint(colon + 1, 1, 65535, &v))
             return cfg_fail(ctx, s, "lcm.url", "udpm port must be 1..65535 (got \"%s\")",
-                            cfg_quote(colon + 1, q, sizeof q));
+                            quote_text(colon + 1, q, sizeof q));
     }
     if (*target) {
         struct in_addr a;
@@ -68,7 +68,7 @@ static int check_udpm(cfg_ctx *ctx, const config_setting_t *s, char *target, cha
             return cfg_fail(ctx, s, "lcm.url",
                             "udpm address must be an IPv4 multicast address, 224.0.0.0 to "
                             "239.255.255.255 (got \"%s\")",
-                            cfg_quote(target, q, sizeof q));
+                            quote_text(target, q, sizeof q));
     }
     for (char *o = opts; o && *o;) {
         char *next = strchr(o, '&');
@@ -81,15 +81,15 @@ static int check_udpm(cfg_ctx *ctx, const config_setting_t *s, char *target, cha
         if (strcmp(o, "ttl") == 0) {
             if (parse_uint(val, 0, 255, &ttl))
                 return cfg_fail(ctx, s, "lcm.url", "udpm ttl must be 0..255 (got \"%s\")",
-                                cfg_quote(val, q, sizeof q));
+                                quote_text(val, q, sizeof q));
         } else if (strcmp(o, "recv_buf_size") == 0) {
             if (parse_uint(val, 1, 1L << 30, &v))
                 return cfg_fail(ctx, s, "lcm.url",
                                 "udpm recv_buf_size must be 1..1073741824 bytes (got \"%s\")",
-                                cfg_quote(val, q, sizeof q));
+                                quote_text(val, q, sizeof q));
         } else {
             return cfg_fail(ctx, s, "lcm.url", "unknown udpm option \"%s\" (ttl, recv_buf_size)",
-                            cfg_quote(o, q, sizeof q));
+                            quote_text(o, q, sizeof q));
         }
         o = next;
     }
@@ -116,7 +116,7 @@ static int check_file(cfg_ctx *ctx, const config_setting_t *s, const char *targe
             mode = 1;
         else
             return cfg_fail(ctx, s, "lcm.url", "unknown file option \"%s\" (mode=w or mode=a)",
-                            cfg_quote(o, q, sizeof q));
+                            quote_text(o, q, sizeof q));
         o = next;
     }
     if (!mode)
@@ -151,7 +151,7 @@ static int check_lcm(cfg_ctx *ctx, void *data, const cfg_seen *seen)
         return cfg_fail(ctx, s, "lcm.url",
                         "expected PROVIDER://..., e.g. \"udpm://239.255.76.67:7667?ttl=0\" (got "
                         "\"%s\")",
-                        cfg_quote(l->url, q, sizeof q));
+                        quote_text(l->url, q, sizeof q));
     *sep = 0;
     char *target = sep + 3, *opts = strchr(target, '?');
     if (opts)
@@ -168,7 +168,7 @@ static int check_lcm(cfg_ctx *ctx, void *data, const cfg_seen *seen)
         rc = cfg_fail(ctx, s, "lcm.url",
                       "provider \"%s\" not accepted: udpm:// (ttl=0 stays on this host), "
                       "file://PATH?mode=w or memq://",
-                      cfg_quote(url, q, sizeof q));
+                      quote_text(url, q, sizeof q));
     if (rc)
         return rc;
 
