@@ -44,22 +44,19 @@ CXXFLAGS ?= -O2 -g
 # drivers/) does not compile:
 #     base, core  <-  engine  <-  drivers  <-  outputs  <-  app
 # Outputs never see drivers/: bus counters reach them as engine/stats.h.
-LIB_PKGS_CFLAGS := $(shell pkg-config --cflags $(DAEMON_PKGS) 2>/dev/null)
+# Each library's flags go to the layer that uses it: libconfig to the
+# engine's parser, libmodbus to the drivers (and the plant simulator).
+pkg_cflags = $(shell pkg-config --cflags $1 2>/dev/null)
 INC_base    := -Isrc/base
 INC_core    := -Icore/include
-INC_engine  := -Isrc/engine $(INC_base) $(INC_core) $(LIB_PKGS_CFLAGS)
-INC_drivers := -Idrivers $(INC_engine)
+INC_engine  := -Isrc/engine $(INC_base) $(INC_core) $(call pkg_cflags,libconfig)
+INC_drivers := -Idrivers $(INC_engine) $(call pkg_cflags,libmodbus)
 INC_outputs := -Isrc/outputs $(INC_engine) -I$(LCM_GEN_DIR) $(LCM_CFLAGS)
-INC_app     := -Isrc/app $(INC_outputs) -Idrivers
-INC_tools   := -Itools $(INC_app)
+INC_app     := -Isrc/app $(INC_outputs) -Idrivers $(call pkg_cflags,libsystemd)
+INC_tools   := -Itools $(INC_app) $(call pkg_cflags,libmodbus)
 INC_support := -Itests/unit/support
-# TRANSITION (issue 8, being refactored): every folder sees every other.
-INC_all := -Isrc/base -Icore/include -Isrc/engine -Idrivers -Idrivers/modbus -Idrivers/can \
-    -Isrc/outputs -Isrc/outputs/modbus_server -Isrc/outputs/lcm -Isrc/outputs/csv -Isrc/app \
-    -Itests/unit/support -Itools -I$(LCM_GEN_DIR) $(LCM_CFLAGS) $(LIB_PKGS_CFLAGS)
-inc_of = $(INC_all)
 # the include path of the folder a source file is in
-inc_strict = $(strip \
+inc_of = $(strip \
     $(if $(filter src/base/%,$1),$(INC_base),\
     $(if $(filter core/% tests/ref/% bench/% tests/unit/core/%,$1),$(INC_core) $(INC_support),\
     $(if $(filter src/engine/%,$1),$(INC_engine),\

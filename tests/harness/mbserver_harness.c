@@ -29,9 +29,10 @@
  * (float)(b + a / 1000.0); header and trailer hold b; the uint16 fields
  * are functions of b (see fill_block).
  */
+#include "clock.h"
 #include "config.h"
-#include "mbserver.h"
-#include "regmap.h"
+#include "modbus_server/mbserver.h"
+#include "modbus_server/regmap.h"
 #include "schema.h"
 #include "snapshot.h"
 
@@ -142,22 +143,6 @@ static int parse_order(const char *s, enum word_order *wo)
     return -1;
 }
 
-static void sleep_until(struct timespec *t)
-{
-    while (!atomic_load(&stop) &&
-           clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, t, NULL) == EINTR)
-        ;
-}
-
-static void add_ms(struct timespec *t, long ms)
-{
-    t->tv_sec += ms / 1000;
-    t->tv_nsec += (ms % 1000) * 1000000L;
-    if (t->tv_nsec >= 1000000000L) {
-        t->tv_sec++;
-        t->tv_nsec -= 1000000000L;
-    }
-}
 
 static void *server_thread(void *arg)
 {
@@ -292,25 +277,24 @@ int main(int argc, char **argv)
     /* Without -D the first block is out before the port is announced: a
      * test's first read must not race it (and get "busy"). */
     uint64_t b = 1;
-    struct timespec next;
-    clock_gettime(CLOCK_MONOTONIC, &next);
+    int64_t next = clock_mono_ns();
     if (delay == 0) {
         fill_block(&map, snap, b++);
         mbs_publish(srv, snap);
-        add_ms(&next, period);
+        next += (int64_t)period * 1000000;
     } else {
-        add_ms(&next, delay);
+        next += (int64_t)delay * 1000000;
     }
     static const char *const orders[] = {"ABCD", "CDAB", "BADC", "DCBA"};
     printf("port %d\nregs %u\nunit %u\norder %s\n", mbs_port(srv), map.n_regs,
            mbs.unit_id, orders[mbs.word_order]);
     fflush(stdout);
 
-    for (sleep_until(&next); !atomic_load(&stop); b++) {
+    for (clock_sleep_until(next, &stop); !atomic_load(&stop); b++) {
         fill_block(&map, snap, b);
         mbs_publish(srv, snap);
-        add_ms(&next, period);
-        sleep_until(&next);
+        next += (int64_t)period * 1000000;
+        clock_sleep_until(next, &stop);
     }
 
     pthread_join(th, NULL);

@@ -1,8 +1,8 @@
 /*
  * test_can_poll.c - the real CAN driver (bus_can) against real vcan
- * interfaces.  This host's kernel has no SocketCAN (platform-facts.md),
- * so the binary re-executes itself through tests/vcan/vcan-run (natively
- * in private namespaces where vcan exists, else inside user-mode Linux):
+ * interfaces.  This host's kernel has no SocketCAN
+ * (../shared/design/platform-facts.md), so the binary re-executes itself
+ * through tests/vcan/vcan-run (natively in private namespaces where vcan exists, else inside user-mode Linux):
  * never skipped.  Frames come from a CAN_RAW socket of the test; the
  * interface is taken down and up, deleted and re-created with ip(8).
  * Every wait is bounded.
@@ -10,7 +10,7 @@
 #include "drvsink.h"
 #include "unit.h"
 
-#include "can.h"
+#include "can/can.h"
 #include "config.h"
 #include "testplant.h"
 

@@ -4,7 +4,7 @@
  */
 #include "unit.h"
 
-#include "modbus_poll.h"
+#include "modbus/modbus_poll.h"
 #include "testplant.h"
 #include "words.h"
 

@@ -8,7 +8,7 @@
 #include "drvsink.h"
 #include "unit.h"
 
-#include "modbus_poll.h"
+#include "modbus/modbus_poll.h"
 #include "testplant.h"
 #include "words.h"
 

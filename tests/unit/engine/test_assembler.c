@@ -4,7 +4,7 @@
  * the sample CSV's time field read back to the nanosecond.
  */
 #include "assembler.h"
-#include "csvio.h"
+#include "quote.h"
 #include "queue.h"
 #include "unit.h"
 

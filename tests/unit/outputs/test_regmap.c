@@ -7,7 +7,7 @@
  */
 #include "modbus_server/image.h"
 #include "modbus_server/mbs_config.h"
-#include "regmap.h"
+#include "modbus_server/regmap.h"
 #include "snapshot.h"
 #include "testplant.h"
 #include "unit.h"
