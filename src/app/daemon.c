@@ -236,6 +236,156 @@ static void report_status(daemon_state *d, int to_log)
         pr_info("%s", line);
 }
 
+/* One driver instance per link, each with its own sensors and queue. */
+static int create_links(daemon_state *d, char *err, size_t err_size)
+{
+    const fkfd_config *cfg = d->cfg;
+    const cfg_sensor **sensors = calloc(cfg->n_sensors ? cfg->n_sensors : 1, sizeof *sensors);
+    if (!sensors) {
+        snprintf(err, err_size, "out of memory");
+        return -1;
+    }
+    int rc = 0;
+    for (uint32_t i = 0; i < cfg->n_links && rc == 0; i++) {
+        link_thread *lt = &d->links[i];
+        lt->bus = bus_of(&cfg->links[i]);
+        if (sq_init(&lt->queue, cfg->queue_size) != 0) {
+            snprintf(err, err_size, "out of memory");
+            rc = -1;
+            break;
+        }
+        uint32_t n = bus_link_sensors(cfg, i, sensors);
+        lt->inst = lt->bus->init(&cfg->links[i], sensors, n, sq_sink(&lt->queue), err, err_size);
+        rc = lt->inst ? 0 : -1;
+    }
+    free(sensors);
+    return rc;
+}
+
+/* Everything fixed at start-up, before any thread: the record, the
+ * map, the snapshot, the block loop, the server, one driver instance per
+ * link, LCM.  -1 with err; teardown frees what was made. */
+static int create_all(daemon_state *d, const char *record_path, char *err, size_t err_size)
+{
+    const fkfd_config *cfg = d->cfg;
+    if (record_path) {
+        d->record = fopen(record_path, "w");
+        if (!d->record) {
+            snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
+            return -1;
+        }
+        csv_write_samples_header(d->record);
+    }
+    if (regmap_build(&d->map, cfg, err, err_size) != 0)
+        return -1;
+    d->pub = snap_create(cfg->n_states, cfg->n_sensors);
+    if (!d->pub) {
+        snprintf(err, err_size, "out of memory");
+        return -1;
+    }
+    bl_output out = {.begin = pub_begin, .publish = pub_publish,
+                     .closed = d->record ? record_block : NULL, .ctx = d};
+    d->bl = bl_create(cfg, out, err, err_size);
+    if (!d->bl)
+        return -1;
+    const cfg_modbus_server *mbs = mbs_config_of(cfg);
+    if (mbs->enabled && !(d->server = mbs_create(mbs, &d->map, err, err_size)))
+        return -1;
+    if (create_links(d, err, err_size) != 0)
+        return -1;
+    /* a user who enabled LCM wants it: a URL that does not open stops
+     * start-up rather than running without */
+    if (lcm_config_of(cfg)->enabled && !(d->lp = lp_create(cfg, lcm_stats, d, err, err_size)))
+        return -1;
+    return 0;
+}
+
+/* The threads: one per link, the server's, the estimator's. */
+static int start_threads(daemon_state *d, char *err, size_t err_size)
+{
+    d->t0_ns = clock_mono_ns();
+    atomic_store(&d->heartbeat_ns, d->t0_ns);
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        struct link_arg *la = malloc(sizeof *la);
+        if (!la) {
+            snprintf(err, err_size, "out of memory");
+            return -1;
+        }
+        la->lt = &d->links[i];
+        la->stop = &d->stop;
+        if (start_thread(&d->links[i].thread, link_thread_main, la) != 0) {
+            free(la);
+            snprintf(err, err_size, "cannot start a thread");
+            return -1;
+        }
+        d->links[i].started = 1;
+    }
+    if (d->server) {
+        if (start_thread(&d->server_thread, server_main, d) != 0) {
+            snprintf(err, err_size, "cannot start a thread");
+            return -1;
+        }
+        d->server_started = 1;
+    }
+    if (start_thread(&d->est_thread, est_main, d) != 0) {
+        snprintf(err, err_size, "cannot start a thread");
+        return -1;
+    }
+    d->est_started = 1;
+    return 0;
+}
+
+static void log_running(const daemon_state *d)
+{
+    const fkfd_config *cfg = d->cfg;
+    const cfg_modbus_server *mbs = mbs_config_of(cfg);
+    const cfg_lcm *lcm = lcm_config_of(cfg);
+    pr_notice("running: %u states, %u sensors on %u links, block %.3f s", cfg->n_states,
+              cfg->n_sensors, cfg->n_links, cfg->block_period);
+    if (d->server)
+        pr_notice("modbus server on %s:%d, unit %u, %u registers", mbs->listen,
+                  mbs_port(d->server), mbs->unit_id, d->map.n_regs);
+    if (d->lp)
+        pr_notice("lcm: %s on %s, %s%s%s, up to %u blocks queued", lcm->url,
+                  lcm->estimate_channel, lcm->health_channel, lcm->publish_samples ? ", " : "",
+                  lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
+}
+
+/* The main thread until SIGTERM/SIGINT: signals, readiness, watchdog,
+ * status.  The watchdog is fed only while the estimator loop is alive. */
+static void main_loop(daemon_state *d, const sigset_t *sigs)
+{
+    uint64_t wd_usec = 0;
+    const int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
+    const int64_t limit = llround(d->cfg->block_period * 1e9) * 4 + 1000000000LL;
+    int ready = 0;
+    int64_t last_status = 0, last_log = clock_mono_ns();
+    for (;;) {
+        struct timespec tmo = {0, 100000000};
+        int sig = sigtimedwait(sigs, NULL, &tmo);
+        if (sig == SIGTERM || sig == SIGINT) {
+            pr_notice("signal %d: stopping", sig);
+            return;
+        }
+        if (sig == SIGHUP)
+            pr_notice("SIGHUP: nothing to reload (restart to apply a new configuration)");
+        int64_t now = clock_mono_ns();
+        if (!ready && atomic_load(&d->published) > 0) {
+            sd_notify(0, "READY=1");
+            ready = 1;
+        }
+        if (watchdog && now - atomic_load(&d->heartbeat_ns) < limit)
+            sd_notify(0, "WATCHDOG=1");
+        if (now - last_status > 5000000000LL) {
+            int to_log = now - last_log > 60000000000LL;
+            report_status(d, to_log);
+            last_status = now;
+            if (to_log)
+                last_log = now;
+        }
+    }
+}
+
 int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size)
 {
     static daemon_state st;
@@ -253,137 +403,14 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     pthread_sigmask(SIG_BLOCK, &sigs, NULL);
     signal(SIGPIPE, SIG_IGN);
 
-    if (record_path) {
-        d->record = fopen(record_path, "w");
-        if (!d->record) {
-            snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
-            return -1;
-        }
-        csv_write_samples_header(d->record);
+    if (create_all(d, record_path, err, err_size) != 0 ||
+        start_threads(d, err, err_size) != 0) {
+        teardown(d);
+        return -1;
     }
-    if (regmap_build(&d->map, cfg, err, err_size) != 0)
-        goto fail;
-    d->pub = snap_create(cfg->n_states, cfg->n_sensors);
-    if (!d->pub) {
-        snprintf(err, err_size, "out of memory");
-        goto fail;
-    }
-    bl_output out = {.begin = pub_begin, .publish = pub_publish,
-                     .closed = d->record ? record_block : NULL, .ctx = d};
-    d->bl = bl_create(cfg, out, err, err_size);
-    if (!d->bl)
-        goto fail;
-    const cfg_modbus_server *mbs = mbs_config_of(cfg);
-    const cfg_lcm *lcm = lcm_config_of(cfg);
-    if (mbs->enabled) {
-        d->server = mbs_create(mbs, &d->map, err, err_size);
-        if (!d->server)
-            goto fail;
-    }
-    const cfg_sensor **sensors = calloc(cfg->n_sensors ? cfg->n_sensors : 1, sizeof *sensors);
-    if (!sensors) {
-        snprintf(err, err_size, "out of memory");
-        goto fail;
-    }
-    for (uint32_t i = 0; i < cfg->n_links; i++) {
-        link_thread *lt = &d->links[i];
-        lt->bus = bus_of(&cfg->links[i]);
-        if (sq_init(&lt->queue, cfg->queue_size) != 0) {
-            snprintf(err, err_size, "out of memory");
-            break;
-        }
-        uint32_t n = bus_link_sensors(cfg, i, sensors);
-        lt->inst = lt->bus->init(&cfg->links[i], sensors, n, sq_sink(&lt->queue), err, err_size);
-        if (!lt->inst)
-            break;
-    }
-    free(sensors);
-    for (uint32_t i = 0; i < cfg->n_links; i++)
-        if (!d->links[i].inst)
-            goto fail;
-    /* a user who enabled LCM wants it: a URL that does not open stops
-     * start-up rather than running without */
-    if (lcm->enabled) {
-        d->lp = lp_create(cfg, lcm_stats, d, err, err_size);
-        if (!d->lp)
-            goto fail;
-    }
-
-    d->t0_ns = clock_mono_ns();
-    atomic_store(&d->heartbeat_ns, d->t0_ns);
-    for (uint32_t i = 0; i < cfg->n_links; i++) {
-        struct link_arg *la = malloc(sizeof *la);
-        if (!la) {
-            snprintf(err, err_size, "out of memory");
-            goto fail;
-        }
-        la->lt = &d->links[i];
-        la->stop = &d->stop;
-        if (start_thread(&d->links[i].thread, link_thread_main, la) != 0) {
-            free(la);
-            snprintf(err, err_size, "cannot start a thread");
-            goto fail;
-        }
-        d->links[i].started = 1;
-    }
-    if (d->server) {
-        if (start_thread(&d->server_thread, server_main, d) != 0) {
-            snprintf(err, err_size, "cannot start a thread");
-            goto fail;
-        }
-        d->server_started = 1;
-    }
-    if (start_thread(&d->est_thread, est_main, d) != 0) {
-        snprintf(err, err_size, "cannot start a thread");
-        goto fail;
-    }
-    d->est_started = 1;
-    pr_notice("running: %u states, %u sensors on %u links, block %.3f s", cfg->n_states,
-              cfg->n_sensors, cfg->n_links, cfg->block_period);
-    if (d->server)
-        pr_notice("modbus server on %s:%d, unit %u, %u registers", mbs->listen,
-                  mbs_port(d->server), mbs->unit_id, d->map.n_regs);
-    if (d->lp)
-        pr_notice("lcm: %s on %s, %s%s%s, up to %u blocks queued", lcm->url,
-                  lcm->estimate_channel, lcm->health_channel, lcm->publish_samples ? ", " : "",
-                  lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
-
-    /* Main thread: signals, readiness, watchdog.  The watchdog is fed
-     * only while the estimator loop is alive. */
-    uint64_t wd_usec = 0;
-    int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
-    int ready = 0;
-    int64_t last_status = 0, last_log = clock_mono_ns();
-    for (;;) {
-        struct timespec tmo = {0, 100000000};
-        int sig = sigtimedwait(&sigs, NULL, &tmo);
-        if (sig == SIGTERM || sig == SIGINT) {
-            pr_notice("signal %d: stopping", sig);
-            break;
-        }
-        if (sig == SIGHUP)
-            pr_notice("SIGHUP: nothing to reload (restart to apply a new configuration)");
-        int64_t now = clock_mono_ns();
-        if (!ready && atomic_load(&d->published) > 0) {
-            sd_notify(0, "READY=1");
-            ready = 1;
-        }
-        int64_t beat = atomic_load(&d->heartbeat_ns);
-        int64_t limit = llround(cfg->block_period * 1e9) * 4 + 1000000000LL;
-        if (watchdog && now - beat < limit)
-            sd_notify(0, "WATCHDOG=1");
-        if (now - last_status > 5000000000LL) {
-            int to_log = now - last_log > 60000000000LL;
-            report_status(d, to_log);
-            last_status = now;
-            if (to_log)
-                last_log = now;
-        }
-    }
+    log_running(d);
+    main_loop(d, &sigs);
     sd_notify(0, "STOPPING=1");
     teardown(d);
     return 0;
-fail:
-    teardown(d);
-    return -1;
 }

@@ -135,9 +135,8 @@ int main(int argc, char **argv)
         }
     }
     if (!have_seed) {
-        struct timespec ts;
-        clock_gettime(CLOCK_REALTIME, &ts);
-        seed = ((uint64_t)ts.tv_sec * 1000000007ull) ^ (uint64_t)ts.tv_nsec ^
+        int64_t now = clock_wall_ns();
+        seed = ((uint64_t)(now / 1000000000) * 1000000007ull) ^ (uint64_t)(now % 1000000000) ^
                ((uint64_t)getpid() << 32);
     }
     fprintf(stderr, "plantsim: seed %" PRIu64 "\n", seed);
@@ -178,9 +177,7 @@ int main(int argc, char **argv)
     }
 
     /* tick 0 before anyone can read, so that no one sees empty registers */
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    p.t0_ns = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+    p.t0_ns = clock_mono_ns();
     plant_step(&p);
     if (p.truth) plant_truth_row(&p, p.t0_ns);
     plant_publish(&p);

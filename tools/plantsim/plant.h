@@ -7,6 +7,7 @@
 #ifndef PLANT_H
 #define PLANT_H
 
+#include "clock.h"
 #include "config.h"
 #include "modbus/modbus_decode.h"
 #include "modbus/modbus_poll.h"

@@ -68,9 +68,7 @@ void plant_seed(plant *p, uint64_t seed)
 
 double plant_time(const plant *p)
 {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)((int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec - p->t0_ns) / 1e9;
+    return (double)(clock_mono_ns() - p->t0_ns) / 1e9;
 }
 
 /* the model's time of the values now held */
@@ -159,11 +157,8 @@ void plant_truth_header(plant *p)
 void plant_truth_row(plant *p, int64_t tick_ns)
 {
     const fkfd_config *cfg = p->cfg;
-    struct timespec rt, mt;
-    clock_gettime(CLOCK_REALTIME, &rt);
-    clock_gettime(CLOCK_MONOTONIC, &mt);
-    int64_t lag = (int64_t)mt.tv_sec * 1000000000LL + mt.tv_nsec - tick_ns;
-    double wall = (double)rt.tv_sec + (double)rt.tv_nsec / 1e9 - (double)lag / 1e9;
+    int64_t lag = clock_mono_ns() - tick_ns;
+    double wall = clock_wall_s() - (double)lag / 1e9;
     double mono = (double)tick_ns / 1e9, t = model_time(p);
     FILE *f = p->truth;
 
@@ -188,13 +183,8 @@ void *plant_tick_main(void *arg)
     plant *p = arg;
     while (!atomic_load(&p->stop)) {
         int64_t due = p->t0_ns + (int64_t)p->tick * PLANT_TICK_NS;
-        struct timespec ts = {.tv_sec = due / 1000000000LL, .tv_nsec = due % 1000000000LL};
-        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR) {
-        }
-        if (atomic_load(&p->stop)) break;
-        struct timespec now;
-        clock_gettime(CLOCK_MONOTONIC, &now);
-        int64_t now_ns = (int64_t)now.tv_sec * 1000000000LL + now.tv_nsec;
+        if (clock_sleep_until(due, &p->stop)) break;
+        int64_t now_ns = clock_mono_ns();
         do {
             int64_t tick_ns = p->t0_ns + (int64_t)p->tick * PLANT_TICK_NS;
             plant_step(p);

@@ -179,7 +179,8 @@ void *plant_tcp_main(void *arg)
     plant *p = sv->p;
     plant_link *l = &p->links[sv->link];
     const cfg_link *c = &p->cfg->links[sv->link];
-    modbus_t *ctx = modbus_new_tcp("127.0.0.1", mb_link_of(c)->port); /* a backend, never connected */
+    /* a backend, never connected */
+    modbus_t *ctx = modbus_new_tcp("127.0.0.1", mb_link_of(c)->port);
     int cl[PLANT_CLIENTS], down = 0, relisten_logged = 0;
     uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
     char err[256];

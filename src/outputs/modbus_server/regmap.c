@@ -102,8 +102,9 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
                  cfg->n_states, cfg->n_sensors, CFG_MAX_STATES, CFG_MAX_SENSORS);
         return -1;
     }
-    if ((unsigned)mbs_config_of(cfg)->word_order > WORD_DCBA) {
-        snprintf(err, err_size, "register map: unknown word order %d", (int)mbs_config_of(cfg)->word_order);
+    const enum word_order order = mbs_config_of(cfg)->word_order;
+    if ((unsigned)order > WORD_DCBA) {
+        snprintf(err, err_size, "register map: unknown word order %d", (int)order);
         return -1;
     }
 
@@ -116,7 +117,7 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
         snprintf(err, err_size, "register map: out of memory for %" PRIu32 " entries", n_entries);
         return -1;
     }
-    map->word_order = mbs_config_of(cfg)->word_order;
+    map->word_order = order;
 
     uint32_t addr = 0;
     for (size_t i = 0; i < sizeof header / sizeof header[0]; i++) {

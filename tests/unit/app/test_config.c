@@ -142,16 +142,19 @@ static void test_defaults(void)
     CHECK(st->process_noise == 0.01);
     CHECK(cfg->A[0] == 1.0);
     const cfg_link *l = &cfg->links[0];
-    CHECK(link_is(l, "tcp") && strcmp(mb_link_of(l)->host, "127.0.0.1") == 0 && mb_link_of(l)->port == 502);
-    CHECK(mb_link_of(l)->unit_id == 1 && mb_link_of(l)->poll_period == 0.1 && mb_link_of(l)->timeout == 0.05);
-    CHECK(l->reconnect_max == 10 && mb_link_of(l)->max_gap == 8 && l->line == 2);
+    const mb_link_cfg *lm = mb_link_of(l);
+    CHECK(link_is(l, "tcp") && strcmp(lm->host, "127.0.0.1") == 0 && lm->port == 502);
+    CHECK(lm->unit_id == 1 && lm->poll_period == 0.1 && lm->timeout == 0.05);
+    CHECK(l->reconnect_max == 10 && lm->max_gap == 8 && l->line == 2);
     const cfg_link *r = &cfg->links[1];
-    CHECK(link_is(r, "rtu") && strcmp(mb_link_of(r)->device, "/dev/ttyS1") == 0);
-    CHECK(mb_link_of(r)->baud == 19200 && mb_link_of(r)->parity == 'N' && mb_link_of(r)->data_bits == 8 && mb_link_of(r)->stop_bits == 1);
-    CHECK(mb_link_of(r)->unit_id == 1 && r->line == 3);
+    const mb_link_cfg *rm = mb_link_of(r);
+    CHECK(link_is(r, "rtu") && strcmp(rm->device, "/dev/ttyS1") == 0);
+    CHECK(rm->baud == 19200 && rm->parity == 'N' && rm->data_bits == 8 && rm->stop_bits == 1);
+    CHECK(rm->unit_id == 1 && r->line == 3);
     const cfg_sensor *s = &cfg->sensors[0];
-    CHECK(s->link == 0 && mb_sensor_of(s)->unit_id == 1 && mb_sensor_of(s)->function == 4 && mb_sensor_of(s)->address == 7);
-    CHECK(mb_sensor_of(s)->type == MB_FLOAT32 && mb_sensor_of(s)->word_order == WORD_ABCD);
+    const mb_sensor_cfg *sm = mb_sensor_of(s);
+    CHECK(s->link == 0 && sm->unit_id == 1 && sm->function == 4 && sm->address == 7);
+    CHECK(sm->type == MB_FLOAT32 && sm->word_order == WORD_ABCD);
     CHECK(s->scale == 1 && s->offset == 0 && strcmp(s->unit, "") == 0 && s->sigma == 2);
     CHECK(s->reference == 1 && s->bias_sigma == 0 && s->drift_sigma == 0 && s->gain_sigma == 0);
     CHECK(s->bias_col == -1 && s->drift_col == -1 && s->gain_col == -1);
@@ -179,8 +182,9 @@ static void test_derived_defaults(void)
                    .s3 = S3("link = \"bus1\"; address = 0; sigma = 1; measures = { level = 1; }; "
                             "bias = 0.1;")));
     CHECK(cfg->block_period == 2.0 && cfg->grace == 0.5);
-    CHECK(mb_link_of(&cfg->links[0])->poll_period == 2.0 && mb_link_of(&cfg->links[0])->timeout == 1.0);
-    CHECK(mb_link_of(&cfg->links[1])->poll_period == 200 && mb_link_of(&cfg->links[1])->timeout == 60);
+    const mb_link_cfg *l0 = mb_link_of(&cfg->links[0]), *l1 = mb_link_of(&cfg->links[1]);
+    CHECK(l0->poll_period == 2.0 && l0->timeout == 1.0);
+    CHECK(l1->poll_period == 200 && l1->timeout == 60);
     CHECK(mb_sensor_of(sensor("LT101"))->unit_id == 9 && sensor("LT101")->stale_after == 6.0);
     CHECK(mb_sensor_of(sensor("LT103"))->unit_id == 3 && sensor("LT103")->stale_after == 600);
     /* given values win over the derived ones */
@@ -235,13 +239,14 @@ static void test_demo_conf(void)
     const cfg_link *p1 = &cfg->links[config_link_index(cfg, "plc1")];
     const cfg_link *p2 = &cfg->links[config_link_index(cfg, "plc2")];
     const cfg_link *r1 = &cfg->links[config_link_index(cfg, "rtu1")];
-    CHECK(link_is(p1, "tcp") && strcmp(mb_link_of(p1)->host, "127.0.0.1") == 0 && mb_link_of(p1)->port == 15020);
-    CHECK(link_is(p2, "tcp") && strcmp(mb_link_of(p2)->host, "127.0.0.1") == 0 && mb_link_of(p2)->port == 15021);
-    CHECK(link_is(r1, "rtu") && strcmp(mb_link_of(r1)->device, "/tmp/fkfd-demo-rtu") == 0);
-    CHECK(mb_link_of(r1)->baud == 19200 && mb_link_of(r1)->data_bits == 8 && mb_link_of(r1)->parity == 'N' && mb_link_of(r1)->stop_bits == 1);
-    CHECK(mb_link_of(r1)->unit_id == 7);
-    CHECK(mbs_config_of(cfg)->enabled && strcmp(mbs_config_of(cfg)->listen, "127.0.0.1") == 0 &&
-          mbs_config_of(cfg)->port == 15502);
+    const mb_link_cfg *m1 = mb_link_of(p1), *m2 = mb_link_of(p2), *mr = mb_link_of(r1);
+    CHECK(link_is(p1, "tcp") && strcmp(m1->host, "127.0.0.1") == 0 && m1->port == 15020);
+    CHECK(link_is(p2, "tcp") && strcmp(m2->host, "127.0.0.1") == 0 && m2->port == 15021);
+    CHECK(link_is(r1, "rtu") && strcmp(mr->device, "/tmp/fkfd-demo-rtu") == 0);
+    CHECK(mr->baud == 19200 && mr->data_bits == 8 && mr->parity == 'N' && mr->stop_bits == 1);
+    CHECK(mr->unit_id == 7);
+    const cfg_modbus_server *mbs = mbs_config_of(cfg);
+    CHECK(mbs->enabled && strcmp(mbs->listen, "127.0.0.1") == 0 && mbs->port == 15502);
     CHECK(lcm_config_of(cfg)->enabled && lcm_config_of(cfg)->publish_samples);
     /* the demo writes its LCM into a log file: it sends nothing on a network */
     CHECK(strcmp(lcm_config_of(cfg)->url, "file://build/demo/fkfd.lcmlog?mode=w") == 0);
@@ -335,13 +340,16 @@ static void test_sensor_fields(void)
                             "drift = 0.01; range = [-5.0, 5.5]; stale_after = 2;"),
                    .rtu = "baud = 9600; parity = \"E\"; data_bits = 7; stop_bits = 2;"));
     const cfg_sensor *s = sensor("LT103");
-    CHECK(s && s->link == 1 && mb_sensor_of(s)->unit_id == 5 && mb_sensor_of(s)->function == 3 && mb_sensor_of(s)->address == 300);
-    CHECK(mb_sensor_of(s)->type == MB_INT32 && mb_sensor_of(s)->word_order == WORD_DCBA && s->scale == -0.5);
+    CHECK(s);
+    const mb_sensor_cfg *sm = mb_sensor_of(s);
+    CHECK(s->link == 1 && sm->unit_id == 5 && sm->function == 3 && sm->address == 300);
+    CHECK(sm->type == MB_INT32 && sm->word_order == WORD_DCBA && s->scale == -0.5);
     CHECK(s->offset == 4 && strcmp(s->unit, "bar") == 0 && s->sigma == 0.2);
     CHECK(s->drift_col == 0 && s->range_min == -5 && s->range_max == 5.5);
     CHECK(s->stale_after == 2 && s->line == 16);
     const cfg_link *r = &cfg->links[1];
-    CHECK(mb_link_of(r)->baud == 9600 && mb_link_of(r)->parity == 'E' && mb_link_of(r)->data_bits == 7 && mb_link_of(r)->stop_bits == 2);
+    const mb_link_cfg *rm = mb_link_of(r);
+    CHECK(rm->baud == 9600 && rm->parity == 'E' && rm->data_bits == 7 && rm->stop_bits == 2);
 }
 
 static void test_names_and_counts(void)
@@ -735,7 +743,8 @@ static void test_err_syntax_and_files(void)
                "an [ array ] alike, e.g. [0.0, 5.5], or use a ( list ))");
     EXPECT_ERR(config_load(cfg, fkfd_schema(), "/nonexistent/fkfd.conf", err, sizeof err),
                "/nonexistent/fkfd.conf: cannot read: No such file or directory");
-    EXPECT_ERR(config_load(cfg, fkfd_schema(), "conf", err, sizeof err), "conf: cannot read: Is a directory");
+    EXPECT_ERR(config_load(cfg, fkfd_schema(), "conf", err, sizeof err),
+               "conf: cannot read: Is a directory");
 
     /* a real file: FILE is the path as given, LINE the file's own */
     char dir[] = "/tmp/test_config.XXXXXX", path[64], part[64];

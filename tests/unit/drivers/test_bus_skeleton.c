@@ -51,7 +51,8 @@ static void test_parsed_with_its_hooks(void)
     CHECK(b->sample_period == 0.5 && b->stale_after == 1.5);
     /* defaults from its table */
     CHECK(load(PLANT("", "")) == 0);
-    CHECK(skel_link_of(&cfg->links[1])->period == 1 && skel_sensor_of(&cfg->sensors[1])->value == 0);
+    CHECK(skel_link_of(&cfg->links[1])->period == 1);
+    CHECK(skel_sensor_of(&cfg->sensors[1])->value == 0);
 }
 
 static void test_keys_of_other_buses_refused(void)

@@ -60,15 +60,17 @@ static void test_given_signal(void)
     const can_link_cfg *lc = can_link_of(l);
     CHECK(l->bus == &bus_can.config && !strcmp(lc->interface, "vcan0") && !lc->fd && !lc->dbc[0]);
     const cfg_sensor *s = &cfg->sensors[0];
-    CHECK(can_sensor_of(s)->can_id == 0x1ABCDEF && can_sensor_of(s)->extended && can_sensor_of(s)->start_bit == 7 && can_sensor_of(s)->length == 12);
-    CHECK(can_sensor_of(s)->byte_order == CAN_MOTOROLA && can_sensor_of(s)->is_signed && s->scale == 0.5 && s->offset == 0);
-    CHECK(can_sensor_of(s)->has_mux && can_sensor_of(s)->mux.start_bit == 56 && can_sensor_of(s)->mux.length == 4 && can_sensor_of(s)->mux.value == 3 &&
-          can_sensor_of(s)->mux.byte_order == CAN_INTEL);
-    CHECK(can_sensor_of(s)->period == 0.2 && s->stale_after == 3 * 0.2 + 0 * can_sensor_of(s)->period);
+    const can_sensor_cfg *c = can_sensor_of(s);
+    CHECK(c->can_id == 0x1ABCDEF && c->extended && c->start_bit == 7 && c->length == 12);
+    CHECK(c->byte_order == CAN_MOTOROLA && c->is_signed && s->scale == 0.5 && s->offset == 0);
+    CHECK(c->has_mux && c->mux.start_bit == 56 && c->mux.length == 4 && c->mux.value == 3 &&
+          c->mux.byte_order == CAN_INTEL);
+    CHECK(c->period == 0.2 && s->stale_after == 3 * 0.2 + 0 * c->period);
     EXPECT_OK(load(HEAD SENSOR("link = \"c\"; can_id = 5; start_bit = 0; length = 8; "
                                "period = 1.5;")));
-    CHECK(!can_sensor_of(&cfg->sensors[0])->has_mux && can_sensor_of(&cfg->sensors[0])->byte_order == CAN_INTEL);
-    CHECK(can_sensor_of(&cfg->sensors[0])->period == 1.5 && cfg->sensors[0].stale_after == 4.5);
+    c = can_sensor_of(&cfg->sensors[0]);
+    CHECK(!c->has_mux && c->byte_order == CAN_INTEL);
+    CHECK(c->period == 1.5 && cfg->sensors[0].stale_after == 4.5);
 }
 
 static void test_keys_per_link_type(void)
@@ -132,8 +134,9 @@ static void test_dbc_sensors(void)
     int c = config_link_index(full, "can1"), s = config_sensor_index(full, "LT103");
     CHECK(c >= 0 && s >= 0 && !strcmp(can_link_of(&full->links[c])->dbc, "conf/demo.dbc"));
     const cfg_sensor *x = &full->sensors[s];
-    CHECK(can_sensor_of(x)->can_id == 0x100 && !can_sensor_of(x)->extended && can_sensor_of(x)->start_bit == 0 && can_sensor_of(x)->length == 16);
-    CHECK(x->scale == 0.001 && x->offset == 0 && !strcmp(x->unit, "m") && !can_sensor_of(x)->has_mux);
+    const can_sensor_cfg *xc = can_sensor_of(x);
+    CHECK(xc->can_id == 0x100 && !xc->extended && xc->start_bit == 0 && xc->length == 16);
+    CHECK(x->scale == 0.001 && x->offset == 0 && !strcmp(x->unit, "m") && !xc->has_mux);
 
     char dir[] = "/tmp/fkfd-cfgcan-XXXXXX", path[128];
     CHECK(mkdtemp(dir));
@@ -153,10 +156,11 @@ static void test_dbc_sensors(void)
     snprintf(path, sizeof path, "%s/p.conf", dir);
     EXPECT_OK(config_load(cfg, &schema, path, err, sizeof err));
     const cfg_sensor *p = &cfg->sensors[0], *l = &cfg->sensors[1];
-    CHECK(can_sensor_of(p)->can_id == 0x200 && can_sensor_of(p)->extended && can_sensor_of(p)->byte_order == CAN_MOTOROLA && can_sensor_of(p)->is_signed);
+    const can_sensor_cfg *pc = can_sensor_of(p), *lc = can_sensor_of(l);
+    CHECK(pc->can_id == 0x200 && pc->extended && pc->byte_order == CAN_MOTOROLA && pc->is_signed);
     CHECK(p->scale == 0.1 && p->offset == -10 && !strcmp(p->unit, "kPa"));
-    CHECK(can_sensor_of(l)->has_mux && can_sensor_of(l)->mux.start_bit == 0 && can_sensor_of(l)->mux.length == 8 && can_sensor_of(l)->mux.value == 0);
-    CHECK(!strcmp(l->unit, "mm") && can_sensor_of(l)->is_signed && can_sensor_of(l)->length == 32);
+    CHECK(lc->has_mux && lc->mux.start_bit == 0 && lc->mux.length == 8 && lc->mux.value == 0);
+    CHECK(!strcmp(l->unit, "mm") && lc->is_signed && lc->length == 32);
     unlink(path);
     rmdir(dir);
 }
