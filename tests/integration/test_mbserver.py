@@ -1,4 +1,4 @@
-"""fkfd's Modbus TCP server (src/mbserver.c) against an independent client
+"""fkfd's Modbus TCP server (src/outputs/modbus_server/mbserver.c) against an independent client
 (pymodbus 3.8.6, plus raw sockets for what pymodbus will not send), through
 build/plain/tests/harness/mbserver_harness on 127.0.0.1 only.
 
@@ -267,7 +267,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
 
 
 def test_map_of_a_configuration_file(mbserver, harness_csv):
-    """The plant, unit id and word order of conf/demo.conf (src/config.c)."""
+    """The plant, unit id and word order of conf/demo.conf (src/engine/config.c)."""
     conf = "conf/demo.conf"
     assert os.path.exists(conf), conf + " is missing"
     entries = parse_map(harness_csv(conf))

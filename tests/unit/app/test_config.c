@@ -485,7 +485,7 @@ static void test_err_ranges(void)
 }
 
 /* The lcm group: every key's default and one error each, and the URL
- * policy (config_lcm.c): nothing beyond this host unless a ttl says so. */
+ * policy (src/outputs/lcm/lcm_config.c): nothing beyond this host unless a ttl says so. */
 static void test_lcm_keys(void)
 {
     EXPECT_OK(BASE(.end = "lcm = { enabled = true; url = \"file:///tmp/x.lcmlog?mode=w\";\n"

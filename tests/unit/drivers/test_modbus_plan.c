@@ -46,42 +46,28 @@ static uint32_t add_sensor(uint32_t link, uint8_t unit, uint8_t fc, uint16_t add
     return plant.n++;
 }
 
-static char text[60000];
-static size_t text_len;
-
-static void put(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-static void put(const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    int n = vsnprintf(text + text_len, sizeof text - text_len, fmt, ap);
-    va_end(ap);
-    if (n < 0 || (size_t)n >= sizeof text - text_len) abort(); /* the test's own bug */
-    text_len += (size_t)n;
-}
-
 /* The plant as parsed; NULL (and the parser's message printed) if the
  * text does not load. */
 static fkfd_config *load_plant(void)
 {
-    text_len = 0;
-    put("states = ( { name = \"x\"; } );\nlinks = (\n");
+    tp_begin();
+    tp_put("states = ( { name = \"x\"; } );\nlinks = (\n");
     for (uint32_t i = 0; i < plant.n_links; i++)
-        put("  { name = \"link%u\"; type = \"tcp\"; host = \"127.0.0.1\"; port = 1502;\n"
-            "    unit_id = 1; poll_period = 0.1; timeout = 0.5; reconnect_max = 2.0;\n"
-            "    max_gap = %u; }%s\n",
-            (unsigned)i, (unsigned)plant.max_gap, i + 1 < plant.n_links ? "," : "");
-    put(");\nsensors = (\n");
+        tp_put("  { name = \"link%u\"; type = \"tcp\"; host = \"127.0.0.1\"; port = 1502;\n"
+               "    unit_id = 1; poll_period = 0.1; timeout = 0.5; reconnect_max = 2.0;\n"
+               "    max_gap = %u; }%s\n",
+               (unsigned)i, (unsigned)plant.max_gap, i + 1 < plant.n_links ? "," : "");
+    tp_put(");\nsensors = (\n");
     for (uint32_t i = 0; i < plant.n; i++) {
         const plan_sensor *s = &plant.s[i];
-        put("  { name = \"s%u\"; link = \"link%u\"; unit_id = %u; function = %u; address = %u;\n"
-            "    type = \"%s\"; word_order = \"ABCD\"; scale = 1.0; offset = 0.0; sigma = 1.0;\n"
-            "    measures = { x = 1.0; }; reference = true; }%s\n",
-            (unsigned)i, (unsigned)s->link, (unsigned)s->unit, (unsigned)s->fc,
-            (unsigned)s->addr, mb_reg_type_name(s->type), i + 1 < plant.n ? "," : "");
+        tp_put("  { name = \"s%u\"; link = \"link%u\"; unit_id = %u; function = %u; address = %u;\n"
+               "    type = \"%s\"; word_order = \"ABCD\"; scale = 1.0; offset = 0.0; sigma = 1.0;\n"
+               "    measures = { x = 1.0; }; reference = true; }%s\n",
+               (unsigned)i, (unsigned)s->link, (unsigned)s->unit, (unsigned)s->fc,
+               (unsigned)s->addr, mb_reg_type_name(s->type), i + 1 < plant.n ? "," : "");
     }
-    put(");\n");
-    return tp_load("%s", text);
+    tp_put(");\n");
+    return tp_end();
 }
 
 /* The plan of one link, from the link's own sensors as the driver gets

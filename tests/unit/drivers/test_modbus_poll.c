@@ -295,53 +295,39 @@ static uint32_t add_sensor(uint32_t link, uint8_t fc, uint16_t addr, enum mb_reg
     return plant.n_sensors++;
 }
 
-static char text[16384];
-static size_t text_len;
-
-static void put(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-static void put(const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    int n = vsnprintf(text + text_len, sizeof text - text_len, fmt, ap);
-    va_end(ap);
-    if (n < 0 || (size_t)n >= sizeof text - text_len) abort(); /* the test's own bug */
-    text_len += (size_t)n;
-}
-
 /* The plant as parsed; NULL (and the parser's message printed) if the
  * text does not load.  Every link has max_gap 4; every sensor sigma 1 and
  * is a reference. */
 static fkfd_config *load_plant(void)
 {
-    text_len = 0;
-    put("states = ( { name = \"x\"; } );\nlinks = (\n");
+    tp_begin();
+    tp_put("states = ( { name = \"x\"; } );\nlinks = (\n");
     for (uint32_t i = 0; i < plant.n_links; i++) {
         const plan_link *l = &plant.l[i];
-        put("  { name = \"test%u\"; ", (unsigned)i);
+        tp_put("  { name = \"test%u\"; ", (unsigned)i);
         if (l->rtu)
-            put("type = \"rtu\"; device = \"%s\"; baud = %u; parity = \"N\";\n"
-                "    data_bits = 8; stop_bits = 1;", l->device, (unsigned)l->baud);
+            tp_put("type = \"rtu\"; device = \"%s\"; baud = %u; parity = \"N\";\n"
+                   "    data_bits = 8; stop_bits = 1;", l->device, (unsigned)l->baud);
         else
-            put("type = \"tcp\"; host = \"127.0.0.1\"; port = %u;", (unsigned)l->port);
-        put(" unit_id = %u;\n    poll_period = %.17g; timeout = %.17g; reconnect_max = %.17g;"
-            " max_gap = 4; }%s\n",
-            (unsigned)l->unit, l->period, l->timeout, l->reconnect_max,
-            i + 1 < plant.n_links ? "," : "");
+            tp_put("type = \"tcp\"; host = \"127.0.0.1\"; port = %u;", (unsigned)l->port);
+        tp_put(" unit_id = %u;\n    poll_period = %.17g; timeout = %.17g; reconnect_max = %.17g;"
+               " max_gap = 4; }%s\n",
+               (unsigned)l->unit, l->period, l->timeout, l->reconnect_max,
+               i + 1 < plant.n_links ? "," : "");
     }
-    put(");\nsensors = (\n");
+    tp_put(");\nsensors = (\n");
     for (uint32_t i = 0; i < plant.n_sensors; i++) {
         const plan_sensor *s = &plant.s[i];
-        put("  { name = \"s%u\"; link = \"test%u\"; ", (unsigned)i, (unsigned)s->link);
-        if (s->unit >= 0) put("unit_id = %d; ", s->unit);
-        put("function = %u; address = %u; type = \"%s\";\n"
-            "    word_order = \"%s\"; scale = %.17g; offset = %.17g; sigma = 1.0;\n"
-            "    measures = { x = 1.0; }; reference = true; }%s\n",
-            (unsigned)s->fc, (unsigned)s->addr, mb_reg_type_name(s->type),
-            word_order_name(s->order), s->scale, s->offset, i + 1 < plant.n_sensors ? "," : "");
+        tp_put("  { name = \"s%u\"; link = \"test%u\"; ", (unsigned)i, (unsigned)s->link);
+        if (s->unit >= 0) tp_put("unit_id = %d; ", s->unit);
+        tp_put("function = %u; address = %u; type = \"%s\";\n"
+               "    word_order = \"%s\"; scale = %.17g; offset = %.17g; sigma = 1.0;\n"
+               "    measures = { x = 1.0; }; reference = true; }%s\n",
+               (unsigned)s->fc, (unsigned)s->addr, mb_reg_type_name(s->type),
+               word_order_name(s->order), s->scale, s->offset, i + 1 < plant.n_sensors ? "," : "");
     }
-    put(");\n");
-    return tp_load("%s", text);
+    tp_put(");\n");
+    return tp_end();
 }
 
 /* the values served in the standard mapping */

@@ -35,20 +35,16 @@ static fkfd_config *make_config(uint32_t n, uint32_t k, enum word_order wo)
 {
     /* the parser wants at least one state and one sensor */
     uint32_t n_text = n ? n : 1, k_text = k ? k : 1;
-    char *text = NULL;
-    size_t len = 0;
-    FILE *f = open_memstream(&text, &len);
-    if (!f)
-        return NULL;
-    fprintf(f, "states = (\n");
+    tp_begin();
+    tp_put("states = (\n");
     for (uint32_t i = 0; i < n_text; i++) {
         if (i < 3)
-            fprintf(f, "  { name = \"%s\"; unit = \"%s\"; }", state_names[i], state_units[i]);
+            tp_put("  { name = \"%s\"; unit = \"%s\"; }", state_names[i], state_units[i]);
         else
-            fprintf(f, "  { name = \"x%u\"; unit = \"u\"; }", (unsigned)i);
-        fprintf(f, "%s\n", i + 1 < n_text ? "," : "");
+            tp_put("  { name = \"x%u\"; unit = \"u\"; }", (unsigned)i);
+        tp_put("%s\n", i + 1 < n_text ? "," : "");
     }
-    fprintf(f, ");\nlinks = ( { name = \"plc\"; type = \"tcp\"; } );\nsensors = (\n");
+    tp_put(");\nlinks = ( { name = \"plc\"; type = \"tcp\"; } );\nsensors = (\n");
     for (uint32_t j = 0; j < k_text; j++) {
         uint32_t state = j % n_text;
         char measured[16];
@@ -57,33 +53,15 @@ static fkfd_config *make_config(uint32_t n, uint32_t k, enum word_order wo)
         else
             snprintf(measured, sizeof measured, "x%u", (unsigned)state);
         if (j < 2)
-            fprintf(f, "  { name = \"%s\"; unit = \"%s\";", sensor_names[j], sensor_units[j]);
+            tp_put("  { name = \"%s\"; unit = \"%s\";", sensor_names[j], sensor_units[j]);
         else
-            fprintf(f, "  { name = \"S%u\"; unit = \"bar\";", (unsigned)j);
-        fprintf(f, " link = \"plc\"; address = %u; sigma = 1.0;\n"
-                   "    measures = { %s = 1.0; }; reference = true; }%s\n",
-                (unsigned)(2 * j), measured, j + 1 < k_text ? "," : "");
+            tp_put("  { name = \"S%u\"; unit = \"bar\";", (unsigned)j);
+        tp_put(" link = \"plc\"; address = %u; sigma = 1.0;\n"
+               "    measures = { %s = 1.0; }; reference = true; }%s\n",
+               (unsigned)(2 * j), measured, j + 1 < k_text ? "," : "");
     }
-    fprintf(f, ");\nmodbus_server = { word_order = \"%s\"; };\n", word_order_name(wo));
-    if (fclose(f) != 0) {
-        free(text);
-        return NULL;
-    }
-    fkfd_config *cfg = NULL;
-    if (len < 60000) {
-        cfg = tp_load("%s", text);
-    } else {
-        /* the largest plants are longer than tp_load's text: a file */
-        char path[] = "/tmp/fkfd-regmap-XXXXXX";
-        int fd = mkstemp(path);
-        if (fd >= 0 && write(fd, text, len) == (ssize_t)len)
-            cfg = tp_load_file(path);
-        if (fd >= 0) {
-            close(fd);
-            unlink(path);
-        }
-    }
-    free(text);
+    tp_put(");\nmodbus_server = { word_order = \"%s\"; };\n", word_order_name(wo));
+    fkfd_config *cfg = tp_end();
     if (cfg && (n == 0 || k == 0)) {
         /* Edited after the parse, which refuses a plant without states or
          * sensors: the map of one is its header and trailer. */

@@ -29,6 +29,47 @@ fkfd_config *tp_load(const char *fmt, ...)
     return &plant;
 }
 
+static char *piece_text;
+static size_t piece_len, piece_cap;
+
+void tp_begin(void)
+{
+    piece_len = 0;
+}
+
+void tp_put(const char *fmt, ...)
+{
+    for (;;) {
+        va_list ap;
+        va_start(ap, fmt);
+        int n = vsnprintf(piece_text + piece_len, piece_cap - piece_len, fmt, ap);
+        va_end(ap);
+        if (n < 0)
+            abort(); /* the test's own bug, not input */
+        if ((size_t)n < piece_cap - piece_len) {
+            piece_len += (size_t)n;
+            return;
+        }
+        size_t cap = 2 * (piece_cap + (size_t)n + 1);
+        char *t = realloc(piece_text, cap);
+        if (!t)
+            abort();
+        piece_text = t;
+        piece_cap = cap;
+    }
+}
+
+fkfd_config *tp_end(void)
+{
+    char err[CFG_ERROR_MAX];
+    if (config_load_string(&plant, fkfd_schema(), piece_len ? piece_text : "", "testplant.conf",
+                           err, sizeof err)) {
+        printf("    testplant: %s\n", err);
+        return NULL;
+    }
+    return &plant;
+}
+
 fkfd_config *tp_load_file(const char *path)
 {
     char err[CFG_ERROR_MAX];

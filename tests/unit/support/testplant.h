@@ -20,6 +20,13 @@ struct fkfd_bus;
  * callers: each call replaces the previous plant.  NULL after printing
  * the parser's message. */
 fkfd_config *tp_load(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+/* A plant text written piece by piece (cases that make their plant
+ * from a table): tp_begin, any number of tp_put, then tp_end loads it as
+ * tp_load does.  The text may be of any length. */
+void tp_begin(void);
+void tp_put(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+fkfd_config *tp_end(void);
+
 /* The same from a file (relative paths in it: to its folder). */
 fkfd_config *tp_load_file(const char *path);
 
