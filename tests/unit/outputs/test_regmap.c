@@ -19,7 +19,6 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
-#include <unistd.h>
 
 static const char *const state_names[] = {"level", "flow", "temp"};
 static const char *const state_units[] = {"m", "m3/h", ""};
