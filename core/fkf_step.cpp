@@ -221,20 +221,14 @@ struct BlockResult {
     double chi2, redundancy, chi2_window, dof_window;
 };
 
-/* Solve the block with the rows in f->used[0..r). */
-static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResult &out)
+/* The block's equations [X | G | Y]: each used measurement row whitened
+ * by its sigma (its calibration terms summed into G), then for a dynamic
+ * model the whitened forecast rows L^-1 [I | U | f] below them, so that
+ * one reduction treats data and forecast alike (fkf-math.md, step 2). */
+static void assemble_block(fkf_filter *f, const fkf_row *rows, uint32_t r, MatMap &M)
 {
     const uint32_t n = f->n, m = f->m;
-    const bool dyn = f->dynamics == FKF_DYNAMIC;
-    const uint32_t p = r + (dyn ? n : 0);
-    const uint32_t cols = n + m + 1;
     const size_t T = f->max_terms;
-    out.r = r;
-    out.p = p;
-    if (p < n)
-        return FKF_ESINGULAR;
-
-    MatMap M(f->M, p, cols);
     M.setZero();
     for (uint32_t q = 0; q < r; q++) {
         const uint32_t i = f->used[q];
@@ -245,13 +239,22 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
             M(q, n + f->term_col[i * T + t]) += f->term_coef[i * T + t] * inv;
         M(q, n + m) = rows[i].value * inv;
     }
-    if (dyn) {
+    if (f->dynamics == FKF_DYNAMIC) {
         M.block(r, 0, n, n) = MatMap(f->Lf, n, n);
         M.block(r, n, n, m) = MatMap(f->Gf, n, m);
         M.block(r, n + m, n, 1) = VecMap(f->Yf, n);
     }
+}
 
-    /* Householder reduction of the state columns. */
+/* Householder reflections on the n state columns eliminate the states
+ * (Helmert-Wolf blocking as an orthogonal factorisation instead of normal
+ * equations): the top n rows become [Rx | Rx D | Rx x], the p - n rows
+ * below the reduced calibration rows [G~ | y~].  The reflections stay in
+ * M's lower part and f->tau, for the residuals. */
+static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
+{
+    const uint32_t n = f->n;
+    const uint32_t cols = n + f->m + 1;
     double rmax = 0;
     for (uint32_t k = 0; k < n; k++) {
         const uint32_t rem = p - k;
@@ -266,11 +269,19 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
     }
     /* Static model: H must determine the block's states.  (A dynamic
      * block always is: its forecast rows have full rank.) */
-    if (!dyn)
+    if (f->dynamics != FKF_DYNAMIC)
         for (uint32_t k = 0; k < n; k++)
             if (!(std::fabs(M(k, k)) > 1e-10 * rmax))
                 return FKF_ESINGULAR;
+    return FKF_OK;
+}
 
+/* The bias-free solution from the top rows: x = Rx^-1 (Rx x),
+ * D = Rx^-1 (Rx D), C = Rx^-1 Rx^-T.  Rx^-1 stays in f->Rinv: the rows'
+ * redundancy numbers need it. */
+static void bias_free_solution(fkf_filter *f, const MatMap &M)
+{
+    const uint32_t n = f->n, m = f->m;
     const auto Rx = M.topLeftCorner(n, n).triangularView<Upper>();
     VecMap xn(f->xn, n);
     MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), Rinv(f->Rinv, n, n);
@@ -281,8 +292,14 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
     Rinv.setIdentity();
     Rx.solveInPlace(Rinv);
     Cn.noalias() = Rinv.triangularView<Upper>() * Rinv.transpose();
+}
 
-    /* Calibration information of the block from the reduced rows. */
+/* The block's calibration information from its reduced rows,
+ * N~ = G~'G~, b~ = G~'y~ and y~'y~: the contribution window_info adds to
+ * the window (or to the forgotten past) and window_commit stores. */
+static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m;
     MatMap Nt(f->Nt, m, m);
     VecMap bt(f->bt, m);
     Nt.setZero();
@@ -296,9 +313,16 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
         f->blk_yy = yr.squaredNorm();
     }
     f->blk_rows = r;
+}
 
-    /* Calibration over the window (information sums, Cholesky) or with
-     * forgetting (square-root information, QR update). */
+/* Calibration c and its covariance S over the window (Cholesky of the
+ * summed information) or with forgetting (square-root information, QR
+ * update in solve_sqrt, which consumes the reduced rows in M: they are
+ * overwritten, so block_information must have read them first), and the
+ * window's chi-square and degrees of freedom for the summary. */
+static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &out)
+{
+    const uint32_t m = f->m;
     double yy_total, rows_total;
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
@@ -325,8 +349,16 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
         prior += f->pc0inv[j] * f->c0[j] * f->c0[j];
     out.chi2_window = std::fmax(0.0, yy_total + prior - cn.dot(rhs));
     out.dof_window = rows_total;
+    return FKF_OK;
+}
 
-    /* Outputs: s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S. */
+/* The corrected state and the covariances served with it:
+ * s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S. */
+static void corrected_state(fkf_filter *f)
+{
+    const uint32_t n = f->n, m = f->m;
+    const MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), Sn(f->Sn, m, m);
+    const VecMap xn(f->xn, n), cn(f->cn, m);
     MatMap DSn(f->DSn, n, m), DSD(f->DSD, n, n), covn(f->covn, n, n);
     VecMap sn(f->sn, n);
     DSn.noalias() = Dn * Sn;
@@ -334,36 +366,64 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
     covn = Cn + DSD;
     sn = xn;
     sn.noalias() -= Dn * cn;
+}
 
-    /* Whitened residuals v = Q [0; Q2'(Y - G c)]. */
+/* Whitened residuals v = Q [0; Q2'(Y - G c)] into f->v: the stacked
+ * rows' misclosures at the new c, rotated with the block's reflections,
+ * the state part zeroed and rotated back.  Returns the block's
+ * chi-square, the squared norm of the reduced part. */
+static double whitened_residuals(fkf_filter *f, const fkf_row *rows, const MatMap &M, uint32_t r,
+                                 uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m;
+    const VecMap cn(f->cn, m);
     VecMap e(f->e, p), v(f->v, p);
     for (uint32_t q = 0; q < r; q++) {
         const uint32_t i = f->used[q];
         e[q] = (rows[i].value - row_Fc(f, i, f->cn)) / f->rows[i].sigma_used;
     }
-    if (dyn) {
+    if (f->dynamics == FKF_DYNAMIC) {
         e.segment(r, n) = VecMap(f->Yf, n);
         e.segment(r, n).noalias() -= MatMap(f->Gf, n, m) * cn;
     }
     for (uint32_t k = 0; k < n; k++)
         e.segment(k, p - k).applyHouseholderOnTheLeft(M.col(k).segment(k + 1, p - k - 1), f->tau[k],
                                                       f->work);
-    out.chi2 = e.tail(p - n).squaredNorm();
+    const double chi2 = e.tail(p - n).squaredNorm();
     v.head(n).setZero();
     v.tail(p - n) = e.tail(p - n);
     for (uint32_t k = n; k-- > 0;)
         v.segment(k, p - k).applyHouseholderOnTheLeft(M.col(k).segment(k + 1, p - k - 1), f->tau[k],
                                                       f->work);
-    /* Redundancy of the block: trace(Qvv) = (p - n) - trace(S N). */
+    return chi2;
+}
+
+/* Redundancy of the block, trace(Qvv) = (p - n) - trace(S N~): the
+ * degrees of freedom the block's chi-square is tested against. */
+static double block_redundancy(const fkf_filter *f, uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m;
+    const MatMap Sn(f->Sn, m, m), Nt(f->Nt, m, m);
     double trSN = 0;
     for (uint32_t j = 0; j < m; j++) {
         trSN += Sn(j, j) * Nt(j, j);
         for (uint32_t i = j + 1; i < m; i++)
             trSN += 2 * Sn(i, j) * Nt(i, j);
     }
-    out.redundancy = std::fmax(0.0, double(p - n) - trSN);
+    return std::fmax(0.0, double(p - n) - trSN);
+}
 
-    /* Per row: Qvv_jj = R_jj - (RG)_j S (RG)_j', with (RG)_j = g_j - x_j' D. */
+/* Baarda's test of each used row into f->row_tmp: its redundancy number
+ * Qvv_jj = R_jj - (RG)_j S (RG)_j', with (RG)_j = g_j - x_j' D, its
+ * residual in engineering units, w and the minimal detectable bias.
+ * Snooping rejects on w. */
+static void row_tests(fkf_filter *f, const fkf_row *rows, uint32_t r)
+{
+    const uint32_t n = f->n, m = f->m;
+    const size_t T = f->max_terms;
+    const MatMap Rinv(f->Rinv, n, n), DSn(f->DSn, n, m), DSD(f->DSD, n, n);
+    const MatMap Sn(f->Sn, m, m);
+    const VecMap v(f->v, r);
     VecMap a(f->a, n);
     for (uint32_t q = 0; q < r; q++) {
         const uint32_t i = f->used[q];
@@ -394,6 +454,34 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
             res.mdb = -1;
         }
     }
+}
+
+/* Solve the block with the rows in f->used[0..r): each step leaves its
+ * results in the filter's scratch for the next, and nothing persistent
+ * is touched (commit copies them once the whole step has succeeded). */
+static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResult &out)
+{
+    const uint32_t n = f->n;
+    const uint32_t p = r + (f->dynamics == FKF_DYNAMIC ? n : 0);
+    out.r = r;
+    out.p = p;
+    if (p < n)
+        return FKF_ESINGULAR;
+
+    MatMap M(f->M, p, n + f->m + 1);
+    assemble_block(f, rows, r, M);
+    int err = reduce_state_columns(f, M, p);
+    if (err)
+        return err;
+    bias_free_solution(f, M);
+    block_information(f, M, r, p);
+    err = solve_calibration(f, M, p, out);
+    if (err)
+        return err;
+    corrected_state(f);
+    out.chi2 = whitened_residuals(f, rows, M, r, p);
+    out.redundancy = block_redundancy(f, p);
+    row_tests(f, rows, r);
     return FKF_OK;
 }
 
@@ -551,6 +639,41 @@ static uint32_t collect_used(fkf_filter *f, uint32_t n_rows)
     return r;
 }
 
+/* Data snooping on the solved block in br: reject the used row with the
+ * largest |w| over the threshold and solve again, at most snoop_max_iter
+ * times.  A row without which the block is not determined is kept (the
+ * solution with it is restored), so snooping never fails a solvable step.
+ * Counts the rejections in iterations. */
+static int snoop(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, BlockResult &br,
+                 uint32_t &iterations)
+{
+    uint32_t r = br.r;
+    while (f->snoop_threshold > 0 && iterations < f->snoop_max_iter) {
+        const int q = worst_row(f, r);
+        if (q < 0)
+            break;
+        const uint32_t i = f->used[q];
+        const double w = f->row_tmp[i].w;
+        f->rows[i].reason = FKF_ROW_OUTLIER;
+        r = collect_used(f, n_rows);
+        int err = solve_block(f, rows, r, br);
+        if (err == FKF_ESINGULAR) {
+            /* without the row the block is not determined: keep it */
+            f->rows[i].reason = FKF_ROW_USED;
+            r = collect_used(f, n_rows);
+            err = solve_block(f, rows, r, br);
+            if (err)
+                return err;
+            break;
+        }
+        if (err)
+            return err;
+        f->rows[i].w_rejected = w;
+        iterations++;
+    }
+    return FKF_OK;
+}
+
 int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 {
     NoMallocScope guard;
@@ -583,33 +706,12 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 
     BlockResult br{};
     uint32_t iterations = 0;
-    uint32_t r = collect_used(f, n_rows);
-    err = solve_block(f, rows, r, br);
+    err = solve_block(f, rows, collect_used(f, n_rows), br);
     if (err)
         return err;
-    while (f->snoop_threshold > 0 && iterations < f->snoop_max_iter) {
-        const int q = worst_row(f, r);
-        if (q < 0)
-            break;
-        const uint32_t i = f->used[q];
-        const double w = f->row_tmp[i].w;
-        f->rows[i].reason = FKF_ROW_OUTLIER;
-        r = collect_used(f, n_rows);
-        err = solve_block(f, rows, r, br);
-        if (err == FKF_ESINGULAR) {
-            /* without the row the block is not determined: keep it */
-            f->rows[i].reason = FKF_ROW_USED;
-            r = collect_used(f, n_rows);
-            err = solve_block(f, rows, r, br);
-            if (err)
-                return err;
-            break;
-        }
-        if (err)
-            return err;
-        f->rows[i].w_rejected = w;
-        iterations++;
-    }
+    err = snoop(f, rows, n_rows, br, iterations);
+    if (err)
+        return err;
     fill_unused_rows(f, rows, n_rows);
     if (!results_finite(f, n_rows))
         return FKF_ENUMERIC;
