@@ -13,6 +13,7 @@
 #include "modbus_server/image.h"
 #include "modbus_server/mbs_config.h"
 #include "modbus_server/regmap.h"
+#include "persist.h"
 #include "queue.h"
 #include "snapshot.h"
 
@@ -86,6 +87,11 @@ int check_print(const fkfd_config *cfg)
     else
         printf("calibration: forgetting factor %g (time constant %g s)\n", cfg->forgetting,
                cfg->forgetting < 1 ? cfg->block_period / (1 - cfg->forgetting) : 0.0);
+    char dir[CFG_PATH_MAX];
+    if (persist_dir(cfg, dir, sizeof dir))
+        printf("state: %s/fkfd.state, saved every %g s and at stop\n", dir, cfg->save_interval);
+    else
+        printf("state: not kept across restarts (no state.directory, no $STATE_DIRECTORY)\n");
     const cfg_modbus_server *mbs = mbs_config_of(cfg);
     const cfg_lcm *lcm = lcm_config_of(cfg);
     if (mbs->enabled)

@@ -1,7 +1,10 @@
 /*
  * daemon.c - live running: one thread per bus link, the estimator thread
  * (block loop on CLOCK_MONOTONIC), the Modbus server thread, the LCM
- * publisher thread; the main thread handles signals and talks to systemd.
+ * publisher thread; the main thread handles signals, writes the state
+ * file and talks to systemd.  SIGHUP re-reads the configuration and, when
+ * it is valid, starts again with it from what the running one learnt
+ * (the same code as a start from the state file).
  */
 #include "daemon.h"
 
@@ -16,6 +19,8 @@
 #include "modbus_server/mbserver.h"
 #include "queue.h"
 #include "modbus_server/regmap.h"
+#include "persist.h"
+#include "schema.h"
 #include "snapshot.h"
 
 #include <errno.h>
@@ -48,6 +53,7 @@ typedef struct daemon_state {
     int server_started, est_started;
     block_loop *bl;
     lp_publisher *lp;           /* NULL: LCM off */
+    persist *persist;
     FILE *record;
     int64_t t0_ns;
     _Atomic int64_t heartbeat_ns; /* estimator loop's last pass */
@@ -115,6 +121,12 @@ static void lcm_stats(void *ctx, lm_stats *out)
     }
 }
 
+/* The drift terms' time now: this run's time base plus the time since t0. */
+static double drift_now(const daemon_state *d, int64_t mono_ns)
+{
+    return est_time_base(bl_estimator(d->bl)) + (double)(mono_ns - d->t0_ns) / 1e9;
+}
+
 /* The estimator thread: drain the queues, close blocks when their time
  * comes.  Waking at least every half block keeps the queues short. */
 static void *est_main(void *arg)
@@ -139,7 +151,10 @@ static void *est_main(void *arg)
         atomic_store(&d->late, bc.late);
         atomic_store(&d->overflow, bc.overflow);
         atomic_store(&d->block_errors, bc.block_errors);
-        atomic_store(&d->heartbeat_ns, clock_mono_ns());
+        int64_t now = clock_mono_ns();
+        persist_tick(d->persist, bl_estimator(d->bl), now, drift_now(d, now),
+                     clock_wall_ns());
+        atomic_store(&d->heartbeat_ns, now);
     }
     return NULL;
 }
@@ -176,11 +191,21 @@ static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
     return rc;
 }
 
-static void teardown(daemon_state *d)
+/* Stop and free everything.  Once the estimator thread has ended (no
+ * block is running), what it learnt is saved: to the state file, and
+ * into *image (a reload resumes from it) when image is not NULL. */
+static void teardown(daemon_state *d, void **image, size_t *image_len)
 {
     atomic_store(&d->stop, 1);
-    if (d->est_started)
+    if (d->est_started) {
         pthread_join(d->est_thread, NULL);
+        persist_flush(d->persist);
+        int64_t now = clock_mono_ns();
+        persist_final(d->persist, bl_estimator(d->bl), drift_now(d, now), clock_wall_ns(), image,
+                      image_len);
+    }
+    persist_destroy(d->persist);
+    d->persist = NULL;
     /* after the estimator (no more blocks), before the links and the
      * server whose counters it reads: it sends what is queued first */
     lp_destroy(d->lp);
@@ -262,19 +287,41 @@ static int create_links(daemon_state *d, char *err, size_t err_size)
     return rc;
 }
 
-/* Everything fixed at start-up, before any thread: the record, the
- * map, the snapshot, the block loop, the server, one driver instance per
- * link, LCM.  -1 with err; teardown frees what was made. */
-static int create_all(daemon_state *d, const char *record_path, char *err, size_t err_size)
+/* The estimator's block loop, resumed from r when it has a plan: the
+ * checkpoint as it is, or (if the core refuses it) carried over. */
+static block_loop *create_loop(daemon_state *d, persist_resume *r, bl_output out, char *err,
+                               size_t err_size)
+{
+    const fkfd_config *cfg = d->cfg;
+    if (r->have) {
+        block_loop *bl = bl_create(cfg, &r->plan.start, out, err, err_size);
+        if (bl || !r->plan.exact)
+            return bl;
+        pr_warning("state: %s: %s; carrying the calibrations over instead", r->from, err);
+        if (persist_resume_without_checkpoint(r, cfg, clock_wall_ns()) == 0 &&
+            (bl = bl_create(cfg, &r->plan.start, out, err, err_size)))
+            return bl;
+        pr_warning("state: %s: %s; starting from the priors", r->from, err);
+    }
+    return bl_create(cfg, NULL, out, err, err_size);
+}
+
+/* Everything fixed at start-up, before any thread: the record (appended
+ * to after a reload), the map, the snapshot, the block loop resumed from
+ * r, the server, one driver instance per link, LCM, the saves.  -1 with
+ * err; teardown frees what was made. */
+static int create_all(daemon_state *d, const char *record_path, int reloaded,
+                      persist_resume *r, char *err, size_t err_size)
 {
     const fkfd_config *cfg = d->cfg;
     if (record_path) {
-        d->record = fopen(record_path, "w");
+        d->record = fopen(record_path, reloaded ? "a" : "w");
         if (!d->record) {
             snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
             return -1;
         }
-        csv_write_samples_header(d->record);
+        if (!reloaded)
+            csv_write_samples_header(d->record);
     }
     if (regmap_build(&d->map, cfg, err, err_size) != 0)
         return -1;
@@ -285,9 +332,16 @@ static int create_all(daemon_state *d, const char *record_path, char *err, size_
     }
     bl_output out = {.begin = pub_begin, .publish = pub_publish,
                      .closed = d->record ? record_block : NULL, .ctx = d};
-    d->bl = bl_create(cfg, out, err, err_size);
+    d->bl = create_loop(d, r, out, err, err_size);
     if (!d->bl)
         return -1;
+    char dir[CFG_PATH_MAX];
+    d->persist = persist_create(persist_dir(cfg, dir, sizeof dir), bl_estimator(d->bl),
+                                cfg->save_interval);
+    if (!d->persist) {
+        snprintf(err, err_size, "out of memory");
+        return -1;
+    }
     const cfg_modbus_server *mbs = mbs_config_of(cfg);
     if (mbs->enabled && !(d->server = mbs_create(mbs, &d->map, err, err_size)))
         return -1;
@@ -351,9 +405,26 @@ static void log_running(const daemon_state *d)
                   lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
 }
 
-/* The main thread until SIGTERM/SIGINT: signals, readiness, watchdog,
- * status.  The watchdog is fed only while the estimator loop is alive. */
-static void main_loop(daemon_state *d, const sigset_t *sigs)
+/* SIGHUP: the configuration file again.  1 with it in next when it is
+ * valid; an invalid one is logged, and the running one goes on. */
+static int reload_config(const fkfd_config *cur, fkfd_config *next)
+{
+    char err[CFG_ERROR_MAX];
+    pr_notice("reload: reading %s", cur->file);
+    if (config_load(next, cur->schema, cur->file, err, sizeof err) != 0) {
+        pr_err("reload: %s; keeping the running configuration", err);
+        return 0;
+    }
+    for (uint32_t i = 0; i < next->n_warnings; i++)
+        pr_warning("%s", next->warnings[i]);
+    return 1;
+}
+
+/* The main thread until a signal to stop (SIGTERM, SIGINT: returns 0)
+ * or a valid new configuration (SIGHUP: returns 1 with it in *next).
+ * Signals, readiness, watchdog, status, the state file's writes.  The
+ * watchdog is fed only while the estimator loop is alive. */
+static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
 {
     uint64_t wd_usec = 0;
     const int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
@@ -365,10 +436,11 @@ static void main_loop(daemon_state *d, const sigset_t *sigs)
         int sig = sigtimedwait(sigs, NULL, &tmo);
         if (sig == SIGTERM || sig == SIGINT) {
             pr_notice("signal %d: stopping", sig);
-            return;
+            return 0;
         }
-        if (sig == SIGHUP)
-            pr_notice("SIGHUP: nothing to reload (restart to apply a new configuration)");
+        if (sig == SIGHUP && reload_config(d->cfg, next))
+            return 1;
+        persist_flush(d->persist);
         int64_t now = clock_mono_ns();
         if (!ready && atomic_load(&d->published) > 0) {
             sd_notify(0, "READY=1");
@@ -389,10 +461,9 @@ static void main_loop(daemon_state *d, const sigset_t *sigs)
 int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size)
 {
     static daemon_state st;
+    /* a reload's configuration: the next one is read into the other */
+    static fkfd_config spare[2];
     daemon_state *d = &st;
-    memset(d, 0, sizeof *d);
-    d->cfg = cfg;
-    atomic_init(&d->stop, 0);
 
     /* Signals are taken by the main thread alone (sigtimedwait). */
     sigset_t sigs;
@@ -403,14 +474,57 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
     pthread_sigmask(SIG_BLOCK, &sigs, NULL);
     signal(SIGPIPE, SIG_IGN);
 
-    if (create_all(d, record_path, err, err_size) != 0 ||
-        start_threads(d, err, err_size) != 0) {
-        teardown(d);
-        return -1;
+    void *image = NULL;
+    size_t image_len = 0;
+    const fkfd_config *prev = cfg;
+    for (int reloaded = 0;; reloaded = 1) {
+        memset(d, 0, sizeof *d);
+        d->cfg = cfg;
+        atomic_init(&d->stop, 0);
+        persist_resume r;
+        char dir[CFG_PATH_MAX];
+        if (image) {
+            persist_resume_from_image(&r, image, image_len, "the running configuration", cfg,
+                                      clock_wall_ns());
+            image = NULL; /* r owns it */
+        } else if (persist_dir(cfg, dir, sizeof dir)) {
+            persist_resume_from_dir(&r, dir, cfg, clock_wall_ns());
+        } else {
+            memset(&r, 0, sizeof r);
+            pr_notice("state: no state directory (state.directory, $STATE_DIRECTORY): "
+                      "nothing is kept across restarts");
+        }
+        if (reloaded && r.have)
+            pr_notice("reload: %u sensors kept, %u added, %u removed", r.plan.kept,
+                      r.plan.added, r.plan.removed);
+        int rc = create_all(d, record_path, reloaded, &r, err, err_size);
+        persist_resume_free(&r);
+        if (rc == 0)
+            rc = start_threads(d, err, err_size);
+        if (rc != 0 && reloaded && cfg != prev) {
+            /* valid, but it does not run here (a port taken, a URL that
+             * does not open): back to the one that ran, from its state */
+            pr_err("reload: %s; going back to the running configuration", err);
+            teardown(d, NULL, NULL);
+            cfg = prev;
+            continue;
+        }
+        if (rc != 0) {
+            teardown(d, NULL, NULL);
+            return -1;
+        }
+        prev = cfg;
+        log_running(d);
+        /* the one neither running nor the previous */
+        fkfd_config *next = cfg == &spare[0] ? &spare[1] : &spare[0];
+        if (!main_loop(d, &sigs, next)) {
+            sd_notify(0, "STOPPING=1");
+            teardown(d, NULL, NULL);
+            return 0;
+        }
+        /* what the running configuration learnt carries into the next */
+        sd_notify(0, "RELOADING=1");
+        teardown(d, &image, &image_len);
+        cfg = next;
     }
-    log_running(d);
-    main_loop(d, &sigs);
-    sd_notify(0, "STOPPING=1");
-    teardown(d);
-    return 0;
 }

@@ -9,6 +9,7 @@
 #include "modbus_server/regmap.h"
 #include "replay.h"
 #include "schema.h"
+#include "state_show.h"
 
 #include <getopt.h>
 #include <stdio.h>
@@ -30,6 +31,8 @@ static void usage(FILE *f)
           "                          or an LCM log with fkf.samples_t ...\n"
           "      --output OUT.csv    ... into this file (one row per block)\n"
           "      --record FILE       while running, also record the estimated samples\n"
+          "      --state[=FILE]      print what a state file holds (default: the state\n"
+          "                          folder's fkfd.state) and what a start would restore\n"
           "  -v, --verbose           debug logging;  -q, --quiet: warnings and errors only\n"
           "  -V, --version           print the version\n",
           f);
@@ -37,18 +40,20 @@ static void usage(FILE *f)
 
 int main(int argc, char **argv)
 {
-    enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD };
+    enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD, OPT_STATE };
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},  {"check", no_argument, NULL, OPT_CHECK},
         {"register-map", no_argument, NULL, OPT_MAP}, {"keys", no_argument, NULL, OPT_KEYS},
         {"replay", required_argument, NULL, OPT_REPLAY},
         {"output", required_argument, NULL, OPT_OUTPUT},
         {"record", required_argument, NULL, OPT_RECORD},
+        {"state", optional_argument, NULL, OPT_STATE},
         {"verbose", no_argument, NULL, 'v'},      {"quiet", no_argument, NULL, 'q'},
         {"version", no_argument, NULL, 'V'},      {"help", no_argument, NULL, 'h'},
         {NULL, 0, NULL, 0}};
     const char *file = NULL, *replay_in = NULL, *replay_out = NULL, *record = NULL;
-    int do_check = 0, do_map = 0, opt;
+    const char *state_file = NULL;
+    int do_check = 0, do_map = 0, do_state = 0, opt;
     log_init();
     while ((opt = getopt_long(argc, argv, "c:vqVh", opts, NULL)) != -1) {
         switch (opt) {
@@ -59,6 +64,10 @@ int main(int argc, char **argv)
         case OPT_REPLAY: replay_in = optarg; break;
         case OPT_OUTPUT: replay_out = optarg; break;
         case OPT_RECORD: record = optarg; break;
+        case OPT_STATE:
+            do_state = 1;
+            state_file = optarg;
+            break;
         case 'v': log_level = LOG_LVL_DEBUG; break;
         case 'q': log_level = LOG_LVL_WARNING; break;
         case 'V': printf("fkfd %s\n", FKFD_VERSION); return 0;
@@ -66,8 +75,9 @@ int main(int argc, char **argv)
         default: usage(stderr); return EXIT_USAGE;
         }
     }
+    const int modes = do_check + do_map + do_state + (replay_in != NULL);
     if (optind < argc || !file || (replay_in && !replay_out) || (replay_out && !replay_in) ||
-        (do_check + do_map + (replay_in != NULL) > 1) || (record && (do_check || do_map || replay_in))) {
+        modes > 1 || (record && modes)) {
         usage(stderr);
         return EXIT_USAGE;
     }
@@ -82,6 +92,8 @@ int main(int argc, char **argv)
         return check_print(&cfg) == 0 ? 0 : EXIT_CONFIG;
     for (uint32_t i = 0; i < cfg.n_warnings; i++)
         pr_warning("%s", cfg.warnings[i]);
+    if (do_state)
+        return state_show(&cfg, state_file) == 0 ? 0 : EXIT_RUNTIME;
     if (do_map) {
         regmap map;
         if (regmap_build(&map, &cfg, err, sizeof err) != 0) {

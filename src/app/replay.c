@@ -53,7 +53,7 @@ static int replay_samples(const fkfd_config *cfg, sample_source src, replay_out 
                           size_t err_size)
 {
     bl_output out = {.begin = out_begin, .publish = out_publish, .ctx = ro};
-    block_loop *bl = bl_create(cfg, out, err, err_size);
+    block_loop *bl = bl_create(cfg, NULL, out, err, err_size);
     if (!bl)
         return -1;
     csv_write_estimates_header(ro->f, cfg);

@@ -16,7 +16,8 @@ struct block_loop {
     log_limit err_limit;
 };
 
-block_loop *bl_create(const fkfd_config *cfg, bl_output out, char *err, size_t err_size)
+block_loop *bl_create(const fkfd_config *cfg, const est_start *start, bl_output out, char *err,
+                      size_t err_size)
 {
     block_loop *bl = calloc(1, sizeof *bl);
     if (!bl) {
@@ -31,7 +32,7 @@ block_loop *bl_create(const fkfd_config *cfg, bl_output out, char *err, size_t e
         free(bl);
         return NULL;
     }
-    bl->est = est_create(cfg, err, err_size);
+    bl->est = est_create(cfg, start, err, err_size);
     if (!bl->est) {
         asm_free(&bl->as);
         free(bl);
@@ -103,4 +104,9 @@ void bl_counters_get(const block_loop *bl, bl_counters *out)
     out->block_errors = bl->block_errors;
     out->late = bl->as.late;
     out->overflow = bl->as.overflow;
+}
+
+const estimator *bl_estimator(const block_loop *bl)
+{
+    return bl->est;
 }

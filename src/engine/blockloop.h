@@ -34,7 +34,12 @@ typedef struct bl_counters {
     uint64_t blocks, block_errors, late, overflow;
 } bl_counters;
 
-block_loop *bl_create(const fkfd_config *cfg, bl_output out, char *err, size_t err_size);
+/* start: where the estimator continues from (estimator.h), NULL: the
+ * configured priors. */
+block_loop *bl_create(const fkfd_config *cfg, const est_start *start, bl_output out, char *err,
+                      size_t err_size);
+/* The estimator, for saving its state (on the thread that runs the loop). */
+const estimator *bl_estimator(const block_loop *bl);
 void bl_destroy(block_loop *bl);
 /* A sample (time relative to t0).  Blocks more than ASM_RING ahead close
  * the blocks before them first. */

@@ -86,7 +86,7 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list);
 
 /* plant_keys.c: the engine's own tables */
 extern const cfg_table cfg_top_table, cfg_calibration_table, cfg_state_table, cfg_link_table,
-    cfg_sensor_table;
+    cfg_sensor_table, cfg_state_dir_table;
 
 /* observe.c: calibration columns, and the terms no data can determine */
 void cfg_assign_columns(fkfd_config *cfg);

@@ -64,7 +64,10 @@ static int parse_top(cfg_ctx *ctx, const config_t *lc)
         cfg_parse_states(ctx, cfg_seen_key(&top, "states")) ||
         cfg_parse_dynamics(ctx, cfg_seen_key(&top, "dynamics")) ||
         cfg_parse_links(ctx, cfg_seen_key(&top, "links")) ||
-        cfg_parse_sensors(ctx, cfg_seen_key(&top, "sensors")) || parse_sections(ctx, &top))
+        cfg_parse_sensors(ctx, cfg_seen_key(&top, "sensors")) ||
+        cfg_parse_group(ctx, cfg_seen_key(&top, "state"), "state", &cfg_state_dir_table, cfg,
+                        &sub) ||
+        parse_sections(ctx, &top))
         return -1;
     for (size_t i = 0; i < schema->n_buses; i++)
         if (schema->buses[i]->check && schema->buses[i]->check(ctx))

@@ -83,6 +83,9 @@ typedef struct fkfd_config {
     uint32_t snoop_max_iter;
     uint32_t fault_blocks;
     int reweight;
+    /* what fkfd learnt, kept across restarts (statefile.h) */
+    char state_dir[CFG_PATH_MAX];  /* "": $STATE_DIRECTORY, or none */
+    double save_interval;          /* s */
     /* plant */
     uint32_t n_states, n_links, n_sensors;
     cfg_state states[CFG_MAX_STATES];

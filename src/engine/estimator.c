@@ -2,6 +2,7 @@
 #include "estimator.h"
 
 #include "arena.h"
+#include "statefile.h"
 #include "terms.h"
 
 #include <math.h>
@@ -22,6 +23,11 @@ struct estimator {
     fkf *core;
     uint32_t n, m, k, max_rows;
     double period_s;
+    double time_base;         /* the drift time at t0 (a restart continues it) */
+    uint64_t block_base;      /* blocks estimated before this core was made */
+    uint64_t model_fp;        /* sf_model_fingerprint(cfg) */
+    double *s_now, *cov_s_now; /* n, n x n: est_save's */
+    size_t ckpt_size;         /* of the core's checkpoint */
     fkf_row *rows;
     fkf_term *terms;          /* TERMS_MAX per row */
     fkf_row_result *results;
@@ -58,9 +64,9 @@ static void model_layout(arena *a, void *ctx)
     ma->cs = arena_array(a, double, ma->m);
 }
 
-/* The core model for cfg; its arrays in one allocation (A first) that the
- * caller frees. */
-static double *build_model(const fkfd_config *cfg, fkf_model *model)
+/* The core model for cfg (priors from start where it has them); its
+ * arrays in one allocation (A first) that the caller frees. */
+static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_model *model)
 {
     const uint32_t n = cfg->n_states, m = cfg->n_cal ? cfg->n_cal : 1;
     model_arrays ma = {.n = n, .m = m};
@@ -98,6 +104,14 @@ static double *build_model(const fkfd_config *cfg, fkf_model *model)
     model->P0 = P0;
     model->x0 = x0;
     model->c_sigma = cs;
+    if (start && start->c0 && start->c_sigma) {
+        model->c0 = start->c0;
+        model->c_sigma = start->c_sigma;
+    }
+    if (start && start->x0 && start->P0) {
+        model->x0 = start->x0;
+        model->P0 = start->P0;
+    }
     model->window = cfg->window;
     model->forgetting = cfg->forgetting;
     model->snoop_threshold = cfg->snoop_threshold;
@@ -110,7 +124,7 @@ static double *build_model(const fkfd_config *cfg, fkf_model *model)
 /* What one estimator holds: the struct, the row buffers and the core's
  * own arena (fkf_memory_size bytes, 64-aligned as fkf_create asks). */
 typedef struct est_shape {
-    uint32_t max_rows, m, k;
+    uint32_t max_rows, n, m, k;
     size_t core_bytes;
     estimator *e;
     void *core_mem;
@@ -130,6 +144,8 @@ static void est_layout(arena *a, void *ctx)
     uint32_t *row_flags = arena_array(a, uint32_t, sh->k);
     int32_t *last_row = arena_array(a, int32_t, sh->k);
     sensor_track *track = arena_array(a, sensor_track, sh->k);
+    double *s_now = arena_array(a, double, sh->n);
+    double *cov_s_now = arena_array(a, double, (size_t)sh->n * sh->n);
     void *core_mem = arena_take(a, sh->core_bytes, 1, 64);
     sh->e = NULL;
     if (!arena_placing(a))
@@ -144,21 +160,23 @@ static void est_layout(arena *a, void *ctx)
     e->row_flags = row_flags;
     e->last_row = last_row;
     e->track = track;
+    e->s_now = s_now;
+    e->cov_s_now = cov_s_now;
     sh->e = e;
     sh->core_mem = core_mem;
 }
 
 static est_shape est_shape_of(const fkfd_config *cfg, const fkf_model *model)
 {
-    est_shape sh = {.max_rows = model->max_rows, .m = model->n_cal, .k = cfg->n_sensors,
-                    .core_bytes = fkf_memory_size(model)};
+    est_shape sh = {.max_rows = model->max_rows, .n = model->n_states, .m = model->n_cal,
+                    .k = cfg->n_sensors, .core_bytes = fkf_memory_size(model)};
     return sh;
 }
 
 size_t est_memory(const fkfd_config *cfg)
 {
     fkf_model model;
-    double *buf = build_model(cfg, &model);
+    double *buf = build_model(cfg, NULL, &model);
     if (!buf)
         return 0;
     est_shape sh = est_shape_of(cfg, &model);
@@ -167,10 +185,31 @@ size_t est_memory(const fkfd_config *cfg)
     return bytes == SIZE_MAX ? 0 : bytes;
 }
 
-estimator *est_create(const fkfd_config *cfg, char *err, size_t err_size)
+/* Continue where a previous run stopped: its checkpoint (the same model),
+ * then the time it was down as a forecast of the states. */
+static int resume(estimator *e, const est_start *start, char *err, size_t err_size)
+{
+    int rc;
+    if (start->checkpoint &&
+        (rc = fkf_restore(e->core, start->checkpoint, start->checkpoint_size)) != FKF_OK) {
+        snprintf(err, err_size, "the core refused the checkpoint: %s", fkf_strerror(rc));
+        return -1;
+    }
+    if (start->gap_blocks && (rc = fkf_forecast(e->core, start->gap_blocks)) != FKF_OK) {
+        snprintf(err, err_size, "forecast over %llu blocks: %s",
+                 (unsigned long long)start->gap_blocks, fkf_strerror(rc));
+        return -1;
+    }
+    e->time_base = start->time_base;
+    e->block_base = start->checkpoint ? 0 : start->blocks;
+    return 0;
+}
+
+estimator *est_create(const fkfd_config *cfg, const est_start *start, char *err,
+                      size_t err_size)
 {
     fkf_model model;
-    double *buf = build_model(cfg, &model);
+    double *buf = build_model(cfg, start, &model);
     if (!buf) {
         snprintf(err, err_size, "out of memory");
         return NULL;
@@ -205,8 +244,18 @@ estimator *est_create(const fkfd_config *cfg, char *err, size_t err_size)
     e->k = cfg->n_sensors;
     e->max_rows = model.max_rows;
     e->period_s = cfg->block_period;
+    e->model_fp = sf_model_fingerprint(cfg);
     for (uint32_t i = 0; i < e->k; i++)
         e->track[i].last_t_ns = INT64_MIN;
+    e->ckpt_size = fkf_checkpoint_size(e->core);
+    if (start && resume(e, start, err, err_size) != 0) {
+        est_destroy(e);
+        return NULL;
+    }
+    /* what the outputs show before the first block: the priors, or what
+     * was restored */
+    fkf_get_cal(e->core, e->c, e->cov_c);
+    fkf_get_cal_sd(e->core, e->c_sd);
     return e;
 }
 
@@ -219,10 +268,11 @@ void est_destroy(estimator *e)
     free(e);
 }
 
-/* The drift term's time: the block's end, seconds since t0. */
+/* The drift term's time: the block's end, seconds since the first start
+ * (a restart continues the time base, so a drift rate stays a rate). */
 static double drift_time(const estimator *e, int64_t block_index)
 {
-    return (double)(block_index + 1) * e->period_s;
+    return e->time_base + (double)(block_index + 1) * e->period_s;
 }
 
 /* Rows from the block's samples; out-of-range and non-finite values are
@@ -306,7 +356,7 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
     fkf_get_state(e->core, snap->s, snap->cov_s);
 
     const int64_t t_end_ns = (b->index + 1) * (int64_t)llround(e->period_s * 1e9);
-    snap->block = sm.block;
+    snap->block = e->block_base + sm.block;
     snap->block_index = b->index;
     snap->time = (double)(b->index + 1) * e->period_s;
     snap->wall_time = wall_time;
@@ -362,4 +412,60 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
         o->rejected_outlier = e->sres[i].rows_rejected;
     }
     return 0;
+}
+
+double est_time_base(const estimator *e)
+{
+    return e->time_base;
+}
+
+size_t est_save_size(const estimator *e)
+{
+    return sf_size(e->n, e->k, e->ckpt_size);
+}
+
+int est_save(const estimator *e, double drift_now, int64_t wall_ns, void *buf, size_t size)
+{
+    if (size < est_save_size(e))
+        return FKF_EBUFFER;
+    sf_image img;
+    size_t written = 0;
+    sf_layout(buf, e->n, e->k, e->ckpt_size, &img);
+    int rc = fkf_checkpoint(e->core, img.core, e->ckpt_size, &written);
+    if (rc == FKF_OK)
+        rc = fkf_get_state(e->core, e->s_now, e->cov_s_now);
+    if (rc != FKF_OK)
+        return rc;
+    fkf_summary sm;
+    fkf_get_summary(e->core, &sm);
+    sf_header *h = img.h;
+    h->model_fp = e->model_fp;
+    h->saved_wall_ns = wall_ns;
+    h->drift_time = drift_now;
+    h->block_period = e->period_s;
+    h->blocks = e->block_base + sm.block;
+    for (uint32_t q = 0; q < e->n; q++) {
+        sf_state_rec *r = &img.states[q];
+        snprintf(r->name, sizeof r->name, "%s", e->cfg->states[q].name);
+        r->value = e->s_now[q];
+        r->sd = sqrt(fmax(0.0, e->cov_s_now[(size_t)q * e->n + q]));
+    }
+    for (uint32_t i = 0; i < e->k; i++) {
+        const cfg_sensor *s = &e->cfg->sensors[i];
+        sf_sensor_rec *r = &img.sensors[i];
+        const int col[3] = {s->bias_col, s->drift_col, s->gain_col};
+        snprintf(r->name, sizeof r->name, "%s", s->name);
+        r->identity = sf_sensor_identity(e->cfg, s);
+        r->terms = sf_terms_of(s);
+        for (int a = 0; a < 3; a++) {
+            if (col[a] < 0)
+                continue;
+            r->c[a] = e->c[col[a]];
+            for (int b = 0; b < 3; b++)
+                if (col[b] >= 0)
+                    r->cov[a][b] = e->cov_c[(size_t)col[a] * e->m + (size_t)col[b]];
+        }
+    }
+    sf_seal(&img);
+    return FKF_OK;
 }

@@ -85,7 +85,17 @@ static const cfg_key sensor_keys[] = {
                 "seconds without a sample before it is marked stale", .order = 180),
 };
 
+/* what fkfd learnt, kept across restarts (statefile.h) */
+static const cfg_key state_dir_keys[] = {
+    KEY_STRING("directory", "", 0, CK_AT(fkfd_config, state_dir),
+               "folder of fkfd.state and fkfd.state.prev; \"\": $STATE_DIRECTORY "
+               "(systemd's StateDirectory=), or nothing kept"),
+    KEY_FLOAT("save_interval", 60, 1, 86400, 0, CK_AT(fkfd_config, save_interval),
+              "seconds between saves (and one at stop)"),
+};
+
 const cfg_table cfg_calibration_table = CK_TABLE(calibration_keys);
+const cfg_table cfg_state_dir_table = CK_TABLE(state_dir_keys);
 const cfg_table cfg_state_table = CK_TABLE(state_keys);
 const cfg_table cfg_link_table = CK_TABLE(link_keys);
 const cfg_table cfg_sensor_table = CK_TABLE(sensor_keys);
@@ -110,6 +120,8 @@ static const cfg_key top_keys[] = {
              .range_text = "1.." CK_STR(CFG_MAX_LINKS) " groups"),
     KEY_NEST("sensors", CK_LIST, CK_REQUIRED | CK_LATE, &cfg_sensor_table, "the measurements",
              .range_text = "1.." CK_STR(CFG_MAX_SENSORS) " groups"),
+    KEY_NEST("state", CK_GROUP, 0, &cfg_state_dir_table,
+             "the calibration kept across restarts"),
 };
 
 const cfg_table cfg_top_table = CK_TABLE(top_keys);

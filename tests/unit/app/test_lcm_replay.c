@@ -197,7 +197,7 @@ static void test_log_replays_as_live_and_as_csv(void)
     o.lp = lp_create(cfg, NULL, NULL, err, sizeof err);
     CHECK(o.lp);
     bl_output out = {.begin = live_begin, .publish = live_publish, .closed = live_closed, .ctx = &o};
-    block_loop *bl = bl_create(cfg, out, err, sizeof err);
+    block_loop *bl = bl_create(cfg, NULL, out, err, sizeof err);
     CHECK(bl);
     csv_write_estimates_header(o.f, cfg);
     /* the estimator thread's loop: wake every 50 ms, take what arrived,
