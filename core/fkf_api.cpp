@@ -177,6 +177,15 @@ int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary)
     })
 }
 
+int fkf_forecast(fkf *f, uint64_t blocks)
+{
+    FKF_GUARD({
+        if (!f)
+            return FKF_EINVAL;
+        return forecast_gap(f, blocks);
+    })
+}
+
 /* Column-major internal matrix to row-major output. */
 static void out_matrix(double *dst, const double *src, uint32_t rows, uint32_t cols)
 {

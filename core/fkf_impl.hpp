@@ -122,6 +122,19 @@ struct fkf_filter {
     uint32_t *blk_flags;         /* k: had rows / used / rejected */
 };
 
+#ifdef EIGEN_RUNTIME_NO_MALLOC
+/* Build flavour with Eigen's guard: any heap allocation inside a step
+ * (or a forecast) trips an assertion (an internal bug, never input). */
+struct NoMallocScope {
+    NoMallocScope() { Eigen::internal::set_is_malloc_allowed(false); }
+    ~NoMallocScope() { Eigen::internal::set_is_malloc_allowed(true); }
+};
+#else
+struct NoMallocScope {
+    NoMallocScope() {}
+};
+#endif
+
 /* Bump allocator over the arena; with base == nullptr it only counts. */
 class Arena {
 public:
@@ -162,6 +175,10 @@ double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redund
 
 /* fkf_step.cpp */
 int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows);
+void corrected_state(fkf_filter *f);
+
+/* fkf_forecast.cpp */
+int forecast_gap(fkf_filter *f, uint64_t blocks);
 
 /* fkf_checkpoint.cpp */
 uint64_t fnv1a(const void *data, size_t len, uint64_t h);

@@ -24,19 +24,6 @@ namespace fkf_core {
 using Eigen::Lower;
 using Eigen::Upper;
 
-#ifdef EIGEN_RUNTIME_NO_MALLOC
-/* Build flavour with Eigen's guard: any heap allocation inside a step
- * trips an assertion (an internal bug, never input). */
-struct NoMallocScope {
-    NoMallocScope() { Eigen::internal::set_is_malloc_allowed(false); }
-    ~NoMallocScope() { Eigen::internal::set_is_malloc_allowed(true); }
-};
-#else
-struct NoMallocScope {
-    NoMallocScope() {}
-};
-#endif
-
 enum { FLAG_HAD_ROWS = 1, FLAG_USED = 2, FLAG_REJECTED = 4 };
 
 static const double BAARDA_MDB_FACTOR = 4.13; /* alpha 0.001, power 0.80 */
@@ -353,8 +340,10 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
 }
 
 /* The corrected state and the covariances served with it:
- * s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S. */
-static void corrected_state(fkf_filter *f)
+ * s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S, from the new
+ * xn, Cn, Dn, cn, Sn into sn, covn, DSn (and DSD).  fkf_forecast ends
+ * with it too. */
+void corrected_state(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
     const MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), Sn(f->Sn, m, m);

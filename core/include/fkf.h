@@ -193,6 +193,32 @@ void fkf_destroy(fkf *f);
 /* Apply one block (rows may be 0).  On error the filter is unchanged. */
 int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary);
 
+/* Advance the states over `blocks` blocks without data (fkfd was down):
+ * exactly what that many empty fkf_step calls would do to the states
+ * (x, C, D; s = x - D c and Cov(s)), without touching the calibration's
+ * information, window or counters of blocks estimated.  A static model
+ * (FKF_STATIC) has nothing to forecast.  O(n^3 log(blocks)).
+ *
+ * A gap is not a block of the window: an empty fkf_step takes a slot of a
+ * moving window (the oldest block's information leaves it) or forgets
+ * (S^-1 <- lambda S^-1), and counts as a block; fkf_forecast does neither.
+ * The window keeps the last `window` blocks that were estimated, c and
+ * Cov(c) stay as they were, and the summary, row results, sensor results
+ * and counters still describe the last estimated block (a checkpoint
+ * taken after it carries the forecast states).  So only the states'
+ * uncertainty grows over the gap, with the process noise:
+ *   x <- A^g x,  D <- A^g D,  C <- A^g C A^g' + sum_{i<g} A^i Q A^i'.
+ *
+ * blocks = 0 (or a static model): FKF_OK, nothing changes.  f NULL, or
+ * blocks above FKF_MAX_FORECAST_BLOCKS (2^40: 3500 years of 100 ms blocks,
+ * 3.5 years of 100 us ones; more is a wrong clock, not downtime; any
+ * model): FKF_EINVAL.  A state that would not be finite (an unstable A
+ * over a long gap): FKF_ENUMERIC; a forecast covariance that is not
+ * positive definite (an empty step would refuse it too): FKF_ENOTPD.  On
+ * any error the filter is unchanged.  Allocates nothing. */
+#define FKF_MAX_FORECAST_BLOCKS (UINT64_C(1) << 40)
+int fkf_forecast(fkf *f, uint64_t blocks);
+
 /* Results of the last applied block.  Where a getter has two outputs,
  * either may be NULL (it is not filled); a getter's only output must not
  * be NULL (FKF_EINVAL), nor an array with a count above 0. */

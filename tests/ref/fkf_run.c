@@ -16,9 +16,11 @@
  *   end                         creates the filter
  *   block R                     one fkf_step with R rows, each:
  *   row SENSOR VALUE SIGMA h_1..h_N NTERMS (COL KIND COEF)*NTERMS
+ *   forecast G                  fkf_forecast over G blocks (a downtime gap)
  *
  * Output: "run I check RC memsize BYTES create RC", then per block
- * "block T" ... "end" (see print_block).  Doubles are printed with %.17g.
+ * "block T" ... "end" (see print_block), per forecast "forecast G",
+ * "rc RC", the same getters, "end".  Doubles are printed with %.17g.
  */
 #include "fkf.h"
 
@@ -262,6 +264,19 @@ int main(int argc, char **argv)
             free(terms);
             free(h);
             free(rows);
+        } else if (strcmp(tok, "forecast") == 0) {
+            if (!have_model)
+                die("forecast before model");
+            unsigned long long g;
+            if (fscanf(in, "%llu", &g) != 1)
+                die("expected the forecast's blocks");
+            printf("forecast %llu\n", g);
+            if (!f) {
+                puts("rc nofilter\nend");
+            } else {
+                printf("rc %d\n", fkf_forecast(f, (uint64_t)g));
+                print_block(f, n, m, k);
+            }
         } else {
             die(tok);
         }

@@ -60,8 +60,14 @@ def _f(v):
     return repr(float(v))
 
 
+def forecast(blocks):
+    """An item of a run's block list: fkf_forecast over `blocks` blocks."""
+    return {"forecast": int(blocks)}
+
+
 def problem_text(runs):
-    """runs: list of (model, blocks); blocks: list of lists of rows."""
+    """runs: list of (model, blocks); blocks: list of lists of rows (or of
+    forecast(g) items)."""
     out = []
     for mod, blocks in runs:
         out.append("model %d %d %d" % (mod["n"], mod["m"], mod["k"]))
@@ -74,6 +80,9 @@ def problem_text(runs):
                 out.append(key + " " + " ".join(_f(v) for v in np.asarray(val, float).ravel()))
         out.append("end")
         for rows in blocks:
+            if isinstance(rows, dict):
+                out.append("forecast %d" % rows["forecast"])
+                continue
             out.append("block %d" % len(rows))
             for r in rows:
                 parts = ["row", str(r["sensor"]), _f(r["value"]), _f(r["sigma"])]
@@ -111,6 +120,9 @@ def _parse(text, dims):
         elif key == "block":
             blk = {"index": int(p[1]), "rows": [], "sensors": []}
             cur["blocks"].append(blk)
+        elif key == "forecast":
+            blk = {"forecast": int(p[1]), "rows": [], "sensors": []}
+            cur["blocks"].append(blk)
         elif key == "rc":
             blk["rc"] = int(p[1]) if p[1] != "nofilter" else None
         elif key in ("summary", "step_summary"):
@@ -140,7 +152,9 @@ def run(runs, path, timeout=120):
     """Write the problem to `path`, run the driver on it, return parsed runs:
     a list (one per model) of dicts with 'create', 'check', 'memsize' and
     'blocks' (one dict per block: rc, summary, step_summary, s, cov_s, c,
-    cov_c, c_sd, cov_sc, D, x, C, rows (r x 7), sensors (k x 7), counters)."""
+    cov_c, c_sd, cov_sc, D, x, C, rows (r x 7), sensors (k x 7), counters;
+    a forecast item has 'forecast' (its blocks) instead of 'index' and no
+    step_summary)."""
     if not os.access(DRIVER, os.X_OK):
         raise DriverError("driver %s missing: build it with "
                           "`make build/plain/tests/ref/fkf_run`" % DRIVER)

@@ -1,8 +1,8 @@
 /*
- * test_alloc_step.c - fkf_step allocates nothing: this binary interposes
- * malloc, calloc, realloc, aligned_alloc, posix_memalign and memalign
- * (C++ operator new ends in malloc too) and counts calls while a step
- * runs.  Built without sanitizers, which interpose the same symbols; the
+ * test_alloc_step.c - fkf_step and fkf_forecast allocate nothing: this
+ * binary interposes malloc, calloc, realloc, aligned_alloc, posix_memalign
+ * and memalign (C++ operator new ends in malloc too) and counts calls
+ * while a step or a forecast runs.  Built without sanitizers, which interpose the same symbols; the
  * sanitized build checks the same with Eigen's EIGEN_RUNTIME_NO_MALLOC.
  */
 #include "fkf.h"
@@ -90,6 +90,16 @@ static long steps_allocations(scenario *sc, int blocks, int spike, int empty_blo
         total += allocations;
         if (err)
             total += 1000000;
+        if (b % 9 == 4) {
+            /* a downtime forecast between blocks: 1, 2, ... 2^b-ish gaps */
+            counting = 1;
+            allocations = 0;
+            err = fkf_forecast(f, ((uint64_t)1 << (b % 31)) + (uint64_t)b);
+            counting = 0;
+            total += allocations;
+            if (err)
+                total += 1000000;
+        }
     }
     fkf_destroy(f);
     return total;
@@ -159,6 +169,12 @@ static void test_large_model_no_allocation(void)
         counting = 0;
         total += allocations;
     }
+    counting = 1;
+    allocations = 0;
+    int err = fkf_forecast(f, 123457);
+    counting = 0;
+    total += allocations;
+    CHECK(err == FKF_OK);
     fkf_destroy(f);
     CHECK(total == 0);
 }
