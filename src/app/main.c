@@ -7,6 +7,7 @@
 #include "daemon.h"
 #include "log.h"
 #include "modbus_server/regmap.h"
+#include "modbus_server/status.h"
 #include "replay.h"
 #include "schema.h"
 
@@ -17,7 +18,7 @@
 
 #define FKFD_VERSION "0.1.0"
 
-enum { EXIT_CONFIG = 1, EXIT_USAGE = 2, EXIT_RUNTIME = 3 };
+enum { EXIT_CONFIG = 1, EXIT_USAGE = 2, EXIT_RUNTIME = 3, EXIT_STATUS = 4 };
 
 static void usage(FILE *f)
 {
@@ -26,29 +27,36 @@ static void usage(FILE *f)
           "      --check             validate, print the plant and the memory footprint\n"
           "      --register-map      print the Modbus register map as CSV\n"
           "      --keys              print every configuration key with default and range\n"
+          "      --status [HOST:PORT]\n"
+          "                          read a running fkfd's register map, print it as a table\n"
+          "                          (default: modbus_server's listen address and port)\n"
           "      --replay IN         estimate recorded samples: a CSV (time,sensor,value)\n"
           "                          or an LCM log with fkf.samples_t ...\n"
           "      --output OUT.csv    ... into this file (one row per block)\n"
           "      --record FILE       while running, also record the estimated samples\n"
           "  -v, --verbose           debug logging;  -q, --quiet: warnings and errors only\n"
-          "  -V, --version           print the version\n",
+          "  -V, --version           print the version\n"
+          "exit status: 0 ok, 1 configuration error, 2 usage, 3 runtime error,\n"
+          "  4 --status could not read the server's map (the message says why)\n",
           f);
 }
 
 int main(int argc, char **argv)
 {
-    enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD };
+    enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD, OPT_STATUS };
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},  {"check", no_argument, NULL, OPT_CHECK},
         {"register-map", no_argument, NULL, OPT_MAP}, {"keys", no_argument, NULL, OPT_KEYS},
         {"replay", required_argument, NULL, OPT_REPLAY},
         {"output", required_argument, NULL, OPT_OUTPUT},
         {"record", required_argument, NULL, OPT_RECORD},
+        {"status", optional_argument, NULL, OPT_STATUS},
         {"verbose", no_argument, NULL, 'v'},      {"quiet", no_argument, NULL, 'q'},
         {"version", no_argument, NULL, 'V'},      {"help", no_argument, NULL, 'h'},
         {NULL, 0, NULL, 0}};
     const char *file = NULL, *replay_in = NULL, *replay_out = NULL, *record = NULL;
-    int do_check = 0, do_map = 0, opt;
+    const char *status_at = NULL;
+    int do_check = 0, do_map = 0, do_status = 0, opt;
     log_init();
     while ((opt = getopt_long(argc, argv, "c:vqVh", opts, NULL)) != -1) {
         switch (opt) {
@@ -59,6 +67,7 @@ int main(int argc, char **argv)
         case OPT_REPLAY: replay_in = optarg; break;
         case OPT_OUTPUT: replay_out = optarg; break;
         case OPT_RECORD: record = optarg; break;
+        case OPT_STATUS: do_status = 1; status_at = optarg; break;
         case 'v': log_level = LOG_LVL_DEBUG; break;
         case 'q': log_level = LOG_LVL_WARNING; break;
         case 'V': printf("fkfd %s\n", FKFD_VERSION); return 0;
@@ -66,8 +75,12 @@ int main(int argc, char **argv)
         default: usage(stderr); return EXIT_USAGE;
         }
     }
+    /* --status HOST:PORT as well as --status=HOST:PORT */
+    if (do_status && !status_at && optind == argc - 1)
+        status_at = argv[optind++];
     if (optind < argc || !file || (replay_in && !replay_out) || (replay_out && !replay_in) ||
-        (do_check + do_map + (replay_in != NULL) > 1) || (record && (do_check || do_map || replay_in))) {
+        (do_check + do_map + do_status + (replay_in != NULL) > 1) ||
+        (record && (do_check || do_map || do_status || replay_in))) {
         usage(stderr);
         return EXIT_USAGE;
     }
@@ -80,6 +93,14 @@ int main(int argc, char **argv)
     }
     if (do_check)
         return check_print(&cfg) == 0 ? 0 : EXIT_CONFIG;
+    if (do_status) {
+        int rc = mbs_status_run(&cfg, status_at, stdout, err, sizeof err);
+        if (rc != MBS_STATUS_OK)
+            fprintf(stderr, "%s\n", err);
+        return rc == MBS_STATUS_OK ? 0 : rc == MBS_STATUS_BAD_ADDRESS ? EXIT_USAGE
+                                    : rc == MBS_STATUS_NO_MAP   ? EXIT_CONFIG
+                                                                : EXIT_STATUS;
+    }
     for (uint32_t i = 0; i < cfg.n_warnings; i++)
         pr_warning("%s", cfg.warnings[i]);
     if (do_map) {
