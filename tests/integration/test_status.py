@@ -99,6 +99,7 @@ class Collector(threading.Thread):
         super().__init__(daemon=True)
         self.reader = pr.reader_for(conf, port)
         self.snaps = {}
+        self.latest = -1  # the newest block read (for the waits, while it reads)
         self.halt = threading.Event()
         self.error = None
 
@@ -107,6 +108,7 @@ class Collector(threading.Thread):
             while not self.halt.is_set():
                 v = self.reader.read_snapshot()
                 self.snaps[v["block"]] = v
+                self.latest = max(self.latest, v["block"])
         except Exception as e:  # reported by stop()
             self.error = e
 
@@ -164,15 +166,17 @@ def test_status_table_equals_the_registers(stack, tmp_path):
     conf, (pa, pb, ps), daemon = start(stack, tmp_path)
     collector = Collector(conf, ps)
     collector.start()
-    pr.wait_for(lambda: len(collector.snaps) >= 3, "the pymodbus reader")
-    runs = [run_status(conf, "127.0.0.1:%d" % ps), run_status(conf)]
-    pr.wait_for(lambda: max(collector.snaps) > max(parse_status(r.stdout)["block"]
-                                                   for r in runs if r.returncode == 0),
-                "a block after the last --status")
-    snaps = collector.stop()
-    for r in runs:
-        assert r.returncode == 0, (r.returncode, r.stderr)
-        assert r.stderr == "", r.stderr
+    try:
+        pr.wait_for(lambda: len(collector.snaps) >= 3, "the pymodbus reader")
+        # with HOST:PORT, and with the configuration's address
+        runs = [run_status(conf, "127.0.0.1:%d" % ps), run_status(conf)]
+        for r in runs:
+            assert r.returncode == 0, (r.returncode, r.stderr)
+            assert r.stderr == "", r.stderr
+        last = max(parse_status(r.stdout)["block"] for r in runs)
+        pr.wait_for(lambda: collector.latest > last, "a block after the last --status")
+    finally:
+        snaps = collector.stop()
     exact = 0
     for r in runs:
         t = parse_status(r.stdout)
