@@ -90,7 +90,7 @@ static const cfg_key state_dir_keys[] = {
     KEY_STRING("directory", "", 0, CK_AT(fkfd_config, state_dir),
                "folder of fkfd.state and fkfd.state.prev; \"\": $STATE_DIRECTORY "
                "(systemd's StateDirectory=), or nothing kept"),
-    KEY_FLOAT("save_interval", 60, 1, 86400, 0, CK_AT(fkfd_config, save_interval),
+    KEY_FLOAT("save_interval", 60, 0.1, 86400, 0, CK_AT(fkfd_config, save_interval),
               "seconds between saves (and one at stop)"),
 };
 

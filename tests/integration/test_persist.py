@@ -128,7 +128,7 @@ def test_damaged_files_fall_back(stack, tmp_path):
     reader2.close()
     # both damaged: the priors, and the reasons
     (state / "fkfd.state").write_bytes(b"FKFDSTAT" + b"\0" * 20)
-    (state / "fkfd.state.prev").write_bytes(b"not a state file at all")
+    (state / "fkfd.state.prev").write_bytes(b"not a state file at all\n" * 10)
     fkfd3, reader3 = start(stack, conf, ps)
     log = fkfd3.text()
     assert "fkfd.state refused: " in log and "fkfd.state.prev refused: not an fkfd state" in log
@@ -161,7 +161,7 @@ def test_reload(stack, tmp_path):
     pr.wait_for(lambda: "reload: 5 sensors kept, 1 added, 0 removed" in fkfd.text(),
                 "the reload's line", timeout=15)
     reader.close()
-    r2 = pr.reader_for(pr.FKFD, conf, ps)
+    r2 = pr.reader_for(conf, ps)
     after = pr.wait_blocks(r2, before["block"] + 2, timeout=15)
     for n in BIASED:
         b0, sd0 = before["sensor.%s.bias" % n], before["sensor.%s.bias.sd" % n]
@@ -187,7 +187,7 @@ def test_crash_loop(stack, tmp_path):
         fkfd = stack.fkfd(conf)
         try:
             fkfd.wait_up(lambda: pr.port_open(ps), "fkfd's server", 15)
-            reader = pr.reader_for(pr.FKFD, conf, ps)
+            reader = pr.reader_for(conf, ps)
             v = pr.wait_blocks(reader, 1, timeout=15)
         except Exception as e:
             raise AssertionError("seed %d round %d: not up: %s\n%s" % (seed, i, e, fkfd.text()))

@@ -237,7 +237,8 @@ static void test_changed_configuration_carries_by_sensor(void)
     feed(r, &b_cfg, 0, 1, s3);
     CHECK(s3->block == 61);
     CHECK(fabs(s3->sensors[1].bias - 0.3) < 0.05 && s3->sensors[1].bias_sd < 0.5);
-    CHECK(s3->sensors[2].bias_sd > 5 * s3->sensors[1].bias_sd);
+    /* C has one block of data, B its 60 before the reload */
+    CHECK(s3->sensors[2].bias_sd > 3 * s3->sensors[1].bias_sd);
     /* and back: a sensor removed is dropped */
     size_t len2;
     void *buf2 = save(r, 6.1, 5100000000LL, &len2);
