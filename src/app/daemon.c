@@ -289,7 +289,7 @@ static int create_all(daemon_state *d, const char *record_path, char *err, size_
     if (!d->bl)
         return -1;
     const cfg_modbus_server *mbs = mbs_config_of(cfg);
-    if (mbs->enabled && !(d->server = mbs_create(mbs, &d->map, err, err_size)))
+    if (mbs->enabled && !(d->server = mbs_create(mbs, &d->map, -1, err, err_size)))
         return -1;
     if (create_links(d, err, err_size) != 0)
         return -1;

@@ -246,7 +246,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "mbserver_harness: out of memory\n");
         return 1;
     }
-    mbs_server *srv = mbs_create(&mbs, &map, err, sizeof err);
+    mbs_server *srv = mbs_create(&mbs, &map, -1, err, sizeof err);
     if (!srv) {
         fprintf(stderr, "mbserver_harness: %s\n", err);
         return 1;

@@ -41,7 +41,7 @@ typedef struct mbs_client {
     int fd;                    /* -1: free slot */
     uint16_t len;              /* bytes in in[] */
     int64_t last_request_ns;   /* connect, or the last complete request */
-    char peer[24];             /* a.b.c.d:port, for the log */
+    char peer[INET6_ADDRSTRLEN + 8]; /* a.b.c.d:port or [v6]:port, for the log */
     uint8_t in[ADU_MAX];
 } mbs_client;
 
@@ -50,6 +50,7 @@ struct mbs_server {
     int listen_fd;
     int spare_fd;              /* given up to accept-and-close when out of fds */
     int port;
+    char address[INET6_ADDRSTRLEN + 8]; /* the bound address, for the log */
     uint8_t unit_id;
     uint32_t n_regs;
     uint32_t max_clients;
@@ -71,37 +72,94 @@ static void count(atomic_uint_fast64_t *c)
     atomic_fetch_add_explicit(c, 1, memory_order_relaxed);
 }
 
-mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, char *err,
-                       size_t err_size)
+/* "a.b.c.d:port" or "[v6]:port" of an IPv4 or IPv6 socket address */
+static void format_address(const struct sockaddr_storage *ss, char *out, size_t size)
 {
-    const uint32_t n_regs = map->n_regs;
+    char ip[INET6_ADDRSTRLEN] = "?";
+    if (ss->ss_family == AF_INET6) {
+        const struct sockaddr_in6 *a = (const struct sockaddr_in6 *)ss;
+        inet_ntop(AF_INET6, &a->sin6_addr, ip, sizeof ip);
+        snprintf(out, size, "[%s]:%u", ip, ntohs(a->sin6_port));
+    } else {
+        const struct sockaddr_in *a = (const struct sockaddr_in *)ss;
+        inet_ntop(AF_INET, &a->sin_addr, ip, sizeof ip);
+        snprintf(out, size, "%s:%u", ip, ntohs(a->sin_port));
+    }
+}
+
+static int sockopt_int(int fd, int name)
+{
+    int v = -1;
+    socklen_t len = sizeof v;
+    return getsockopt(fd, SOL_SOCKET, name, &v, &len) < 0 ? -1 : v;
+}
+
+/* An inherited socket (socket activation) must be a listening TCP
+ * socket of IPv4 or IPv6; it is made non-blocking (accept_clients accepts
+ * until EAGAIN) and close-on-exec.  0, or -1 with err. */
+static int adopt_listener(int fd, char *err, size_t err_size)
+{
+    struct sockaddr_storage ss;
+    socklen_t sl = sizeof ss;
+    if (sockopt_int(fd, SO_TYPE) != SOCK_STREAM || sockopt_int(fd, SO_ACCEPTCONN) != 1 ||
+        sockopt_int(fd, SO_PROTOCOL) != IPPROTO_TCP ||
+        getsockname(fd, (struct sockaddr *)&ss, &sl) < 0 ||
+        (ss.ss_family != AF_INET && ss.ss_family != AF_INET6)) {
+        snprintf(err, err_size, "modbus server: descriptor %d is not a listening TCP socket", fd);
+        return -1;
+    }
+    int fl = fcntl(fd, F_GETFL);
+    if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0 || fcntl(fd, F_SETFD, FD_CLOEXEC) < 0) {
+        snprintf(err, err_size, "modbus server: descriptor %d: %s", fd, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+/* A socket of its own on cfg->listen:cfg->port.  The fd, or -1 with err. */
+static int open_listener(const cfg_modbus_server *cfg, char *err, size_t err_size)
+{
     struct sockaddr_in sa;
     memset(&sa, 0, sizeof sa);
     sa.sin_family = AF_INET;
     sa.sin_port = htons(cfg->port);
-    if (cfg->listen[0] == '\0') {
-        sa.sin_addr.s_addr = htonl(INADDR_ANY);
-    } else if (inet_pton(AF_INET, cfg->listen, &sa.sin_addr) != 1) {
+    sa.sin_addr.s_addr = htonl(INADDR_ANY);
+    if (cfg->listen[0] != '\0' && inet_pton(AF_INET, cfg->listen, &sa.sin_addr) != 1) {
         snprintf(err, err_size, "modbus server: listen address '%s' is not a numeric IPv4 address",
                  cfg->listen);
-        return NULL;
+        return -1;
     }
-    if (cfg->max_clients > MBS_MAX_CLIENTS) {
+    int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    int one = 1;
+    if (fd < 0 || setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one) < 0 ||
+        bind(fd, (struct sockaddr *)&sa, sizeof sa) < 0 || listen(fd, SOMAXCONN) < 0) {
+        snprintf(err, err_size, "modbus server: listen on %s:%u: %s",
+                 cfg->listen[0] ? cfg->listen : "0.0.0.0", cfg->port, strerror(errno));
+        if (fd >= 0)
+            close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, int listen_fd,
+                       char *err, size_t err_size)
+{
+    const uint32_t n_regs = map->n_regs;
+    mbs_server *s = NULL;
+    if (cfg->max_clients > MBS_MAX_CLIENTS)
         snprintf(err, err_size, "modbus server: max_clients %u is more than %d", cfg->max_clients,
                  MBS_MAX_CLIENTS);
-        return NULL;
-    }
-    if (n_regs == 0 || n_regs > 65536) {
+    else if (n_regs == 0 || n_regs > 65536)
         snprintf(err, err_size, "modbus server: a map of %u registers cannot be served", n_regs);
-        return NULL;
-    }
-
-    mbs_server *s = calloc(1, sizeof *s);
-    if (!s) {
+    else if (!(s = calloc(1, sizeof *s)))
         snprintf(err, err_size, "modbus server: out of memory");
+    if (!s) {
+        if (listen_fd >= 0) /* owned from the call on */
+            close(listen_fd);
         return NULL;
     }
-    s->listen_fd = -1;
+    s->listen_fd = listen_fd;
     s->spare_fd = -1;
     s->unit_id = cfg->unit_id;
     s->n_regs = n_regs;
@@ -123,24 +181,21 @@ mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, char *er
         return NULL;
     }
 
-    s->listen_fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
-    int one = 1;
-    if (s->listen_fd < 0 ||
-        setsockopt(s->listen_fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one) < 0 ||
-        bind(s->listen_fd, (struct sockaddr *)&sa, sizeof sa) < 0 ||
-        listen(s->listen_fd, SOMAXCONN) < 0) {
-        snprintf(err, err_size, "modbus server: listen on %s:%u: %s",
-                 cfg->listen[0] ? cfg->listen : "0.0.0.0", cfg->port, strerror(errno));
+    if (listen_fd >= 0 ? adopt_listener(listen_fd, err, err_size) != 0
+                       : (s->listen_fd = open_listener(cfg, err, err_size)) < 0) {
         mbs_destroy(s);
         return NULL;
     }
-    socklen_t sl = sizeof sa;
-    if (getsockname(s->listen_fd, (struct sockaddr *)&sa, &sl) < 0) {
+    struct sockaddr_storage ss;
+    socklen_t sl = sizeof ss;
+    if (getsockname(s->listen_fd, (struct sockaddr *)&ss, &sl) < 0) {
         snprintf(err, err_size, "modbus server: getsockname: %s", strerror(errno));
         mbs_destroy(s);
         return NULL;
     }
-    s->port = ntohs(sa.sin_port);
+    s->port = ntohs(ss.ss_family == AF_INET6 ? ((struct sockaddr_in6 *)&ss)->sin6_port
+                                             : ((struct sockaddr_in *)&ss)->sin_port);
+    format_address(&ss, s->address, sizeof s->address);
     /* Out of descriptors, a pending connection would keep the listening
      * socket readable forever; this one is closed to accept and close it. */
     s->spare_fd = open("/dev/null", O_RDONLY | O_CLOEXEC);
@@ -174,6 +229,11 @@ void mbs_publish(mbs_server *s, const fkfd_snapshot *snap)
 int mbs_port(mbs_server *s)
 {
     return s->port;
+}
+
+const char *mbs_address(mbs_server *s)
+{
+    return s->address;
 }
 
 void mbs_counters(mbs_server *s, struct mbs_counters *out)
@@ -361,7 +421,7 @@ static void read_client(mbs_server *s, mbs_client *c, int64_t now)
 static void accept_clients(mbs_server *s, int64_t now)
 {
     for (int i = 0; i < ACCEPTS_PER_WAKE; i++) {
-        struct sockaddr_in peer;
+        struct sockaddr_storage peer; /* IPv6 too: an inherited socket may be */
         socklen_t peer_len = sizeof peer;
         int fd = accept4(s->listen_fd, (struct sockaddr *)&peer, &peer_len,
                          SOCK_NONBLOCK | SOCK_CLOEXEC);
@@ -406,9 +466,7 @@ static void accept_clients(mbs_server *s, int64_t now)
         c->fd = fd;
         c->len = 0;
         c->last_request_ns = now;
-        char ip[INET_ADDRSTRLEN] = "?";
-        inet_ntop(AF_INET, &peer.sin_addr, ip, sizeof ip);
-        snprintf(c->peer, sizeof c->peer, "%s:%u", ip, ntohs(peer.sin_port));
+        format_address(&peer, c->peer, sizeof c->peer);
         pr_debug("modbus server: client %s connected", c->peer);
         count(&s->accepted);
         atomic_fetch_add_explicit(&s->clients_now, 1, memory_order_relaxed);

@@ -70,13 +70,18 @@ struct mbs_counters {
     uint32_t clients_now;
 };
 
-/* Create the server and start listening on cfg->listen (a numeric IPv4
- * address; empty means any) and cfg->port (0: an ephemeral port, see
- * mbs_port).  map: the register map served (addresses [0, map->n_regs)),
- * which must outlive the server.  Returns NULL and a message in err on
- * failure. */
-mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, char *err,
-                       size_t err_size);
+/* Create the server.  listen_fd -1: listen on cfg->listen (a numeric
+ * IPv4 address; empty means any) and cfg->port (0: an ephemeral port, see
+ * mbs_port).  listen_fd >= 0: serve that socket instead, one already bound
+ * and listening (TCP over IPv4 or IPv6: socket activation, where systemd
+ * binds port 502 for an fkfd without capabilities); cfg->listen and
+ * cfg->port are not used then.  The server owns listen_fd from the call
+ * on (closed by mbs_destroy, or here on failure) and makes it
+ * non-blocking.  map: the register map served (addresses
+ * [0, map->n_regs)), which must outlive the server.  Returns NULL and a
+ * message in err on failure. */
+mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, int listen_fd,
+                       char *err, size_t err_size);
 /* The estimator thread, once per estimated block: encode it into the
  * server's register image and serve it from the next request on.  Never
  * waits for a client; allocates nothing. */
@@ -94,5 +99,7 @@ void mbs_counters(mbs_server *s, struct mbs_counters *out);
 void mbs_stats(mbs_server *s, server_stats *out);
 /* The bound TCP port. */
 int mbs_port(mbs_server *s);
+/* The bound address as text, "a.b.c.d:port" or "[v6]:port", for the log. */
+const char *mbs_address(mbs_server *s);
 
 #endif

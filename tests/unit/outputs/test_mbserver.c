@@ -4,6 +4,9 @@
  * ephemeral 127.0.0.1 port and a raw socket client, one request of every
  * kind (busy before the first block, a write, a bad quantity, a range
  * outside the map, another unit id, a good read) and one client too many.
+ * And socket activation: a listening socket made here (IPv4 and IPv6
+ * loopback, blocking, as systemd passes one) given to mbs_create is the
+ * one served, whatever the configured address; anything else is refused.
  * Every wait is bounded.
  */
 #include "modbus_server/mbserver.h"
@@ -11,12 +14,15 @@
 #include "unit.h"
 
 #include <arpa/inet.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <pthread.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
+#include <stdio.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -29,15 +35,57 @@ static void *server_thread(void *arg)
     return NULL;
 }
 
-static int connect_to(int port)
+/* The loopback address of family (AF_INET or AF_INET6), port */
+static socklen_t loopback(int family, int port, struct sockaddr_storage *ss)
 {
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    struct sockaddr_in sa = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port)};
-    sa.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    if (fd >= 0 && connect(fd, (struct sockaddr *)&sa, sizeof sa) != 0) {
+    memset(ss, 0, sizeof *ss);
+    if (family == AF_INET6) {
+        struct sockaddr_in6 *a = (struct sockaddr_in6 *)ss;
+        a->sin6_family = AF_INET6;
+        a->sin6_port = htons((uint16_t)port);
+        a->sin6_addr = in6addr_loopback;
+        return sizeof *a;
+    }
+    struct sockaddr_in *a = (struct sockaddr_in *)ss;
+    a->sin_family = AF_INET;
+    a->sin_port = htons((uint16_t)port);
+    a->sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    return sizeof *a;
+}
+
+static int connect_family(int family, int port)
+{
+    struct sockaddr_storage ss;
+    socklen_t len = loopback(family, port, &ss);
+    int fd = socket(family, SOCK_STREAM, 0);
+    if (fd >= 0 && connect(fd, (struct sockaddr *)&ss, len) != 0) {
         close(fd);
         return -1;
     }
+    return fd;
+}
+
+static int connect_to(int port)
+{
+    return connect_family(AF_INET, port);
+}
+
+/* A socket as systemd's socket units pass one: bound to the loopback
+ * address of family on an ephemeral port, listening, blocking.  Its
+ * port in *port; -1 if it cannot be made. */
+static int listening_socket(int family, int *port)
+{
+    struct sockaddr_storage ss;
+    socklen_t len = loopback(family, 0, &ss);
+    int fd = socket(family, SOCK_STREAM, 0);
+    if (fd < 0 || bind(fd, (struct sockaddr *)&ss, len) != 0 || listen(fd, 16) != 0 ||
+        getsockname(fd, (struct sockaddr *)&ss, &len) != 0) {
+        if (fd >= 0)
+            close(fd);
+        return -1;
+    }
+    *port = ntohs(family == AF_INET6 ? ((struct sockaddr_in6 *)&ss)->sin6_port
+                                     : ((struct sockaddr_in *)&ss)->sin_port);
     return fd;
 }
 
@@ -87,7 +135,7 @@ static void test_stats_of_every_request(void)
     regmap map;
     char err[256];
     CHECK(regmap_build(&map, cfg, err, sizeof err) == 0);
-    mbs_server *srv = mbs_create(&mbs, &map, err, sizeof err);
+    mbs_server *srv = mbs_create(&mbs, &map, -1, err, sizeof err);
     fkfd_snapshot *snap = snap_alloc(1, 1);
     CHECK(srv && snap);
     server_stats st;
@@ -134,8 +182,109 @@ static void test_stats_of_every_request(void)
     CHECK(st.refused == 1 && st.clients == 1);
 }
 
+static const char *const plant_text =
+    "states = ( { name = \"level\"; } );\n"
+    "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+    "sensors = ( { name = \"LT101\"; link = \"l\"; address = 0; sigma = 1.0;\n"
+    "              measures = { level = 1.0; }; reference = true; } );\n"
+    "modbus_server = { listen = \"127.0.0.1\"; unit_id = 1; word_order = \"ABCD\"; };\n";
+
+/* An inherited listening socket of family: served (a read gets the
+ * published block), reported by mbs_port and mbs_address, made
+ * non-blocking; the configured address and port are not touched (an
+ * address that would not parse and a port nothing listens on). */
+static void inherited_served(int family, const char *host)
+{
+    const fkfd_config *cfg = tp_load("%s", plant_text);
+    CHECK(cfg);
+    cfg_modbus_server mbs = *mbs_config_of(cfg);
+    snprintf(mbs.listen, sizeof mbs.listen, "not an address");
+    mbs.port = 1;
+    regmap map;
+    char err[256];
+    CHECK(regmap_build(&map, cfg, err, sizeof err) == 0);
+    int port = 0;
+    int lfd = listening_socket(family, &port);
+    CHECK(lfd >= 0);
+    mbs_server *srv = mbs_create(&mbs, &map, lfd, err, sizeof err);
+    fkfd_snapshot *snap = snap_alloc(1, 1);
+    CHECK(srv && snap);
+    char want[64];
+    snprintf(want, sizeof want, family == AF_INET6 ? "[%s]:%d" : "%s:%d", host, port);
+    int ok = mbs_port(srv) == port && strcmp(mbs_address(srv), want) == 0 &&
+             (fcntl(lfd, F_GETFL) & O_NONBLOCK);
+    snap->block = 1;
+    mbs_publish(srv, snap);
+    atomic_store(&stop, 0);
+    pthread_t th;
+    CHECK(pthread_create(&th, NULL, server_thread, srv) == 0);
+    int fd = ok ? connect_family(family, port) : -1;
+    uint8_t rsp[260];
+    /* "FK": the first register of the map's header */
+    ok = ok && fd >= 0 && ask(fd, 1, 3, 0, 2, rsp) == 3 && rsp[9] == 0x46 && rsp[10] == 0x4B;
+    /* a second client on the same socket: accept keeps going after EAGAIN */
+    int fd2 = ok ? connect_family(family, port) : -1;
+    ok = ok && fd2 >= 0 && ask(fd2, 1, 4, 0, 1, rsp) == 4;
+    if (!ok)
+        fprintf(stderr, "  %s: address %s, want %s\n", host, mbs_address(srv), want);
+    atomic_store(&stop, 1);
+    pthread_join(th, NULL);
+    /* after the loop: a reply is counted once it has been sent */
+    struct mbs_counters c;
+    mbs_counters(srv, &c);
+    if (fd >= 0)
+        close(fd);
+    if (fd2 >= 0)
+        close(fd2);
+    mbs_destroy(srv);
+    snap_free(snap);
+    regmap_free(&map);
+    CHECK(ok);
+    CHECK(c.clients_accepted == 2 && c.replies == 2);
+}
+
+static void test_inherited_listener_ipv4(void)
+{
+    inherited_served(AF_INET, "127.0.0.1");
+}
+
+static void test_inherited_listener_ipv6(void)
+{
+    inherited_served(AF_INET6, "::1");
+}
+
+/* Not a listening TCP socket: refused with a message, and closed (the
+ * server owns what it was given). */
+static void test_inherited_not_listening(void)
+{
+    const fkfd_config *cfg = tp_load("%s", plant_text);
+    CHECK(cfg);
+    cfg_modbus_server mbs = *mbs_config_of(cfg);
+    regmap map;
+    char err[256];
+    CHECK(regmap_build(&map, cfg, err, sizeof err) == 0);
+    int kinds[] = {SOCK_STREAM, SOCK_DGRAM}; /* bound, not listening; UDP */
+    int ok = 1;
+    for (int i = 0; i < 2; i++) {
+        struct sockaddr_storage ss;
+        socklen_t len = loopback(AF_INET, 0, &ss);
+        int fd = socket(AF_INET, kinds[i], 0);
+        ok = ok && fd >= 0 && bind(fd, (struct sockaddr *)&ss, len) == 0;
+        err[0] = '\0';
+        mbs_server *srv = mbs_create(&mbs, &map, fd, err, sizeof err);
+        ok = ok && !srv && strstr(err, "not a listening TCP socket") &&
+             fcntl(fd, F_GETFD) == -1 && errno == EBADF;
+        mbs_destroy(srv);
+    }
+    regmap_free(&map);
+    CHECK(ok);
+}
+
 int main(void)
 {
     UNIT_RUN(test_stats_of_every_request);
+    UNIT_RUN(test_inherited_listener_ipv4);
+    UNIT_RUN(test_inherited_listener_ipv6);
+    UNIT_RUN(test_inherited_not_listening);
     return unit_summary("test_mbserver");
 }
