@@ -26,8 +26,10 @@
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/socket.h>
 #include <systemd/sd-daemon.h>
 #include <time.h>
+#include <unistd.h>
 
 typedef struct link_thread {
     const fkfd_bus *bus;
@@ -46,6 +48,7 @@ typedef struct daemon_state {
     mbs_server *server;
     pthread_t server_thread, est_thread;
     int server_started, est_started;
+    int server_inherited;       /* serving a socket from systemd (fkfd.socket) */
     block_loop *bl;
     lp_publisher *lp;           /* NULL: LCM off */
     FILE *record;
@@ -262,6 +265,31 @@ static int create_links(daemon_state *d, char *err, size_t err_size)
     return rc;
 }
 
+/* Socket activation (systemd/fkfd.socket): systemd binds the Modbus port
+ * (502 needs no capability then) and passes one listening TCP socket.
+ * Its fd; -1 without one (the server binds the configured listen/port);
+ * -2 with err when what was passed is not one listening TCP socket.
+ * sd_listen_fds(1) also unsets LISTEN_*, so nothing started later sees them. */
+static int inherited_listener(char *err, size_t err_size)
+{
+    int n = sd_listen_fds(1);
+    if (n == 0)
+        return -1;
+    if (n < 0) {
+        snprintf(err, err_size, "socket activation: %s", strerror(-n));
+        return -2;
+    }
+    if (n != 1 || sd_is_socket_inet(SD_LISTEN_FDS_START, AF_UNSPEC, SOCK_STREAM, 1, 0) <= 0) {
+        snprintf(err, err_size,
+                 "socket activation: systemd passed %d descriptor(s); fkfd serves exactly one "
+                 "listening TCP socket (ListenStream= once in fkfd.socket)", n);
+        for (int i = 0; i < n; i++)
+            close(SD_LISTEN_FDS_START + i);
+        return -2;
+    }
+    return SD_LISTEN_FDS_START;
+}
+
 /* Everything fixed at start-up, before any thread: the record, the
  * map, the snapshot, the block loop, the server, one driver instance per
  * link, LCM.  -1 with err; teardown frees what was made. */
@@ -289,7 +317,17 @@ static int create_all(daemon_state *d, const char *record_path, char *err, size_
     if (!d->bl)
         return -1;
     const cfg_modbus_server *mbs = mbs_config_of(cfg);
-    if (mbs->enabled && !(d->server = mbs_create(mbs, &d->map, -1, err, err_size)))
+    int lfd = inherited_listener(err, err_size);
+    if (lfd == -2)
+        return -1;
+    if (lfd >= 0 && !mbs->enabled) {
+        pr_warning("socket activation: modbus_server is disabled in the configuration, the "
+                   "socket from systemd is not served (enable it, or disable fkfd.socket)");
+        close(lfd);
+        lfd = -1;
+    }
+    d->server_inherited = lfd >= 0;
+    if (mbs->enabled && !(d->server = mbs_create(mbs, &d->map, lfd, err, err_size)))
         return -1;
     if (create_links(d, err, err_size) != 0)
         return -1;
@@ -343,8 +381,9 @@ static void log_running(const daemon_state *d)
     pr_notice("running: %u states, %u sensors on %u links, block %.3f s", cfg->n_states,
               cfg->n_sensors, cfg->n_links, cfg->block_period);
     if (d->server)
-        pr_notice("modbus server on %s:%d, unit %u, %u registers", mbs->listen,
-                  mbs_port(d->server), mbs->unit_id, d->map.n_regs);
+        pr_notice("modbus server on %s%s, unit %u, %u registers", mbs_address(d->server),
+                  d->server_inherited ? " (socket from systemd)" : "", mbs->unit_id,
+                  d->map.n_regs);
     if (d->lp)
         pr_notice("lcm: %s on %s, %s%s%s, up to %u blocks queued", lcm->url,
                   lcm->estimate_channel, lcm->health_channel, lcm->publish_samples ? ", " : "",

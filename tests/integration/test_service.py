@@ -1,8 +1,10 @@
 """fkfd as a service: the unit file, make install, and the sd_notify
 protocol (READY after the first block, WATCHDOG while alive, STOPPING on
-the way out), received on a notify socket the test owns.  Tests under a
-real systemd come with the systemd harness."""
+the way out), received on a notify socket the test owns, and socket activation (a
+listening socket passed as systemd passes it, LISTEN_FDS).  Tests under
+a real systemd come with the systemd harness."""
 
+import fcntl
 import os
 import signal
 import socket
@@ -102,3 +104,82 @@ def test_notify_ready_watchdog_stopping(tmp_path):
             p.kill()
             p.wait()
         sock.close()
+
+
+def activation(socks, n=None):
+    """The environment and preexec_fn for a child that gets socks as
+    fds 3, 4, ... the way systemd passes them: LISTEN_FDS (n, default
+    their number); LISTEN_PID is set by the `sh -c` of activated()."""
+    env = dict(os.environ, LISTEN_FDS=str(len(socks) if n is None else n))
+    for k in ("LISTEN_PID", "LISTEN_FDNAMES", "NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID"):
+        env.pop(k, None)
+
+    def place():
+        # out of the way first, so that no dup2 overwrites a later source
+        high = [fcntl.fcntl(s.fileno(), fcntl.F_DUPFD, 100) for s in socks]
+        for i, fd in enumerate(high):
+            os.dup2(fd, 3 + i)  # inheritable: no close-on-exec
+            os.close(fd)
+    return env, place
+
+
+def activated(conf):
+    """fkfd -c conf, run by sh with LISTEN_PID=its own pid: exec keeps
+    the pid, so the fkfd it becomes sees its own."""
+    return ["sh", "-c", 'LISTEN_PID=$$ exec "$0" "$@"', pr.need(pr.FKFD), "-c", str(conf)]
+
+
+def test_socket_activation_without_systemd(tmp_path):
+    """What fkfd.socket does, done by the test: a listening socket on
+    127.0.0.1 (ephemeral port) as fd 3, LISTEN_FDS=1 and LISTEN_PID=fkfd's
+    pid (sh sets it, then execs fkfd in its place).  fkfd serves its
+    registers there, and not on the configured port."""
+    dead, configured = pr.free_ports(2)
+    conf = tmp_path / "c.conf"
+    conf.write_text(conf_text(dead, configured))
+    lsock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    lsock.bind(("127.0.0.1", 0))
+    lsock.listen(16)
+    port = lsock.getsockname()[1]
+    env, place = activation([lsock])
+    log_path = str(tmp_path / "fkfd.log")
+    p = subprocess.Popen(activated(conf), env=env, stderr=open(log_path, "w"),
+                         preexec_fn=place, close_fds=False)
+    lsock.close()  # fkfd's copy is the one served
+    try:
+        reader = pr.reader_for(str(conf), port)
+        snap = pr.wait_blocks(reader, 1)
+        assert snap["block"] >= 1
+        reader.close()
+        assert not pr.port_open(configured), "fkfd also bound its configured port"
+        log = open(log_path).read()
+        assert "modbus server on 127.0.0.1:%d (socket from systemd)" % port in log, log
+    finally:
+        p.send_signal(signal.SIGTERM)
+        try:
+            assert p.wait(timeout=5) == 0, open(log_path).read()
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def test_socket_activation_refuses_what_it_cannot_serve(tmp_path):
+    """Two sockets passed (ListenStream= twice): fkfd says what it
+    expected and exits with its run-time status (3), not with a bad
+    configuration's."""
+    dead, configured = pr.free_ports(2)
+    conf = tmp_path / "c.conf"
+    conf.write_text(conf_text(dead, configured))
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_STREAM) for _ in range(2)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+
+    env, place = activation(socks)
+    r = subprocess.run(activated(conf), env=env, capture_output=True, text=True,
+                       preexec_fn=place, close_fds=False, timeout=10)
+    for s in socks:
+        s.close()
+    assert r.returncode == 3, r.stderr
+    assert "socket activation: systemd passed 2 descriptor(s)" in r.stderr, r.stderr
