@@ -1,11 +1,13 @@
-"""fkfd as a service: the unit file, make install, and the sd_notify
+"""fkfd as a service: the unit files (fkfd.service, fkfd.socket) as
+systemd-analyze verifies and rates them, make install, the sd_notify
 protocol (READY after the first block, WATCHDOG while alive, STOPPING on
-the way out), received on a notify socket the test owns, and socket activation (a
-listening socket passed as systemd passes it, LISTEN_FDS).  Tests under
-a real systemd come with the systemd harness."""
+the way out), received on a notify socket the test owns, and socket
+activation (a listening socket passed as systemd passes it, LISTEN_FDS).
+Tests under a real systemd come with the systemd harness."""
 
 import fcntl
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -23,23 +25,85 @@ def conf_text(dead, port):
          '    reference = true; }'], port, window=None)
 
 
+SERVICE = os.path.join(pr.ROOT, "systemd", "fkfd.service")
+SOCKET = os.path.join(pr.ROOT, "systemd", "fkfd.socket")
+MAX_EXPOSURE = 1.5  # issue 9
+
+
 def unit_for(tmp_path, binary, conf):
-    text = open(os.path.join(pr.ROOT, "systemd", "fkfd.service")).read()
+    """fkfd.service with binary and conf for the installed paths, and
+    fkfd.socket beside it (its Service= is resolved there)."""
+    text = open(SERVICE).read()
     assert "ExecStart=/usr/local/bin/fkfd -c /etc/fkfd/fkfd.conf" in text
     path = tmp_path / "fkfd.service"
     path.write_text(text.replace("/usr/local/bin/fkfd", binary)
                     .replace("/etc/fkfd/fkfd.conf", conf))
+    (tmp_path / "fkfd.socket").write_text(open(SOCKET).read())
     return str(path)
+
+
+def verify(*units):
+    r = subprocess.run(["systemd-analyze", "verify"] + list(units), capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and not r.stderr.strip(), r.stderr
 
 
 def test_unit_file_verifies(tmp_path):
     unit = unit_for(tmp_path, pr.need(pr.FKFD), os.path.join(pr.ROOT, "conf", "demo.conf"))
-    r = subprocess.run(["systemd-analyze", "verify", unit], capture_output=True, text=True)
-    assert r.returncode == 0 and not r.stderr.strip(), r.stderr
+    verify(unit)
     text = open(unit).read()
-    for key in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "NoNewPrivileges=yes",
-                "ProtectSystem=strict"):
-        assert key in text, key
+    for key in ("Type=notify", "NotifyAccess=main", "WatchdogSec=", "Restart=on-failure",
+                "ExecReload=/bin/kill -HUP $MAINPID", "StateDirectory=fkfd",
+                "ConfigurationDirectory=fkfd", "NoNewPrivileges=yes", "ProtectSystem=strict",
+                "DevicePolicy=closed", "SupplementaryGroups=dialout"):
+        assert re.search("^" + re.escape(key), text, re.M), key
+    # the families fkfd's links and outputs need stay allowed
+    families = re.search(r"^RestrictAddressFamilies=(.*)$", text, re.M).group(1).split()
+    assert set(families) >= {"AF_INET", "AF_INET6", "AF_CAN", "AF_UNIX"}, families
+
+
+def test_no_restart_on_a_configuration_error():
+    """RestartPreventExitStatus= names fkfd's exit status for a bad
+    configuration (src/app/main.c), so a broken file is not restarted
+    every RestartSec."""
+    main_c = open(os.path.join(pr.ROOT, "src", "app", "main.c")).read()
+    code = re.search(r"EXIT_CONFIG = (\d+)", main_c).group(1)
+    prevent = re.search(r"^RestartPreventExitStatus=(.*)$", open(SERVICE).read(), re.M)
+    assert prevent and code in prevent.group(1).split(), prevent
+
+
+def test_socket_unit_verifies(tmp_path):
+    unit_for(tmp_path, pr.need(pr.FKFD), os.path.join(pr.ROOT, "conf", "demo.conf"))
+    verify(str(tmp_path / "fkfd.socket"))
+    lines = open(SOCKET).read().splitlines()
+    for key in ("ListenStream=502", "Accept=no", "Service=fkfd.service"):
+        assert key in lines, key
+
+
+def exposure(unit):
+    """systemd-analyze security --offline=true's overall exposure of unit."""
+    r = subprocess.run(["systemd-analyze", "security", "--offline=true", "--no-pager", unit],
+                       capture_output=True, text=True)
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", r.stdout)
+    assert m, r.stdout + r.stderr
+    return float(m.group(1))
+
+
+def test_service_exposure(tmp_path):
+    """At most 1.5, and the figure the unit's comment records is the one
+    measured (so it cannot go stale)."""
+    got = exposure(SERVICE)
+    assert got <= MAX_EXPOSURE, "exposure %.1f > %.1f" % (got, MAX_EXPOSURE)
+    # also on the unit as installed (other paths, same settings)
+    unit = unit_for(tmp_path, pr.need(pr.FKFD), os.path.join(pr.ROOT, "conf", "demo.conf"))
+    assert exposure(unit) == got
+    # systemd-analyze's own threshold (tenths) agrees
+    r = subprocess.run(["systemd-analyze", "security", "--offline=true", "--no-pager",
+                        "--threshold=%d" % round(MAX_EXPOSURE * 10), SERVICE],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    noted = re.search(r"^# Measured exposure: (\d+\.\d+)", open(SERVICE).read(), re.M)
+    assert noted and float(noted.group(1)) == got, (noted and noted.group(1), got)
 
 
 def test_make_install_into_destdir(tmp_path):
