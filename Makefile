@@ -215,6 +215,8 @@ install: $(BUILD)/plain/fkfd
 	sed 's|/usr/local/bin/fkfd|$(PREFIX)/bin/fkfd|; s|/etc/fkfd/|$(SYSCONFDIR)/fkfd/|' \
 	    systemd/fkfd.service > $(BUILD)/fkfd.service
 	install -D -m 644 $(BUILD)/fkfd.service $(DESTDIR)$(UNITDIR)/fkfd.service
+	sed 's|/usr/local/|$(PREFIX)/|' systemd/fkfd.socket > $(BUILD)/fkfd.socket
+	install -D -m 644 $(BUILD)/fkfd.socket $(DESTDIR)$(UNITDIR)/fkfd.socket
 
 # deps first, then a sub-make: the compiler flags come from pkg-config,
 # which only knows the libraries once deps has installed them

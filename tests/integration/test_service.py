@@ -112,7 +112,7 @@ def test_make_install_into_destdir(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     for f in ("usr/local/bin/fkfd", "etc/fkfd/fkfd.conf", "etc/systemd/system/fkfd.service",
-              "usr/local/share/doc/fkfd/README.md"):
+              "etc/systemd/system/fkfd.socket", "usr/local/share/doc/fkfd/README.md"):
         assert (dest / f).exists(), f
     # the installed configuration is the documented one and is valid
     r = subprocess.run([str(dest / "usr/local/bin/fkfd"), "-c", str(dest / "etc/fkfd/fkfd.conf"),
