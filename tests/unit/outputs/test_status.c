@@ -105,7 +105,7 @@ static int serve(served *s, const fkfd_config *cfg, const fkfd_snapshot *snap)
         return -1;
     cfg_modbus_server mbs = *mbs_config_of(cfg);
     mbs.port = 0;
-    s->srv = mbs_create(&mbs, &s->map, err, sizeof err);
+    s->srv = mbs_create(&mbs, &s->map, -1, err, sizeof err);
     if (!s->srv) {
         printf("    %s\n", err);
         regmap_free(&s->map);
