@@ -238,6 +238,9 @@ static void report_status(daemon_state *d, int to_log)
 {
     uint64_t blocks = atomic_load(&d->published), drops = 0, timeouts = 0, reconnects = 0;
     uint32_t up = 0;
+    /* the links down by name: what an operator goes to look at */
+    char down[160] = "";
+    size_t o = 0;
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
         link_stats c;
         d->links[i].bus->counters(d->links[i].inst, &c);
@@ -245,13 +248,18 @@ static void report_status(daemon_state *d, int to_log)
         timeouts += c.timeouts;
         reconnects += c.reconnects;
         up += c.connected;
+        if (!c.connected && o + 4 < sizeof down)
+            o += (size_t)snprintf(down + o, sizeof down - o, "%s%s", o ? " " : " (down: ",
+                                  d->cfg->links[i].name);
     }
-    char line[384];
+    if (o && o + 1 < sizeof down)
+        snprintf(down + o, sizeof down - o, ")");
+    char line[512];
     snprintf(line, sizeof line,
-             "%" PRIu64 " blocks, links up %u/%u, %" PRIu64 " timeouts, %" PRIu64
+             "%" PRIu64 " blocks, links up %u/%u%s, %" PRIu64 " timeouts, %" PRIu64
              " reconnects, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
              " queue drops, %" PRIu64 " blocks not estimated",
-             blocks, up, d->cfg->n_links, timeouts, reconnects, atomic_load(&d->late),
+             blocks, up, d->cfg->n_links, down, timeouts, reconnects, atomic_load(&d->late),
              atomic_load(&d->overflow), drops, atomic_load(&d->block_errors));
     if (d->lp) {
         lp_counters lc;

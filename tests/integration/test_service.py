@@ -154,6 +154,8 @@ def test_notify_ready_watchdog_stopping(tmp_path):
         dogs = [t for t, m in msgs if "WATCHDOG=1" in m and t > ready[0]]
         assert len(dogs) >= 5, msgs  # every 100 ms while the estimator runs
         assert any(m.startswith("STATUS=") for _, m in msgs), msgs
+        # the STATUS line names the links down (systemctl status shows it)
+        assert any(m.startswith("STATUS=") and "links up 0/1 (down: a)" in m for _, m in msgs), msgs
         p.send_signal(signal.SIGTERM)
         end = time.monotonic() + 3.0
         while time.monotonic() < end and not any("STOPPING=1" in m for _, m in msgs):
