@@ -25,7 +25,8 @@ static void usage(FILE *f)
           "  -c, --config FILE       configuration (libconfig; see conf/fkfd.conf)\n"
           "      --check             validate, print the plant and the memory footprint\n"
           "      --register-map      print the Modbus register map as CSV\n"
-          "      --keys              print every configuration key with default and range\n"
+          "      --keys[=man]        print every configuration key with default and range\n"
+          "                          (=man: as the manual page fkfd.conf(5), in roff)\n"
           "      --replay IN         estimate recorded samples: a CSV (time,sensor,value)\n"
           "                          or an LCM log with fkf.samples_t ...\n"
           "      --output OUT.csv    ... into this file (one row per block)\n"
@@ -40,7 +41,7 @@ int main(int argc, char **argv)
     enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD };
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},  {"check", no_argument, NULL, OPT_CHECK},
-        {"register-map", no_argument, NULL, OPT_MAP}, {"keys", no_argument, NULL, OPT_KEYS},
+        {"register-map", no_argument, NULL, OPT_MAP}, {"keys", optional_argument, NULL, OPT_KEYS},
         {"replay", required_argument, NULL, OPT_REPLAY},
         {"output", required_argument, NULL, OPT_OUTPUT},
         {"record", required_argument, NULL, OPT_RECORD},
@@ -55,7 +56,16 @@ int main(int argc, char **argv)
         case 'c': file = optarg; break;
         case OPT_CHECK: do_check = 1; break;
         case OPT_MAP: do_map = 1; break;
-        case OPT_KEYS: config_print_keys(stdout, fkfd_schema()); return 0;
+        case OPT_KEYS:
+            if (!optarg)
+                config_print_keys(stdout, fkfd_schema());
+            else if (strcmp(optarg, "man") == 0)
+                config_print_keys_man(stdout, fkfd_schema(), FKFD_VERSION);
+            else {
+                usage(stderr);
+                return EXIT_USAGE;
+            }
+            return 0;
         case OPT_REPLAY: replay_in = optarg; break;
         case OPT_OUTPUT: replay_out = optarg; break;
         case OPT_RECORD: record = optarg; break;

@@ -47,6 +47,10 @@ static int parse_top(cfg_ctx *ctx, const config_t *lc)
     char a[32], b[32];
 
     ctx->root = root;
+    /* the installed template: refused first, whatever else it holds */
+    g = config_setting_get_member(root, "template");
+    if (g && config_setting_type(g) == CONFIG_TYPE_BOOL && config_setting_get_bool(g))
+        return cfg_fail(ctx, g, "template", "%s", CFG_TEMPLATE_REASON);
     for (size_t i = 0; i < ctx->m.n_top; i++)
         keys[i] = &ctx->m.top[i];
     if (cfg_parse_keys(ctx, root, "", keys, NULL, ctx->m.n_top, &sc, &top))

@@ -113,6 +113,15 @@ int config_load_string(fkfd_config *cfg, const struct cfg_schema *schema, const 
 
 /* Print every key with its type, default and range (the tables). */
 void config_print_keys(void *stream, const struct cfg_schema *schema);
+/* The same keys as the manual page fkfd.conf(5), in roff (fkfd --keys=man);
+ * version goes into its header. */
+void config_print_keys_man(void *stream, const struct cfg_schema *schema, const char *version);
+
+/* Why a file with `template = true;` (the installed template) is refused:
+ * "FILE:LINE: template: " CFG_TEMPLATE_REASON. */
+#define CFG_TEMPLATE_REASON                                                                        \
+    "this is fkfd's template configuration: describe your plant (README, \"Running in "          \
+    "production\") and delete this line"
 
 int config_state_index(const fkfd_config *cfg, const char *name);
 int config_link_index(const fkfd_config *cfg, const char *name);

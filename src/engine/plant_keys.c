@@ -91,6 +91,10 @@ const cfg_table cfg_link_table = CK_TABLE(link_keys);
 const cfg_table cfg_sensor_table = CK_TABLE(sensor_keys);
 
 static const cfg_key top_keys[] = {
+    /* config.c refuses a file with template = true before anything else */
+    KEY_BOOL("template", false, 0, CK_CODE,
+             "true only in the installed template (/etc/fkfd/fkfd.conf): fkfd refuses to run "
+             "until the plant is described and this line deleted"),
     KEY_FLOAT("block_period", 0.1, 0.001, 3600, 0, CK_AT(fkfd_config, block_period),
               "length T of a time block, seconds"),
     KEY_DERIVED("grace", CK_FLOAT, "0.25*block_period", 0, INF, 0, CK_AT(fkfd_config, grace),

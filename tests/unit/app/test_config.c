@@ -223,6 +223,20 @@ static void test_fkfd_conf_loads(void)
     CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 5);
 }
 
+/* The installed template: refused at its line before anything else, even
+ * before an error further down; template = false is the default. */
+static void test_template_refused(void)
+{
+    EXPECT_ERR(BASE(.top = "template = true;"),
+               "t.conf:2: template: this is fkfd's template configuration: describe your plant "
+               "(README, \"Running in production\") and delete this line");
+    EXPECT_ERR(BASE(.top = "template = true;", .end = "colour = 1;"),
+               "t.conf:2: template: " CFG_TEMPLATE_REASON);
+    EXPECT_ERR(BASE(.end = "template = true;"), "t.conf:18: template: " CFG_TEMPLATE_REASON);
+    EXPECT_OK(BASE(.top = "template = false;"));
+    EXPECT_ERR(BASE(.top = "template = 1;"), "t.conf:2: template: expected a bool (true or false), got an int");
+}
+
 static void test_demo_conf(void)
 {
     int rc = config_load(cfg, fkfd_schema(), "conf/demo.conf", err, sizeof err);
@@ -1084,6 +1098,7 @@ int main(void)
     UNIT_RUN(test_derived_defaults);
     UNIT_RUN(test_number_types);
     UNIT_RUN(test_fkfd_conf_loads);
+    UNIT_RUN(test_template_refused);
     UNIT_RUN(test_demo_conf);
     UNIT_RUN(test_h_and_columns);
     UNIT_RUN(test_dynamics_default_and_list);
