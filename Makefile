@@ -7,7 +7,8 @@
 #   make bench      core benchmark table -> build/bench/core.csv
 #                   (BENCH_ARGS=--quick: a smoke run of seconds)
 #   make spy        lcm-spy with fkfd's types (SPY_ARGS=--lcm-url=...)
-#   make install    fkfd, its configuration and systemd unit (PREFIX, DESTDIR)
+#   make install    fkfd, the template configuration, the systemd units, man
+#                   pages, LCM types (PREFIX, DESTDIR; make uninstall)
 #   make clean
 
 BUILD    ?= build
@@ -69,8 +70,8 @@ inc_of = $(strip \
     $(if $(filter tools/%,$1),$(INC_tools),\
     $(INC_app) $(INC_support))))))))))))
 
-ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CFLAGS)
-ALL_CXXFLAGS = -std=c++17 $(WARN) $(CXXFLAGS) $(INC_core) $(EIGEN_DEFS) \
+ALL_CFLAGS   = -std=c11 -D_GNU_SOURCE $(WARN) $(CPPFLAGS) $(CFLAGS)
+ALL_CXXFLAGS = -std=c++17 $(WARN) $(CPPFLAGS) $(CXXFLAGS) $(INC_core) $(EIGEN_DEFS) \
                $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 LDLIBS   = -lstdc++ -lm
 DAEMON_LIBS = $(shell pkg-config --libs $(DAEMON_PKGS) 2>/dev/null) $(LCM_LIBS) -lpthread
@@ -111,10 +112,10 @@ $(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ) $$($(1)_LCM_OBJ)
 	$$(AR) rcs $$@ $$^
 
 $(BUILD)/$(1)/fkfd: $(BUILD)/$(1)/src/app/main.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+	$$(CXX) $(2) $$(LDFLAGS) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/tools/%: $(BUILD)/$(1)/tools/%.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+	$$(CXX) $(2) $$(LDFLAGS) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/%.o: %.cpp
 	@mkdir -p $$(@D)
@@ -131,13 +132,13 @@ $(BUILD)/$(1)/gen/lcm/%.o: $(LCM_GEN_DIR)/%.c
 	$$(CC) $$(ALL_CFLAGS) $$(LCM_CFLAGS) -I$(LCM_GEN_DIR) $(2) -MMD -MP -c -o $$@ $$<
 
 $(BUILD)/$(1)/tests/unit/%: $(BUILD)/$(1)/tests/unit/%.o $$($(1)_SUP_OBJ) $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+	$$(CXX) $(2) $$(LDFLAGS) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/tests/ref/%: $(BUILD)/$(1)/tests/ref/%.o $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(2) -o $$@ $$^ $$(LDLIBS)
+	$$(CXX) $(2) $$(LDFLAGS) -o $$@ $$^ $$(LDLIBS)
 
 $(BUILD)/$(1)/tests/harness/%: $(BUILD)/$(1)/tests/harness/%.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(2) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+	$$(CXX) $(2) $$(LDFLAGS) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 endef
 
 $(eval $(call flavour,plain,))
@@ -152,7 +153,7 @@ $(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/core
 define tool_dir
 $(BUILD)/$(1)/$(2): $$(patsubst $(2)/%.c,$(BUILD)/$(1)/$(2).objs/%.o,$$(call csrc,$(2))) \
         $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
-	$$(CXX) $(3) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
+	$$(CXX) $(3) $$(LDFLAGS) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 
 $(BUILD)/$(1)/$(2).objs/%.o: $(2)/%.c | $(LCM_GEN)
 	@mkdir -p $$(@D)
@@ -174,14 +175,14 @@ BENCH_BIN := $(basename $(BENCH_SRC:%=$(BUILD)/bench/%))
 
 $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
-	$(CXX) $(ALL_CXXFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
+	$(CXX) $(ALL_CXXFLAGS) $(LDFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
 
 # The include path a file in folder F is compiled with (tests/layers).
 .PHONY: print-inc
 print-inc:
 	@echo $(call inc_of,$(F))
 
-.PHONY: all deps check bench demo install clean
+.PHONY: all deps check bench demo clean
 all: $(BUILD)/plain/libfkfcore.a $(plain_UNIT_BIN) $(san_UNIT_BIN) $(REF_BIN) \
      $(DAEMON_BIN) $(TOOL_BIN) $(HARNESS_BIN)
 
@@ -198,23 +199,100 @@ demo: deps
 	@$(MAKE) --no-print-directory $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim
 	@$(VENV_PY) tools/demo.py --build $(BUILD) $(DEMO_ARGS)
 
+# ---- installing ----------------------------------------------------------
+# The version, in one place: main.c's FKFD_VERSION (fkfd -V, the man pages,
+# the Debian package).
+VERSION := $(shell sed -n 's/^\#define FKFD_VERSION "\(.*\)"$$/\1/p' src/app/main.c)
+
+# Man pages: fkfd(8) and fkfd-spy(1) written by hand (man/), with the
+# version put in; fkfd.conf(5) printed by fkfd from its key tables.
+MAN_SRC   := $(wildcard man/*.[0-9])
+MAN_PAGES := $(MAN_SRC:man/%=$(BUILD)/man/%) $(BUILD)/man/fkfd.conf.5
+$(BUILD)/man/fkfd.conf.5: $(BUILD)/plain/fkfd
+	@mkdir -p $(@D)
+	$(BUILD)/plain/fkfd --keys=man > $@.tmp && mv $@.tmp $@
+$(BUILD)/man/%: man/% src/app/main.c
+	@mkdir -p $(@D)
+	sed '/^\.TH /s/ "fkfd" / "fkfd $(VERSION)" /' $< > $@
+
+# The installed configuration: conf/fkfd.conf (every key) as a template
+# fkfd refuses to run until it is edited (template = true;).
+TEMPLATE := $(BUILD)/fkfd.conf.template
+$(TEMPLATE): conf/fkfd.conf conf/template.sed
+	@mkdir -p $(@D)
+	sed -f conf/template.sed conf/fkfd.conf > $@.tmp
+	@grep -q '^template = true;$$' $@.tmp || { echo "$@: no template line"; exit 1; }
+	mv $@.tmp $@
+
+# The units, their paths following PREFIX and SYSCONFDIR.
+UNITS := $(wildcard systemd/fkfd.service systemd/fkfd.socket)
+.PHONY: man template units
+man: $(MAN_PAGES)
+template: $(TEMPLATE)
+all: $(MAN_PAGES) $(TEMPLATE)
+
 PREFIX ?= /usr/local
+SBINDIR ?= $(PREFIX)/sbin
+BINDIR ?= $(PREFIX)/bin
+DATADIR ?= $(PREFIX)/share
+MANDIR ?= $(DATADIR)/man
+DOCDIR ?= $(DATADIR)/doc/fkfd
 SYSCONFDIR ?= /etc
 UNITDIR ?= /etc/systemd/system
-install: $(BUILD)/plain/fkfd
-	install -D -m 755 $(BUILD)/plain/fkfd $(DESTDIR)$(PREFIX)/bin/fkfd
-	install -D -m 644 README.md $(DESTDIR)$(PREFIX)/share/doc/fkfd/README.md
-	install -D -m 644 conf/fkfd.conf $(DESTDIR)$(PREFIX)/share/doc/fkfd/fkfd.conf
-	install -D -m 644 conf/demo.dbc $(DESTDIR)$(PREFIX)/share/doc/fkfd/demo.dbc
-	@# fkfd.conf's CAN example names demo.dbc next to it
-	@if [ ! -e $(DESTDIR)$(SYSCONFDIR)/fkfd/demo.dbc ]; then \
-	    install -D -m 644 conf/demo.dbc $(DESTDIR)$(SYSCONFDIR)/fkfd/demo.dbc; fi
+UNIT_SED := s|/usr/local/bin|$(SBINDIR)|g; s|/usr/local/share/doc/fkfd|$(DOCDIR)|g; \
+            s|/usr/local/|$(PREFIX)/|g; s|/etc/fkfd/|$(SYSCONFDIR)/fkfd/|g
+units: $(UNITS)
+	@mkdir -p $(BUILD)/units
+	@for u in $(UNITS); do sed '$(UNIT_SED)' $$u > $(BUILD)/units/$${u#systemd/}; done
+
+# What make install puts where, as DIR/FILE pairs (uninstall removes them
+# all).  The configuration is installed only where there is none, and
+# removed only if still the template.  The LCM types jar only when it
+# builds (javac, lcm-gen: make deps).
+INSTALLED := $(SBINDIR)/fkfd $(BINDIR)/fkfd-spy \
+    $(DATADIR)/fkfd/fkf.lcm $(DATADIR)/fkfd/fkf_types.jar \
+    $(MANDIR)/man8/fkfd.8 $(MANDIR)/man5/fkfd.conf.5 $(MANDIR)/man1/fkfd-spy.1 \
+    $(DOCDIR)/README.md $(DOCDIR)/fkfd.conf $(DOCDIR)/demo.conf $(DOCDIR)/demo.dbc \
+    $(UNITS:systemd/%=$(UNITDIR)/%)
+.PHONY: install uninstall
+install: $(BUILD)/plain/fkfd $(MAN_PAGES) $(TEMPLATE) units
+	install -D -m 755 $(BUILD)/plain/fkfd $(DESTDIR)$(SBINDIR)/fkfd
+	sed 's|^INSTALLED_JAR=.*|INSTALLED_JAR=$(DATADIR)/fkfd/fkf_types.jar|' tools/fkfd-spy \
+	    > $(BUILD)/fkfd-spy
+	install -D -m 755 $(BUILD)/fkfd-spy $(DESTDIR)$(BINDIR)/fkfd-spy
+	install -D -m 644 lcm/fkf.lcm $(DESTDIR)$(DATADIR)/fkfd/fkf.lcm
+	@if tools/fkfd-spy --build $(BUILD) --jar-only; then \
+	    install -D -m 644 $(BUILD)/lcm/fkf_types.jar $(DESTDIR)$(DATADIR)/fkfd/fkf_types.jar; \
+	else echo "install: no LCM types jar (make deps installs lcm-gen and javac)"; fi
+	install -D -m 644 $(BUILD)/man/fkfd.8 $(DESTDIR)$(MANDIR)/man8/fkfd.8
+	install -D -m 644 $(BUILD)/man/fkfd.conf.5 $(DESTDIR)$(MANDIR)/man5/fkfd.conf.5
+	install -D -m 644 $(BUILD)/man/fkfd-spy.1 $(DESTDIR)$(MANDIR)/man1/fkfd-spy.1
+	install -D -m 644 README.md $(DESTDIR)$(DOCDIR)/README.md
+	install -D -m 644 conf/fkfd.conf $(DESTDIR)$(DOCDIR)/fkfd.conf
+	install -D -m 644 conf/demo.conf $(DESTDIR)$(DOCDIR)/demo.conf
+	install -D -m 644 conf/demo.dbc $(DESTDIR)$(DOCDIR)/demo.dbc
 	@if [ -e $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf ]; then \
-	    echo "keeping $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf"; else \
-	    install -D -m 644 conf/fkfd.conf $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf; fi
-	sed 's|/usr/local/bin/fkfd|$(PREFIX)/bin/fkfd|; s|/etc/fkfd/|$(SYSCONFDIR)/fkfd/|' \
-	    systemd/fkfd.service > $(BUILD)/fkfd.service
-	install -D -m 644 $(BUILD)/fkfd.service $(DESTDIR)$(UNITDIR)/fkfd.service
+	    echo "install: keeping $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf"; else \
+	    echo "install -D -m 644 $(TEMPLATE) $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf"; \
+	    install -D -m 644 $(TEMPLATE) $(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf; fi
+	@for u in $(UNITS); do u=$${u#systemd/}; \
+	    echo "install -D -m 644 $(BUILD)/units/$$u $(DESTDIR)$(UNITDIR)/$$u"; \
+	    install -D -m 644 $(BUILD)/units/$$u $(DESTDIR)$(UNITDIR)/$$u || exit 1; done
+
+# Removes what install put there, and fkfd's own folders if empty (under a
+# DESTDIR every folder left empty).  An edited configuration stays, named.
+uninstall: $(TEMPLATE)
+	rm -f $(addprefix $(DESTDIR),$(INSTALLED))
+	@c=$(DESTDIR)$(SYSCONFDIR)/fkfd/fkfd.conf; \
+	if [ -e $$c ] && ! cmp -s $$c $(TEMPLATE); then echo "uninstall: keeping $$c (edited)"; \
+	else rm -f $$c; fi
+	@for d in $(DATADIR)/fkfd $(DOCDIR) $(SYSCONFDIR)/fkfd; do \
+	    rmdir $(DESTDIR)$$d 2>/dev/null || true; done
+ifneq ($(DESTDIR),)
+	@for d in $(sort $(dir $(addprefix $(DESTDIR),$(INSTALLED)))); do \
+	    while [ "$$d" != "$(DESTDIR)/" ] && [ "$$d" != "/" ] && [ "$$d" != "./" ] && \
+	          { [ ! -e "$$d" ] || rmdir "$$d" 2>/dev/null; }; do d=$$(dirname "$$d")/; done; done
+endif
 
 # deps first, then a sub-make: the compiler flags come from pkg-config,
 # which only knows the libraries once deps has installed them

@@ -45,13 +45,14 @@ def test_make_install_into_destdir(tmp_path):
     r = subprocess.run(["make", "-s", "install", "DESTDIR=%s" % dest], cwd=pr.ROOT,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    for f in ("usr/local/bin/fkfd", "etc/fkfd/fkfd.conf", "etc/systemd/system/fkfd.service",
+    for f in ("usr/local/sbin/fkfd", "etc/fkfd/fkfd.conf", "etc/systemd/system/fkfd.service",
               "usr/local/share/doc/fkfd/README.md"):
         assert (dest / f).exists(), f
-    # the installed configuration is the documented one and is valid
-    r = subprocess.run([str(dest / "usr/local/bin/fkfd"), "-c", str(dest / "etc/fkfd/fkfd.conf"),
+    # the installed configuration is the template, refused until edited
+    # (tests/integration/test_package.py checks the message)
+    r = subprocess.run([str(dest / "usr/local/sbin/fkfd"), "-c", str(dest / "etc/fkfd/fkfd.conf"),
                         "--check"], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1 and ": template: " in r.stderr, r.stderr
     # a second install keeps an edited configuration
     (dest / "etc/fkfd/fkfd.conf").write_text("# edited\n")
     subprocess.run(["make", "-s", "install", "DESTDIR=%s" % dest], cwd=pr.ROOT, check=True,
