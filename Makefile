@@ -9,6 +9,7 @@
 #   make spy        lcm-spy with fkfd's types (SPY_ARGS=--lcm-url=...)
 #   make install    fkfd, the template configuration, the systemd units, man
 #                   pages, LCM types (PREFIX, DESTDIR; make uninstall)
+#   make deb        the Debian package, built by debhelper in build/deb
 #   make clean
 
 BUILD    ?= build
@@ -293,6 +294,33 @@ ifneq ($(DESTDIR),)
 	    while [ "$$d" != "$(DESTDIR)/" ] && [ "$$d" != "/" ] && [ "$$d" != "./" ] && \
 	          { [ ! -e "$$d" ] || rmdir "$$d" 2>/dev/null; }; do d=$$(dirname "$$d")/; done; done
 endif
+
+# ---- the Debian package ----------------------------------------------------
+# dpkg-buildpackage (debhelper, debian/) in a copy of the tree under
+# $(BUILD)/deb, so that the tree stays clean; the changelog, and so the
+# package's version, is written there from VERSION.  Then lintian, which
+# fails it on any error.  Packages: tools/deps.sh --deb (make deb-deps).
+DEB_DIR  := $(BUILD)/deb
+DEB_SRC  := $(DEB_DIR)/fkfd-$(VERSION)
+DEB_ARCH  = $(shell dpkg --print-architecture)
+DEB_MAINT := $(shell sed -n 's/^Maintainer: //p' debian/control)
+DEB_DATE  = $(shell git log -1 --format=%aD 2>/dev/null || date -R)
+.PHONY: deb deb-deps
+deb-deps:
+	@tools/deps.sh --deb $(BUILD)
+deb: deb-deps
+	rm -rf $(DEB_DIR)
+	@mkdir -p $(DEB_SRC)
+	tar -c --exclude=./build --exclude=./.git --exclude=__pycache__ --exclude=.pytest_cache . \
+	    | tar -x -C $(DEB_SRC)
+	printf '%s\n' "fkfd ($(VERSION)) unstable; urgency=medium" "" \
+	    "  * fkfd $(VERSION), built by make deb (FKFD_VERSION in src/app/main.c)." "" \
+	    " -- $(DEB_MAINT)  $(DEB_DATE)" > $(DEB_SRC)/debian/changelog
+	@# a clean environment: none of this make's variables (BUILD, PREFIX, ...)
+	cd $(DEB_SRC) && env -u MAKEFLAGS -u MFLAGS -u MAKELEVEL -u BUILD -u DESTDIR -u PREFIX \
+	    dpkg-buildpackage -us -uc -b -j2
+	lintian -I --fail-on error $(DEB_DIR)/fkfd_$(VERSION)_$(DEB_ARCH).changes
+	@ls -1 $(DEB_DIR)/*.deb
 
 # deps first, then a sub-make: the compiler flags come from pkg-config,
 # which only knows the libraries once deps has installed them

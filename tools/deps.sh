@@ -1,9 +1,15 @@
 #!/bin/sh
-# deps.sh BUILD - install what the build and the tests need on Debian 12.
-# Idempotent: installs only what is missing.  As root it runs apt-get; as
-# another user it prints the apt-get line to run and stops.  Then it builds
-# the pinned Python test environment under BUILD/venv.
+# deps.sh [--deb] BUILD - install what the build and the tests need on
+# Debian 12.  Idempotent: installs only what is missing.  As root it runs
+# apt-get; as another user it prints the apt-get line to run and stops.
+# Then it builds the pinned Python test environment under BUILD/venv.
+# --deb (make deb): the packages only, no Python environment.
 set -eu
+DEB=no
+if [ "${1:-}" = --deb ]; then
+    DEB=yes
+    shift
+fi
 BUILD=${1:-build}
 HERE=$(cd "$(dirname "$0")" && pwd)
 
@@ -24,11 +30,20 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 #   user-mode-linux kmod can-utils   vcan inside user-mode Linux (tests/vcan),
 #                               candump/cansend as CAN peers
 #   systemd                     systemd-analyze verify for the unit file
+#   groff-base man-db           the man pages rendered and checked (man -l)
 PACKAGES="build-essential pkg-config libeigen3-dev python3 python3-venv
           libmodbus-dev libconfig-dev libsystemd-dev socat gnuplot-nox
           liblcm-dev libglib2.0-dev
           liblcm-bin liblcm-java default-jdk-headless libjchart2d-java
-          xvfb xauth iproute2 user-mode-linux kmod can-utils systemd"
+          xvfb xauth iproute2 user-mode-linux kmod can-utils systemd
+          groff-base man-db"
+# For make deb only: Debian's own packaging tools.  make check builds the
+# package too (tests/integration/test_package.py), so they are installed
+# whenever this runs; drop this line and that test to keep them off.
+#   debhelper dpkg-dev          dpkg-buildpackage, dh and its helpers
+#   lintian                     the package checker make deb runs
+DEB_PACKAGES="debhelper dpkg-dev lintian"
+PACKAGES="$PACKAGES $DEB_PACKAGES"
 
 missing=""
 for p in $PACKAGES; do
@@ -46,6 +61,8 @@ if [ -n "$missing" ]; then
     apt-get update -qq
     apt-get install -y -qq --no-install-recommends $missing
 fi
+
+[ "$DEB" = no ] || exit 0
 
 # Pinned Python test environment (numpy references, pytest), rebuilt when
 # the requirements change.  The stamp is written last: an interrupted
