@@ -21,14 +21,18 @@
 #include "log.h"
 #include "ring.h"
 
+#include <arpa/inet.h>
 #include <errno.h>
 #include <inttypes.h>
+#include <netinet/in.h>
 #include <pthread.h>
 #include <semaphore.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 typedef struct lp_slot {
     fkfd_snapshot *snap;    /* no register image */
@@ -176,9 +180,51 @@ static lp_shape lp_shape_of(const fkfd_config *cfg, size_t buf_size)
     return sh;
 }
 
+/* LCM 1.3.1's lcm_create fails without a word when the kernel has no route
+ * to a udpm group (a host without a default route).  Ask the kernel first,
+ * as a send would: connect() of a UDP socket to the group looks the route
+ * up and sends nothing.  1, with the group's address, when there is none. */
+static int udpm_no_route(const char *url, char *group, size_t size)
+{
+    static const char scheme[] = "udpm://";
+    char addr[INET_ADDRSTRLEN] = "239.255.76.67"; /* LCM's defaults */
+    long port = 7667;
+    if (strncmp(url, scheme, sizeof scheme - 1) != 0)
+        return 0;
+    const char *p = url + sizeof scheme - 1;
+    size_t n = strcspn(p, ":?");
+    if (n >= sizeof addr)
+        return 0;
+    if (n) {
+        memcpy(addr, p, n);
+        addr[n] = 0;
+    }
+    if (p[n] == ':')
+        port = strtol(p + n + 1, NULL, 10);
+    struct sockaddr_in sa = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port)};
+    if (inet_pton(AF_INET, addr, &sa.sin_addr) != 1)
+        return 0;
+    int fd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    if (fd < 0)
+        return 0;
+    int none = connect(fd, (const struct sockaddr *)&sa, sizeof sa) != 0 && errno == ENETUNREACH;
+    close(fd);
+    snprintf(group, size, "%s", addr);
+    return none;
+}
+
 lp_publisher *lp_create(const fkfd_config *cfg, lp_stats_fn stats, void *ctx, char *err,
                         size_t err_size)
 {
+    char group[INET_ADDRSTRLEN];
+    if (udpm_no_route(lcm_config_of(cfg)->url, group, sizeof group)) {
+        snprintf(err, err_size,
+                 "lcm: no route to the multicast group %s: add one, e.g. `ip route add "
+                 "224.0.0.0/4 dev lo`",
+                 group);
+        return NULL;
+    }
+
     /* the messages first: the encode buffer's size depends on the names */
     lm_msgs msgs;
     lp_shape sh = lp_shape_of(cfg, 0);

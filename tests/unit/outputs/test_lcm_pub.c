@@ -3,18 +3,22 @@
  * only (memq:// and file:// URLs, never a network): every block's three
  * messages reach a subscriber in order; a full queue drops and counts
  * blocks while lp_publish keeps returning at once; stopping sends what
- * is queued; a URL LCM cannot open is an error.
+ * is queued; a URL LCM cannot open is an error; a udpm group without a
+ * route says so (in a private network namespace of a child).
  */
 #include "lcm/lcmpub.h"
 #include "lcm/lcm_config.h"
 #include "lcmplant.h"
 #include "unit.h"
 
+#include <errno.h>
 #include <lcm/eventlog.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -321,11 +325,64 @@ static void test_url_that_does_not_open(void)
                       "open it"));
 }
 
+/* A host without a route to the udpm group (here: a private network
+ * namespace, only lo, down): one line saying what to add; with the route
+ * added, LCM opens.  In a child, so that the namespace is its alone. */
+static int no_route_child(void)
+{
+    char err[256];
+    if (unshare(CLONE_NEWNET) != 0) {
+        printf("    unshare(CLONE_NEWNET): %s (needs root)\n", strerror(errno));
+        return 1;
+    }
+    const fkfd_config *cfg = lcmplant_config("enabled = true; url = \"udpm://?ttl=0\";");
+    if (!cfg || lp_create(cfg, NULL, NULL, err, sizeof err) != NULL)
+        return 2;
+    if (strcmp(err, "lcm: no route to the multicast group 239.255.76.67: add one, e.g. "
+                    "`ip route add 224.0.0.0/4 dev lo`") != 0) {
+        printf("    got: %s\n", err);
+        return 3;
+    }
+    cfg = lcmplant_config("enabled = true; url = \"udpm://239.255.1.2:7700?ttl=0\";");
+    if (!cfg || lp_create(cfg, NULL, NULL, err, sizeof err) != NULL ||
+        !strstr(err, "no route to the multicast group 239.255.1.2: "))
+        return 4;
+    /* the README's line (and lo up, with multicast) */
+    if (system("ip link set lo up && ip link set lo multicast on && "
+               "ip route add 224.0.0.0/4 dev lo") != 0)
+        return 5;
+    lp_publisher *p = lp_create(cfg, NULL, NULL, err, sizeof err);
+    if (!p) {
+        printf("    with the route: %s\n", err);
+        return 6;
+    }
+    lp_destroy(p);
+    return 0;
+}
+
+static void test_udpm_without_a_route(void)
+{
+    fflush(stdout);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int rc = no_route_child();
+        fflush(stdout);
+        _exit(rc);
+    }
+    int status = 0;
+    CHECK(waitpid(pid, &status, 0) == pid);
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+        printf("    child: status %d\n", status);
+    CHECK(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+}
+
 int main(void)
 {
     UNIT_RUN(test_memq_every_block_in_order);
     UNIT_RUN(test_full_queue_drops_never_blocks);
     UNIT_RUN(test_stop_sends_what_is_queued);
     UNIT_RUN(test_url_that_does_not_open);
+    UNIT_RUN(test_udpm_without_a_route);
     return unit_summary("test_lcm_pub");
 }
