@@ -120,6 +120,12 @@ def test_template_is_refused_with_one_line():
         assert r.returncode == 1 and r.stderr.endswith(": template: %s\n" % REASON), mode
 
 
+def test_readme_quotes_the_refusal():
+    line = template_line(built(TEMPLATE))
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    assert "\n    /etc/fkfd/fkfd.conf:%d: template: %s\n" % (line, REASON) in readme
+
+
 def test_template_is_the_reference_without_its_line(tmp_path):
     """Delete the line, and the template is conf/fkfd.conf's plant:
     every key, loading as conf/fkfd.conf does (which keeps template =
