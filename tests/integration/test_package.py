@@ -221,7 +221,9 @@ def test_make_deb(tmp_path):
     listing = run(["dpkg-deb", "-c", str(deb)]).stdout
     files = {ln.split()[-1].lstrip(".") for ln in listing.splitlines()
              if not ln.startswith("d")}
-    unit_dir = "/lib/systemd/system"
+    # where debian/rules puts the units: systemd's own unit folder
+    unit_dir = run(["pkg-config", "--variable=systemdsystemunitdir", "systemd"]).stdout.strip()
+    unit_dir = unit_dir or "/lib/systemd/system"
     want = {"/usr/sbin/fkfd", "/usr/bin/fkfd-spy", "/etc/fkfd/fkfd.conf",
             unit_dir + "/fkfd.service", "/usr/share/fkfd/fkf.lcm",
             "/usr/share/fkfd/fkf_types.jar", "/usr/share/man/man8/fkfd.8.gz",
