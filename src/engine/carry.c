@@ -44,6 +44,7 @@ static void carry_priors(const fkfd_config *cfg, const sf_image *img, carry *out
             if (col[a] >= 0) {
                 c0[col[a]] = r ? r->c[a] : 0;
                 cs[col[a]] = r ? prior_sd(r->cov[a][a], sigma[a]) : sigma[a];
+                out->carried[col[a]] = r != NULL;
             }
         if (r)
             out->kept++;
@@ -60,8 +61,37 @@ static void carry_priors(const fkfd_config *cfg, const sf_image *img, carry *out
     }
     out->start.c0 = c0;
     out->start.c_sigma = cs;
+    out->start.carried = out->carried;
     out->start.x0 = x0;
     out->start.P0 = P0;
+}
+
+/* The checkpoint's information sits on the prior its run had (carried
+ * over by an earlier restart or reload, or configured): the same again. */
+static void exact_priors(const fkfd_config *cfg, const sf_image *img, carry *out)
+{
+    const uint32_t m = cfg->n_cal ? cfg->n_cal : 1;
+    double *c0 = out->arrays, *cs = c0 + m;
+    unsigned char *carried = out->carried;
+    for (uint32_t j = 0; j < m; j++)
+        cs[j] = 1.0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        const int col[3] = {s->bias_col, s->drift_col, s->gain_col};
+        const double sigma[3] = {s->bias_sigma, s->drift_sigma, s->gain_sigma};
+        const sf_sensor_rec *r = &img->sensors[i]; /* the same model: the same order */
+        for (int a = 0; a < 3; a++) {
+            if (col[a] < 0)
+                continue;
+            /* a configured prior may have been retuned: the new one */
+            carried[col[a]] = (r->carried >> a) & 1;
+            c0[col[a]] = carried[col[a]] ? r->prior[a] : 0;
+            cs[col[a]] = carried[col[a]] && r->prior_sd[a] > 0 ? r->prior_sd[a] : sigma[a];
+        }
+    }
+    out->start.c0 = c0;
+    out->start.c_sigma = cs;
+    out->start.carried = carried;
 }
 
 int carry_plan(const fkfd_config *cfg, const sf_image *img, int64_t wall_now_ns,
@@ -78,17 +108,20 @@ int carry_plan(const fkfd_config *cfg, const sf_image *img, int64_t wall_now_ns,
     out->start.gap_blocks = (uint64_t)floor(out->gap_s / cfg->block_period);
     out->exact = exact_allowed && h->model_fp == sf_model_fingerprint(cfg) &&
                  h->n_sensors == cfg->n_sensors && h->n_states == n;
+    out->arrays = calloc(2 * (size_t)m + n + (size_t)n * n, sizeof(double));
+    out->carried = calloc(m, 1);
+    if (!out->arrays || !out->carried) {
+        carry_free(out);
+        snprintf(err, err_size, "out of memory");
+        return -1;
+    }
     if (out->exact) {
         out->start.checkpoint = img->core;
         out->start.checkpoint_size = (size_t)h->core_size;
         out->kept = cfg->n_sensors;
         out->states_kept = n;
+        exact_priors(cfg, img, out);
         return 0;
-    }
-    out->arrays = calloc(2 * (size_t)m + n + (size_t)n * n, sizeof(double));
-    if (!out->arrays) {
-        snprintf(err, err_size, "out of memory");
-        return -1;
     }
     carry_priors(cfg, img, out);
     for (uint32_t i = 0; i < h->n_sensors; i++) {
@@ -105,5 +138,7 @@ int carry_plan(const fkfd_config *cfg, const sf_image *img, int64_t wall_now_ns,
 void carry_free(carry *c)
 {
     free(c->arrays);
+    free(c->carried);
     c->arrays = NULL;
+    c->carried = NULL;
 }

@@ -23,6 +23,7 @@ typedef struct carry {
     uint32_t states_kept;
     double gap_s;              /* seconds between saving and now */
     double *arrays;            /* what start's arrays point into */
+    unsigned char *carried;    /* start.carried */
 } carry;
 
 /* Plan cfg's start from img, saved at img->h->saved_wall_ns, for a run

@@ -27,6 +27,8 @@ struct estimator {
     uint64_t block_base;      /* blocks estimated before this core was made */
     uint64_t model_fp;        /* sf_model_fingerprint(cfg) */
     double *s_now, *cov_s_now; /* n, n x n: est_save's */
+    double *prior, *prior_sd;  /* m: the calibration prior the core was made with */
+    unsigned char *carried;    /* m: 1 where that prior was carried over */
     size_t ckpt_size;         /* of the core's checkpoint */
     fkf_row *rows;
     fkf_term *terms;          /* TERMS_MAX per row */
@@ -145,6 +147,9 @@ static void est_layout(arena *a, void *ctx)
     int32_t *last_row = arena_array(a, int32_t, sh->k);
     sensor_track *track = arena_array(a, sensor_track, sh->k);
     double *s_now = arena_array(a, double, sh->n);
+    double *prior = arena_array(a, double, sh->m);
+    double *prior_sd = arena_array(a, double, sh->m);
+    unsigned char *carried = arena_array(a, unsigned char, sh->m);
     double *cov_s_now = arena_array(a, double, (size_t)sh->n * sh->n);
     void *core_mem = arena_take(a, sh->core_bytes, 1, 64);
     sh->e = NULL;
@@ -161,6 +166,9 @@ static void est_layout(arena *a, void *ctx)
     e->last_row = last_row;
     e->track = track;
     e->s_now = s_now;
+    e->prior = prior;
+    e->prior_sd = prior_sd;
+    e->carried = carried;
     e->cov_s_now = cov_s_now;
     sh->e = e;
     sh->core_mem = core_mem;
@@ -201,7 +209,10 @@ static int resume(estimator *e, const est_start *start, char *err, size_t err_si
         return -1;
     }
     e->time_base = start->time_base;
-    e->block_base = start->checkpoint ? 0 : start->blocks;
+    /* the counter continues: blocks before this core, and the core's own */
+    fkf_summary sm;
+    fkf_get_summary(e->core, &sm);
+    e->block_base = start->blocks >= sm.block ? start->blocks - sm.block : 0;
     return 0;
 }
 
@@ -232,6 +243,11 @@ estimator *est_create(const fkfd_config *cfg, const est_start *start, char *err,
     }
     estimator *e = sh.e;
     rc = fkf_create(&model, sh.core_mem, sh.core_bytes, &e->core);
+    for (uint32_t j = 0; j < model.n_cal; j++) {
+        e->prior[j] = model.c0 ? model.c0[j] : 0.0;
+        e->prior_sd[j] = model.c_sigma[j];
+        e->carried[j] = start && start->carried ? start->carried[j] : 0;
+    }
     free(buf);
     if (rc != FKF_OK) {
         snprintf(err, err_size, "estimator: %s", fkf_strerror(rc));
@@ -461,6 +477,10 @@ int est_save(const estimator *e, double drift_now, int64_t wall_ns, void *buf, s
             if (col[a] < 0)
                 continue;
             r->c[a] = e->c[col[a]];
+            r->prior[a] = e->prior[col[a]];
+            r->prior_sd[a] = e->prior_sd[col[a]];
+            if (e->carried[col[a]])
+                r->carried |= 1u << a;
             for (int b = 0; b < 3; b++)
                 if (col[b] >= 0)
                     r->cov[a][b] = e->cov_c[(size_t)col[a] * e->m + (size_t)col[b]];

@@ -31,6 +31,9 @@ typedef struct est_start {
     /* the priors instead of the configured ones (NULL: configured): c0
      * and c_sigma for every calibration column, x0 and P0 (n x n) */
     const double *c0, *c_sigma, *x0, *P0;
+    /* per calibration column: 1 where c0/c_sigma is carried over, 0 where
+     * it is the configured prior (NULL: none carried) */
+    const unsigned char *carried;
     double time_base;          /* the drift terms' time at this run's t0, s */
     uint64_t blocks;           /* blocks estimated before (without a checkpoint) */
     uint64_t gap_blocks;       /* blocks fkfd was down: forecast (fkf_forecast) */

@@ -53,9 +53,14 @@ typedef struct sf_sensor_rec {
     char name[CFG_NAME_MAX];
     uint64_t identity;         /* sf_sensor_identity: what it measures and its terms */
     uint32_t terms;            /* SF_BIAS | SF_DRIFT | SF_GAIN */
-    uint32_t pad;
+    uint32_t carried;          /* of those bits, the terms whose prior was carried
+                                  over (else the configured one: retunable) */
     double c[3];               /* bias, drift, gain; 0 where absent */
     double cov[3][3];          /* their covariance */
+    /* the prior the saving run had (its configured one, or one carried
+     * over from an earlier run): the checkpoint's information is on top
+     * of it, so an exact restore needs it again */
+    double prior[3], prior_sd[3];
 } sf_sensor_rec;
 
 /* A state file in memory, checked (sf_parse) or to be written (sf_layout). */

@@ -46,12 +46,15 @@ static int load(fkfd_config *dst, const char *text)
     return 0;
 }
 
-/* blocks of REF = level and B = level + 0.3 + noise-free, level a ramp */
-static void feed(estimator *e, const fkfd_config *cfg, int64_t first, int n, fkfd_snapshot *snap)
+/* blocks first.. of REF = level, B = level + 0.3, C = level - 0.2 (no
+ * noise), level a ramp over the blocks; shift: the ramp's block of the
+ * first (a restarted run's block 0 is the stopped run's next block) */
+static void feed_from(estimator *e, const fkfd_config *cfg, int64_t first, int n,
+                      fkfd_snapshot *snap, int64_t shift)
 {
     fkfd_sample s[3];
     for (int64_t k = first; k < first + n; k++) {
-        double level = 1.0 + 0.001 * (double)k;
+        double level = 1.0 + 0.001 * (double)(k + shift);
         int64_t t = k * 100000000LL + 50000000LL;
         s[0] = (fkfd_sample){.t_ns = t, .sensor = 0, .value = level};
         s[1] = (fkfd_sample){.t_ns = t, .sensor = 1, .value = level + 0.3};
@@ -59,6 +62,11 @@ static void feed(estimator *e, const fkfd_config *cfg, int64_t first, int n, fkf
         asm_block b = {.index = k, .n = cfg->n_sensors < 3 ? 2 : 3, .samples = s};
         est_block(e, &b, 0, snap);
     }
+}
+
+static void feed(estimator *e, const fkfd_config *cfg, int64_t first, int n, fkfd_snapshot *snap)
+{
+    feed_from(e, cfg, first, n, snap, 0);
 }
 
 static void *save(const estimator *e, double drift, int64_t wall, size_t *len)
@@ -248,6 +256,24 @@ static void test_changed_configuration_carries_by_sensor(void)
     CHECK(carry_plan(&a_cfg, &img2, 5100000000LL, 1, &plan2, err, sizeof err) == 0);
     CHECK(!plan2.exact && plan2.kept == 2 && plan2.added == 0 && plan2.removed == 1);
     carry_free(&plan2);
+    /* a kill -9 after that reload: the exact restore continues the filter
+     * that stopped, on the prior it had (carried), with its block counter */
+    carry plan3;
+    CHECK(carry_plan(&b_cfg, &img2, 5100000000LL, 1, &plan3, err, sizeof err) == 0);
+    CHECK(plan3.exact);
+    estimator *r3 = est_create(&b_cfg, &plan3.start, err, sizeof err);
+    CHECK(r3);
+    fkfd_snapshot *s4 = snap_alloc(1, 3);
+    feed(r, &b_cfg, 1, 1, s3);
+    feed_from(r3, &b_cfg, 0, 1, s4, 1);
+    CHECK(s4->block == s3->block && s3->block == 62);
+    for (int i = 1; i < 3; i++) {
+        CHECK_CLOSE(s4->sensors[i].bias, s3->sensors[i].bias, 1e-9);
+        CHECK_CLOSE(s4->sensors[i].bias_sd, s3->sensors[i].bias_sd, 1e-9);
+    }
+    carry_free(&plan3);
+    est_destroy(r3);
+    snap_free(s4);
     carry_free(&plan);
     free(buf);
     free(buf2);
