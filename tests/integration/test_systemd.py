@@ -1,0 +1,335 @@
+"""fkfd under a real systemd: tests/systemd/systemd-run boots user-mode
+Linux with systemd as PID 1 on the host's root (read-only, an overlay on a
+tmpfs over it), and systemd_scenario.py runs the scenarios inside.
+
+First the harness itself (a command under systemd, its exit status and
+streams carried out, the host untouched, the timeout, the failure when
+user-mode Linux is missing).  Then two boots, each one scenario run once
+per module and shared by its tests (a boot costs about 10 s):
+
+  service: a. active only after READY; b. a reload with a broken
+           configuration keeps the old one; d. SIGSTOP -> the watchdog
+           kills, Restart= restarts; g. fkfd.socket serves port 502
+  persist: e. kill -9 -> restarted, calibrations restored; c. a reload
+           that adds a sensor keeps the others' calibrations; e again
+           after that reload; f. systemctl stop writes the final checkpoint
+
+The installation is `make install DESTDIR=...` copied into the machine's
+root; the plant simulator serves on its loopback.  Never skipped: without
+user-mode Linux or systemd, systemd-run fails with what to install.
+"""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SYSTEMD_RUN = os.path.join(ROOT, "tests", "systemd", "systemd-run")
+PY = os.path.join(ROOT, "build", "venv", "bin", "python")
+SCENARIO = os.path.join(ROOT, "tests", "integration", "systemd_scenario.py")
+MODE_LINE = re.compile(r"^systemd-run: inside user-mode Linux \S+, systemd as PID 1$", re.M)
+PID1_LINE = re.compile(r"^systemd-run: PID 1 is systemd, systemd (\S+), system (\S+) after ", re.M)
+CONF = "/etc/fkfd/fkfd.conf"
+STATE = "/var/lib/fkfd/fkfd.state"
+PRIOR = {"L1": 0.2, "L2": 0.2, "T1": 5.0, "L3": 0.3}
+CALIBRATED = ("L1", "L2", "T1")
+
+
+def systemd_run(args, timeout, env=None):
+    """systemd-run --timeout timeout ARGS: (status, stdout, stderr, seconds)."""
+    cmd = [SYSTEMD_RUN, "--timeout", str(timeout)] + list(args)
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(timeout=timeout + 30)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)    # systemd-run kills UML and cleans up
+        try:
+            out, err = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        raise AssertionError("systemd-run did not finish in %d s: %r\n%s\n%s"
+                             % (timeout + 30, cmd, out, err))
+    return proc.returncode, out, err, time.monotonic() - t0
+
+
+def under_systemd(err):
+    """The lines saying where it ran: user-mode Linux, systemd as PID 1."""
+    assert MODE_LINE.search(err), "no 'systemd-run: inside user-mode Linux' line:\n" + err
+    m = PID1_LINE.search(err)
+    assert m, "no 'systemd-run: PID 1 is systemd' line:\n" + err
+    return m
+
+
+# ---- the harness ----
+
+def test_harness_runs_a_command_under_systemd(tmp_path):
+    script = r"""
+echo to-stdout; echo to-stderr >&2
+echo "PID1 $(cat /proc/1/comm)"
+echo "VERSION $(systemctl show -p Version --value)"
+echo "STATE $(systemctl is-system-running)"
+echo "UNITS $(systemctl list-units --type=service --state=running --plain --no-legend | wc -l)"
+touch /etc/systemd-run-probe && echo "ETC written"
+echo inside >"$OUT/written"
+exit 7
+"""
+    env = dict(os.environ, OUT=str(tmp_path))
+    rc, out, err, took = systemd_run(["--bind", str(tmp_path), "--", "bash", "-c", script], 120,
+                                     env=env)
+    m = under_systemd(err)
+    assert rc == 7, (out, err)
+    lines = out.splitlines()
+    assert lines[0] == "to-stdout" and "to-stderr" in err.splitlines(), (out, err)
+    assert "PID1 systemd" in lines, out
+    # the host's own systemd package, running as PID 1 in there
+    host = subprocess.run(["systemctl", "--version"], capture_output=True, text=True).stdout
+    assert "VERSION %s" % m.group(1) in lines and m.group(1) in host.splitlines()[0], (out, host)
+    assert m.group(2) in ("running", "degraded") and "STATE %s" % m.group(2) in lines, (out, err)
+    assert "ETC written" in lines
+    # what it wrote went to the overlay, but the --bind folder is the host's
+    assert not os.path.exists("/etc/systemd-run-probe")
+    assert (tmp_path / "written").read_text() == "inside\n"
+    assert took < 90, took
+
+
+def test_harness_timeout_kills_the_run():
+    rc, out, err, took = systemd_run(["--", "sleep", "600"], 5)
+    assert MODE_LINE.search(err), err
+    assert rc == 124, (rc, out, err)
+    assert "timed out after 5 s" in err, err
+    assert took < 25, took
+
+
+def test_harness_without_uml_fails_with_status_2(tmp_path):
+    marker = tmp_path / "ran"
+    env = dict(os.environ, SYSTEMD_RUN_UML=str(tmp_path / "no-such-linux.uml"))
+    rc, out, err, _ = systemd_run(["--", "touch", str(marker)], 20, env=env)
+    assert rc == 2, (rc, out, err)
+    assert "apt-get install user-mode-linux kmod systemd" in err, err
+    assert not marker.exists()
+
+
+def test_harness_writes_through_test_folders_only(tmp_path):
+    for bad in ("/etc", "/", "/work/../etc", str(tmp_path / "missing")):
+        rc, out, err, took = systemd_run(["--bind", bad, "--", "true"], 20)
+        assert rc == 2 and "--bind" in err and took < 10, (bad, rc, err)
+
+
+# ---- the scenarios ----
+
+class Boot:
+    def __init__(self, name, rc, out, err, seconds, findings):
+        self.name, self.rc, self.out, self.err = name, rc, out, err
+        self.seconds, self.findings = seconds, findings
+
+    def part(self, name):
+        """The findings of one part, which must have run to its end."""
+        assert self.findings is not None, "scenario %s wrote no findings (exit %s):\n%s\n%s" % (
+            self.name, self.rc, self.out[-3000:], self.err[-6000:])
+        assert "error" not in self.findings, "scenario %s failed:\n%s\n%s" % (
+            self.name, self.findings["error"], self.err[-3000:])
+        p = self.findings["parts"].get(name)
+        assert p is not None, "scenario %s has no part %s: %s" % (
+            self.name, name, sorted(self.findings["parts"]))
+        assert "error" not in p, "%s/%s failed:\n%s\n--- fkfd's journal:\n%s" % (
+            self.name, name, p["error"], p.get("journal", ""))
+        return p
+
+
+def boot(name, tmp_path_factory, timeout=180):
+    """One systemd-run boot running scenario name: a Boot."""
+    out = tmp_path_factory.mktemp("systemd-" + name)
+    dest = out / "root"
+    r = subprocess.run(["make", "-s", "install", "DESTDIR=%s" % dest], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, "make install: " + r.stdout + r.stderr
+    rc, so, se, took = systemd_run(["--bind", str(out), "--", PY, SCENARIO, name, str(dest),
+                                    str(out)], timeout)
+    under_systemd(se)
+    path = out / "findings.json"
+    findings = json.loads(path.read_text()) if path.exists() else None
+    return Boot(name, rc, so, se, took, findings)
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    return boot("service", tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def persist(tmp_path_factory):
+    return boot("persist", tmp_path_factory)
+
+
+def journal_has(p, pattern):
+    rx = re.compile(pattern)
+    lines = [m if isinstance(m, str) else m[1] for m in p.get("journal", [])]
+    return [ln for ln in lines if rx.search(ln)]
+
+
+def test_active_only_after_ready(service):
+    """a. During `systemctl start` the unit is "activating" while fkfd
+    serves no block yet, and "active" only once a block is served (READY
+    after the first block); STATUS names the links."""
+    p = service.part("ready")
+    s = p["samples"]
+    assert p["start_rc"] == 0, p["start_stderr"]
+    states = [x[2] for x in s]
+    assert "activating" in states, s
+    first = states.index("activating")
+    assert set(states[:first]) <= {"inactive"} and set(states[first:]) <= {"activating", "active"}, s
+    assert states[-1] == "active", s
+    # activating while no block is served (busy before the first block, or
+    # not listening yet)
+    waiting = [x for x in s if x[2] == "activating" and not isinstance(x[1], int)
+               and not isinstance(x[3], int)]
+    assert waiting, s
+    # active: READY came, so a block was there before it
+    for x in s:
+        if x[2] == "active":
+            assert isinstance(x[3], int) and x[3] >= 1, (x, s)
+    assert p["show"]["ActiveState"] == "active", p["show"]
+    # READY no sooner than the first block (1 s after start)
+    assert p["ready_after_exec"] >= 0.9 * p["block_period"], p["ready_after_exec"]
+    assert isinstance(p["block_after"], int) and p["block_after"] >= 1, p["block_after"]
+    text = p["status_text"]
+    assert re.search(r"\blinks?\b", text) and ("dead" in text or "2/3" in text), text
+
+
+def test_reload_with_a_broken_config_keeps_running(service):
+    """b. systemctl reload with a broken configuration: the same process
+    keeps running with the old one, and the journal names FILE:LINE."""
+    p = service.part("reload_broken")
+    b, a = p["before"], p["after"]
+    assert a["active"] == "active" and a["pid"] == b["pid"] and a["restarts"] == b["restarts"], p
+    assert a["snapshot_block"] >= b["snapshot_block"] + 2, p      # still estimating
+    assert a["n_sensors"] == 6, a                                  # the old map
+    assert p["line"], "no journal line naming %s:%d (%s); systemctl reload: exit %s %s\n%s" % (
+        CONF, p["broken_line"], p["broken_text"], p["reload_rc"], p["reload_stderr"],
+        "\n".join(p["journal"]))
+
+
+def test_watchdog_kills_and_restarts_a_stopped_fkfd(service):
+    """d. SIGSTOP: fkfd stops feeding the watchdog (WatchdogSec=2s in the
+    test's drop-in); systemd kills it and Restart= starts a new one."""
+    p = service.part("watchdog")
+    b, a = p["before"], p["after"]
+    assert b["watchdog"] == "2s", b
+    assert a["restarts"] == b["restarts"] + 1, p["timeline"]
+    assert a["pid"] != b["pid"] and not a["old_alive"] and a["active"] == "active", p
+    assert a["block"] >= 1, a
+    fired = [t for t, m in p["journal"] if "Watchdog timeout" in m]
+    assert fired, p["journal"]
+    assert 1.8 <= fired[0] <= 6.0, (fired, p["journal"])
+    assert any("result 'watchdog'" in m for _, m in p["journal"]), p["journal"]
+
+
+def test_socket_activation_serves_port_502(service):
+    """g. fkfd.socket (ListenStream=502) starts fkfd.service on the first
+    connection; fkfd serves its registers on 502 with no capability."""
+    p = service.part("socket")
+    assert p["start_rc"] == 0 and p["socket_active"] == "active", p
+    assert p["service_before"] == "inactive", p        # started by the connection
+    assert isinstance(p["first_block"], int) and p["first_block"] >= 1, p
+    assert p["snapshot"]["magic"] == 0x464B and p["snapshot"]["n_sensors"] == 6, p["snapshot"]
+    assert p["service_after"] == "active", p
+    assert p["caps"]["CapEff"] == "0000000000000000", p["caps"]
+    assert p["caps"]["CapPrm"] == "0000000000000000", p["caps"]
+    assert p["uid"][0] != "0", p["uid"]
+
+
+def test_first_start_without_a_state(persist):
+    """The first start finds no checkpoint (and says so); the biases are
+    learnt within 10 s; checkpoints appear in the StateDirectory."""
+    p = persist.part("start")
+    assert journal_has({"journal": p["journal_start"]},
+                       r"^state: none (usable )?in /var/lib/fkfd: starting from the priors"), \
+        p["journal_start"]
+    for s in CALIBRATED:
+        assert p["cal"][s][1] < 0.2 * PRIOR[s], (s, p["cal"])
+    assert "fkfd.state" in (p["state_files"] or []), p["state_files"]
+
+
+def cal_continues(before, after, names):
+    """Each sensor's offset and its sd go on (a reset to the prior would
+    give sd of the prior, or the few-blocks sd, many times larger)."""
+    for s in names:
+        b0, sd0, _ = before[s]
+        b1, sd1, _ = after[s]
+        assert sd1 <= 1.5 * sd0 and sd1 < 0.2 * PRIOR[s], "%s: sd %g -> %g" % (s, sd0, sd1)
+        assert abs(b1 - b0) <= 5 * max(sd0, sd1), "%s: offset %g -> %g (sd %g)" % (s, b0, b1, sd0)
+
+
+def test_reload_adding_a_sensor_keeps_calibrations(persist):
+    """c. A reload that adds sensor L3: the same process goes on, the old
+    sensors' offsets and sd continue, L3 starts at its prior."""
+    persist.part("start")
+    p = persist.part("reload_add")
+    assert p["after"]["pid"] == p["before"]["pid"], p
+    assert re.search(r"^reload: 5 sensors kept, 1 added, 0 removed", p["line"]), p["line"]
+    cal_continues(p["before"]["cal"], p["after"]["cal"], CALIBRATED)
+    b, sd, _ = p["after"]["cal"]["L3"]
+    assert 0.85 * PRIOR["L3"] <= sd <= 1.001 * PRIOR["L3"], ("L3 sd", sd)
+    assert abs(b) < 0.25, ("L3 offset", b)
+
+
+def restored(p, sensors):
+    """kill -9 (part p): restarted by systemd, the last periodic
+    checkpoint restored: the block counter and the offsets and their sd
+    go on, not back at the priors."""
+    b, a = p["before"], p["after"]
+    assert a["restarts"] == b["restarts"] + 1 and a["pid"] != b["pid"], p
+    lines = [ln for ln in p["state_lines"] if ln.startswith("state: restored")]
+    assert lines, p["journal"]
+    m = re.match(r"state: restored (\d+) sensors from %s \(saved ([0-9.]+) s ago[;)]"
+                 % re.escape(STATE), lines[0])
+    assert m, lines[0]
+    assert int(m.group(1)) == sensors, lines[0]
+    # no more than one checkpoint interval lost (1 s) plus the restart
+    assert float(m.group(2)) <= 1.0 + p["restarted_after"] + 2.0, (lines[0], p["restarted_after"])
+    # the block counter goes on from the checkpoint (1 s = 10 blocks)
+    assert a["block"] >= b["block"] - 15, ("block counter", b["block"], a["block"])
+    cal_continues(b["cal"], a["cal"], sorted(b["cal"]))
+
+
+def test_kill9_restores_calibrations(persist):
+    """e. kill -9: systemd restarts fkfd, which restores its checkpoint."""
+    persist.part("start")
+    restored(persist.part("kill9"), 5)
+
+
+def test_kill9_after_a_reload_restores_calibrations(persist):
+    """e after c: the checkpoints written after a reload that added a
+    sensor restore as well (all six sensors' calibrations)."""
+    persist.part("reload_add")
+    p = persist.part("kill9_after_reload")
+    assert sorted(p["before"]["cal"]) == ["L1", "L2", "L3", "T1"], p["before"]
+    restored(p, 6)
+
+
+def test_stop_writes_the_final_checkpoint(persist):
+    """f. systemctl stop: fkfd writes its checkpoint on the way out (a
+    new fkfd.state written during the stop, the previous one kept, a
+    journal line), and `fkfd --state` shows what it holds."""
+    persist.part("start")
+    p = persist.part("stop")
+    assert p["stop_rc"] == 0 and p["after"]["active"] in ("inactive", "failed"), p
+    st, prev = p["after"]["state"], p["after"]["prev"]
+    assert st and prev, p["after"]
+    w0, w1 = p["stop_window"]
+    assert w0 - 0.01 <= st["mtime"] <= w1 + 0.01, (st, p["stop_window"])
+    if p["before"]["state"]:
+        assert st["sha256"] != p["before"]["state"]["sha256"], p
+    assert journal_has(p, r"^state: saved %s at stop" % re.escape(STATE)), p["journal"]
+    show = p["show_state"]
+    assert show["rc"] == 0, show
+    for s in CALIBRATED:
+        assert s in show["stdout"], show["stdout"]
