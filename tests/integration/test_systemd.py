@@ -260,11 +260,15 @@ def test_first_start_without_a_state(persist):
 
 def cal_continues(before, after, names):
     """Each sensor's offset and its sd go on (a reset to the prior would
-    give sd of the prior, or the few-blocks sd, many times larger)."""
+    give sd of the prior, or the few-blocks sd, many times larger).  A
+    sensor that has not learnt much yet (L3, noisy and added late: its sd
+    still near its prior) can only be held to going on."""
     for s in names:
         b0, sd0, _ = before[s]
         b1, sd1, _ = after[s]
-        assert sd1 <= 1.5 * sd0 and sd1 < 0.2 * PRIOR[s], "%s: sd %g -> %g" % (s, sd0, sd1)
+        assert sd1 <= 1.5 * sd0, "%s: sd %g -> %g" % (s, sd0, sd1)
+        if s in CALIBRATED:
+            assert sd1 < 0.2 * PRIOR[s], "%s: sd %g -> %g (prior %g)" % (s, sd0, sd1, PRIOR[s])
         assert abs(b1 - b0) <= 5 * max(sd0, sd1), "%s: offset %g -> %g (sd %g)" % (s, b0, b1, sd0)
 
 
