@@ -124,3 +124,12 @@ def harness_csv(harness_run):
         assert p.returncode == 0, p.stderr
         return p.stdout.decode()
     return run
+
+
+@pytest.fixture
+def stack(tmp_path):
+    """The processes of one test (plantrun.Stack), stopped at its end."""
+    import plantrun as pr
+    s = pr.Stack(tmp_path)
+    yield s
+    s.close()

@@ -45,13 +45,6 @@ def write_plant(tmp_path, outage="", rtu=None, failure=""):
     return str(conf), str(plant), (pa, pb, ps)
 
 
-@pytest.fixture
-def stack(tmp_path):
-    s = pr.Stack(tmp_path)
-    yield s
-    s.close()
-
-
 def f32(x):
     return struct.unpack("<f", struct.pack("<f", x))[0]
 

@@ -19,8 +19,6 @@ import signal
 import subprocess
 import time
 
-import pytest
-
 import plantrun as pr
 from plantrun import fkfdrun
 
@@ -36,17 +34,6 @@ def write(tmp_path, state_dir, sensors=(), save=SAVE):
     plant = tmp_path / "truth.conf"
     plant.write_text(fkfdrun.tank_plant())
     return str(conf), str(plant), (pa, pb, ps)
-
-
-@pytest.fixture
-def stack(tmp_path):
-    s = pr.Stack(tmp_path)
-    yield s
-    s.close()
-
-
-def offsets(v):
-    return {n: (v["sensor.%s.bias" % n], v["sensor.%s.bias.sd" % n]) for n in BIASED}
 
 
 def wait_saved(state_dir, after=0.0, timeout=10.0):

@@ -16,8 +16,6 @@ import re
 import subprocess
 import threading
 
-import pytest
-
 import plantrun as pr
 from plantrun import fkfdrun
 
@@ -141,13 +139,6 @@ def check_number(text, name, block, snaps):
 def run_status(conf, *args):
     return subprocess.run([pr.need(pr.FKFD), "-c", conf, "--status"] + list(args),
                           capture_output=True, text=True, timeout=20)
-
-
-@pytest.fixture
-def stack(tmp_path):
-    s = pr.Stack(tmp_path)
-    yield s
-    s.close()
 
 
 def start(stack, tmp_path):
