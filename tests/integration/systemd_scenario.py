@@ -21,6 +21,8 @@ systemd inside user-mode Linux.
   service: ready (a), reload_broken (b), watchdog (d), socket (g)
   persist: start, kill9 (e), reload_add (c), kill9_after_reload (e after
            c), stop (f)
+  plant:   links (Modbus TCP and RTU, CAN on vcan0, LCM on udpm, the
+           Modbus server and the state file, all at once)
 """
 
 import hashlib
@@ -600,7 +602,195 @@ def scenario_persist(sc):
     sc.part("stop", part_stop)
 
 
-SCENARIOS = {"service": scenario_service, "persist": scenario_persist}
+# ---- plant: every kind of link at once ----
+
+# RTU: plantsim answers on one end of a socat pty pair, fkfd opens the
+# other (links in /run/fkfd-rtu: the unit's PrivateTmp hides /tmp).  A
+# pty is a char-pts device, which the shipped unit does not allow: the
+# scenario's drop-in allows it (DeviceAllow=char-pts rw).  A plant's RTU
+# port is a ttyS/ttyUSB/ttyACM, which the shipped unit allows; user-mode
+# Linux's /dev/ttyS* lines lead nowhere (ssl=null), so nothing could answer.
+RTU_DIR = "/run/fkfd-rtu"
+RTU_FKFD, RTU_PLANT = RTU_DIR + "/fkfd", RTU_DIR + "/plant"
+RTU_LINK = ('{ name = "r"; type = "rtu"; device = "%s"; baud = 19200; unit_id = 7;\n'
+            '     poll_period = 0.2; timeout = 0.15; reconnect_max = 0.5; }' % RTU_FKFD)
+RTU_SENSOR = ('{ name = "L3"; link = "r"; function = 3; address = 5; type = "uint32";\n'
+              '     word_order = "CDAB"; scale = 0.0001; sigma = 0.01;\n'
+              '     measures = { level = 1.0; }; bias = 0.2; }')
+RTU_PLANT_SENSOR = '{ name = "L3"; bias = 0.03; }'
+# CAN: sensor C1 on vcan0 (made here: modules from the UML module folder),
+# fed by cansend: 1234 (intel, 16 bits at bit 0) * 0.001 = 1.234
+CAN_LINK = '{ name = "bus0"; type = "can"; interface = "vcan0"; }'
+CAN_SENSOR = ('{ name = "C1"; link = "bus0"; can_id = 0x181; extended = false;\n'
+              '     start_bit = 0; length = 16; scale = 0.001; sigma = 0.01;\n'
+              '     measures = { level = 1.0; }; bias = 0.5; }')
+CAN_FRAME, CAN_VALUE = "181#D204", 1.234
+LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+LCM_CHANNEL = "FKF_ESTIMATE"
+STALE = 1
+
+
+def plant_fkfd_config():
+    """The tank, link r (RTU) and bus0 (CAN), LCM on udpm, checkpoints in
+    the StateDirectory (directory "" = $STATE_DIRECTORY)."""
+    return fkfdrun.tank_config(
+        PLANT_PORTS[0], PLANT_PORTS[1], SERVER_PORT, links=[RTU_LINK, CAN_LINK],
+        sensors=[RTU_SENSOR, CAN_SENSOR],
+        more=['lcm = { enabled = true; url = "%s"; };' % LCM_URL,
+              'state = { directory = ""; save_interval = %g; };' % SAVE_INTERVAL])
+
+
+def plant_sim_config():
+    """What plantsim serves: links a and b, and r on its pty end."""
+    return fkfdrun.tank_config(PLANT_PORTS[0], PLANT_PORTS[1], SERVER_PORT,
+                               links=[RTU_LINK], sensors=[RTU_SENSOR])
+
+
+def sh(rec, cmd, timeout=20):
+    """A set-up command (as a plant's boot would do it): its exit status
+    and output recorded, an error raised when it fails."""
+    r = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=timeout)
+    rec.setdefault("setup", []).append([cmd, r.returncode, (r.stdout + r.stderr)[-500:]])
+    if r.returncode != 0:
+        raise RuntimeError("%s: exit %d: %s" % (cmd, r.returncode, (r.stderr or r.stdout)))
+    return r.stdout
+
+
+def setup_vcan(rec):
+    """vcan0 up; the modules come from the UML module folder (the host's
+    /lib/modules is not UML's), as in tests/vcan/vcan-run."""
+    rel = os.uname().release
+    mods = None
+    for d in ("/usr/lib/uml/modules/" + rel, "/lib/uml/modules/" + rel):
+        if os.path.isdir(d):
+            mods = d
+            break
+    assert mods, "no UML module folder for %s" % rel
+    sh(rec, "mkdir -p /run/modroot/lib/modules && ln -sfn %s /run/modroot/lib/modules/%s"
+       % (mods, rel))
+    sh(rec, "modprobe -d /run/modroot -a vcan can can-raw")
+    sh(rec, "ip link add dev vcan0 type vcan && ip link set vcan0 up")
+
+
+class CanFeeder:
+    """cansend CAN_FRAME on vcan0 every 50 ms, in a thread."""
+    def __init__(self):
+        import threading
+        self.stop_ev = threading.Event()
+        self.sent = self.failed = 0
+        self.t = threading.Thread(target=self.run, daemon=True)
+        self.t.start()
+
+    def run(self):
+        while not self.stop_ev.is_set():
+            r = subprocess.run(["cansend", "vcan0", CAN_FRAME], capture_output=True)
+            if r.returncode == 0:
+                self.sent += 1
+            else:
+                self.failed += 1
+            self.stop_ev.wait(0.05)
+
+    def stop(self):
+        self.stop_ev.set()
+        self.t.join(5)
+
+
+class LcmCounter:
+    """A python LCM subscriber (build/venv's lcm) on LCM_URL counting
+    LCM_CHANNEL messages, in a thread."""
+    def __init__(self):
+        import threading
+        import lcm
+        self.lc = lcm.LCM(LCM_URL)
+        self.n = 0
+        self.sizes = set()
+        self.lc.subscribe(LCM_CHANNEL, self.on)
+        self.stop_ev = threading.Event()
+        self.t = threading.Thread(target=self.run, daemon=True)
+        self.t.start()
+
+    def on(self, channel, data):
+        self.n += 1
+        self.sizes.add(len(data))
+
+    def run(self):
+        while not self.stop_ev.is_set():
+            self.lc.handle_timeout(100)
+
+    def stop(self):
+        self.stop_ev.set()
+        self.t.join(5)
+
+
+def part_links(sc, rec):
+    """The installed unit with Modbus TCP (a, b) and RTU (r) links, CAN on
+    vcan0, LCM on udpm and the state file: active, all links up, the CAN
+    and RTU sensors' values in the registers, LCM messages, fkfd.state."""
+    feeder = lcm_rx = None
+    try:
+        feeder = CanFeeder()
+        lcm_rx = LcmCounter()
+        t0 = mono()
+        sc.start()
+        rec["start_s"] = round(mono() - t0, 2)
+        rec["journal_start"] = [m for _, _, m in journal(t0)]
+        snap = sc.snapshot(blocks=30, timeout=20)
+        # STATUS is sent every few seconds: wait for one naming the links
+        rec["status_text"] = wait_for(
+            lambda: (lambda t: t if "links up" in t else None)(show("StatusText")["StatusText"]),
+            "a StatusText naming the links", 15)
+        snap = sc.snapshot(blocks=snap["block"] + 10, timeout=20)
+        rec["block"] = snap["block"]
+        rec["sensors"] = {s: {"raw": snap["sensor.%s.raw" % s],
+                              "status": snap["sensor.%s.status" % s]}
+                          for s in ("L1", "L2", "T1", "L3", "C1")}
+        rec["n_sensors"] = snap["n_sensors"]
+        time.sleep(SAVE_INTERVAL + 0.5)
+        rec["state"] = file_info(STATE)
+        rec["state_files"] = sorted(os.listdir(STATE_DIR)) if os.path.isdir(STATE_DIR) else None
+        rec["active"] = is_active()
+        rec["show"] = show("StatusText", "NRestarts", "StateDirectory", "DropInPaths")
+        # one DeviceAllow= line per device
+        rec["device_allow"] = [ln.split("=", 1)[1] for ln in systemctl(
+            "show", UNIT, "-pDeviceAllow", check=True).stdout.splitlines() if "=" in ln]
+        rec["journal"] = [m for _, _, m in journal(t0)]
+    finally:
+        if feeder:
+            feeder.stop()
+            rec["can_sent"], rec["can_failed"] = feeder.sent, feeder.failed
+        if lcm_rx:
+            lcm_rx.stop()
+            rec["lcm_messages"], rec["lcm_sizes"] = lcm_rx.n, sorted(lcm_rx.sizes)
+
+
+def scenario_plant(sc):
+    sc.install()
+    f = {}
+    sc.f["setup"] = f
+    setup_vcan(f)
+    # udpm LCM on a machine without a default route: the multicast route
+    # (README: running in production)
+    sh(f, "ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo")
+    os.makedirs(RTU_DIR, exist_ok=True)
+    # the pty ends group dialout, mode 660, as a plant's udev makes a
+    # serial port: fkfd (DynamicUser, SupplementaryGroups=dialout) opens it
+    sc.stack.start("socat", ["socat", "pty,raw,echo=0,group=dialout,mode=660,link=" + RTU_FKFD,
+                             "pty,raw,echo=0,link=" + RTU_PLANT])
+    wait_for(lambda: os.path.exists(RTU_FKFD) and os.path.exists(RTU_PLANT), "socat's ptys", 10)
+    f["rtu_device"] = sh(f, "ls -lL %s" % RTU_FKFD)
+    # the one drop-in: the RTU line is a pty here (see RTU_DIR above)
+    sc.dropin("[Service]\n# the test's RTU line is a socat pty (char-pts); a plant's is a\n"
+              "# ttyS/ttyUSB/ttyACM, which the shipped unit allows\nDeviceAllow=char-pts rw\n")
+    sc.configure(plant_fkfd_config(), "fkfd.conf")
+    conf = sc.write("plantsim.conf", plant_sim_config())
+    plant = sc.write("plant.conf", fkfdrun.tank_plant(sensors=[RTU_PLANT_SENSOR]))
+    sc.stack.serve_plant(conf, plant, PLANT_PORTS, extra=["--rtu-device", "r=" + RTU_PLANT],
+                         timeout=20)
+    sc.part("links", part_links)
+
+
+SCENARIOS = {"service": scenario_service, "persist": scenario_persist,
+             "plant": scenario_plant}
 
 
 def under_systemd_in_uml():

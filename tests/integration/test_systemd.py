@@ -4,7 +4,7 @@ tmpfs over it), and systemd_scenario.py runs the scenarios inside.
 
 First the harness itself (a command under systemd, its exit status and
 streams carried out, the host untouched, the timeout, the failure when
-user-mode Linux is missing).  Then two boots, each one scenario run once
+user-mode Linux is missing).  Then three boots, each one scenario run once
 per module and shared by its tests (a boot costs about 10 s):
 
   service: a. active only after READY; b. a reload with a broken
@@ -13,6 +13,9 @@ per module and shared by its tests (a boot costs about 10 s):
   persist: e. kill -9 -> restarted, calibrations restored; c. a reload
            that adds a sensor keeps the others' calibrations; e again
            after that reload; f. systemctl stop writes the final checkpoint
+  plant:   the unit doing fkfd's job with every kind of link at once:
+           Modbus TCP and RTU, CAN on vcan0, LCM on udpm, the Modbus
+           server, the state file
 
 The installation is `make install DESTDIR=...` copied into the machine's
 root; the plant simulator serves on its loopback.  Never skipped: without
@@ -167,6 +170,11 @@ def service(tmp_path_factory):
 @pytest.fixture(scope="module")
 def persist(tmp_path_factory):
     return boot("persist", tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory):
+    return boot("plant", tmp_path_factory, timeout=90)
 
 
 def journal_has(p, pattern):
@@ -337,3 +345,41 @@ def test_stop_writes_the_final_checkpoint(persist):
     assert show["rc"] == 0, show
     for s in CALIBRATED:
         assert s in show["stdout"], show["stdout"]
+
+
+def test_the_unit_does_its_job_with_every_kind_of_link(plant):
+    """plant: the installed unit (its one drop-in: DeviceAllow=char-pts,
+    the test's RTU line being a pty) with Modbus TCP links a and b to
+    plantsim, Modbus RTU link r (plantsim on a socat pty), CAN link bus0 on
+    vcan0 (sensor C1 fed by cansend), LCM on udpm and checkpoints in the
+    StateDirectory: active, STATUS says all 4 links up, the registers show
+    the CAN and the RTU sensors' values, FKF_ESTIMATE arrives over LCM,
+    fkfd.state is written."""
+    p = plant.part("links")
+    assert p["active"] == "active" and p["show"]["NRestarts"] == "0", (p["active"], p["show"])
+    assert p["show"]["StateDirectory"] == "fkfd", p["show"]
+    # the one drop-in: the pty of the test's RTU line
+    assert p["show"]["DropInPaths"].split() == ["/etc/systemd/system/fkfd.service.d/test.conf"], \
+        p["show"]
+    assert "char-pts rw" in p["device_allow"] and "char-ttyS rw" in p["device_allow"], \
+        p["device_allow"]
+    for line in ("modbus a: connected", "modbus b: connected", "modbus r: connected",
+                 "can bus0: listening on vcan0"):
+        assert line in p["journal"], (line, p["journal"])
+    assert any(m.startswith("lcm: udpm://239.255.76.67:7667?ttl=0 on FKF_ESTIMATE")
+               for m in p["journal"]), p["journal"]
+    assert re.search(r"\blinks up 4/4\b", p["status_text"]), p["status_text"]
+    assert re.search(r"\blinks up 4/4\b", p["show"]["StatusText"]), p["show"]
+    assert p["n_sensors"] == 7, p["n_sensors"]
+    sensors = p["sensors"]
+    # C1: cansend 181#D204, 1234 * 0.001
+    assert p["can_sent"] > 0 and p["can_failed"] == 0, (p["can_sent"], p["can_failed"])
+    assert abs(sensors["C1"]["raw"] - 1.234) < 1e-4, sensors["C1"]
+    assert not sensors["C1"]["status"] & 1, sensors["C1"]          # not stale
+    # L3 over RTU: the tank's level (as L1 sees it over TCP) plus its bias
+    assert not sensors["L3"]["status"] & 1, sensors["L3"]
+    assert abs(sensors["L3"]["raw"] - sensors["L1"]["raw"]) < 0.3, sensors
+    assert p["lcm_messages"] >= 20, p["lcm_messages"]
+    assert "fkfd.state" in (p["state_files"] or []), p["state_files"]
+    assert p["state"] and p["state"]["size"] > 0, p["state"]
+    assert plant.seconds <= 40, ("the plant boot took %.1f s" % plant.seconds)
