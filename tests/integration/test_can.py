@@ -144,7 +144,7 @@ def test_interface_down_up_deleted_recreated(tmp_path):
 
 
 def test_burst_every_frame_accounted_for(tmp_path):
-    """80000 frames from cangen at ~7000-8000 frames/s (UML's pace): what
+    """80000 frames from cangen at UML's pace (~7000-8000 frames/s): what
     fkfd's LCM health says about the link adds up to what was sent (the
     vcan tx counter).
 
@@ -156,8 +156,13 @@ def test_burst_every_frame_accounted_for(tmp_path):
     f = run_scenario("burst", tmp_path, timeout=90)
     assert f["cangen_rc"] == 0, f["cangen_err"]
     assert f["sent"] == 80000, f
+    # a burst: far beyond what the sensor's period gives a block (about 12
+    # samples), so that the queue, the kernel's socket queue and the block
+    # capacity all overflow.  cangen's pace inside UML depends on the
+    # machine's load (7000-8000 frames/s quiet, 4800-5600 measured with
+    # other test runs beside it); 2000 frames/s is still 200 a block.
     rate = f["sent"] / f["cangen_s"]
-    assert rate > 6000, "only %.0f frames/s" % rate
+    assert rate > 2000, "only %.0f frames/s: not a burst" % rate
     d = f["delta"]
     assert d["bad_data"] == 0, d
     assert f["sent"] == d["samples"] + d["queue_drops"] + d["bad_data"], (f["sent"], d)
