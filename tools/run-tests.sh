@@ -65,6 +65,8 @@ if [ $rc -ne 0 ] && [ $failed -eq 0 ]; then
     echo "FAIL pytest exited $rc"
     failed=$((failed + 1))
 fi
+# where the user-mode Linux tests ran (test_systemd.py writes it)
+[ -f "$RESULTS/where.log" ] && sort -u "$RESULTS/where.log"
 [ $passed -gt 0 ] || { echo "FAIL no test ran"; failed=$((failed + 1)); }
 
 echo "$passed passed, $failed failed"

@@ -64,10 +64,18 @@ def systemd_run(args, timeout, env=None):
 
 
 def under_systemd(err):
-    """The lines saying where it ran: user-mode Linux, systemd as PID 1."""
-    assert MODE_LINE.search(err), "no 'systemd-run: inside user-mode Linux' line:\n" + err
+    """The lines saying where it ran: user-mode Linux, systemd as PID 1.
+    They also go to build/test-results/where.log, which tools/run-tests.sh
+    prints: CI's output shows that the systemd was real."""
+    mode = MODE_LINE.search(err)
+    assert mode, "no 'systemd-run: inside user-mode Linux' line:\n" + err
     m = PID1_LINE.search(err)
     assert m, "no 'systemd-run: PID 1 is systemd' line:\n" + err
+    results = os.path.join(ROOT, "build", "test-results")
+    if os.path.isdir(results):
+        with open(os.path.join(results, "where.log"), "a") as f:
+            f.write("%s\n%s\n" % (err[mode.start():].splitlines()[0],
+                                    err[m.start():].splitlines()[0]))
     return m
 
 
