@@ -23,6 +23,8 @@ systemd inside user-mode Linux.
            c), stop (f)
   plant:   links (Modbus TCP and RTU, CAN on vcan0, LCM on udpm, the
            Modbus server and the state file, all at once)
+  deb:     dpkg_install, template, configured, man, purge (DESTDIR is
+           then the .deb: the package installed with dpkg -i and used)
 """
 
 import hashlib
@@ -293,6 +295,8 @@ class Scenario:
         print("systemd_scenario: %s: %s in %.1f s" % (
             name, "error" if "error" in rec else "ran", rec["seconds"]), file=sys.stderr,
             flush=True)
+        if "error" in rec:
+            print(rec["error"], file=sys.stderr, flush=True)
 
     def close(self):
         systemctl("stop", UNIT, "fkfd.socket", timeout=30)
@@ -789,8 +793,108 @@ def scenario_plant(sc):
     sc.part("links", part_links)
 
 
+# ---- deb: the Debian package, installed with dpkg and used ----
+
+DEB_FKFD = "/usr/sbin/fkfd"
+CONF_PATH = "/etc/fkfd/fkfd.conf"
+MANDB_AUTO_UPDATE = "/var/lib/man-db/auto-update"
+TEMPLATE_REASON = ("this is fkfd's template configuration: describe your plant "
+                   "(README, \"Running in production\") and delete this line")
+
+
+def part_dpkg_install(sc, rec):
+    """dpkg -i the package (DESTDIR is the .deb): what dpkg said, the
+    installed fkfd's --version, the unit (installed, disabled)."""
+    t0 = mono()
+    # man-db's trigger would rebuild the whole man index: in user-mode
+    # Linux every file it opens on the host's root holds one of the UML
+    # process's file descriptors, and it runs out of them (EMFILE for every
+    # process after it), and takes 20 s; man -w searches without the index
+    if os.path.exists(MANDB_AUTO_UPDATE):
+        os.unlink(MANDB_AUTO_UPDATE)
+        rec["mandb_auto_update"] = "off"
+    r = run(["dpkg", "-i", sc.dest], timeout=120)
+    rec["dpkg_seconds"] = round(mono() - t0, 2)
+    rec["rc"], rec["output"] = r.returncode, (r.stdout + r.stderr)[-4000:]
+    # "fkfd depends on X; however: Package X is not installed."
+    rec["missing"] = re.findall(r"depends on ([^;\n]+?);\s*however:", r.stdout + r.stderr)
+    v = run([DEB_FKFD, "--version"])
+    rec["version"] = {"rc": v.returncode, "stdout": v.stdout.strip(), "stderr": v.stderr.strip()}
+    rec["is_enabled"] = systemctl("is-enabled", UNIT).stdout.strip()
+    rec["is_active"] = is_active()
+    rec["show"] = show("FragmentPath", "ExecStart", "UnitFileState", "LoadState")
+    rec["conf"] = open(CONF_PATH).read() if os.path.exists(CONF_PATH) else None
+    sc.fkfd, sc.conf = DEB_FKFD, CONF_PATH
+
+
+def part_deb_template(sc, rec):
+    """systemctl start with the packaged template: fails, the journal
+    has the template's one line, no restart (RestartPreventExitStatus)."""
+    t0 = mono()
+    r = systemctl("start", UNIT, timeout=60)
+    rec["start_rc"], rec["start_stderr"] = r.returncode, r.stderr.strip()
+    time.sleep(3.0)     # past RestartSec=2s: a restart would have come
+    rec["active"] = is_active()
+    rec["show"] = show("NRestarts", "Result", "ExecMainStatus", "ActiveState")
+    rec["journal"] = [m for _, _, m in journal(t0)]
+    lines = open(CONF_PATH).read().splitlines()
+    rec["template_line"] = lines.index("template = true;") + 1 if "template = true;" in lines \
+        else None
+    rec["expected"] = "%s:%s: template: %s" % (CONF_PATH, rec["template_line"], TEMPLATE_REASON)
+    rec["journalctl"] = run(["journalctl", "-u", UNIT, "--no-pager", "-b", "-o", "cat"]).stdout
+
+
+def part_deb_configured(sc, rec):
+    """A real configuration in /etc/fkfd/fkfd.conf (plantsim on loopback):
+    systemctl start -> active, the registers read with pymodbus; stop;
+    fkfd --state prints the sensors."""
+    systemctl("reset-failed", UNIT)
+    sc.configure(persist_config(), "fkfd.conf")
+    sc.plant(plant_config(), fkfdrun.tank_plant())
+    t0 = mono()
+    r = systemctl("start", UNIT, timeout=60)
+    rec["start_rc"], rec["start_stderr"] = r.returncode, r.stderr.strip()
+    rec["active"] = is_active()
+    snap = sc.snapshot(blocks=20, timeout=20)
+    rec["block"], rec["n_sensors"] = snap["block"], snap["n_sensors"]
+    rec["magic"] = snap["magic"]
+    rec["sensors"] = {s: snap["sensor.%s.raw" % s] for s in sorted(sc.map_names())}
+    time.sleep(SAVE_INTERVAL + 0.5)
+    rec["show"] = show("NRestarts", "ActiveState", "MainPID")
+    r = systemctl("stop", UNIT, timeout=60)
+    rec["stop_rc"], rec["after_stop"] = r.returncode, is_active()
+    rec["journal"] = [m for _, _, m in journal(t0)]
+    r = run([DEB_FKFD, "-c", CONF_PATH, "--state", STATE], timeout=20)
+    rec["show_state"] = {"rc": r.returncode, "stdout": r.stdout[-4000:], "stderr": r.stderr[-2000:]}
+
+
+def part_deb_man(sc, rec):
+    r = run(["man", "-w", "fkfd.conf"])
+    rec["rc"], rec["stdout"], rec["stderr"] = r.returncode, r.stdout.strip(), r.stderr.strip()
+
+
+def part_dpkg_purge(sc, rec):
+    """dpkg --purge fkfd: the binary, the unit, the configuration and the
+    state directory gone."""
+    rec["before"] = {p: os.path.lexists(p) for p in (DEB_FKFD, STATE_DIR)}
+    r = run(["dpkg", "--purge", "fkfd"], timeout=120)
+    rec["rc"], rec["output"] = r.returncode, (r.stdout + r.stderr)[-4000:]
+    rec["after"] = {p: os.path.lexists(p) for p in
+                    (DEB_FKFD, STATE_DIR, "/var/lib/private/fkfd", CONF_PATH)}
+    rec["status"] = run(["dpkg-query", "-W", "-f", "${db:Status-Status}", "fkfd"]).stdout.strip()
+    rec["unit"] = show("LoadState")["LoadState"]
+
+
+def scenario_deb(sc):
+    sc.part("dpkg_install", part_dpkg_install)
+    sc.part("template", part_deb_template)
+    sc.part("configured", part_deb_configured)
+    sc.part("man", part_deb_man)
+    sc.part("purge", part_dpkg_purge)
+
+
 SCENARIOS = {"service": scenario_service, "persist": scenario_persist,
-             "plant": scenario_plant}
+             "plant": scenario_plant, "deb": scenario_deb}
 
 
 def under_systemd_in_uml():

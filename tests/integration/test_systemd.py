@@ -16,6 +16,8 @@ per module and shared by its tests (a boot costs about 10 s):
   plant:   the unit doing fkfd's job with every kind of link at once:
            Modbus TCP and RTU, CAN on vcan0, LCM on udpm, the Modbus
            server, the state file
+  deb:     `make deb`'s package installed with dpkg -i and used: the
+           template refused, a real configuration served, man -w, purge
 
 The installation is `make install DESTDIR=...` copied into the machine's
 root; the plant simulator serves on its loopback.  Never skipped: without
@@ -38,6 +40,7 @@ SCENARIO = os.path.join(ROOT, "tests", "integration", "systemd_scenario.py")
 MODE_LINE = re.compile(r"^systemd-run: inside user-mode Linux \S+, systemd as PID 1$", re.M)
 PID1_LINE = re.compile(r"^systemd-run: PID 1 is systemd, systemd (\S+), system (\S+) after ", re.M)
 CONF = "/etc/fkfd/fkfd.conf"
+STATE_DIR = "/var/lib/fkfd"
 STATE = "/var/lib/fkfd/fkfd.state"
 PRIOR = {"L1": 0.2, "L2": 0.2, "T1": 5.0, "L3": 0.3}
 CALIBRATED = ("L1", "L2", "T1")
@@ -175,6 +178,30 @@ def persist(tmp_path_factory):
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
     return boot("plant", tmp_path_factory, timeout=90)
+
+
+@pytest.fixture(scope="module")
+def deb(tmp_path_factory):
+    """make deb (in a folder the boot binds: the machine's /tmp is its
+    own), then one boot that installs it with dpkg -i and uses it."""
+    out = tmp_path_factory.mktemp("systemd-deb")
+    t0 = time.monotonic()
+    r = subprocess.run(["make", "deb", "BUILD=%s" % (out / "b")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, "make deb: " + r.stdout[-3000:] + r.stderr[-3000:]
+    made = time.monotonic() - t0
+    arch = subprocess.run(["dpkg", "--print-architecture"], capture_output=True,
+                          text=True).stdout.strip()
+    debs = sorted((out / "b" / "deb").glob("fkfd_*_%s.deb" % arch))
+    assert len(debs) == 1, os.listdir(str(out / "b" / "deb"))
+    rc, so, se, took = systemd_run(["--bind", str(out), "--", PY, SCENARIO, "deb", str(debs[0]),
+                                    str(out)], 90)
+    under_systemd(se)
+    path = out / "findings.json"
+    findings = json.loads(path.read_text()) if path.exists() else None
+    b = Boot("deb", rc, so, se, took, findings)
+    b.deb, b.make_seconds = debs[0], made
+    return b
 
 
 def journal_has(p, pattern):
@@ -383,3 +410,60 @@ def test_the_unit_does_its_job_with_every_kind_of_link(plant):
     assert "fkfd.state" in (p["state_files"] or []), p["state_files"]
     assert p["state"] and p["state"]["size"] > 0, p["state"]
     assert plant.seconds <= 40, ("the plant boot took %.1f s" % plant.seconds)
+
+
+def test_the_package_installs_runs_and_purges(deb):
+    """deb: `make deb`'s package installed with dpkg -i on a real system
+    (the machine's overlay root, where every dependency is): fkfd
+    --version, the unit installed and disabled; systemctl start refuses
+    the packaged template with its one line, no restart; a real
+    configuration (plantsim on loopback) -> active, the registers read
+    with pymodbus, `fkfd --state` after the stop prints the sensors;
+    man -w finds fkfd.conf(5); dpkg --purge removes fkfd and /var/lib/fkfd."""
+    p = deb.part("dpkg_install")
+    assert not p["missing"], "dpkg -i: missing dependencies %s:\n%s" % (p["missing"], p["output"])
+    assert p["rc"] == 0, p["output"]
+    ver = re.search(r"_([^_]+)_[^_]+\.deb$", deb.deb.name).group(1)
+    assert p["version"]["rc"] == 0 and p["version"]["stdout"].split()[:2] == ["fkfd", ver], \
+        p["version"]
+    assert p["is_enabled"] == "disabled" and p["is_active"] == "inactive", p
+    assert p["show"]["LoadState"] == "loaded", p["show"]
+    assert p["show"]["FragmentPath"].endswith("/system/fkfd.service"), p["show"]
+    assert p["show"]["FragmentPath"] != "/etc/systemd/system/fkfd.service", p["show"]
+    assert "path=/usr/sbin/fkfd" in p["show"]["ExecStart"], p["show"]
+    assert p["conf"] and "template = true;" in p["conf"].splitlines(), p["conf"]
+
+    p = deb.part("template")
+    assert p["start_rc"] != 0, p
+    assert p["active"] == "failed" and p["show"]["NRestarts"] == "0", (p["active"], p["show"])
+    assert p["show"]["ExecMainStatus"] == "1", p["show"]
+    assert p["template_line"] and p["expected"] in p["journal"], (p["expected"], p["journal"])
+    assert p["expected"] in p["journalctl"].splitlines(), p["journalctl"]
+    fkfd_lines = [m for m in p["journal"] if "template" in m and "fkfd.conf" in m]
+    assert fkfd_lines == [p["expected"]], p["journal"]
+
+    p = deb.part("configured")
+    assert p["start_rc"] == 0 and p["active"] == "active", p
+    # the tank: references L0 and T0, calibrated L1, L2 and T1
+    names = ["L0", "L1", "L2", "T0", "T1"]
+    assert p["magic"] == 0x464B and p["n_sensors"] == 5 and p["block"] >= 20, p
+    assert sorted(p["sensors"]) == names, p["sensors"]
+    assert all(isinstance(v, float) and v > 0 for v in p["sensors"].values()), p["sensors"]
+    assert p["show"]["NRestarts"] == "0" and p["show"]["ActiveState"] == "active", p["show"]
+    assert p["stop_rc"] == 0 and p["after_stop"] == "inactive", p
+    st = p["show_state"]
+    assert st["rc"] == 0, st
+    for s in names:
+        assert re.search(r"^  sensor %s +(bias|reference)" % s, st["stdout"], re.M), st["stdout"]
+
+    p = deb.part("man")
+    assert p["rc"] == 0 and p["stdout"] == "/usr/share/man/man5/fkfd.conf.5.gz", p
+
+    p = deb.part("purge")
+    assert p["before"] == {"/usr/sbin/fkfd": True, STATE_DIR: True}, p["before"]
+    assert p["rc"] == 0, p["output"]
+    assert not any(p["after"].values()), p["after"]
+    assert p["status"] in ("", "not-installed"), p["status"]
+    assert p["unit"] == "not-found", p["unit"]
+    assert deb.seconds + deb.make_seconds <= 90, (
+        "make deb %.1f s + the boot %.1f s" % (deb.make_seconds, deb.seconds))
