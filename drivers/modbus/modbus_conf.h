@@ -48,7 +48,8 @@ static inline const mb_sensor_cfg *mb_sensor_of(const cfg_sensor *s)
     return (const mb_sensor_cfg *)(const void *)s->bus_data;
 }
 
-/* For tests and tools that build a configuration by hand. */
+/* For the bus's parse hooks, which fill these parts (and tests that
+ * edit a parsed plant). */
 static inline mb_link_cfg *mb_link_edit(cfg_link *l)
 {
     return (mb_link_cfg *)(void *)l->bus_data;

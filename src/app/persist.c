@@ -10,10 +10,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* A state file is the core's checkpoint plus a few KiB: nothing sane is
- * bigger than this, and a bigger file is not read into memory. */
-#define PERSIST_MAX_FILE ((size_t)16 << 30)
-
 const char *persist_dir(const fkfd_config *cfg, char *buf, size_t size)
 {
     if (cfg->state_dir[0]) {
@@ -77,7 +73,7 @@ void persist_resume_from_dir(persist_resume *r, const char *dir, const fkfd_conf
         void *buf;
         size_t len;
         snprintf(r->from, sizeof r->from, "%s/%s", dir, names[i]);
-        if (sf_read(r->from, PERSIST_MAX_FILE, &buf, &len, err, sizeof err) != 0) {
+        if (sf_read(r->from, SF_MAX_FILE, &buf, &len, err, sizeof err) != 0) {
             /* a missing newest file is normal after a crash between renames */
             if (i == 0)
                 pr_info("state: %s", err);
@@ -190,7 +186,10 @@ void persist_flush(persist *p)
 int persist_final(persist *p, const estimator *e, double drift_now, int64_t wall_now_ns,
                   void **image, size_t *len)
 {
-    void *buf = malloc(p->size);
+    /* the estimator thread has ended: its capture buffer is free (a
+     * pending capture was flushed), and a reload takes it over */
+    void *buf = p->buf ? p->buf : malloc(p->size);
+    p->buf = NULL;
     if (!buf) {
         pr_err("state: not saved at stop: out of memory");
         return -1;

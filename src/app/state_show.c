@@ -47,7 +47,7 @@ int state_show(const fkfd_config *cfg, const char *path)
     void *buf;
     size_t len;
     sf_image img;
-    if (sf_read(path, (size_t)16 << 30, &buf, &len, err, sizeof err) != 0) {
+    if (sf_read(path, SF_MAX_FILE, &buf, &len, err, sizeof err) != 0) {
         fprintf(stderr, "%s\n", err);
         return -1;
     }

@@ -26,6 +26,9 @@
 #define SF_VERSION 1
 #define SF_NAME "fkfd.state"
 #define SF_PREV_NAME "fkfd.state.prev"
+/* A state file is the core's checkpoint plus a few KiB: nothing sane is
+ * bigger than this, and a bigger file is not read into memory. */
+#define SF_MAX_FILE ((size_t)16 << 30)
 
 /* A sensor's calibration terms, as bits. */
 enum { SF_BIAS = 1, SF_DRIFT = 2, SF_GAIN = 4 };
