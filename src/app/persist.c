@@ -123,6 +123,8 @@ struct persist {
     void *buf;
     size_t size;
     _Atomic int full;          /* 1: captured, the main thread's to write */
+    int current_checked;       /* the newest file on disk is known: ours, or checked */
+    int current_good;
     log_limit lim;
 };
 
@@ -166,13 +168,35 @@ void persist_tick(persist *p, const estimator *e, int64_t mono_now_ns, double dr
     atomic_store(&p->full, 1);
 }
 
+/* Is the newest file on disk one to keep as the previous?  Only a file
+ * that parses: rotating a damaged one over .prev would lose the last good
+ * state, the one the next start falls back to. */
+static int current_is_good(persist *p)
+{
+    if (p->current_checked)
+        return p->current_good;
+    char path[CFG_PATH_MAX + 32], err[CFG_PATH_MAX + 128];
+    snprintf(path, sizeof path, "%s/%s", p->dir, SF_NAME);
+    void *buf;
+    size_t len;
+    sf_image img;
+    p->current_good = sf_read(path, SF_MAX_FILE, &buf, &len, err, sizeof err) == 0 &&
+                      sf_parse(buf, len, &img, err, sizeof err) == 0;
+    free(buf);
+    p->current_checked = 1;
+    return p->current_good;
+}
+
 static void write_image(persist *p, const void *buf, size_t len)
 {
     char err[CFG_PATH_MAX + 128];
-    if (sf_write(p->dir, buf, len, err, sizeof err) != 0)
+    if (sf_write(p->dir, buf, len, current_is_good(p), err, sizeof err) != 0) {
         pr_limited(&p->lim, LOG_LVL_ERR, "state: %s", err);
-    else
-        pr_debug("state: saved %s/%s (%zu bytes)", p->dir, SF_NAME, len);
+        p->current_checked = 0;  /* what is on disk now: look again */
+        return;
+    }
+    p->current_checked = p->current_good = 1;
+    pr_debug("state: saved %s/%s (%zu bytes)", p->dir, SF_NAME, len);
 }
 
 void persist_flush(persist *p)

@@ -171,7 +171,30 @@ static int fail(char *err, size_t err_size, const char *path, const char *what)
     return -1;
 }
 
-int sf_write(const char *dir, const void *buf, size_t len, char *err, size_t err_size)
+/* DIR/fkfd.state becomes DIR/fkfd.state.prev as well, with no moment in
+ * which either name is missing: a hard link under a temporary name
+ * renamed over .prev (a file system without hard links: a rename, and a
+ * crash before the next one leaves only .prev, which the reader takes). */
+static int keep_as_previous(const char *cur, const char *prev, char *err, size_t err_size)
+{
+    char link_tmp[CFG_PATH_MAX + 40];
+    snprintf(link_tmp, sizeof link_tmp, "%s.tmp", prev);
+    unlink(link_tmp);
+    if (link(cur, link_tmp) == 0) {
+        if (rename(link_tmp, prev) == 0)
+            return 0;
+        unlink(link_tmp);
+        return fail(err, err_size, prev, "cannot replace");
+    }
+    if (errno == ENOENT)
+        return 0;
+    if (rename(cur, prev) == 0 || errno == ENOENT)
+        return 0;
+    return fail(err, err_size, cur, "cannot keep as the previous");
+}
+
+int sf_write(const char *dir, const void *buf, size_t len, int keep_current, char *err,
+             size_t err_size)
 {
     char tmp[CFG_PATH_MAX + 32], cur[CFG_PATH_MAX + 32], prev[CFG_PATH_MAX + 32];
     snprintf(tmp, sizeof tmp, "%s/%s.tmp", dir, SF_NAME);
@@ -206,11 +229,12 @@ int sf_write(const char *dir, const void *buf, size_t len, char *err, size_t err
         unlink(tmp);
         return fail(err, err_size, tmp, "cannot close");
     }
-    /* the newest good one becomes the previous; a crash between the two
-     * renames leaves .prev and .tmp, and the reader falls back to .prev */
-    if (rename(cur, prev) != 0 && errno != ENOENT) {
+    /* the newest good one becomes the previous; one that is not good
+     * (damaged, refused at start) is replaced and .prev, the last good
+     * one, stays */
+    if (keep_current && keep_as_previous(cur, prev, err, err_size) != 0) {
         unlink(tmp);
-        return fail(err, err_size, cur, "cannot keep as the previous");
+        return -1;
     }
     if (rename(tmp, cur) != 0) {
         unlink(tmp);

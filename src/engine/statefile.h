@@ -94,9 +94,12 @@ uint64_t sf_model_fingerprint(const fkfd_config *cfg);
 uint64_t sf_sensor_identity(const fkfd_config *cfg, const cfg_sensor *s);
 uint32_t sf_terms_of(const cfg_sensor *s);
 
-/* Write len bytes as DIR/fkfd.state (the old one kept as .prev).  0, or
- * -1 with "DIR/fkfd.state: reason". */
-int sf_write(const char *dir, const void *buf, size_t len, char *err, size_t err_size);
+/* Write len bytes as DIR/fkfd.state: temporary file, fsync, rename, fsync
+ * of DIR.  keep_current: the file it replaces is good and becomes
+ * DIR/fkfd.state.prev; 0: it is not (damaged) and .prev stays as it is.
+ * 0, or -1 with "DIR/fkfd.state: reason". */
+int sf_write(const char *dir, const void *buf, size_t len, int keep_current, char *err,
+             size_t err_size);
 /* Read a whole file (at most max bytes) into a malloc'd buffer. */
 int sf_read(const char *path, size_t max, void **buf, size_t *len, char *err, size_t err_size);
 

@@ -122,8 +122,8 @@ static void test_write_keeps_the_previous(void)
 {
     char dir[] = "/tmp/fkfd-state-XXXXXX", path[96], err[256];
     CHECK(mkdtemp(dir));
-    CHECK(sf_write(dir, "first", 5, err, sizeof err) == 0);
-    CHECK(sf_write(dir, "second!", 7, err, sizeof err) == 0);
+    CHECK(sf_write(dir, "first", 5, 1, err, sizeof err) == 0);
+    CHECK(sf_write(dir, "second!", 7, 1, err, sizeof err) == 0);
     void *buf;
     size_t len;
     snprintf(path, sizeof path, "%s/%s", dir, SF_NAME);
@@ -134,12 +134,20 @@ static void test_write_keeps_the_previous(void)
     CHECK(sf_read(path, 1 << 20, &buf, &len, err, sizeof err) == 0);
     CHECK(len == 5 && memcmp(buf, "first", 5) == 0);
     free(buf);
+    /* a newest file that is not good is replaced, and .prev stays */
+    CHECK(sf_write(dir, "third", 5, 0, err, sizeof err) == 0);
+    CHECK(sf_read(path, 1 << 20, &buf, &len, err, sizeof err) == 0);
+    CHECK(len == 5 && memcmp(buf, "first", 5) == 0);
+    free(buf);
     unlink(path);
     snprintf(path, sizeof path, "%s/%s", dir, SF_NAME);
+    CHECK(sf_read(path, 1 << 20, &buf, &len, err, sizeof err) == 0);
+    CHECK(len == 5 && memcmp(buf, "third", 5) == 0);
+    free(buf);
     unlink(path);
     /* no temporary file is left behind */
     CHECK(rmdir(dir) == 0);
-    CHECK(sf_write("/nonexistent/dir", "x", 1, err, sizeof err) == -1 &&
+    CHECK(sf_write("/nonexistent/dir", "x", 1, 1, err, sizeof err) == -1 &&
           strstr(err, "/nonexistent/dir/fkfd.state.tmp: cannot create"));
 }
 
