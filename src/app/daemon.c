@@ -118,7 +118,6 @@ static void lcm_stats(void *ctx, lm_stats *out)
         out->queue_drops[i] = out->link[i].dropped > q ? out->link[i].dropped : q;
     }
     out->overflow = atomic_load(&d->overflow);
-    out->block_errors = atomic_load(&d->block_errors);
     if (d->server) {
         out->have_server = 1;
         mbs_stats(d->server, &out->server);

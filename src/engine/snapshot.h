@@ -38,12 +38,20 @@ typedef struct snap_sensor {
     uint64_t rejected_outlier;
 } snap_sensor;
 
+/* A block's status beyond the core's (enum fkf_status, 0..3): the core
+ * refused the block (fkf_step returned an error, in `error`), so nothing
+ * was estimated; its values are NaN, the block counter that of the last
+ * estimated block. */
+#define SNAP_STATUS_FAILED 4
+
 typedef struct fkfd_snapshot {
     uint64_t block;             /* blocks estimated (filter's counter) */
     int64_t block_index;        /* k: the block's place on the time axis */
     double time;                /* end of the block, s since t0 */
     double wall_time;           /* CLOCK_REALTIME at publication, s (0 in replay) */
-    uint32_t status;            /* enum fkf_status */
+    uint32_t status;            /* enum fkf_status, or SNAP_STATUS_FAILED */
+    int32_t error;              /* 0, or the core's error (fkf.h) for this block */
+    uint64_t block_errors;      /* blocks the core refused since start */
     uint32_t rows_used, rows_rejected, rows_skipped;
     double chi2, redundancy;
     uint64_t late_samples, queue_drops;

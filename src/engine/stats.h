@@ -31,7 +31,12 @@ typedef struct link_stats {
 typedef struct server_stats {
     uint64_t requests;      /* complete requests */
     uint64_t exceptions;    /* answered with an error (exception) reply */
-    uint64_t refused;       /* clients refused: too many, or out of descriptors */
+    uint64_t accepted;      /* clients accepted */
+    uint64_t refused;       /* clients refused: no slot at all, or out of descriptors */
+    uint64_t timed_out;     /* closed after the idle timeout without a request */
+    uint64_t evicted;       /* the longest idle, closed to make room for a new one */
+    uint64_t bad_frames;    /* requests not well framed (the client is closed) */
+    uint64_t wrong_unit;    /* requests for another unit id (not answered) */
     uint32_t clients;       /* connected now */
     uint32_t pad;
 } server_stats;

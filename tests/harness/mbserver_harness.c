@@ -27,7 +27,8 @@
  * Block b (1, 2, ...) is synthetic so that a client can tell which block
  * every register of a reply came from: the float32 at address a is
  * (float)(b + a / 1000.0); header and trailer hold b; the uint16 fields
- * are functions of b (see fill_block).
+ * are functions of b (see fill_block); the server.* header fields are
+ * the server's live counters.
  */
 #include "clock.h"
 #include "config.h"
@@ -123,6 +124,8 @@ static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
     s->rows_used = (uint32_t)((b * 3) % 65536);
     s->rows_rejected = (uint32_t)((b * 5) % 65536);
     s->rows_skipped = (uint32_t)((b * 7) % 65536);
+    s->block_errors = b * 11;
+    s->error = -(int32_t)(b % 12);
     for (uint32_t j = 0; j < s->n_sensors; j++) {
         s->sensors[j].status = (uint32_t)((b + j) % 32);
         s->sensors[j].rows = (uint32_t)((b + j) % 65536);
@@ -305,14 +308,15 @@ int main(int argc, char **argv)
            "counter wrong_unit %llu\ncounter bad_frames %llu\ncounter clients_accepted %llu\n"
            "counter clients_refused %llu\ncounter clients_timed_out %llu\n"
            "counter clients_unwritable %llu\ncounter clients_closed %llu\n"
-           "counter clients_now %u\n",
+           "counter clients_evicted %llu\ncounter clients_now %u\n",
            (unsigned long long)c.requests, (unsigned long long)c.replies,
            (unsigned long long)c.exc_function, (unsigned long long)c.exc_address,
            (unsigned long long)c.exc_value, (unsigned long long)c.exc_busy,
            (unsigned long long)c.wrong_unit, (unsigned long long)c.bad_frames,
            (unsigned long long)c.clients_accepted, (unsigned long long)c.clients_refused,
            (unsigned long long)c.clients_timed_out, (unsigned long long)c.clients_unwritable,
-           (unsigned long long)c.clients_closed, c.clients_now);
+           (unsigned long long)c.clients_closed, (unsigned long long)c.clients_evicted,
+           c.clients_now);
     fflush(stdout);
     mbs_destroy(srv);
     snap_free(snap);

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 from pymodbus.client import ModbusTcpClient
-from pymodbus.exceptions import ModbusIOException
+from pymodbus.exceptions import ConnectionException, ModbusIOException
 
 HOST = "127.0.0.1"
 UNIT = 1
@@ -165,11 +165,14 @@ class Block:
         if e["type"] == "float32":
             return want_float(b, e["address"])
         k = len(self.sensors)
-        fixed = {"magic": 0x464B, "version": 1, "block": b % 2**32,
+        if name.startswith("server."):
+            return None  # the server's live counters: not the block's
+        fixed = {"magic": 0x464B, "version": 2, "block": b % 2**32,
                  "trailer.block": b % 2**32, "time.s": WALL0 + b, "time.ms": 250,
                  "status": b % 4, "n_states": self.n_states, "n_sensors": k,
                  "rows.used": (3 * b) % 65536, "rows.rejected": (5 * b) % 65536,
-                 "rows.skipped": (7 * b) % 65536}
+                 "rows.skipped": (7 * b) % 65536, "blocks.failed": (11 * b) % 2**32,
+                 "error": b % 12}
         if name in fixed:
             return fixed[name]
         if name == "flags":
@@ -206,7 +209,8 @@ class Block:
             e = next(e for e in inside if e["type"] == "float32")
             b = round(self.value(e, regs, start) - e["address"] / 1000.0)
         bad = [(e["name"], self.value(e, regs, start), self.expected(e, b))
-               for e in inside if self.value(e, regs, start) != self.expected(e, b)]
+               for e in inside if self.expected(e, b) is not None
+               and self.value(e, regs, start) != self.expected(e, b)]
         assert not bad, "read at %d x %d, block %d: %s" % (start, len(regs), b, bad[:5])
         return b
 
@@ -227,7 +231,7 @@ def test_fc3_and_fc4_read_the_same_registers(mbserver):
         m3 = read_map(c, 3, h.regs)
         m4 = read_map(c, 4, h.regs)
         assert m3 == m4
-        assert m3[0] == 0x464B and m3[1] == 1
+        assert m3[0] == 0x464B and m3[1] == 2
         for a, n in ((0, 1), (5, 17), (h.regs - 1, 1), (h.regs - 125, 125)):
             assert read(c, 3, a, n) == read(c, 4, a, n) == m3[a:a + n]
     finally:
@@ -244,7 +248,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
     for e in entries:
         assert e["address"] == nxt, e
         nxt += e["registers"]
-    assert nxt == h.regs == 16 + 3 * 4 + 5 * 22 + 6 * 2 + 2
+    assert nxt == h.regs == 34 + 3 * 4 + 5 * 22 + 6 * 2 + 2
     names = [e["name"] for e in entries]
     assert names[:3] == ["magic", "version", "block"]
     assert names[-1] == "trailer.block"
@@ -262,7 +266,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
         c.close()
     blk = Block(entries, order)
     assert blk.check(0, regs) == 1  # every entry of the CSV, decoded by type
-    assert regs[0] == 0x464B and regs[1] == 1
+    assert regs[0] == 0x464B and regs[1] == 2
     assert blk.n_states == 3 and len(blk.sensors) == 5
 
 
@@ -319,7 +323,7 @@ def test_writes_and_other_functions_are_exception_1(mbserver):
         assert exception_of(c.write_registers(0, [5, 6], slave=UNIT)) == 1
         assert exception_of(c.write_coil(0, True, slave=UNIT)) == 1
         assert exception_of(c.read_coils(0, count=1, slave=UNIT)) == 1
-        assert read(c, 4, 0, 2) == [0x464B, 1]
+        assert read(c, 4, 0, 2) == [0x464B, 2]
     finally:
         c.close()
     for pdu in (struct.pack(">BHHB", 15, 0, 1, 1) + b"\1",     # write coils
@@ -338,7 +342,7 @@ def test_wrong_unit_id_gets_no_reply(mbserver):
         with pytest.raises(ModbusIOException):
             c.read_input_registers(0, count=2, slave=1)
         assert time.monotonic() - t0 >= 0.25
-        assert read(c, 4, 0, 2, unit=17) == [0x464B, 1]
+        assert read(c, 4, 0, 2, unit=17) == [0x464B, 2]
     finally:
         c.close()
     with raw(h.port) as s:
@@ -376,13 +380,13 @@ def test_pipelined_requests_in_one_segment(mbserver):
         s.sendall(adu(1, UNIT, read_pdu(4, 0, 1)) + adu(2, UNIT, read_pdu(3, 1, 1))
                   + adu(3, UNIT, bytes([6, 0, 0, 0, 1])))
         assert recv_adu(s) == (1, UNIT, bytes([4, 2, 0x46, 0x4B]))
-        assert recv_adu(s) == (2, UNIT, bytes([3, 2, 0, 1]))
+        assert recv_adu(s) == (2, UNIT, bytes([3, 2, 0, 2]))
         assert recv_adu(s) == (3, UNIT, bytes([0x86, 1]))
 
 
 # --- connections -----------------------------------------------------------
 
-def test_16_clients_served_and_the_17th_refused(mbserver):
+def test_16_clients_served_and_a_17th_makes_room(mbserver):
     h = mbserver("-P", "5", "-c", "16")
     clients = [client(h.port) for _ in range(16)]
     try:
@@ -407,28 +411,158 @@ def test_16_clients_served_and_the_17th_refused(mbserver):
         assert not any(t.is_alive() for t in threads)
         assert not errors, errors[:3]
 
-        with raw(h.port) as s17:
-            assert closed_within(s17, 2.0), "client 17 was not refused"
-        for c in clients:
+        # all but the first ask again: the first is the longest idle
+        for c in clients[1:]:
             assert read(c, 3, 0, 1) == [0x464B]
-
-        # a freed slot is taken by the next client
-        clients.pop().close()
-        deadline = time.monotonic() + 2
-        while True:
-            with raw(h.port) as s:
-                s.sendall(adu(9, UNIT, read_pdu(4, 0, 1)))
-                try:
-                    assert recv_adu(s) == (9, UNIT, bytes([4, 2, 0x46, 0x4B]))
-                    break
-                except ConnectionError:
-                    assert time.monotonic() < deadline, "the freed slot was not reused"
+        with raw(h.port) as s17:  # served: the first one makes room
+            s17.sendall(adu(9, UNIT, read_pdu(4, 0, 1)))
+            assert recv_adu(s17) == (9, UNIT, bytes([4, 2, 0x46, 0x4B]))
+            with pytest.raises((ConnectionException, ModbusIOException)):
+                clients[0].read_input_registers(0, count=1, slave=UNIT)
+            for c in clients[1:]:
+                assert read(c, 3, 0, 1) == [0x464B]
     finally:
         for c in clients:
             c.close()
     cnt = h.stop()
-    assert cnt["clients_refused"] >= 1
-    assert cnt["clients_accepted"] >= 17
+    assert cnt["clients_refused"] == 0 and cnt["clients_evicted"] == 1, cnt
+    assert cnt["clients_accepted"] == 17, cnt
+
+
+HEADER = ["server.clients", "server.accepted", "server.refused", "server.timed_out",
+          "server.evicted", "server.bad_frames", "server.wrong_unit", "server.exceptions"]
+
+
+def header_counters(c, entries, order="ABCD", unit=UNIT):
+    """The server's counters from the map's header, by the CSV's names."""
+    regs = read(c, 4, 0, 34, unit=unit)
+    blk = Block(entries, order)
+    by_name = {e["name"]: e for e in entries}
+    return {n.split(".", 1)[1]: blk.value(by_name[n], regs, 0) for n in HEADER}
+
+
+def test_idle_and_slow_pollers_never_lock_a_new_client_out(mbserver, harness_csv):
+    """Issue 10.5: every slot held by clients idle within idle_timeout
+    (60 s), some of them asking every 2 s: a new client is always served,
+    the longest idle is closed for it, and the header counts it."""
+    entries = parse_map(harness_csv())
+    h = mbserver("-P", "50", "-c", "16", "-t", "60")
+    idle = []
+    for i in range(12):
+        s = raw(h.port)
+        if i % 2:  # one request, long ago
+            s.sendall(adu(i, UNIT, read_pdu(4, 0, 1)))
+            recv_adu(s)
+        idle.append(s)
+    stop = threading.Event()
+    errors = []
+    pollers = [client(h.port) for _ in range(4)]
+
+    def poll(c):
+        try:
+            while not stop.is_set():
+                assert read(c, 4, 0, 1) == [0x464B]
+                stop.wait(2.0)
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(repr(e))
+
+    threads = [threading.Thread(target=poll, args=(c,)) for c in pollers]
+    for t in threads:
+        t.start()
+    new = []
+    try:
+        deadline = time.monotonic() + 10
+        while header_counters(pollers[0], entries)["clients"] != 16:
+            assert time.monotonic() < deadline, "16 clients never connected"
+            time.sleep(0.05)
+        time.sleep(2.5)  # every poller has asked again since
+        for i in range(3):
+            c = ModbusTcpClient(HOST, port=h.port, timeout=2.0, retries=0)
+            new.append(c)
+            assert c.connect()
+            cnt = header_counters(c, entries)  # served, not locked out
+            assert cnt["evicted"] == i + 1 and cnt["refused"] == 0, (i, cnt)
+            assert cnt["clients"] == 16 and cnt["accepted"] == 16 + i + 1, (i, cnt)
+        closed = [s for s in idle if closed_within(s, 0.5)]
+        assert len(closed) == 3, "%d idle clients closed, expected 3" % len(closed)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=5)
+        for c in pollers + new:
+            c.close()
+        for s in idle:
+            s.close()
+    assert not errors, errors[:3]  # the pollers kept their slots
+    cnt = h.stop()
+    assert cnt["clients_evicted"] == 3 and cnt["clients_refused"] == 0, cnt
+
+
+def test_header_counters_in_a_scripted_sequence(mbserver, harness_csv):
+    """The server's counters in the header are exact: n bad frames give
+    bad_frames n, and so on for every counter."""
+    entries = parse_map(harness_csv())
+    h = mbserver("-P", "50", "-c", "3", "-t", "3")
+    c = client(h.port)
+    try:
+        assert header_counters(c, entries) == {
+            "clients": 1, "accepted": 1, "refused": 0, "timed_out": 0, "evicted": 0,
+            "bad_frames": 0, "wrong_unit": 0, "exceptions": 0}
+        for frame in (adu(1, UNIT, read_pdu(4, 0, 1), proto=1), adu(1, UNIT, b"", length=0),
+                      adu(1, UNIT, b"", length=0xFFFF)):  # 3 bad frames
+            with raw(h.port) as s:
+                s.sendall(frame)
+                assert closed_within(s, 2.0)
+        with raw(h.port) as s:  # 2 requests for another unit id, then one for ours
+            s.sendall(adu(1, 9, read_pdu(4, 0, 1)) + adu(2, 0, read_pdu(4, 0, 1))
+                      + adu(3, UNIT, read_pdu(4, 0, 1)))
+            assert recv_adu(s)[0] == 3
+        for _ in range(4):  # 4 exceptions: writes
+            assert exception_of(c.write_register(0, 5, slave=UNIT)) == 1
+        assert exception_of(c.read_input_registers(h.regs, count=1, slave=UNIT)) == 2
+
+        def settled(want_clients):
+            deadline = time.monotonic() + 5
+            while True:
+                cnt = header_counters(c, entries)
+                if cnt["clients"] == want_clients or time.monotonic() > deadline:
+                    return cnt
+                time.sleep(0.05)
+
+        assert settled(1) == {"clients": 1, "accepted": 5, "refused": 0, "timed_out": 0,
+                              "evicted": 0, "bad_frames": 3, "wrong_unit": 2,
+                              "exceptions": 5}
+        # one silent client, closed after idle_timeout (3 s); c keeps asking
+        silent = raw(h.port)
+        try:
+            deadline = time.monotonic() + 10
+            while not closed_within(silent, 0.3):
+                assert time.monotonic() < deadline, "the silent client was never closed"
+                assert read(c, 4, 0, 1) == [0x464B]
+        finally:
+            silent.close()
+        # 3 slots: c2 and c3 fill them, c asks, c4 makes room (c2 goes)
+        c2, c3 = client(h.port), client(h.port)
+        try:
+            assert read(c2, 4, 0, 1) == [0x464B] and read(c3, 4, 0, 1) == [0x464B]
+            assert read(c, 4, 0, 1) == [0x464B]
+            c4 = client(h.port)
+            try:
+                got = header_counters(c4, entries)
+            finally:
+                c4.close()
+            with pytest.raises((ConnectionException, ModbusIOException)):
+                c2.read_input_registers(0, count=1, slave=UNIT)
+        finally:
+            c2.close()
+            c3.close()
+        assert got == {"clients": 3, "accepted": 9, "refused": 0, "timed_out": 1,
+                       "evicted": 1, "bad_frames": 3, "wrong_unit": 2, "exceptions": 5}
+    finally:
+        c.close()
+    cnt = h.stop()
+    assert (cnt["bad_frames"], cnt["wrong_unit"], cnt["clients_timed_out"],
+            cnt["clients_evicted"], cnt["clients_accepted"]) == (3, 2, 1, 1, 9), cnt
 
 
 def test_slow_client_does_not_delay_the_others(mbserver):
@@ -489,7 +623,7 @@ def test_garbage_drops_the_client_not_the_server(mbserver):
             with raw(h.port) as s:
                 s.sendall(frame)
                 assert closed_within(s, 2.0), "seed %d: not dropped: %r" % (seed, frame[:8])
-            assert read(good, 4, 0, 2) == [0x464B, 1]
+            assert read(good, 4, 0, 2) == [0x464B, 2]
 
         # anything at all: the server answers, stays silent or drops; it
         # keeps serving the others
@@ -500,7 +634,7 @@ def test_garbage_drops_the_client_not_the_server(mbserver):
                     closed_within(s, 0.03)
                 except OSError:
                     pass
-        assert read(good, 3, 0, 2) == [0x464B, 1], "seed %d" % seed
+        assert read(good, 3, 0, 2) == [0x464B, 2], "seed %d" % seed
     finally:
         good.close()
     assert h.stop()["bad_frames"] >= len(bad_headers), "seed %d" % seed
@@ -561,7 +695,7 @@ def test_client_that_does_not_read_is_dropped(mbserver):
         s.close()
     c = client(h.port)
     try:
-        assert read(c, 4, 0, 2) == [0x464B, 1]
+        assert read(c, 4, 0, 2) == [0x464B, 2]
     finally:
         c.close()
     cnt = h.stop()
@@ -604,7 +738,7 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
     args = ["-n", "3", "-k", "8"]
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "2", *args)
-    assert h.regs == 218
+    assert h.regs == 236
     block = Block(entries, "ABCD")
     # header and first sensors; the end of the map with the trailer
     seen = run_readers(h.port, block.check, [(0, 125), (h.regs - 125, 125), (1, 124)], 4, 150)
@@ -615,15 +749,15 @@ def test_whole_small_map_header_to_trailer_in_one_read(mbserver, harness_csv):
     args = ["-n", "2", "-k", "3"]
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "1", *args)
-    assert h.regs == 98
+    assert h.regs == 116
     block = Block(entries, "ABCD")
 
     def both_counters(start, regs):
         b = block.check(start, regs)
-        assert u32(regs, 2, "ABCD") == u32(regs, 96, "ABCD") == b
+        assert u32(regs, 2, "ABCD") == u32(regs, 114, "ABCD") == b
         return b
 
-    seen = run_readers(h.port, both_counters, [(0, 98)], 3, 200)
+    seen = run_readers(h.port, both_counters, [(0, 116)], 3, 200)
     assert len(seen) > 20, sorted(seen)
 
 

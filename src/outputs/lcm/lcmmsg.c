@@ -206,7 +206,9 @@ void lm_fill_health(lm_msgs *m, const fkfd_snapshot *snap, const lm_stats *st)
     }
     h->late_samples = (int64_t)snap->late_samples;
     h->overflow_samples = (int64_t)st->overflow;
-    h->block_errors = (int64_t)st->block_errors;
+    /* the block's own: exact for this block, a refused one included */
+    h->block_errors = (int64_t)snap->block_errors;
+    h->block_error = snap->error;
     /* the snapshot's per-sensor totals since start, summed */
     uint64_t range = 0, outlier = 0;
     for (uint32_t j = 0; j < snap->n_sensors; j++) {
@@ -221,7 +223,12 @@ void lm_fill_health(lm_msgs *m, const fkfd_snapshot *snap, const lm_stats *st)
     h->server_exceptions = on ? (int64_t)sv->exceptions : 0;
     /* clients connected now: what an operator watching the server asks */
     h->server_clients = on ? (int64_t)sv->clients : 0;
+    h->server_accepted = on ? (int64_t)sv->accepted : 0;
     h->server_refused = on ? (int64_t)sv->refused : 0;
+    h->server_timed_out = on ? (int64_t)sv->timed_out : 0;
+    h->server_evicted = on ? (int64_t)sv->evicted : 0;
+    h->server_bad_frames = on ? (int64_t)sv->bad_frames : 0;
+    h->server_wrong_unit = on ? (int64_t)sv->wrong_unit : 0;
     h->lcm_published = (int64_t)st->lcm_published;
     h->lcm_send_errors = (int64_t)st->lcm_send_errors;
     h->lcm_missed_blocks = (int64_t)st->lcm_missed_blocks;

@@ -27,7 +27,7 @@ typedef struct lm_stats {
     uint32_t n_links;
     link_stats link[CFG_MAX_LINKS];
     uint64_t queue_drops[CFG_MAX_LINKS]; /* samples the link's queue refused */
-    uint64_t overflow, block_errors;     /* block loop */
+    uint64_t overflow;                   /* block loop (its refused blocks: the snapshot's) */
     int have_server;                     /* 0: the Modbus server is off */
     server_stats server;
     uint64_t lcm_published, lcm_send_errors, lcm_missed_blocks;

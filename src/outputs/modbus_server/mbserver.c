@@ -47,6 +47,7 @@ typedef struct mbs_client {
 
 struct mbs_server {
     mbs_image *image;
+    const regmap *map;         /* for the live counters of the header */
     int listen_fd;
     int spare_fd;              /* given up to accept-and-close when out of fds */
     int port;
@@ -59,11 +60,11 @@ struct mbs_server {
     mbs_client *clients;       /* max_clients slots */
     struct pollfd *pfd;        /* 1 + max_clients */
     uint32_t *pfd_slot;        /* pfd[i + 1] belongs to clients[pfd_slot[i]] */
-    log_limit refuse_log, bad_log, slow_log;
+    log_limit refuse_log, bad_log, slow_log, evict_log;
 
     /* written by the loop only, read by mbs_counters from any thread */
     atomic_uint_fast64_t requests, replies, exc_function, exc_address, exc_value, exc_busy,
-        wrong_unit, bad_frames, accepted, refused, timed_out, unwritable, closed;
+        wrong_unit, bad_frames, accepted, refused, timed_out, evicted, unwritable, closed;
     atomic_uint_fast32_t clients_now;
 };
 
@@ -160,6 +161,7 @@ mbs_server *mbs_create(const cfg_modbus_server *cfg, const regmap *map, int list
         return NULL;
     }
     s->listen_fd = listen_fd;
+    s->map = map;
     s->spare_fd = -1;
     s->unit_id = cfg->unit_id;
     s->n_regs = n_regs;
@@ -250,6 +252,7 @@ void mbs_counters(mbs_server *s, struct mbs_counters *out)
     out->clients_accepted = GET(accepted);
     out->clients_refused = GET(refused);
     out->clients_timed_out = GET(timed_out);
+    out->clients_evicted = GET(evicted);
     out->clients_unwritable = GET(unwritable);
     out->clients_closed = GET(closed);
     out->clients_now = (uint32_t)GET(clients_now);
@@ -263,7 +266,12 @@ void mbs_stats(mbs_server *s, server_stats *out)
     *out = (server_stats){
         .requests = c.requests,
         .exceptions = c.exc_function + c.exc_address + c.exc_value + c.exc_busy,
+        .accepted = c.clients_accepted,
         .refused = c.clients_refused,
+        .timed_out = c.clients_timed_out,
+        .evicted = c.clients_evicted,
+        .bad_frames = c.bad_frames,
+        .wrong_unit = c.wrong_unit,
         .clients = c.clients_now,
     };
 }
@@ -352,6 +360,12 @@ static int answer(mbs_server *s, mbs_client *c, const uint8_t *req, size_t n)
     /* one call: every register of the reply from the same block */
     if (mbs_image_read(s->image, addr, qty, regs, &block) != 0)
         return send_exception(s, c, req, EXC_BUSY);
+    if (addr < REGMAP_HEADER_REGS) {
+        /* the server's counters as they are now, this request counted */
+        server_stats st;
+        mbs_stats(s, &st);
+        regmap_encode_server(s->map, &st, addr, qty, regs);
+    }
 
     uint8_t rsp[9 + 2 * READ_MAX_QUANTITY];
     memcpy(rsp, req, 4);
@@ -418,6 +432,32 @@ static void read_client(mbs_server *s, mbs_client *c, int64_t now)
     serve_input(s, c, now);
 }
 
+/* A free slot, or the one of the client that has gone longest without a
+ * complete request, closed to make room: every slot held by idle or
+ * slowly polling clients must not lock every new client out (16 idle
+ * connections would for idle_timeout, one request each every while for
+ * good).  A client that polls keeps its slot as long as others are more
+ * idle than it.  NULL only with max_clients 0. */
+static mbs_client *free_slot(mbs_server *s, int64_t now)
+{
+    mbs_client *oldest = NULL;
+    for (uint32_t k = 0; k < s->max_clients; k++) {
+        mbs_client *c = &s->clients[k];
+        if (c->fd < 0)
+            return c;
+        if (!oldest || c->last_request_ns < oldest->last_request_ns)
+            oldest = c;
+    }
+    if (oldest) {
+        pr_limited(&s->evict_log, LOG_LVL_NOTICE,
+                   "modbus server: %u clients connected; %s, idle %.1f s, closed to make room "
+                   "for a new one", s->max_clients, oldest->peer,
+                   (double)(now - oldest->last_request_ns) / 1e9);
+        drop_client(s, oldest, &s->evicted);
+    }
+    return oldest;
+}
+
 static void accept_clients(mbs_server *s, int64_t now)
 {
     for (int i = 0; i < ACCEPTS_PER_WAKE; i++) {
@@ -445,19 +485,14 @@ static void accept_clients(mbs_server *s, int64_t now)
             }
             return; /* EAGAIN: no more pending; anything else: next wake-up */
         }
-        mbs_client *c = NULL;
-        for (uint32_t k = 0; k < s->max_clients; k++)
-            if (s->clients[k].fd < 0) {
-                c = &s->clients[k];
-                break;
-            }
+        mbs_client *c = free_slot(s, now);
         if (!c) {
-            /* accepted and closed at once: the client sees the close
-             * instead of hanging in the backlog */
+            /* max_clients 0: accepted and closed at once, so that the
+             * client sees the close instead of hanging in the backlog */
             close(fd);
             count(&s->refused);
             pr_limited(&s->refuse_log, LOG_LVL_WARNING,
-                       "modbus server: %u clients connected, refusing one more", s->max_clients);
+                       "modbus server: max_clients is %u, refusing a client", s->max_clients);
             continue;
         }
         int one = 1;

@@ -26,9 +26,18 @@
  *     for another address.  A master configured for the wrong unit sees a
  *     timeout instead of another device's data.
  *
- * Connections: at most max_clients; one more is accepted and closed at
- * once (counted).  A client without a complete request for idle_timeout
- * seconds (> 0) is closed.  A frame with protocol id != 0 or an MBAP
+ * Connections: at most max_clients.  When every slot is taken, a new
+ * client is served all the same: the client that has gone longest
+ * without a complete request is closed to make room (counted as evicted;
+ * mbusd and chrony's command socket do the same), so that idle or slowly
+ * polling connections can never lock every new client out.  Only with
+ * max_clients 0, or out of descriptors, is a client refused (accepted and
+ * closed at once, counted).  A client without a complete request for
+ * idle_timeout seconds (> 0) is closed.
+ *
+ * The server's own counters (server_stats) are also served, live, in the
+ * map's header block (regmap.h): a read there gets them as they are when
+ * it is answered, the block's values around them as published.  A frame with protocol id != 0 or an MBAP
  * length outside [2, 254] closes the client (a bad frame: nothing after it
  * can be trusted to be aligned).  Replies go out with a non-blocking send;
  * a client whose socket does not take a whole reply (it stopped reading)
@@ -63,8 +72,9 @@ struct mbs_counters {
     uint64_t wrong_unit;        /* requests for another unit id (not answered) */
     uint64_t bad_frames;        /* protocol id or length wrong: client closed */
     uint64_t clients_accepted;
-    uint64_t clients_refused;   /* over max_clients (or out of descriptors) */
+    uint64_t clients_refused;   /* max_clients 0, or out of descriptors */
     uint64_t clients_timed_out; /* idle_timeout without a complete request */
+    uint64_t clients_evicted;   /* the longest idle, closed to make room for a new one */
     uint64_t clients_unwritable;/* socket would not take a reply: closed */
     uint64_t clients_closed;    /* closed by the peer or on a socket error */
     uint32_t clients_now;
@@ -94,8 +104,8 @@ void mbs_run(mbs_server *s, const atomic_int *stop);
 void mbs_destroy(mbs_server *s);
 /* A consistent-enough copy of the counters, from any thread. */
 void mbs_counters(mbs_server *s, struct mbs_counters *out);
-/* The same counters as the neutral server_stats: requests, exceptions of
- * every kind summed, clients refused, clients connected now. */
+/* The same counters as the neutral server_stats (exceptions of every
+ * kind summed), as LCM health and the map's header report them. */
 void mbs_stats(mbs_server *s, server_stats *out);
 /* The bound TCP port. */
 int mbs_port(mbs_server *s);

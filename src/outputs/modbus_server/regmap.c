@@ -27,15 +27,34 @@ static const struct {
     {RM_TIME_S, RM_U32, "time.s", "s", "wall-clock time the block was published, UNIX seconds"},
     {RM_TIME_MS, RM_U16, "time.ms", "ms", "milliseconds part of time.s"},
     {RM_STATUS, RM_U16, "status", "",
-     "block status: 0 ok, 1 degraded, 2 forecast only, 3 inconsistent"},
+     "block status: 0 ok, 1 degraded, 2 forecast only, 3 inconsistent, 4 not estimated "
+     "(see error; values NaN)"},
     {RM_N_STATES, RM_U16, "n_states", "", "process states in this map"},
     {RM_N_SENSORS, RM_U16, "n_sensors", "", "sensors in this map"},
     {RM_ROWS_USED, RM_U16, "rows.used", "", "measurement rows used in this block"},
     {RM_ROWS_REJECTED, RM_U16, "rows.rejected", "", "rows rejected as outliers in this block"},
     {RM_ROWS_SKIPPED, RM_U16, "rows.skipped", "", "rows skipped as bad input in this block"},
     {RM_FLAGS, RM_U16, "flags", "",
-     "bit 0: a sensor is stale, bit 1: a sensor is faulty, bit 2: a sensor is out of range"},
+     "bit 0: a sensor is stale, bit 1: a sensor is faulty, bit 2: a sensor is out of range, "
+     "bit 3: this block was not estimated"},
     {RM_CHI2, RM_F32, "chi2", "1", "sum of squared whitened residuals of this block"},
+    {RM_BLOCK_ERRORS, RM_U32, "blocks.failed", "",
+     "blocks the core refused since start (mod 2^32)"},
+    {RM_ERROR, RM_U16, "error", "",
+     "0, or the core's error for this block, negated (6: a result would not be finite)"},
+    {RM_SRV_CLIENTS, RM_U16, "server.clients", "", "Modbus clients connected now"},
+    {RM_SRV_ACCEPTED, RM_U32, "server.accepted", "", "Modbus clients accepted since start"},
+    {RM_SRV_REFUSED, RM_U32, "server.refused", "",
+     "clients refused (max_clients 0, or out of file descriptors)"},
+    {RM_SRV_TIMED_OUT, RM_U32, "server.timed_out", "",
+     "clients closed after idle_timeout without a request"},
+    {RM_SRV_EVICTED, RM_U32, "server.evicted", "",
+     "clients closed to make room for a new one (the longest idle, when all slots are taken)"},
+    {RM_SRV_BAD_FRAMES, RM_U32, "server.bad_frames", "",
+     "bad frames (protocol id or length wrong: the client was closed)"},
+    {RM_SRV_WRONG_UNIT, RM_U32, "server.wrong_unit", "",
+     "requests for another unit id (not answered)"},
+    {RM_SRV_EXCEPTIONS, RM_U32, "server.exceptions", "", "requests answered with an exception"},
 };
 
 /* Per sensor fields in address order.  unit: 0 the sensor's unit, 1 the
@@ -243,6 +262,8 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         if (st & SENSOR_FAULTY) flags |= 2;
         if (st & SENSOR_OUT_OF_RANGE) flags |= 4;
     }
+    if (snap->status == SNAP_STATUS_FAILED)
+        flags |= 8;
 
     for (uint32_t i = 0; i < map->n_entries; i++) {
         const rm_entry *e = &map->entries[i];
@@ -269,6 +290,11 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_ROWS_SKIPPED: u = snap->rows_skipped; break;
         case RM_FLAGS: u = flags; break;
         case RM_CHI2: f = snap->chi2; break;
+        case RM_BLOCK_ERRORS: u = (uint32_t)snap->block_errors; break;
+        case RM_ERROR: u = snap->error < 0 ? (uint64_t)-(int64_t)snap->error : 0; break;
+        case RM_SRV_CLIENTS: case RM_SRV_ACCEPTED: case RM_SRV_REFUSED: case RM_SRV_TIMED_OUT:
+        case RM_SRV_EVICTED: case RM_SRV_BAD_FRAMES: case RM_SRV_WRONG_UNIT:
+        case RM_SRV_EXCEPTIONS: break; /* the server's, when read */
         case RM_STATE: f = in_state ? snap->s[e->index] : 0; break;
         case RM_STATE_SD: f = in_state ? snap->s_sd[e->index] : 0; break;
         case RM_S_CORRECTED: f = s ? s->corrected : 0; break;
@@ -292,6 +318,38 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_U16: r[0] = sat_u16(u); break;
         case RM_U32: words_put_u32(r, (uint32_t)u, wo); break;
         case RM_F32: words_put_f32(r, to_f32(f), wo); break;
+        }
+    }
+}
+
+void regmap_encode_server(const regmap *map, const server_stats *st, uint32_t addr,
+                          uint32_t count, uint16_t *out)
+{
+    /* the header's entries come first, in address order */
+    for (uint32_t i = 0; i < map->n_entries && map->entries[i].address < REGMAP_HEADER_REGS;
+         i++) {
+        const rm_entry *e = &map->entries[i];
+        uint64_t u;
+        switch ((enum rm_field)e->field) {
+        case RM_SRV_CLIENTS: u = st->clients; break;
+        case RM_SRV_ACCEPTED: u = st->accepted; break;
+        case RM_SRV_REFUSED: u = st->refused; break;
+        case RM_SRV_TIMED_OUT: u = st->timed_out; break;
+        case RM_SRV_EVICTED: u = st->evicted; break;
+        case RM_SRV_BAD_FRAMES: u = st->bad_frames; break;
+        case RM_SRV_WRONG_UNIT: u = st->wrong_unit; break;
+        case RM_SRV_EXCEPTIONS: u = st->exceptions; break;
+        default: continue;
+        }
+        uint16_t r[2];
+        if (e->type == RM_U16)
+            r[0] = sat_u16(u);
+        else
+            words_put_u32(r, (uint32_t)u, map->word_order); /* mod 2^32, as block */
+        for (uint32_t j = 0; j < e->registers; j++) {
+            uint32_t a = (uint32_t)e->address + j;
+            if (a >= addr && a - addr < count)
+                out[a - addr] = r[j];
         }
     }
 }

@@ -5,10 +5,13 @@
  * holding registers (FC 3); 32-bit values in two registers in the
  * configured word order.
  *
- * Layout (map version 1):
+ * Layout (map version 2):
  *   0   header: magic 0x464B ("FK"), map version, block counter, block
- *       time (UNIX s + ms), status, sizes, row counts, flags, chi2
- *   16  per state: value, sd (float32)
+ *       time (UNIX s + ms), status, sizes, row counts, flags, chi2;
+ *       blocks the core refused and this block's error; the Modbus
+ *       server's own counters (live: as they are when the read is
+ *       answered, regmap_encode_server)
+ *   34  per state: value, sd (float32)
  *       per sensor: corrected, corrected sd, raw, bias, bias sd, drift,
  *       drift sd, gain, gain sd, w (float32), status, rows (uint16)
  *       state covariance, upper triangle row by row (float32)
@@ -20,14 +23,15 @@
 
 #include "config.h"
 #include "snapshot.h"
+#include "stats.h"
 #include "words.h"
 
 #include <stdint.h>
 #include <stdio.h>
 
 #define REGMAP_MAGIC 0x464B
-#define REGMAP_VERSION 1
-#define REGMAP_HEADER_REGS 16
+#define REGMAP_VERSION 2
+#define REGMAP_HEADER_REGS 34
 #define REGMAP_STATE_REGS 4
 #define REGMAP_SENSOR_REGS 22
 
@@ -37,6 +41,9 @@ enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
 enum rm_field {
     RM_MAGIC, RM_VERSION, RM_BLOCK, RM_TIME_S, RM_TIME_MS, RM_STATUS, RM_N_STATES,
     RM_N_SENSORS, RM_ROWS_USED, RM_ROWS_REJECTED, RM_ROWS_SKIPPED, RM_FLAGS, RM_CHI2,
+    RM_BLOCK_ERRORS, RM_ERROR,
+    RM_SRV_CLIENTS, RM_SRV_ACCEPTED, RM_SRV_REFUSED, RM_SRV_TIMED_OUT, RM_SRV_EVICTED,
+    RM_SRV_BAD_FRAMES, RM_SRV_WRONG_UNIT, RM_SRV_EXCEPTIONS,
     RM_STATE, RM_STATE_SD,
     RM_S_CORRECTED, RM_S_CORRECTED_SD, RM_S_RAW, RM_S_BIAS, RM_S_BIAS_SD, RM_S_DRIFT,
     RM_S_DRIFT_SD, RM_S_GAIN, RM_S_GAIN_SD, RM_S_W, RM_S_STATUS, RM_S_ROWS,
@@ -69,6 +76,11 @@ void regmap_free(regmap *map);
  * map's n_regs; an entry that does not fit in a smaller one is left out). */
 void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
                    uint32_t n_regs);
+/* The server's counters of the header (RM_SRV_*) that lie in [addr,
+ * addr + count) into out (out[0] is register addr); other registers are
+ * not touched.  regmap_encode leaves them 0. */
+void regmap_encode_server(const regmap *map, const server_stats *st, uint32_t addr,
+                          uint32_t count, uint16_t *out);
 /* address,registers,type,name,unit,description */
 void regmap_print_csv(const regmap *map, FILE *out);
 

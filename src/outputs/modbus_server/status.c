@@ -6,6 +6,7 @@
 #include "status.h"
 
 #include "clock.h"
+#include "fkf.h"
 #include "mbs_config.h"
 #include "snapshot.h"
 #include "words.h"
@@ -311,6 +312,16 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         case RM_ROWS_SKIPPED: out->rows_skipped = u; break;
         case RM_FLAGS: out->flags = u; break;
         case RM_CHI2: out->chi2 = f; break;
+        case RM_BLOCK_ERRORS: out->block_errors = u; break;
+        case RM_ERROR: out->error = u; break;
+        case RM_SRV_CLIENTS: out->srv_clients = u; break;
+        case RM_SRV_ACCEPTED: out->srv_accepted = u; break;
+        case RM_SRV_REFUSED: out->srv_refused = u; break;
+        case RM_SRV_TIMED_OUT: out->srv_timed_out = u; break;
+        case RM_SRV_EVICTED: out->srv_evicted = u; break;
+        case RM_SRV_BAD_FRAMES: out->srv_bad_frames = u; break;
+        case RM_SRV_WRONG_UNIT: out->srv_wrong_unit = u; break;
+        case RM_SRV_EXCEPTIONS: out->srv_exceptions = u; break;
         case RM_STATE: if (st) out->state[e->index] = f; break;
         case RM_STATE_SD: if (st) out->state_sd[e->index] = f; break;
         case RM_S_CORRECTED: if (s) s->corrected = f; break;
@@ -422,6 +433,7 @@ const char *mbs_status_block_words(uint32_t status)
     case 1: return "degraded";
     case 2: return "forecast only";
     case 3: return "inconsistent";
+    case SNAP_STATUS_FAILED: return "not estimated";
     default: return "unknown";
     }
 }
@@ -576,10 +588,19 @@ static void print_block(const mbs_status *st, double now_s, FILE *out)
         fputs("no wall-clock time", out);
     }
     fprintf(out, "\nstatus: %s", mbs_status_block_words(st->status));
-    if (st->status > 3)
+    if (st->status == SNAP_STATUS_FAILED)
+        fprintf(out, " (the core refused the block: %s)", fkf_strerror(-(int)st->error));
+    else if (st->status > 3)
         fprintf(out, " (%" PRIu32 ")", st->status);
     fprintf(out, "; rows used %" PRIu32 ", rejected %" PRIu32 ", skipped %" PRIu32
             "; chi2 %.2f\n", st->rows_used, st->rows_rejected, st->rows_skipped, st->chi2);
+    fprintf(out, "blocks not estimated since start: %" PRIu32 "\n", st->block_errors);
+    fprintf(out, "modbus server: %" PRIu32 " clients connected; %" PRIu32 " accepted, %" PRIu32
+            " refused, %" PRIu32 " closed idle, %" PRIu32 " closed to make room; %" PRIu32
+            " bad frames, %" PRIu32 " requests for another unit id, %" PRIu32
+            " answered with an exception\n",
+            st->srv_clients, st->srv_accepted, st->srv_refused, st->srv_timed_out,
+            st->srv_evicted, st->srv_bad_frames, st->srv_wrong_unit, st->srv_exceptions);
 }
 
 static void print_states(const fkfd_config *cfg, const mbs_status *st, FILE *out)

@@ -51,6 +51,10 @@ typedef struct mbs_status {
     uint32_t magic, version, block, time_s, time_ms, status;
     uint32_t n_states, n_sensors, rows_used, rows_rejected, rows_skipped, flags;
     double chi2;
+    uint32_t block_errors, error;  /* blocks the core refused; this one's error, negated */
+    /* the server's counters (live when the header was read) */
+    uint32_t srv_clients, srv_accepted, srv_refused, srv_timed_out, srv_evicted;
+    uint32_t srv_bad_frames, srv_wrong_unit, srv_exceptions;
     uint32_t trailer_block;
     unsigned reads;            /* reads of the whole map it took (1: no retry) */
     double state[CFG_MAX_STATES], state_sd[CFG_MAX_STATES];
@@ -71,7 +75,9 @@ int mbs_status_address(const fkfd_config *cfg, const char *arg, char *host, size
 int mbs_status_read(const fkfd_config *cfg, const regmap *map, const char *host, uint16_t port,
                     double timeout_s, mbs_status *out, char *err, size_t err_size);
 
-/* The table: block, time (UTC), status in words, rows; per state value and
+/* The table: block, time (UTC), status in words (a block not estimated
+ * with the core's reason), rows, blocks not estimated, the server's
+ * counters; per state value and
  * sd; per sensor corrected value, offset (bias now), drift and gain (where
  * configured) with their sd, Baarda w, status bits in words; units from
  * cfg.  now_s: the wall-clock time the block's age is taken against (0:

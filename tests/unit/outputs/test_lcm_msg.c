@@ -113,9 +113,12 @@ static void test_health_round_trip(void)
         st.queue_drops[l] = b + 10;
     }
     st.overflow = 21;
-    st.block_errors = 22;
+    s->block_errors = 22; /* the block's own count */
+    s->error = -6;
     st.have_server = 1;
-    st.server = (server_stats){.requests = 31, .exceptions = 15, .refused = 33, .clients = 3};
+    st.server = (server_stats){.requests = 31, .exceptions = 15, .accepted = 32, .refused = 33,
+                               .timed_out = 34, .evicted = 35, .bad_frames = 36,
+                               .wrong_unit = 37, .clients = 3};
     st.lcm_published = 41;
     st.lcm_send_errors = 42;
     st.lcm_missed_blocks = 43;
@@ -139,11 +142,14 @@ static void test_health_round_trip(void)
         CHECK(h.queue_drops[l] == b + 10); /* the queue's count, not the driver's */
     }
     CHECK(h.late_samples == 17 && h.overflow_samples == 21 && h.block_errors == 22);
+    CHECK(h.block_error == -6);
     /* per-sensor totals of the snapshot, summed */
     CHECK(h.rejected_range == 100 + 101 + 102 + 103);
     CHECK(h.rejected_outlier == 1000 + 2000 + 3000 + 4000);
     CHECK(h.server_requests == 31 && h.server_exceptions == 15);
-    CHECK(h.server_clients == 3 && h.server_refused == 33);
+    CHECK(h.server_clients == 3 && h.server_refused == 33 && h.server_accepted == 32);
+    CHECK(h.server_timed_out == 34 && h.server_evicted == 35 && h.server_bad_frames == 36);
+    CHECK(h.server_wrong_unit == 37);
     CHECK(h.lcm_published == 41 && h.lcm_send_errors == 42 && h.lcm_missed_blocks == 43);
     fkf_health_t_decode_cleanup(&h);
 
@@ -153,6 +159,8 @@ static void test_health_round_trip(void)
     len = fkf_health_t_encode(buf, 0, (int)m.max_encoded, &m.health);
     CHECK(fkf_health_t_decode(buf, 0, len, &h) == len);
     CHECK(h.server_requests == 0 && h.server_exceptions == 0 && h.server_refused == 0);
+    CHECK(h.server_accepted == 0 && h.server_timed_out == 0 && h.server_evicted == 0);
+    CHECK(h.server_bad_frames == 0 && h.server_wrong_unit == 0);
     fkf_health_t_decode_cleanup(&h);
     free(buf);
     lm_free(&m);

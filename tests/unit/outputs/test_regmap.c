@@ -105,9 +105,9 @@ static void test_layout(void)
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == 0);
-    /* 16 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 2 */
-    CHECK(m.n_regs == 86);
-    CHECK(m.n_entries == 13 + 6 + 24 + 6 + 1);
+    /* 34 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 2 */
+    CHECK(m.n_regs == 104);
+    CHECK(m.n_entries == 23 + 6 + 24 + 6 + 1);
     CHECK(m.word_order == WORD_ABCD);
 
     CHECK(at(&m, "magic", 0, RM_U16, NULL));
@@ -123,19 +123,29 @@ static void test_layout(void)
     CHECK(at(&m, "rows.skipped", 12, RM_U16, NULL));
     CHECK(at(&m, "flags", 13, RM_U16, NULL));
     CHECK(at(&m, "chi2", 14, RM_F32, NULL));
+    CHECK(at(&m, "blocks.failed", 16, RM_U32, NULL));
+    CHECK(at(&m, "error", 18, RM_U16, NULL));
+    CHECK(at(&m, "server.clients", 19, RM_U16, NULL));
+    CHECK(at(&m, "server.accepted", 20, RM_U32, NULL));
+    CHECK(at(&m, "server.refused", 22, RM_U32, NULL));
+    CHECK(at(&m, "server.timed_out", 24, RM_U32, NULL));
+    CHECK(at(&m, "server.evicted", 26, RM_U32, NULL));
+    CHECK(at(&m, "server.bad_frames", 28, RM_U32, NULL));
+    CHECK(at(&m, "server.wrong_unit", 30, RM_U32, NULL));
+    CHECK(at(&m, "server.exceptions", 32, RM_U32, NULL));
 
-    CHECK(at(&m, "state.level", 16, RM_F32, "m"));
-    CHECK(at(&m, "state.level.sd", 18, RM_F32, "m"));
-    CHECK(at(&m, "state.flow", 20, RM_F32, "m3/h"));
-    CHECK(at(&m, "state.flow.sd", 22, RM_F32, "m3/h"));
-    CHECK(at(&m, "state.temp", 24, RM_F32, ""));
-    CHECK(at(&m, "state.temp.sd", 26, RM_F32, ""));
+    CHECK(at(&m, "state.level", 34, RM_F32, "m"));
+    CHECK(at(&m, "state.level.sd", 36, RM_F32, "m"));
+    CHECK(at(&m, "state.flow", 38, RM_F32, "m3/h"));
+    CHECK(at(&m, "state.flow.sd", 40, RM_F32, "m3/h"));
+    CHECK(at(&m, "state.temp", 42, RM_F32, ""));
+    CHECK(at(&m, "state.temp.sd", 44, RM_F32, ""));
 
     static const char *const fields[] = {"corrected", "corrected.sd", "raw",   "bias",
                                          "bias.sd",   "drift",        "drift.sd", "gain",
                                          "gain.sd",   "w"};
     for (unsigned j = 0; j < 2; j++) {
-        unsigned base = 28 + 22 * j;
+        unsigned base = 46 + 22 * j;
         char name[128], unit[32];
         for (unsigned f = 0; f < 10; f++) {
             snprintf(name, sizeof name, "sensor.%s.%s", sensor_names[j], fields[f]);
@@ -154,14 +164,14 @@ static void test_layout(void)
         CHECK(at(&m, name, base + 21, RM_U16, NULL));
     }
 
-    CHECK(at(&m, "cov.level.level", 72, RM_F32, "m^2"));
-    CHECK(at(&m, "cov.level.flow", 74, RM_F32, "m*m3/h"));
-    CHECK(at(&m, "cov.level.temp", 76, RM_F32, "m"));
-    CHECK(at(&m, "cov.flow.flow", 78, RM_F32, "m3/h^2"));
-    CHECK(at(&m, "cov.flow.temp", 80, RM_F32, "m3/h"));
-    CHECK(at(&m, "cov.temp.temp", 82, RM_F32, ""));
+    CHECK(at(&m, "cov.level.level", 90, RM_F32, "m^2"));
+    CHECK(at(&m, "cov.level.flow", 92, RM_F32, "m*m3/h"));
+    CHECK(at(&m, "cov.level.temp", 94, RM_F32, "m"));
+    CHECK(at(&m, "cov.flow.flow", 96, RM_F32, "m3/h^2"));
+    CHECK(at(&m, "cov.flow.temp", 98, RM_F32, "m3/h"));
+    CHECK(at(&m, "cov.temp.temp", 100, RM_F32, ""));
     CHECK(find(&m, "cov.flow.level") == NULL); /* upper triangle only */
-    CHECK(at(&m, "trailer.block", 84, RM_U32, NULL));
+    CHECK(at(&m, "trailer.block", 102, RM_U32, NULL));
 
     /* no gaps, no overlaps, every entry described */
     unsigned next = 0;
@@ -181,15 +191,15 @@ static void test_sizes(void)
     fkfd_config *cfg = make_config(0, 0, WORD_ABCD);
     CHECK(cfg);
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 18);
+    CHECK(rc == 0 && m.n_regs == 36);
     regmap_free(&m);
 
-    /* the largest configuration fits: 16 + 256 + 22528 + 4160 + 2 */
+    /* the largest configuration fits: 34 + 256 + 22528 + 4160 + 2 */
     cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
     rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 26962);
-    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 26960);
+    CHECK(rc == 0 && m.n_regs == 26980);
+    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 26978);
     regmap_free(&m);
 }
 
@@ -199,7 +209,7 @@ static void test_limit(void)
     regmap m;
     /* The config's maxima cannot reach 65536 registers (see test_sizes),
      * so the counts alone go beyond: the check must come before any
-     * array is read.  16 + 1000 + 22528 + 62750 + 2 = 86296. */
+     * array is read.  34 + 1000 + 22528 + 62750 + 2 = 86314. */
     fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
     /* Counts edited after the parse, here and below: no configuration
@@ -207,7 +217,7 @@ static void test_limit(void)
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == -1);
-    CHECK(strstr(err, "65536") && strstr(err, "86296"));
+    CHECK(strstr(err, "65536") && strstr(err, "86314"));
     CHECK(m.entries == NULL);
     regmap_free(&m); /* harmless after a failure */
 
@@ -236,6 +246,8 @@ static void fill_snapshot(fkfd_snapshot *s)
     s->rows_rejected = 2;
     s->rows_skipped = 1;
     s->chi2 = 12.5;
+    s->block_errors = 0x100000007ull; /* mod 2^32 too */
+    s->error = -6;
     for (uint32_t i = 0; i < s->n_states; i++) {
         s->s[i] = 1.0 + i;
         s->s_sd[i] = 0.5 + i;
@@ -286,7 +298,7 @@ static void check_encoding(enum word_order wo)
 
     /* header, register by register; 32-bit words written out by hand */
     CHECK(r[0] == 0x464B);
-    CHECK(r[1] == 1);
+    CHECK(r[1] == 2);
     CHECK(r[2] == (abcd ? 0x1234 : 0x5678) && r[3] == (abcd ? 0x5678 : 0x1234));
     /* 1700000000 = 0x6553F100 */
     CHECK(r[4] == (abcd ? 0x6553 : 0xF100) && r[5] == (abcd ? 0xF100 : 0x6553));
@@ -297,15 +309,20 @@ static void check_encoding(enum word_order wo)
     CHECK(r[13] == (1 | 4)); /* stale and out of range, not faulty */
     /* 12.5f = 0x41480000 */
     CHECK(r[14] == (abcd ? 0x4148 : 0x0000) && r[15] == (abcd ? 0x0000 : 0x4148));
+    CHECK(r[16] == (abcd ? 0 : 7) && r[17] == (abcd ? 7 : 0));
+    CHECK(r[18] == 6);
+    /* the server's counters are the server's (regmap_encode_server): 0 */
+    for (unsigned a = 19; a < 34; a++)
+        CHECK(r[a] == 0);
     /* state.level 1.0f = 0x3F800000, state.level.sd 0.5f = 0x3F000000 */
-    CHECK(r[16] == (abcd ? 0x3F80 : 0) && r[17] == (abcd ? 0 : 0x3F80));
-    CHECK(r[18] == (abcd ? 0x3F00 : 0) && r[19] == (abcd ? 0 : 0x3F00));
+    CHECK(r[34] == (abcd ? 0x3F80 : 0) && r[35] == (abcd ? 0 : 0x3F80));
+    CHECK(r[36] == (abcd ? 0x3F00 : 0) && r[37] == (abcd ? 0 : 0x3F00));
     for (unsigned i = 0; i < 3; i++) {
-        CHECK(words_get_f32(r + 16 + 4 * i, wo) == (float)(1.0 + i));
-        CHECK(words_get_f32(r + 18 + 4 * i, wo) == (float)(0.5 + i));
+        CHECK(words_get_f32(r + 34 + 4 * i, wo) == (float)(1.0 + i));
+        CHECK(words_get_f32(r + 36 + 4 * i, wo) == (float)(0.5 + i));
     }
     for (unsigned j = 0; j < 2; j++) {
-        const uint16_t *b = r + 28 + 22 * j;
+        const uint16_t *b = r + 46 + 22 * j;
         for (unsigned f = 0; f < 10; f++) {
             float want = (float)(1000.0 * (j + 1) + f + 1);
             float got = words_get_f32(b + 2 * f, wo);
@@ -322,13 +339,43 @@ static void check_encoding(enum word_order wo)
         CHECK(b[21] == 7 + j);
     }
     /* sensor.LT101.corrected 1001.0f = 0x447A4000 */
-    CHECK(r[28] == (abcd ? 0x447A : 0x4000) && r[29] == (abcd ? 0x4000 : 0x447A));
-    unsigned a = 72;
+    CHECK(r[46] == (abcd ? 0x447A : 0x4000) && r[47] == (abcd ? 0x4000 : 0x447A));
+    unsigned a = 90;
     for (unsigned i = 0; i < 3; i++)
         for (unsigned q = i; q < 3; q++, a += 2)
             CHECK(words_get_f32(r + a, wo) == (float)(100 + 10 * i + q));
-    CHECK(a == 84);
-    CHECK(r[84] == r[2] && r[85] == r[3]);
+    CHECK(a == 102);
+    CHECK(r[102] == r[2] && r[103] == r[3]);
+
+    /* a block the core refused: status 4, flag bit 3, no error when fine */
+    s->status = SNAP_STATUS_FAILED;
+    regmap_encode(&m, s, r, m.n_regs);
+    CHECK(r[7] == 4 && r[13] == (1 | 4 | 8) && r[18] == 6);
+    s->status = 3;
+    s->error = 0;
+    regmap_encode(&m, s, r, m.n_regs);
+    CHECK(r[13] == (1 | 4) && r[18] == 0);
+
+    /* the server's counters: into the registers of a read that has them */
+    server_stats st = {.clients = 70000, .accepted = 0x100000002ull, .refused = 3,
+                       .timed_out = 4, .evicted = 5, .bad_frames = 6, .wrong_unit = 7,
+                       .exceptions = 8, .requests = 99};
+    uint16_t h[40];
+    memset(h, 0xAB, sizeof h);
+    regmap_encode_server(&m, &st, 0, 34, h);
+    CHECK(h[0] == 0xABAB && h[18] == 0xABAB); /* not the server's: untouched */
+    CHECK(h[19] == 65535); /* clients saturate */
+    CHECK(words_get_u32(h + 20, wo) == 2); /* mod 2^32 */
+    for (unsigned i = 0; i < 6; i++)
+        CHECK(words_get_u32(h + 22 + 2 * i, wo) == 3 + i);
+    /* a read that starts in the middle of one: its part only */
+    memset(h, 0xAB, sizeof h);
+    regmap_encode_server(&m, &st, 23, 2, h);
+    CHECK(h[0] == (abcd ? 3 : 0) && h[1] == (abcd ? 0 : 4) && h[2] == 0xABAB);
+    memset(h, 0xAB, sizeof h);
+    regmap_encode_server(&m, &st, 34, 6, h); /* past the header: nothing */
+    for (unsigned i = 0; i < 6; i++)
+        CHECK(h[i] == 0xABAB);
 
     /* no wall-clock time (replay) and rounding up into the next second */
     s->wall_time = 0;
@@ -343,9 +390,9 @@ static void check_encoding(enum word_order wo)
 
     /* a smaller image gets the entries that fit, nothing past its end */
     memset(r, 0xAB, m.n_regs * sizeof *r);
-    regmap_encode(&m, s, r, 17); /* chi2 (14, 15) fits, state.level (16, 17) not */
+    regmap_encode(&m, s, r, 35); /* chi2 (14, 15) fits, state.level (34, 35) not */
     CHECK(r[0] == 0x464B && words_get_f32(r + 14, wo) == 12.5f);
-    CHECK(r[16] == 0xABAB && r[17] == 0xABAB);
+    CHECK(r[34] == 0xABAB && r[35] == 0xABAB);
     snap_free(s);
     free(r);
     regmap_free(&m);
@@ -442,7 +489,7 @@ static void test_csv(void)
         line = strchr(line, '\n') + 1;
     }
     CHECK(quoted_seen == 12); /* the odd sensor's twelve names */
-    CHECK(strstr(buf, "\n28,2,float32,sensor.LT101.corrected,m,"));
+    CHECK(strstr(buf, "\n46,2,float32,sensor.LT101.corrected,m,"));
     CHECK(strstr(buf, "\"sensor.odd,\"\"name\"\".corrected\""));
     /* the status description has commas: quoted */
     CHECK(strstr(buf, "\n7,1,uint16,status,,\"block status: 0 ok, 1 degraded"));
@@ -618,42 +665,42 @@ static void test_image_basics(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 86);
+    CHECK(rc == 0 && m.n_regs == 104);
     mbs_image *img = mbs_image_create(&m);
     fkfd_snapshot *s = snap_alloc(3, 2);
-    CHECK(img && s && mbs_image_regs(img) == 86);
+    CHECK(img && s && mbs_image_regs(img) == 104);
 
     /* before the first block: busy, and nothing written */
-    uint16_t out[90];
+    uint16_t out[108];
     uint64_t blk = 77;
     memset(out, 0xFF, sizeof out);
-    CHECK(mbs_image_read(img, 0, 86, out, &blk) == MBS_IMAGE_BUSY);
-    CHECK(blk == 77 && out[0] == 0xFFFF && out[85] == 0xFFFF);
+    CHECK(mbs_image_read(img, 0, 104, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[103] == 0xFFFF);
 
     /* one block: what regmap_encode makes of it, register by register */
-    uint16_t want[86];
+    uint16_t want[104];
     fill_snapshot(s);
-    regmap_encode(&m, s, want, 86);
+    regmap_encode(&m, s, want, 104);
     mbs_image_publish(img, s);
-    CHECK(mbs_image_read(img, 0, 86, out, &blk) == 0 && blk == s->block);
+    CHECK(mbs_image_read(img, 0, 104, out, &blk) == 0 && blk == s->block);
     CHECK(memcmp(out, want, sizeof want) == 0);
-    CHECK(mbs_image_read(img, 28, 3, out, &blk) == 0);
-    CHECK(out[0] == want[28] && out[1] == want[29] && out[2] == want[30]);
+    CHECK(mbs_image_read(img, 46, 3, out, &blk) == 0);
+    CHECK(out[0] == want[46] && out[1] == want[47] && out[2] == want[48]);
     /* beyond the image: zeros, never past the array */
-    CHECK(mbs_image_read(img, 84, 4, out, &blk) == 0);
-    CHECK(out[0] == want[84] && out[1] == want[85] && out[2] == 0 && out[3] == 0);
+    CHECK(mbs_image_read(img, 102, 4, out, &blk) == 0);
+    CHECK(out[0] == want[102] && out[1] == want[103] && out[2] == 0 && out[3] == 0);
     CHECK(mbs_image_read(img, 70000, 2, out, &blk) == 0 && out[0] == 0 && out[1] == 0);
 
     /* the next block replaces it whole; the snapshot may change after */
     fill_all(s, 5, 2.5);
     mbs_image_publish(img, s);
     fill_all(s, 6, 3.5);
-    CHECK(mbs_image_read(img, 0, 86, out, &blk) == 0 && blk == 5);
-    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 84, WORD_ABCD) == 5);
-    CHECK(words_get_f32(out + 16, WORD_ABCD) == 2.5f && words_get_f32(out + 82, WORD_ABCD) == 2.5f);
+    CHECK(mbs_image_read(img, 0, 104, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 102, WORD_ABCD) == 5);
+    CHECK(words_get_f32(out + 34, WORD_ABCD) == 2.5f && words_get_f32(out + 100, WORD_ABCD) == 2.5f);
     CHECK(out[8] == 3 && out[9] == 2);
 
-    CHECK(mbs_image_memory(86) >= 2 * 86 * sizeof(uint16_t));
+    CHECK(mbs_image_memory(104) >= 2 * 104 * sizeof(uint16_t));
     CHECK(mbs_image_memory(65536) < 300 * 1024);
     snap_free(s);
     mbs_image_destroy(img);
@@ -664,7 +711,7 @@ static void test_image_basics(void)
 /* A writer publishing blocks whose every float holds the block number
  * while a reader reads the whole image: each read is one block, header
  * and trailer counter and every value alike. */
-#define MIX_IMAGE_SENSORS 90 /* 16 + 4 + 90 x 22 + 2 + 2 = 2004 registers */
+#define MIX_IMAGE_SENSORS 90 /* 34 + 4 + 90 x 22 + 2 + 2 = 2022 registers */
 typedef struct {
     mbs_image *img;
     fkfd_snapshot *snap;
@@ -691,10 +738,10 @@ static void test_image_one_block_per_read(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 2004);
+    CHECK(rc == 0 && m.n_regs == 2022);
     image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
     CHECK(x.img && x.snap);
-    static uint16_t out[2004];
+    static uint16_t out[2022];
     pthread_t t;
     CHECK(pthread_create(&t, NULL, image_mix_writer, &x) == 0);
     int mixed = 0, reads = 0, distinct = 0, busy = 0;
@@ -710,7 +757,7 @@ static void test_image_one_block_per_read(void)
             distinct++;
         last = blk;
         int bad = words_get_u32(out + 2, WORD_CDAB) != blk ||
-                  words_get_u32(out + 2002, WORD_CDAB) != blk;
+                  words_get_u32(out + 2020, WORD_CDAB) != blk;
         for (uint32_t i = 0; i < m.n_entries && !bad; i++) {
             const rm_entry *e = &m.entries[i];
             if (e->type == RM_F32)

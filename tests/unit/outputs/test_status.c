@@ -61,6 +61,7 @@ static void fill(fkfd_snapshot *s)
     s->rows_rejected = 1;
     s->rows_skipped = 0;
     s->chi2 = 3.5;
+    s->block_errors = 5;
     s->s[0] = 2.0412;
     s->s_sd[0] = 0.0021;
     s->s[1] = 60.125;
@@ -349,6 +350,15 @@ static void test_reads_and_prints_a_block(void)
          in_order(line, "block 1234, 2023-11-14 22:13:20.250 UTC (1.5 s ago)", NULL);
     ok = ok && line_of(text, "status: ", line, sizeof line) &&
          strcmp(line, "status: forecast only; rows used 2, rejected 1, skipped 0; chi2 3.50") == 0;
+    /* the core's refusals and the server's counters as they were when the
+     * header was read: this client only, the first */
+    ok = ok && st.block_errors == 5 && st.error == 0;
+    ok = ok && line_of(text, "blocks not estimated", line, sizeof line) &&
+         strcmp(line, "blocks not estimated since start: 5") == 0;
+    ok = ok && line_of(text, "modbus server: ", line, sizeof line) &&
+         strcmp(line, "modbus server: 1 clients connected; 1 accepted, 0 refused, 0 closed "
+                      "idle, 0 closed to make room; 0 bad frames, 0 requests for another unit "
+                      "id, 0 answered with an exception") == 0;
     /* states: value +- sd aligned on the point, units */
     ok = ok && line_of(text, "state ", line, sizeof line) &&
          in_order(line, "value +- sd", "unit", NULL);
@@ -387,6 +397,7 @@ static void test_words(void)
     CHECK(strcmp(mbs_status_block_words(1), "degraded") == 0);
     CHECK(strcmp(mbs_status_block_words(2), "forecast only") == 0);
     CHECK(strcmp(mbs_status_block_words(3), "inconsistent") == 0);
+    CHECK(strcmp(mbs_status_block_words(4), "not estimated") == 0);
     CHECK(strcmp(mbs_status_block_words(9), "unknown") == 0);
     CHECK(strcmp(mbs_status_sensor_words(0, b, sizeof b), "ok") == 0);
     CHECK(strcmp(mbs_status_sensor_words(31, b, sizeof b),
@@ -596,7 +607,7 @@ static void bad_magic(fake *f)
 
 static void bad_version(fake *f)
 {
-    f->regs[1] = 2;
+    f->regs[1] = 1;
 }
 
 static void test_fake_servers(void)
@@ -607,7 +618,7 @@ static void test_fake_servers(void)
     CHECK(strncmp(e, "127.0.0.1:", 10) == 0);
     CHECK(expect(after_peer(e), "not an fkfd map (magic 0x1234, expected 0x464B)"));
     e = fake_read(cfg, bad_version, 0);
-    CHECK(expect(after_peer(e), "map version 2, expected 1"));
+    CHECK(expect(after_peer(e), "map version 1, expected 2"));
     /* a block published after every reply: header and trailer never agree */
     e = fake_read(cfg, NULL, 1000);
     CHECK(expect(after_peer(e),
@@ -620,10 +631,52 @@ static void test_fake_servers(void)
     CHECK(st.sensors[2].gain == (float)0.0021);
 }
 
+/* A block the core refused: the status says so, with the core's reason,
+ * and the count. */
+static void test_prints_a_block_not_estimated(void)
+{
+    const fkfd_config *cfg = load_plant(0, 1);
+    CHECK(cfg);
+    memset(&st, 0, sizeof st);
+    snprintf(st.peer, sizeof st.peer, "127.0.0.1:1502");
+    st.status = SNAP_STATUS_FAILED;
+    st.error = 6;
+    st.block_errors = 42;
+    st.srv_clients = 2;
+    st.srv_accepted = 9;
+    st.srv_refused = 1;
+    st.srv_timed_out = 3;
+    st.srv_evicted = 4;
+    st.srv_bad_frames = 5;
+    st.srv_wrong_unit = 6;
+    st.srv_exceptions = 7;
+    char *text = NULL;
+    size_t len = 0;
+    FILE *out = open_memstream(&text, &len);
+    CHECK(out);
+    mbs_status_print(cfg, &st, 0, out);
+    fclose(out);
+    char line[256];
+    int ok = line_of(text, "status: ", line, sizeof line) &&
+             in_order(line, "status: not estimated (the core refused the block: result would "
+                      "not be finite; block not applied); rows used 0", NULL);
+    ok = ok && line_of(text, "blocks not estimated", line, sizeof line) &&
+         strcmp(line, "blocks not estimated since start: 42") == 0;
+    ok = ok && line_of(text, "modbus server: ", line, sizeof line) &&
+         strcmp(line, "modbus server: 2 clients connected; 9 accepted, 1 refused, 3 closed "
+                      "idle, 4 closed to make room; 5 bad frames, 6 requests for another unit "
+                      "id, 7 answered with an exception") == 0;
+    if (!ok)
+        printf("%s", text);
+    free(text);
+    CHECK(ok);
+}
+
 int main(void)
 {
     UNIT_RUN(test_reads_and_prints_a_block);
     UNIT_RUN(test_words);
+    UNIT_RUN(test_prints_a_block_not_estimated);
     UNIT_RUN(test_address);
     UNIT_RUN(test_refused);
     UNIT_RUN(test_busy_before_the_first_block);
