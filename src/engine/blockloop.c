@@ -60,12 +60,15 @@ static void close_block(block_loop *bl, double wall_time)
     snap->late_samples = bl->as.late;
     if (rc == 0) {
         bl->blocks++;
-        bl->out.publish(bl->out.ctx, snap, b);
     } else {
         bl->block_errors++;
-        pr_limited(&bl->err_limit, LOG_LVL_ERR, "block %lld not estimated: %s",
-                   (long long)b->index, fkf_strerror(rc));
+        pr_limited(&bl->err_limit, LOG_LVL_ERR,
+                   "block %lld not estimated: the core refused it: %s (%llu so far)",
+                   (long long)b->index, fkf_strerror(rc), (unsigned long long)bl->block_errors);
     }
+    /* a refused block too (snap says so): the outputs show the failure
+     * rather than the last block, or "busy", forever */
+    bl->out.publish(bl->out.ctx, snap, b);
     asm_next(&bl->as);
 }
 

@@ -16,13 +16,13 @@
 
 typedef struct block_loop block_loop;
 
-/* Where a block goes.  closed (may be NULL) gets every closed block,
- * estimated or not, before it is estimated: its samples sorted, exactly
- * those the estimator is given, so that a record of them (--record) gives
- * the live estimates again when replayed.  Then, for an estimated block
- * only: begin gives a buffer to fill, publish hands it on with the block
- * (what LCM's samples_t carries).  The block is valid during the call
- * only. */
+/* Where a block goes.  closed (may be NULL) gets every closed block
+ * before it is estimated: its samples sorted, exactly those the estimator
+ * is given, so that a record of them (--record) gives the live estimates
+ * again when replayed.  Then begin gives a buffer to fill, publish hands
+ * it on with the block (what LCM's samples_t carries): every block, one
+ * the core refused too (its snapshot says so: SNAP_STATUS_FAILED).  The
+ * block is valid during the call only. */
 typedef struct bl_output {
     fkfd_snapshot *(*begin)(void *ctx);
     void (*publish)(void *ctx, fkfd_snapshot *snap, const asm_block *block);

@@ -25,6 +25,7 @@ struct estimator {
     double period_s;
     double time_base;         /* the drift time at t0 (a restart continues it) */
     uint64_t block_base;      /* blocks estimated before this core was made */
+    uint64_t block_errors;    /* blocks the core refused */
     uint64_t model_fp;        /* sf_model_fingerprint(cfg) */
     double *s_now, *cov_s_now; /* n, n x n: est_save's */
     double *prior, *prior_sd;  /* m: the calibration prior the core was made with */
@@ -357,14 +358,67 @@ static void offset_now(const estimator *e, const cfg_sensor *s, double t, double
     *sd = sqrt(var > 0 ? var : 0);
 }
 
+/* stale: no sample for stale_after; else no data: no row this block */
+static uint32_t age_bits(const estimator *e, uint32_t i, int64_t t_end_ns, uint32_t rows)
+{
+    const int64_t stale_ns = (int64_t)llround(e->cfg->sensors[i].stale_after * 1e9);
+    const sensor_track *tr = &e->track[i];
+    if (tr->last_t_ns == INT64_MIN || t_end_ns - tr->last_t_ns > stale_ns)
+        return SENSOR_STALE;
+    return rows == 0 ? SENSOR_NO_DATA : 0;
+}
+
+/* The snapshot of a block the core refused (rc): the block's time and
+ * rows offered, the error and the count, NaN for everything that would
+ * have been estimated (a client that does not look at the status must
+ * not take the last block's values, or the priors, for this one's), and
+ * the block counter of the last estimated block (the core is unchanged). */
+static void failed_block(estimator *e, const asm_block *b, uint32_t r, double wall_time, int rc,
+                         fkfd_snapshot *snap)
+{
+    fkf_summary sm;
+    fkf_get_summary(e->core, &sm);
+    const int64_t t_end_ns = (b->index + 1) * (int64_t)llround(e->period_s * 1e9);
+    snap->block = e->block_base + sm.block;
+    snap->block_index = b->index;
+    snap->time = (double)(b->index + 1) * e->period_s;
+    snap->wall_time = wall_time;
+    snap->status = SNAP_STATUS_FAILED;
+    snap->error = rc;
+    snap->block_errors = e->block_errors;
+    snap->rows_used = snap->rows_rejected = snap->rows_skipped = 0;
+    snap->chi2 = snap->redundancy = NAN;
+    for (uint32_t q = 0; q < e->n; q++) {
+        snap->s[q] = snap->s_sd[q] = NAN;
+        for (uint32_t p = 0; p < e->n; p++)
+            snap->cov_s[q * e->n + p] = NAN;
+    }
+    for (uint32_t i = 0; i < e->k; i++) {
+        snap_sensor *o = &snap->sensors[i];
+        const sensor_track *tr = &e->track[i];
+        o->rows = 0;
+        for (uint32_t j = 0; j < r; j++)
+            o->rows += e->rows[j].sensor == i;
+        o->raw = tr->have_value ? tr->last_value : 0;
+        o->corrected = o->corrected_sd = o->bias = o->bias_sd = o->drift = o->drift_sd = NAN;
+        o->gain = o->gain_sd = o->w = o->variance_factor = NAN;
+        o->status = e->row_flags[i] | age_bits(e, i, t_end_ns, o->rows);
+        o->samples = tr->samples;
+        o->rejected_range = tr->rejected_range;
+    }
+}
+
 int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap)
 {
     const double t = drift_time(e, b->index);
     const uint32_t r = build_rows(e, b, t);
     fkf_summary sm;
     int rc = fkf_step(e->core, e->rows, r, &sm);
-    if (rc != FKF_OK)
+    if (rc != FKF_OK) {
+        e->block_errors++;
+        failed_block(e, b, r, wall_time, rc, snap);
         return rc;
+    }
     fkf_get_rows(e->core, e->results, r);
     fkf_get_sensors(e->core, e->sres, e->k);
     fkf_get_cal(e->core, e->c, e->cov_c);
@@ -377,6 +431,8 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
     snap->time = (double)(b->index + 1) * e->period_s;
     snap->wall_time = wall_time;
     snap->status = sm.status;
+    snap->error = 0;
+    snap->block_errors = e->block_errors;
     snap->rows_used = sm.rows_used;
     snap->rows_rejected = sm.rows_rejected;
     snap->rows_skipped = sm.rows_skipped;
@@ -417,12 +473,7 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
         o->variance_factor = e->sres[i].variance_factor;
         if (e->sres[i].faulty)
             st |= SENSOR_FAULTY;
-        const int64_t stale_ns = (int64_t)llround(s->stale_after * 1e9);
-        if (tr->last_t_ns == INT64_MIN || t_end_ns - tr->last_t_ns > stale_ns)
-            st |= SENSOR_STALE;
-        else if (o->rows == 0)
-            st |= SENSOR_NO_DATA;
-        o->status = st;
+        o->status = st | age_bits(e, i, t_end_ns, o->rows);
         o->samples = tr->samples;
         o->rejected_range = tr->rejected_range;
         o->rejected_outlier = e->sres[i].rows_rejected;

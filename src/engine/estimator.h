@@ -44,7 +44,8 @@ estimator *est_create(const fkfd_config *cfg, const est_start *start, char *err,
 void est_destroy(estimator *e);
 /* Estimate block b (closed at block end t_end_ns, relative to t0) and
  * fill snap (everything but the register image).  Returns 0 or a core
- * error code (the block is then counted and the snapshot not filled). */
+ * error code: the block is then counted and snap says so (status
+ * SNAP_STATUS_FAILED, the error, NaN estimates: snapshot.h). */
 int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap);
 
 /* The drift terms' time at this run's t0 (0 on a first start). */

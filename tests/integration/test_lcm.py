@@ -9,13 +9,17 @@ estimate_t messages equal the Modbus registers of the same blocks
 (float32) and the replay of the --record CSV (exact doubles), and the
 health_t counters are sane; (c) `fkfd --replay` of the LCM log gives the
 live messages again, exactly; (d) tools/fkfd-spy finds fkfd's 3 types,
-and finds none without the types jar.  A missing tool fails the test.
+and finds none without the types jar; (e) a block the core refuses at
+run time shows on LCM (estimate_t status 4, health_t's count and error),
+in the registers, in `fkfd --status` and in the journal
+(lcm_fail_scenario.py).  A missing tool fails the test.
 """
 
 import csv
 import json
 import math
 import os
+import re
 import struct
 import subprocess
 import time
@@ -26,6 +30,10 @@ import lcmrun
 import plantrun as pr
 
 SCENARIO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "lcm_scenario.py")
+FAIL_SCENARIO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "lcm_fail_scenario.py")
+# the core's errors a growing forecast can end in (core/include/fkf.h, fkf_strerror)
+CORE_ERRORS = {-4: "covariance or information matrix not positive definite",
+               -6: "result would not be finite; block not applied"}
 DURATION = 10.0
 STATES = ["level", "temp"]
 SENSORS = ["L0", "L1", "L2", "T0", "T1"]
@@ -41,8 +49,10 @@ CSV_FIELDS = [  # replay CSV column suffix -> estimate_t field
 LINK_COUNTERS = ["requests", "responses", "timeouts", "exceptions", "bad_data", "reconnects",
                  "samples", "queue_drops", "skipped_polls"]
 TOTAL_COUNTERS = ["late_samples", "overflow_samples", "block_errors", "rejected_range",
-                  "rejected_outlier", "server_requests", "server_exceptions", "server_refused",
-                  "lcm_published", "lcm_send_errors", "lcm_missed_blocks"]
+                  "rejected_outlier", "server_requests", "server_exceptions", "server_accepted",
+                  "server_refused", "server_timed_out", "server_evicted", "server_bad_frames",
+                  "server_wrong_unit", "lcm_published", "lcm_send_errors",
+                  "lcm_missed_blocks"]
 # server_clients is a gauge (clients connected now), like link_connected
 
 
@@ -234,6 +244,11 @@ def test_health_counters_are_sane(run):
                 assert getattr(h, c) >= getattr(prev, c), (h.block, c)
         assert h.lcm_missed_blocks == 0, (h.block, h.lcm_missed_blocks)
         assert h.lcm_send_errors == 0 and h.block_errors == 0, h.block
+        assert h.block_error == 0, h.block
+        # the register reader's connection only: nothing refused, closed or bad
+        assert (h.server_refused, h.server_evicted, h.server_bad_frames,
+                h.server_wrong_unit) == (0, 0, 0, 0), h.block
+        assert h.server_accepted >= h.server_clients
         prev = h
     # fkfd sends estimate, health, samples per block, and health counts
     # the messages sent before it: equal to its place in the log, so the
@@ -276,3 +291,68 @@ def test_spy_finds_fkfd_types_headless(run):
 
 def test_run_is_bounded(run):
     assert run.f["elapsed"] < 60, run.f["elapsed"]
+
+
+def test_a_block_the_core_refuses_is_shown_everywhere(tmp_path):
+    """(e) Issue 10.8: a model the core refuses at run time (dynamics 1e6
+    with no data: the forecast's variance overflows after ~25 blocks).
+    Every block from then on is published as not estimated (status 4,
+    NaN, the last estimated block's counter) instead of the last block,
+    or "busy", forever; health_t counts them with the core's error; the
+    registers, --status and the journal say the same."""
+    lcmrun.need_tools("unshare", "ip", lcmrun.LCM_GEN)
+    pr.need(pr.FKFD)
+    out = str(tmp_path)
+    p = subprocess.run(lcmrun.netns_argv([lcmrun.VENV_PY, FAIL_SCENARIO, "--out", out]),
+                       cwd=lcmrun.ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, "the scenario failed (%s):\n%s\n%s" % (out, p.stdout,
+                                                                    p.stderr[-6000:])
+    with open(os.path.join(out, "findings.json")) as f:
+        fd = json.load(f)
+    log = fd["fkfd_log"]
+    assert fd["alive"] and fd["fkfd_rc"] == 0, log
+
+    est = fd["estimates"]
+    failed = [i for i, e in enumerate(est) if e["status"] == 4]
+    assert len(failed) >= 8, [e["status"] for e in est]
+    first = failed[0]
+    # estimated (forecast only: no data) until the core refuses; then
+    # every block, the core being unchanged by a refused step
+    assert first >= 5 and all(e["status"] == 2 for e in est[:first]), est[:first + 1]
+    assert failed == list(range(first, len(est))), [e["status"] for e in est]
+    last = est[first - 1]["block"]
+    for e in est[first:]:
+        assert e["block"] == last, (e, last)
+        assert all(math.isnan(v) for v in e["state"] + e["sd"]), e
+    times = [e["time"] for e in est]
+    assert times == sorted(times) and len(set(times)) == len(times), times
+
+    health = fd["health"]
+    refused = [h for h in health if h["block_error"] != 0]
+    assert all(h["block_errors"] == 0 for h in health if h["block_error"] == 0), health
+    codes = {h["block_error"] for h in refused}
+    assert len(codes) == 1 and codes <= set(CORE_ERRORS), codes
+    code = codes.pop()
+    # one health_t per block: the count goes up by one with each
+    assert [h["block_errors"] for h in refused] == list(range(1, len(refused) + 1)), refused
+    assert len(refused) == len(failed)
+    assert all(h["block"] == last for h in refused)
+
+    s = fd["snapshot"]  # the registers, after 8 refused blocks
+    assert s["status"] == 4 and s["flags"] & 8, s
+    assert s["error"] == -code and s["blocks.failed"] >= 8, s
+    assert s["block"] == s["trailer.block"] == last % 2**32, (s["block"], last)
+    assert math.isnan(s["state.x"]) and math.isnan(s["sensor.S.corrected"]), s
+
+    st = fd["status"]
+    assert st["rc"] == 0 and st["stderr"] == "", st
+    assert "\nstatus: not estimated (the core refused the block: %s); rows used 0" % (
+        CORE_ERRORS[code]) in st["stdout"], st["stdout"]
+    m = re.search(r"^blocks not estimated since start: (\d+)$", st["stdout"], re.M)
+    assert m and int(m.group(1)) >= s["blocks.failed"], st["stdout"]
+
+    # the journal: named, with the core's reason, then rate-limited
+    lines = [ln for ln in log.splitlines() if "not estimated: the core refused it" in ln]
+    assert lines and ("not estimated: the core refused it: %s (1 so far)" % CORE_ERRORS[code]
+                      in lines[0]), log
+    assert len(lines) < len(failed), lines
