@@ -335,7 +335,8 @@ def test_a_block_the_core_refuses_is_shown_everywhere(tmp_path):
     code = codes.pop()
     # one health_t per block: the count goes up by one with each
     assert [h["block_errors"] for h in refused] == list(range(1, len(refused) + 1)), refused
-    assert len(refused) == len(failed)
+    # (the last block's health_t may come after the subscriber stopped)
+    assert 0 <= len(failed) - len(refused) <= 1, (len(failed), len(refused))
     assert all(h["block"] == last for h in refused)
 
     s = fd["snapshot"]  # the registers, after 8 refused blocks
