@@ -7,7 +7,8 @@ type,name,unit,description); values are decoded here from the IEEE bits
 read_snapshot() reads the whole map in requests of at most 125 registers
 and accepts it only if the header's block counter equals the trailer's:
 the counter only grows, so equal values mean every request in between saw
-the same block.
+the same block.  The header's server.* fields are the server's own
+counters as they were when their request was answered, not the block's.
 """
 
 import csv
