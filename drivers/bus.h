@@ -37,6 +37,11 @@ typedef struct fkfd_bus {
     void *(*init)(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n,
                   fkfd_sink sink, char *err, size_t err_size);
     void (*run)(void *inst, const atomic_int *stop);
+    /* Optional, from the stopping thread once *stop is set: ends a wait
+     * of run() on a device now (a hung device must not hold a stop for
+     * its response timeout).  May come before run() starts or after it
+     * returned. */
+    void (*wake)(void *inst);
     void (*fini)(void *inst);
     /* safe to call from another thread while run() is active */
     void (*counters)(void *inst, link_stats *out);

@@ -161,5 +161,6 @@ const fkfd_bus bus_skeleton = {
     .init = init,
     .run = run,
     .fini = fini,
+    .wake = NULL,                  /* ends run()'s wait on a device at a stop */
     .counters = counters,
 };

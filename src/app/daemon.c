@@ -201,6 +201,9 @@ static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
 static void teardown(daemon_state *d, void **image, size_t *image_len)
 {
     atomic_store(&d->stop, 1);
+    for (uint32_t i = 0; i < d->cfg->n_links; i++)
+        if (d->links[i].inst && d->links[i].bus->wake)
+            d->links[i].bus->wake(d->links[i].inst);
     if (d->est_started) {
         pthread_join(d->est_thread, NULL);
         persist_flush(d->persist);
