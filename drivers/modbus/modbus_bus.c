@@ -173,5 +173,6 @@ const fkfd_bus bus_modbus = {
     .init = mb_init,
     .run = mb_run,
     .fini = mb_fini,
+    .wake = mb_wake,
     .counters = mb_counters,
 };

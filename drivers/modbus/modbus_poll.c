@@ -8,22 +8,25 @@
  * never stop the thread: timeouts and bad data flush the context (a late
  * reply would otherwise be read as the answer to the next request),
  * exception replies are a live device saying no, anything else drops the
- * connection and reconnects with exponential backoff.  Nothing blocks
- * longer than the response timeout, and sleeps are cut into slices so
- * that the stop flag is seen within CLOCK_SLICE_NS.
+ * connection and reconnects with exponential backoff, which only a reply
+ * resets (a plant that accepts connections and never answers is retried
+ * ever more slowly, not at once).  Nothing blocks longer than the response
+ * timeout, sleeps and connects are cut into slices so that the stop flag
+ * is seen within CLOCK_SLICE_NS, and mb_wake ends a wait for a reply on
+ * TCP at once.  The descriptor libmodbus sees is kept below FD_SETSIZE
+ * (modbus_fd.h).
  */
 #include "modbus_poll.h"
 
 #include "clock.h"
+#include "modbus_fd.h"
 #include "linkstats.h"
 #include "log.h"
 
-#include <arpa/inet.h>
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/select.h>
 
 /* between bytes of one reply: short, since a reply arrives all at once
  * on TCP and back to back on a serial line */
@@ -37,6 +40,10 @@ struct mb_link {
     fkfd_sink sink;
     mb_plan plan;
     modbus_t *ctx;
+    mb_fd fd;               /* the descriptor ctx is lent */
+    char host[CFG_NAME_MAX];
+    uint16_t port;
+    int64_t connect_timeout_ns;
     int ever_connected;     /* the first connect is not a reconnect */
     int down_logged;        /* one log line per outage, not per attempt */
     unsigned timeouts_in_row;
@@ -69,16 +76,10 @@ static modbus_t *new_context(const cfg_link *link, char *err, size_t err_size)
     const mb_link_cfg *c = mb_link_of(link);
     modbus_t *ctx;
     if (link->bus_type == MB_TCP) {
-        struct in_addr a;
-        /* modbus_new_tcp takes only a dotted IPv4 address; names and IPv6
-         * go through getaddrinfo in the _pi variant */
-        if (inet_pton(AF_INET, c->host, &a) == 1) {
-            ctx = modbus_new_tcp(c->host, c->port);
-        } else {
-            char port[8];
-            snprintf(port, sizeof port, "%u", (unsigned)c->port);
-            ctx = modbus_new_tcp_pi(c->host, port);
-        }
+        /* only its framing: the connection is ours (mbfd_tcp_connect) */
+        char port[8];
+        snprintf(port, sizeof port, "%u", (unsigned)c->port);
+        ctx = modbus_new_tcp_pi(c->host, port);
     } else {
         ctx = modbus_new_rtu(c->device, (int)c->baud, c->parity, c->data_bits, c->stop_bits);
     }
@@ -115,6 +116,10 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
         return NULL;
     }
     snprintf(l->name, sizeof l->name, "%s", link->name);
+    snprintf(l->host, sizeof l->host, "%s", c->host);
+    l->port = c->port;
+    l->fd.spare = -1;
+    atomic_init(&l->fd.slot, -1);
     l->type = (enum mb_link_type)link->bus_type;
     l->sink = sink;
     l->period_ns = (int64_t)(c->poll_period * NS_PER_S);
@@ -140,6 +145,12 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
         }
     }
 
+    /* while descriptors are low: later ones may not be (modbus_fd.h) */
+    if (mbfd_init(&l->fd) < 0) {
+        snprintf(err, err_size, "link %s: /dev/null: %s", link->name, strerror(errno));
+        mb_fini(l);
+        return NULL;
+    }
     l->ctx = new_context(link, err, err_size);
     if (!l->ctx) {
         mb_fini(l);
@@ -149,36 +160,55 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
     modbus_set_error_recovery(l->ctx, MODBUS_ERROR_RECOVERY_NONE);
     int64_t timeout_ns = (int64_t)(c->timeout * NS_PER_S);
     if (timeout_ns < 1000000) timeout_ns = 1000000; /* libmodbus refuses 0 */
+    l->connect_timeout_ns = timeout_ns; /* what libmodbus's own connect waits */
     set_timeout(l->ctx, modbus_set_response_timeout, timeout_ns);
     set_timeout(l->ctx, modbus_set_byte_timeout,
                 timeout_ns < MB_BYTE_TIMEOUT_NS ? timeout_ns : MB_BYTE_TIMEOUT_NS);
     return l;
 }
 
-static void link_down(struct mb_link *l, const char *why)
+static void close_link(struct mb_link *l)
 {
-    modbus_close(l->ctx);
+    /* never modbus_close: it would free the slot's number */
+    mbfd_park(&l->fd);
+    modbus_set_socket(l->ctx, -1);
     atomic_store(&l->ctr.connected, 0);
+}
+
+static void link_down(struct mb_link *l, const char *why, const atomic_int *stop)
+{
+    close_link(l);
     l->timeouts_in_row = 0;
-    mb_log(l, LOG_LVL_WARNING, "connection lost (%s), reconnecting", why);
+    if (!stopped(stop)) /* mb_wake's shutdown is no lost connection */
+        mb_log(l, LOG_LVL_WARNING, "connection lost (%s), reconnecting", why);
     l->down_logged = 1;
 }
 
-static int link_up(struct mb_link *l)
+/* The connection, in the link's slot below FD_SETSIZE: libmodbus never
+ * sees another descriptor. */
+static int connect_link(struct mb_link *l, const atomic_int *stop, char *why, size_t why_size)
 {
-    if (modbus_connect(l->ctx) < 0) {
-        if (!l->down_logged) {
-            mb_log(l, LOG_LVL_WARNING, "cannot connect (%s), will retry", modbus_strerror(errno));
-            l->down_logged = 1;
-        }
+    int s;
+    if (l->type == MB_TCP) {
+        s = mbfd_tcp_connect(&l->fd, l->host, l->port, l->connect_timeout_ns, stop, why,
+                             why_size);
+    } else if (modbus_connect(l->ctx) < 0) {
+        snprintf(why, why_size, "%s", modbus_strerror(errno));
         return -1;
+    } else {
+        /* libmodbus opened the device (no select() in that) */
+        s = mbfd_adopt(&l->fd, modbus_get_socket(l->ctx), why, why_size);
     }
-    /* libmodbus select()s on its socket: a descriptor past FD_SETSIZE
-     * would write outside the fd_set */
-    if (modbus_get_socket(l->ctx) >= FD_SETSIZE) {
-        modbus_close(l->ctx);
-        if (!l->down_logged) {
-            mb_log(l, LOG_LVL_ERR, "descriptor past FD_SETSIZE, will retry");
+    modbus_set_socket(l->ctx, s);
+    return s < 0 ? -1 : 0;
+}
+
+static int link_up(struct mb_link *l, const atomic_int *stop)
+{
+    char why[160];
+    if (connect_link(l, stop, why, sizeof why) < 0) {
+        if (!l->down_logged && !stopped(stop)) {
+            mb_log(l, LOG_LVL_WARNING, "cannot connect (%s), will retry", why);
             l->down_logged = 1;
         }
         return -1;
@@ -208,8 +238,10 @@ static void deliver(struct mb_link *l, const mb_request *r, int64_t t_ns)
     }
 }
 
-/* One pass over the plan.  Returns -1 if the connection was dropped. */
-static int poll_once(struct mb_link *l, const atomic_int *stop)
+/* One pass over the plan.  Returns -1 if the connection was dropped;
+ * *replied says whether the device answered anything (a value or an
+ * exception). */
+static int poll_once(struct mb_link *l, const atomic_int *stop, int *replied)
 {
     /* unit ids that timed out in this pass: their other reads would only
      * time out too, and a dead device on a serial bus must not hold the
@@ -231,6 +263,7 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
         if (rc == r->count) {
             link_count(&l->ctr.responses, 1);
             l->timeouts_in_row = 0;
+            *replied = 1;
             deliver(l, r, t_ns);
             continue;
         }
@@ -242,20 +275,21 @@ static int poll_once(struct mb_link *l, const atomic_int *stop)
             modbus_flush(l->ctx);
             silent[r->unit_id / 8] |= (uint8_t)(1u << (r->unit_id % 8));
             if (l->type == MB_TCP && ++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
-                link_down(l, "no reply to several requests in a row");
+                link_down(l, "no reply to several requests in a row", stop);
                 return -1;
             }
             break;
         case MB_ERR_EXCEPTION:
             link_count(&l->ctr.exceptions, 1);
             l->timeouts_in_row = 0;
+            *replied = 1;
             break;
         case MB_ERR_BAD_DATA:
             link_count(&l->ctr.bad_data, 1);
             modbus_flush(l->ctx);
             break;
         case MB_ERR_CONNECTION:
-            link_down(l, modbus_strerror(e));
+            link_down(l, modbus_strerror(e), stop);
             return -1;
         }
     }
@@ -280,15 +314,19 @@ void mb_run(void *inst, const atomic_int *stop)
     while (!stopped(stop)) {
         if (!atomic_load(&l->ctr.connected)) {
             if (clock_sleep_until(next, stop)) break;
-            if (link_up(l) < 0) {
+            if (link_up(l, stop) < 0) {
                 next = clock_mono_ns() + clock_backoff_next(&backoff);
                 continue;
             }
-            clock_backoff_reset(&backoff);
             next = clock_mono_ns();
         }
 
-        if (poll_once(l, stop) < 0) {
+        /* a connection is no success: a frozen plant accepts them and
+         * never answers; only a reply starts the backoff again */
+        int replied = 0;
+        int rc = poll_once(l, stop, &replied);
+        if (replied) clock_backoff_reset(&backoff);
+        if (rc < 0) {
             next = clock_mono_ns() + clock_backoff_next(&backoff);
             continue;
         }
@@ -305,22 +343,23 @@ void mb_run(void *inst, const atomic_int *stop)
         if (clock_sleep_until(next, stop)) break;
     }
 
-    if (atomic_load(&l->ctr.connected)) {
-        modbus_close(l->ctx);
-        atomic_store(&l->ctr.connected, 0);
-    }
+    close_link(l);
 }
 
 void mb_fini(void *inst)
 {
     struct mb_link *l = inst;
     if (!l) return;
-    if (l->ctx) {
-        modbus_close(l->ctx);
-        modbus_free(l->ctx);
-    }
+    if (l->ctx) modbus_free(l->ctx); /* its socket is the slot (or -1) */
+    mbfd_fini(&l->fd);
     mb_plan_free(&l->plan);
     free(l);
+}
+
+void mb_wake(void *inst)
+{
+    struct mb_link *l = inst;
+    mbfd_wake(&l->fd);
 }
 
 void mb_counters(void *inst, link_stats *out)

@@ -35,6 +35,7 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
               char *err, size_t err_size);
 void mb_run(void *inst, const atomic_int *stop);
 void mb_fini(void *inst);
+void mb_wake(void *inst);
 void mb_counters(void *inst, link_stats *out);
 
 /* The bus table's entry (modbus_bus.c). */
