@@ -19,11 +19,17 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <pthread.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/select.h>
 #include <sys/socket.h>
+#include <sys/wait.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -157,6 +163,43 @@ static void tcp_server_stop(tcp_server *sv)
     pthread_mutex_destroy(&sv->lock);
 }
 
+/* The same server in a child process, with a descriptor table of its own
+ * (the test may fill this one); mode, stop and accepted are shared.  Fork
+ * it before the test starts threads.  NULL on error. */
+static tcp_server *tcp_server_fork(pid_t *pid, void (*fill)(tcp_server *))
+{
+    tcp_server *sv =
+        mmap(NULL, sizeof *sv, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+    if (sv == MAP_FAILED) return NULL;
+    memset(sv, 0, sizeof *sv);
+    pthread_mutex_init(&sv->lock, NULL); /* the child's alone */
+    sv->map = modbus_mapping_new_start_address(0, 0, 0, 0, 100, 10, 200, 4);
+    int fd = sv->map ? listen_on(0, &sv->port) : -1;
+    if (fd < 0) return NULL;
+    close(fd);
+    fill(sv);
+    fflush(NULL);
+    if ((*pid = fork()) == 0) {
+        prctl(PR_SET_PDEATHSIG, SIGKILL); /* a test that dies takes it along */
+        tcp_server_main(sv);
+        _exit(0);
+    }
+    return *pid > 0 ? sv : NULL;
+}
+
+static void tcp_server_reap(tcp_server *sv, pid_t pid)
+{
+    atomic_store(&sv->stop, 1);
+    int st = 0;
+    for (int i = 0; i < 300 && waitpid(pid, &st, WNOHANG) == 0; i++) ds_sleep_ms(10);
+    if (waitpid(pid, &st, WNOHANG) == 0) {
+        kill(pid, SIGKILL);
+        waitpid(pid, &st, 0);
+    }
+    modbus_mapping_free(sv->map);
+    munmap(sv, sizeof *sv);
+}
+
 /* ---- the driver on its thread ---- */
 
 typedef struct drv_thread {
@@ -175,9 +218,10 @@ static void *drv_main(void *p)
     return NULL;
 }
 
-/* The link's driver, made as the daemon makes it (tp_link_init), on its
- * own thread.  The configuration must stay as it is until drv_stop. */
-static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
+/* The link's driver, made as the daemon makes it (tp_link_init), and
+ * then (drv_go) on its own thread.  The configuration must stay as it is
+ * until drv_stop. */
+static int drv_init(drv_thread *d, const fkfd_config *cfg, uint32_t link)
 {
     char err[256];
     fkfd_sink s = {.add_sample = ds_add, .ctx = NULL};
@@ -192,16 +236,27 @@ static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
         printf("    init: %s\n", err);
         return -1;
     }
+    return 0;
+}
+
+static int drv_go(drv_thread *d)
+{
     return pthread_create(&d->th, NULL, drv_main, d) == 0 ? 0 : -1;
 }
 
-/* Stop the driver; returns how long run() took to return, in seconds.
- * A driver that takes more than 3 s ends the whole test run: better a
- * failure than a hang. */
+static int drv_start(drv_thread *d, const fkfd_config *cfg, uint32_t link)
+{
+    return drv_init(d, cfg, link) == 0 ? drv_go(d) : -1;
+}
+
+/* Stop the driver as the daemon does (the flag, then the bus's wake);
+ * returns how long run() took to return, in seconds.  A driver that takes
+ * more than 3 s ends the whole test run: better a failure than a hang. */
 static double drv_stop(drv_thread *d)
 {
     int64_t t0 = ds_mono_ns();
     atomic_store(&d->stop, 1);
+    if (d->bus->wake) d->bus->wake(d->inst);
     struct timespec dl;
     clock_gettime(CLOCK_REALTIME, &dl);
     dl.tv_sec += 3;
@@ -610,6 +665,74 @@ static void test_stop_is_prompt(void)
     tcp_server_stop(&sv);
 }
 
+/* A device that takes the connection and never answers, with a 30 s
+ * response timeout: a stop must not wait for it (issue 10, defect 9). */
+static void test_stop_wakes_a_hung_device(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    atomic_store(&sv.mode, SRV_SILENT);
+    new_plant();
+    uint32_t link = add_link(sv.port, 1.0, 30.0, 10);
+    add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(counters(&d).requests >= 1, 3000);
+    ds_sleep_ms(200); /* inside libmodbus's wait for the reply */
+    link_stats k = counters(&d);
+    double took = drv_stop(&d); /* more than 3 s ends the run */
+    tcp_server_stop(&sv);
+
+    printf("    stopped in %.3f s, a reply awaited for up to 30 s\n", took);
+    CHECK(k.connected == 1 && k.requests == 1 && k.timeouts == 0);
+    CHECK(took < 2.0);
+}
+
+/* A plant that accepts connections and never answers: connecting is no
+ * success, the backoff grows to its ceiling instead of reconnecting at
+ * once (issue 10, defect 10: ~2 reconnects a second). */
+static void test_frozen_plant_backs_off(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    atomic_store(&sv.mode, SRV_SILENT);
+    new_plant();
+    const double period = 0.02, ceiling = 1.0;
+    uint32_t link = add_link(sv.port, period, period, ceiling);
+    add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+
+    drv_thread d;
+    int64_t t0 = ds_mono_ns();
+    CHECK(drv_start(&d, c, link) == 0);
+    ds_sleep_ms(3000);
+    link_stats k = counters(&d);
+    double elapsed = (double)(ds_mono_ns() - t0) / 1e9;
+    drv_stop(&d);
+    int accepted = atomic_load(&sv.accepted);
+    tcp_server_stop(&sv);
+
+    /* between two connections the driver waits at least its backoff: the
+     * poll period, doubled each time up to the ceiling.  A bound, not a
+     * speed: a slow machine only makes fewer. */
+    uint64_t most = 0;
+    for (double wait = period, sum = wait; sum <= elapsed; sum += wait) {
+        most++;
+        wait = fmin(2 * wait, ceiling);
+    }
+    printf("    %llu reconnects in %.2f s (at most %llu with backoff), %d accepted\n",
+           (unsigned long long)k.reconnects, elapsed, (unsigned long long)most, accepted);
+    CHECK(k.reconnects >= 2);
+    CHECK(k.reconnects <= most);
+    CHECK(k.responses == 0 && k.timeouts >= MB_TCP_TIMEOUTS_RECONNECT * k.reconnects);
+}
+
 static void test_init_refuses_bad_links(void)
 {
     char err[256];
@@ -755,6 +878,123 @@ static void test_rtu_over_pty(void)
     }
 }
 
+/* ---- descriptors past FD_SETSIZE (issue 10, defect 1) ---- */
+
+/* Every free descriptor up to past FD_SETSIZE taken, as in a daemon that
+ * serves ~1000 clients with a raised RLIMIT_NOFILE. */
+#define FILL_TO (FD_SETSIZE + 64)
+
+typedef struct fd_fill {
+    int n, fd[FILL_TO + 1];
+    struct rlimit old;
+} fd_fill;
+
+static int fill_fds(fd_fill *f)
+{
+    f->n = 0;
+    if (getrlimit(RLIMIT_NOFILE, &f->old) < 0) return -1;
+    struct rlimit r = f->old;
+    if (r.rlim_cur < FILL_TO + 256) r.rlim_cur = FILL_TO + 256;
+    if (r.rlim_cur > r.rlim_max || setrlimit(RLIMIT_NOFILE, &r) < 0) {
+        printf("    cannot raise RLIMIT_NOFILE to %llu (hard limit %llu)\n",
+               (unsigned long long)r.rlim_cur, (unsigned long long)r.rlim_max);
+        return -1;
+    }
+    int fd = open("/dev/null", O_RDONLY | O_CLOEXEC);
+    while (fd >= 0 && f->n <= FILL_TO) {
+        f->fd[f->n++] = fd;
+        if (fd >= FILL_TO) return 0;
+        fd = fcntl(fd, F_DUPFD_CLOEXEC, 0); /* the lowest free one */
+    }
+    return -1;
+}
+
+static void unfill_fds(fd_fill *f)
+{
+    for (int i = 0; i < f->n; i++) close(f->fd[i]);
+    f->n = 0;
+    setrlimit(RLIMIT_NOFILE, &f->old);
+}
+
+static int file_has(int fd, const char *what)
+{
+    char buf[16384];
+    ssize_t n = pread(fd, buf, sizeof buf - 1, 0);
+    if (n < 0) return 0;
+    buf[n] = 0;
+    return strstr(buf, what) != NULL;
+}
+
+static void test_descriptors_past_fd_setsize(void)
+{
+    /* the TCP plant in a process of its own: its descriptors stay low */
+    pid_t pid;
+    tcp_server *sv = tcp_server_fork(&pid, fill_map);
+    CHECK(sv != NULL);
+    if (!sv) return;
+    rtu_server rs;
+    CHECK(rtu_server_start(&rs) == 0);
+    words_put_f32(rs.map->tab_registers + 2, 21.75f, WORD_BADC);
+    new_plant();
+    uint32_t tl = add_link(sv->port, 0.05, 0.5, 0.2);
+    uint32_t ts = add_sensor(tl, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    uint32_t rl = add_rtu_link(rs.path, 19200, 7, 0.05, 0.1, 0.2);
+    uint32_t rsn = add_sensor(rl, 3, 102, MB_FLOAT32, WORD_BADC, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+    char log_path[] = "/tmp/test_modbus_poll.XXXXXX";
+    int log_fd = mkstemp(log_path);
+    CHECK(log_fd >= 0);
+    unlink(log_path);
+
+    /* made while descriptors are low, as the daemon makes its links */
+    drv_thread dt, dr, late;
+    CHECK(drv_init(&dt, c, tl) == 0 && drv_init(&dr, c, rl) == 0);
+    fd_fill fill;
+    CHECK(fill_fds(&fill) == 0);
+    printf("    %d descriptors taken, up to %d\n", fill.n, fill.fd[fill.n - 1]);
+    CHECK(drv_go(&dt) == 0 && drv_go(&dr) == 0);
+    WAIT_FOR(sink_count(ts) >= 3 && sink_count(rsn) >= 3, 3000);
+    CHECK(sink_count(ts) >= 3 && sink_count(rsn) >= 3);
+
+    /* the plant restarts: a new connection, every low descriptor taken */
+    atomic_store(&sv->mode, SRV_DOWN);
+    WAIT_FOR(!counters(&dt).connected, 3000);
+    CHECK(!counters(&dt).connected);
+    atomic_store(&sv->mode, SRV_NORMAL);
+    uint32_t before = sink_count(ts);
+    WAIT_FOR(sink_count(ts) >= before + 3, 3000);
+    CHECK(sink_count(ts) >= before + 3);
+    CHECK(counters(&dt).reconnects == 1 && counters(&dt).connected);
+
+    /* a link made when no low descriptor is free (the others keep theirs):
+     * it says so, naming the link, and connects once one is */
+    int saved_err = dup(2);
+    CHECK(saved_err >= 0 && dup2(log_fd, 2) == 2);
+    CHECK(drv_init(&late, c, tl) == 0);
+    CHECK(drv_go(&late) == 0);
+    ds_sleep_ms(300);
+    link_stats k = counters(&late);
+    close(fill.fd[0]); /* the lowest taken: below FD_SETSIZE */
+    fill.fd[0] = fill.fd[--fill.n];
+    WAIT_FOR(counters(&late).samples >= 3, 3000);
+    drv_stop(&late);
+    drv_stop(&dt);
+    drv_stop(&dr);
+    dup2(saved_err, 2);
+    close(saved_err);
+    CHECK(k.connected == 0 && k.samples == 0);
+    CHECK(file_has(log_fd, "modbus test0: cannot connect (no descriptor below FD_SETSIZE"));
+    CHECK(late.final.samples >= 3);
+    CHECK(dr.final.reconnects == 0 && dr.final.bad_data == 0 && dr.final.samples >= 3);
+
+    unfill_fds(&fill);
+    close(log_fd);
+    rtu_server_stop(&rs);
+    tcp_server_reap(sv, pid);
+}
+
 int main(void)
 {
     UNIT_RUN(test_samples_values_and_period);
@@ -764,7 +1004,10 @@ int main(void)
     UNIT_RUN(test_overrun_skips_cycles);
     UNIT_RUN(test_dropped_counted);
     UNIT_RUN(test_stop_is_prompt);
+    UNIT_RUN(test_stop_wakes_a_hung_device);
+    UNIT_RUN(test_frozen_plant_backs_off);
     UNIT_RUN(test_init_refuses_bad_links);
     UNIT_RUN(test_rtu_over_pty);
+    UNIT_RUN(test_descriptors_past_fd_setsize);
     return unit_summary("test_modbus_poll");
 }
