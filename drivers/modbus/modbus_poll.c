@@ -41,7 +41,7 @@ struct mb_link {
     mb_plan plan;
     modbus_t *ctx;
     mb_fd fd;               /* the descriptor ctx is lent */
-    char host[CFG_NAME_MAX];
+    const char *host;       /* the configuration's: it outlives us */
     uint16_t port;
     int64_t connect_timeout_ns;
     int ever_connected;     /* the first connect is not a reconnect */
@@ -116,7 +116,7 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
         return NULL;
     }
     snprintf(l->name, sizeof l->name, "%s", link->name);
-    snprintf(l->host, sizeof l->host, "%s", c->host);
+    l->host = c->host;
     l->port = c->port;
     l->fd.spare = -1;
     atomic_init(&l->fd.slot, -1);
