@@ -19,9 +19,9 @@
 #include "modbus_poll.h"
 
 #include "clock.h"
-#include "modbus_fd.h"
 #include "linkstats.h"
 #include "log.h"
+#include "modbus_fd.h"
 
 #include <errno.h>
 #include <stdio.h>
@@ -116,10 +116,14 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
         return NULL;
     }
     snprintf(l->name, sizeof l->name, "%s", link->name);
+    /* while descriptors are low: later ones may not be (modbus_fd.h) */
+    if (mbfd_init(&l->fd) < 0) {
+        snprintf(err, err_size, "link %s: /dev/null: %s", link->name, strerror(errno));
+        mb_fini(l);
+        return NULL;
+    }
     l->host = c->host;
     l->port = c->port;
-    l->fd.spare = -1;
-    atomic_init(&l->fd.slot, -1);
     l->type = (enum mb_link_type)link->bus_type;
     l->sink = sink;
     l->period_ns = (int64_t)(c->poll_period * NS_PER_S);
@@ -131,7 +135,7 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
                               : l->period_ns;
 
     if (mb_plan_build(&l->plan, link, sensors, n, err, err_size) < 0) {
-        free(l);
+        mb_fini(l);
         return NULL;
     }
     for (uint32_t i = 0; i < l->plan.n_requests; i++) {
@@ -145,12 +149,6 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
         }
     }
 
-    /* while descriptors are low: later ones may not be (modbus_fd.h) */
-    if (mbfd_init(&l->fd) < 0) {
-        snprintf(err, err_size, "link %s: /dev/null: %s", link->name, strerror(errno));
-        mb_fini(l);
-        return NULL;
-    }
     l->ctx = new_context(link, err, err_size);
     if (!l->ctx) {
         mb_fini(l);
