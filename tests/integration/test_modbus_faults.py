@@ -26,6 +26,7 @@ FD_SETSIZE = 1024
 CLIENTS = 1000          # the server's max_clients (its largest)
 NOFILE = 4096           # `ulimit -n 4096`
 STOP_BOUND = 5.0        # s; the unit's TimeoutStopSec is 10 s
+# links kept connected to a hung device: descriptors besides the clients
 HELD = 30
 HELD_LINK = ('{ name = "x%d"; type = "tcp"; port = %d; poll_period = 1.0; timeout = 30.0;\n'
              '     reconnect_max = 5.0; }')
