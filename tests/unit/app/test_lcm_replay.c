@@ -397,6 +397,25 @@ static int backwards(int64_t k, uint8_t *buf, int len, int64_t *block)
         *block = 3;
     return len;
 }
+static void put_be64(uint8_t *p, int64_t v)
+{
+    for (int i = 0; i < 8; i++)
+        p[i] = (uint8_t)((uint64_t)v >> (56 - 8 * i));
+}
+static int flipped_time(int64_t k, uint8_t *buf, int len, int64_t *block)
+{
+    (void)block;
+    if (k == 5)
+        buf[28 + 8] ^= 0x01; /* t_ns[1], its top byte */
+    return len;
+}
+static int unordered(int64_t k, uint8_t *buf, int len, int64_t *block)
+{
+    (void)block;
+    if (k == 2) /* t_ns[1] after t_ns[2], both in the block */
+        put_be64(buf + 28 + 8, 2 * T_NS + 35000000);
+    return len;
+}
 static int gap(int64_t k, uint8_t *buf, int len, int64_t *block)
 {
     (void)buf;
@@ -418,25 +437,164 @@ static void test_broken_logs(void)
             printf("    rc %d\n    got:  %s\n    want: %s\n", rc_, err, want);                     \
         CHECK(rc_ == -1 && strcmp(err, want) == 0);                                                \
     } while (0)
-    EXPECT_REPLAY_ERR("unknown.lcmlog", unknown_name, "event 2: unknown sensor \"NOPE?\"");
+    /* every event of these logs takes 28 + 11 + 164 = 203 bytes up to the
+     * edited one */
+    EXPECT_REPLAY_ERR("unknown.lcmlog", unknown_name,
+                      "event 2 at byte offset 406: unknown sensor \"NOPE?\"");
     EXPECT_REPLAY_ERR("foreign.lcmlog", foreign,
-                      "event 1 on FKF_SAMPLES: not an fkf.samples_t of this lcm/fkf.lcm "
-                      "(fingerprint)");
+                      "event 1 at byte offset 203 on FKF_SAMPLES: not an fkf.samples_t of this "
+                      "lcm/fkf.lcm (fingerprint)");
     EXPECT_REPLAY_ERR("huge.lcmlog", huge_count,
-                      "event 0 on FKF_SAMPLES: sample count 1000000 does not fit its 164 bytes");
+                      "event 0 at byte offset 0 on FKF_SAMPLES: sample count 1000000 does not fit "
+                      "its 164 bytes");
     EXPECT_REPLAY_ERR("unterminated.lcmlog", unterminated,
-                      "event 3 on FKF_SAMPLES: sensor name 0 malformed");
+                      "event 3 at byte offset 609 on FKF_SAMPLES: sensor name 0 malformed");
     EXPECT_REPLAY_ERR("trailing.lcmlog", trailing,
-                      "event 4 on FKF_SAMPLES: 33 bytes where 4 values belong");
+                      "event 4 at byte offset 812 on FKF_SAMPLES: 33 bytes where 4 values belong");
     EXPECT_REPLAY_ERR("backwards.lcmlog", backwards,
-                      "event 6: block 3 after block 5 (two fkfd runs in one log? replay one run "
-                      "at a time)");
+                      "event 6 at byte offset 1218: block 3 after block 5 (two fkfd runs in one "
+                      "log? replay one run at a time)");
+    /* one flipped byte in a time (the top one of sample 1 of block 5):
+     * refused where it is, not replayed as a jump of 2^56 ns */
+    EXPECT_REPLAY_ERR("flipped_time.lcmlog", flipped_time,
+                      "event 5 at byte offset 1015 on FKF_SAMPLES: sample 1 at 72057594.557927936 s "
+                      "is not in block 5 ([0.500000000, 0.600000000) s): a damaged event, or a "
+                      "log of another block_period");
+    EXPECT_REPLAY_ERR("unordered.lcmlog", unordered,
+                      "event 2 at byte offset 406 on FKF_SAMPLES: sample 2 at 0.230000000 s before "
+                      "the one at 0.235000000 s");
     /* a gap is not an error (the replay warns): blocks 5 and 6 are empty */
     CHECK(replay_edited(cfg, "gap.lcmlog", 10, gap, err, sizeof err) == 0);
     CHECK(lines(file_in("edited.csv")) == 13);
     CHECK(replay_edited(cfg, "fine.lcmlog", 10, NULL, err, sizeof err) == 0);
     CHECK(lines(file_in("edited.csv")) == 11);
 #undef EXPECT_REPLAY_ERR
+}
+
+/* ---- damaged event headers (defect: a data length of 0x7fffffff went to
+ * liblcm, which crashed) ---- */
+
+enum { EV = 28 + 11 + 164 }; /* one event of encode_block on FKF_SAMPLES */
+
+static int write_file(const char *path, const void *buf, size_t len)
+{
+    FILE *f = fopen(path, "wb");
+    int ok = f && fwrite(buf, 1, len, f) == len;
+    if (f && fclose(f) != 0)
+        ok = 0;
+    return ok ? 0 : -1;
+}
+
+static void set_be32(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)(v >> 24), p[1] = (uint8_t)(v >> 16), p[2] = (uint8_t)(v >> 8), p[3] = (uint8_t)v;
+}
+
+typedef struct damage {
+    const char *what;
+    int event;                 /* which one (0..9) */
+    int at;                    /* header byte offset in it */
+    uint32_t value;            /* written there, big-endian */
+    int skipped;               /* 1: the event is skipped; 0: kept */
+} damage;
+
+static void test_damaged_headers(void)
+{
+    char err[512];
+    const fkfd_config *cfg = lcmplant_config("publish_samples = true;");
+    CHECK(cfg);
+    char good[128], bad[128]; /* file_in's buffers are reused */
+    snprintf(good, sizeof good, "%s", file_in("fine.lcmlog"));
+    snprintf(bad, sizeof bad, "%s", file_in("damaged.lcmlog"));
+    CHECK(replay_edited(cfg, "fine.lcmlog", 10, NULL, err, sizeof err) == 0);
+    size_t len;
+    uint8_t *orig = (uint8_t *)slurp(good, &len), *buf = malloc(len);
+    CHECK(orig && buf && len == 10 * EV);
+
+    /* what the replay of blocks 0..9 without block 3 gives */
+    FILE *f = fopen(file_in("damaged.csv"), "w");
+    CHECK(f);
+    csv_write_samples_header(f);
+    for (int64_t k = 0; k < 10; k++)
+        if (k != 3)
+            csv_block(f, cfg, k);
+    fclose(f);
+    CHECK(replay_run(cfg, file_in("damaged.csv"), file_in("damaged_ref.csv"), err, sizeof err) ==
+          0);
+
+    static const damage cases[] = {
+        {"data length 0x7fffffff", 3, 24, 0x7fffffffu, 1},
+        {"data length negative", 3, 24, 0x80000000u, 1},
+        {"data length one short", 3, 24, 163, 1},
+        {"data length one long", 3, 24, 165, 1},
+        {"no sync word", 3, 0, 0xEDA1DA00u, 1},
+        {"channel length 0", 3, 20, 0, 1},
+        {"channel length 0x7fffffff", 3, 20, 0x7fffffffu, 1},
+        {"event number negative", 3, 4, 0x80000000u, 1},
+        {"timestamp negative", 3, 12, 0xff000000u, 1},
+        {"event number out of sequence", 3, 8, 77, 0},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const damage *d = &cases[i];
+        memcpy(buf, orig, len);
+        set_be32(buf + d->event * EV + d->at, d->value);
+        CHECK(write_file(bad, buf, len) == 0);
+        int rc = replay_run(cfg, bad, file_in("edited.csv"), err, sizeof err);
+        if (rc)
+            printf("    %s: %s\n", d->what, err);
+        CHECK(rc == 0);
+        ll_reader *lr = ll_open(bad, cfg, err, sizeof err);
+        CHECK(lr);
+        fkfd_sample x;
+        int got, n = 0;
+        while ((got = ll_next(lr, &x, err, sizeof err)) == 1)
+            n++;
+        ll_counts c;
+        ll_counts_get(lr, &c);
+        ll_close(lr);
+        if (got != 0 || n != (d->skipped ? 36 : 40) || c.damaged != (uint64_t)d->skipped ||
+            c.missing_blocks != (uint64_t)d->skipped || c.truncated)
+            printf("    %s: got %d, %d samples, %llu damaged, %llu missing, truncated %d\n",
+                   d->what, got, n, (unsigned long long)c.damaged,
+                   (unsigned long long)c.missing_blocks, c.truncated);
+        CHECK(got == 0 && n == (d->skipped ? 36 : 40) && !c.truncated);
+        CHECK(c.damaged == (uint64_t)d->skipped && c.missing_blocks == (uint64_t)d->skipped);
+        CHECK((c.renumbered > 0) == !d->skipped);
+        if (d->skipped)
+            CHECK(same_file(file_in("edited.csv"), file_in("damaged_ref.csv")));
+        else
+            CHECK(lines(file_in("edited.csv")) == 11);
+    }
+
+    /* the last event's data length past the end, nothing after it: the
+     * logger stopped while writing; what is complete is replayed */
+    memcpy(buf, orig, len);
+    set_be32(buf + 9 * EV + 24, 0x7fffffffu);
+    CHECK(write_file(file_in("huge_last.lcmlog"), buf, len) == 0);
+    ll_reader *lr = ll_open(file_in("huge_last.lcmlog"), cfg, err, sizeof err);
+    CHECK(lr);
+    fkfd_sample x;
+    int got, n = 0;
+    while ((got = ll_next(lr, &x, err, sizeof err)) == 1)
+        n++;
+    ll_counts c;
+    ll_counts_get(lr, &c);
+    ll_close(lr);
+    CHECK(got == 0 && n == 36 && c.truncated && c.damaged == 0 && c.sample_events == 9);
+
+    /* from memory, as a fuzz target reads: the same samples */
+    FILE *m = fmemopen(orig, len, "rb");
+    CHECK(m);
+    lr = ll_open_stream(m, "mem", cfg, err, sizeof err);
+    CHECK(lr);
+    n = 0;
+    while ((got = ll_next(lr, &x, err, sizeof err)) == 1)
+        n++;
+    ll_close(lr);
+    fclose(m);
+    CHECK(got == 0 && n == 40);
+    free(orig);
+    free(buf);
 }
 
 /* A logger killed while writing leaves half an event: what is complete is
@@ -485,6 +643,8 @@ static void remove_dir(void)
         "hand.lcmlog", "hand.csv",       "hand_log.csv",   "hand_csv.csv",  "edited.csv",
         "unknown.lcmlog", "foreign.lcmlog", "huge.lcmlog", "unterminated.lcmlog",
         "trailing.lcmlog", "backwards.lcmlog", "gap.lcmlog", "fine.lcmlog", "cut.lcmlog",
+        "flipped_time.lcmlog", "unordered.lcmlog", "damaged.lcmlog", "damaged.csv",
+        "damaged_ref.csv", "huge_last.lcmlog", "mem.lcmlog",
         "cut.csv",     "cut_log.csv",    "cut_csv.csv"};
     for (size_t i = 0; i < sizeof files / sizeof files[0]; i++)
         unlink(file_in(files[i]));
@@ -501,6 +661,7 @@ int main(void)
     UNIT_RUN(test_hand_written_log_replays_as_csv);
     UNIT_RUN(test_broken_logs);
     UNIT_RUN(test_truncated_log);
+    UNIT_RUN(test_damaged_headers);
     remove_dir();
     return unit_summary("test_lcm_replay");
 }
