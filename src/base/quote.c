@@ -28,18 +28,17 @@ int csv_parse_time(const char *p, int64_t *ns)
         p++;
     if (*p == '-' || *p == '+')
         neg = *p++ == '-';
-    if (!isdigit((unsigned char)*p) && *p != '.')
-        return -1;
     int64_t sec = 0, frac = 0;
-    int digits = 0;
-    while (isdigit((unsigned char)*p)) {
+    int digits = 0, any = 0, big = 0;
+    for (; isdigit((unsigned char)*p); p++, any = 1) {
         if (sec > INT64_MAX / 1000000000LL)
-            return -1; /* beyond what int64 nanoseconds hold */
-        sec = sec * 10 + (*p++ - '0');
+            big = 1; /* beyond what int64 nanoseconds hold: read on, say so */
+        else
+            sec = sec * 10 + (*p - '0');
     }
     if (*p == '.') {
         p++;
-        while (isdigit((unsigned char)*p)) {
+        for (; isdigit((unsigned char)*p); any = 1) {
             if (digits < 9) {
                 frac = frac * 10 + (*p - '0');
                 digits++;
@@ -49,14 +48,15 @@ int csv_parse_time(const char *p, int64_t *ns)
     }
     while (*p == ' ')
         p++;
-    if (*p)
+    /* "." or "-" alone is no number (it once read as 0) */
+    if (*p || !any)
         return -1;
     for (; digits < 9; digits++)
         frac *= 10;
     /* the last digit may still have carried it past (a file's time, not
      * ours: refused, not wrapped into a negative one) */
-    if (sec > INT64_MAX / 1000000000LL || sec * 1000000000LL > INT64_MAX - frac)
-        return -1;
+    if (big || sec > INT64_MAX / 1000000000LL || sec * 1000000000LL > INT64_MAX - frac)
+        return -2;
     *ns = (sec * 1000000000LL + frac) * (neg ? -1 : 1);
     return 0;
 }

@@ -16,8 +16,9 @@
 const char *quote_text(const char *s, char *buf, size_t size);
 
 /* Seconds with up to nine decimals ("12.000000001", "-0.5", "7"; more
- * decimals are cut, spaces around are allowed) into nanoseconds exactly.
- * 0, or -1 for anything else. */
+ * decimals are cut, spaces around are allowed; at least one digit) into
+ * nanoseconds exactly.  0; -2 for a time beyond int64 nanoseconds (about
+ * +-292 years); -1 for anything else. */
 int csv_parse_time(const char *text, int64_t *ns);
 /* ns as seconds with nine decimals: csv_parse_time reads it back exactly. */
 void csv_format_time(char *buf, size_t size, int64_t ns);

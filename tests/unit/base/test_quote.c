@@ -2,7 +2,7 @@
  * test_quote.c - what a message may quote of a value from outside: at
  * most 40 printable characters, the rest cut with "...", control and
  * non-ASCII bytes as '?'; and the CSV time field at its limits (a time
- * beyond int64 nanoseconds once parsed as a negative one).
+ * beyond int64 nanoseconds once parsed as a negative one, "." as 0).
  */
 #include "quote.h"
 #include "unit.h"
@@ -53,6 +53,20 @@ static void test_time_limits(void)
     CHECK(csv_parse_time("-9223372036.854775807", &ns) == 0 && ns == -INT64_MAX);
     CHECK(csv_parse_time("1 2", &ns) != 0);
     CHECK(csv_parse_time("-", &ns) != 0);
+    /* no digit at all: not time 0 (it was) */
+    ns = 42;
+    CHECK(csv_parse_time(".", &ns) == -1 && ns == 42);
+    CHECK(csv_parse_time("-.", &ns) == -1 && csv_parse_time(" . ", &ns) == -1);
+    CHECK(csv_parse_time("+", &ns) == -1 && csv_parse_time("", &ns) == -1);
+    CHECK(csv_parse_time("5.", &ns) == 0 && ns == 5000000000LL);
+    CHECK(csv_parse_time(".000000001", &ns) == 0 && ns == 1);
+    /* too big is told apart from no number (and, under UBSan, computed
+     * without a signed overflow) */
+    CHECK(csv_parse_time("9999999999", &ns) == -2);
+    CHECK(csv_parse_time("-9999999999.5", &ns) == -2);
+    CHECK(csv_parse_time("9223372036.854775808", &ns) == -2);
+    CHECK(csv_parse_time("99999999999999999999999999999999999999.9", &ns) == -2);
+    CHECK(csv_parse_time("9999999999x", &ns) == -1);
 }
 
 int main(void)
