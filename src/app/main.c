@@ -35,6 +35,8 @@ static void usage(FILE *f)
           "      --replay IN         estimate recorded samples: a CSV (time,sensor,value)\n"
           "                          or an LCM log with fkf.samples_t ...\n"
           "      --output OUT.csv    ... into this file (one row per block)\n"
+          "      --max-gap SECONDS   replay: a stretch without samples longer than this is\n"
+          "                          skipped as one gap, said and counted (default 3600)\n"
           "      --record FILE       while running, also record the estimated samples\n"
           "      --state [FILE]      print what a state file holds (default: the state\n"
           "                          folder's fkfd.state) and what a start would restore\n"
@@ -48,12 +50,13 @@ static void usage(FILE *f)
 int main(int argc, char **argv)
 {
     enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD, OPT_STATE,
-           OPT_STATUS };
+           OPT_STATUS, OPT_MAX_GAP };
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},  {"check", no_argument, NULL, OPT_CHECK},
         {"register-map", no_argument, NULL, OPT_MAP}, {"keys", optional_argument, NULL, OPT_KEYS},
         {"replay", required_argument, NULL, OPT_REPLAY},
         {"output", required_argument, NULL, OPT_OUTPUT},
+        {"max-gap", required_argument, NULL, OPT_MAX_GAP},
         {"record", required_argument, NULL, OPT_RECORD},
         {"state", optional_argument, NULL, OPT_STATE},
         {"status", optional_argument, NULL, OPT_STATUS},
@@ -62,7 +65,9 @@ int main(int argc, char **argv)
         {NULL, 0, NULL, 0}};
     const char *file = NULL, *replay_in = NULL, *replay_out = NULL, *record = NULL;
     const char *state_file = NULL, *status_at = NULL;
-    int do_check = 0, do_map = 0, do_state = 0, do_status = 0, opt;
+    int do_check = 0, do_map = 0, do_state = 0, do_status = 0, max_gap_set = 0, opt;
+    replay_opts ropt;
+    replay_opts_default(&ropt);
     log_init();
     while ((opt = getopt_long(argc, argv, "c:vqVh", opts, NULL)) != -1) {
         switch (opt) {
@@ -81,6 +86,16 @@ int main(int argc, char **argv)
             return 0;
         case OPT_REPLAY: replay_in = optarg; break;
         case OPT_OUTPUT: replay_out = optarg; break;
+        case OPT_MAX_GAP: {
+            char *end;
+            ropt.max_gap = strtod(optarg, &end);
+            if (end == optarg || *end || !(ropt.max_gap >= 0 && ropt.max_gap <= 1e9)) {
+                fprintf(stderr, "--max-gap \"%s\": seconds, 0 to 1e9\n", optarg);
+                return EXIT_USAGE;
+            }
+            max_gap_set = 1;
+            break;
+        }
         case OPT_RECORD: record = optarg; break;
         case OPT_STATE: do_state = 1; state_file = optarg; break;
         case OPT_STATUS: do_status = 1; status_at = optarg; break;
@@ -98,7 +113,7 @@ int main(int argc, char **argv)
         state_file = argv[optind++];
     const int modes = do_check + do_map + do_state + do_status + (replay_in != NULL);
     if (optind < argc || !file || (replay_in && !replay_out) || (replay_out && !replay_in) ||
-        modes > 1 || (record && modes)) {
+        modes > 1 || (record && modes) || (max_gap_set && !replay_in)) {
         usage(stderr);
         return EXIT_USAGE;
     }
@@ -134,7 +149,7 @@ int main(int argc, char **argv)
         return 0;
     }
     if (replay_in) {
-        if (replay_run(&cfg, replay_in, replay_out, err, sizeof err) != 0) {
+        if (replay_run_opts(&cfg, replay_in, replay_out, &ropt, err, sizeof err) != 0) {
             fprintf(stderr, "%s\n", err);
             return EXIT_RUNTIME;
         }

@@ -18,4 +18,21 @@
 int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *err,
                size_t err_size);
 
+/* A stretch without samples longer than this (seconds; from the start
+ * to the first sample, or between two) is skipped as one gap, not
+ * replayed block by block: said (where, how long), counted, the states
+ * forecast over it.  An hour: a plant stopped for a shift change replays
+ * as live; a damaged time (9e9 s) costs one line, not a disk of empty
+ * blocks.  --max-gap sets it. */
+#define REPLAY_MAX_GAP_DEFAULT 3600.0
+
+typedef struct replay_opts {
+    double max_gap;            /* seconds, >= 0 */
+} replay_opts;
+
+void replay_opts_default(replay_opts *o);
+/* replay_run with options (replay_run: the defaults). */
+int replay_run_opts(const fkfd_config *cfg, const char *in, const char *out,
+                    const replay_opts *opt, char *err, size_t err_size);
+
 #endif

@@ -100,6 +100,15 @@ const asm_block *asm_take(assembler *a)
     return b;
 }
 
+void asm_skip(assembler *a, int64_t k)
+{
+    for (int64_t j = k; j < k + ASM_RING; j++) {
+        a->blocks[j % ASM_RING].index = j;
+        a->blocks[j % ASM_RING].n = 0;
+    }
+    a->current = k;
+}
+
 void asm_next(assembler *a)
 {
     asm_block *b = &a->blocks[a->current % ASM_RING];

@@ -48,5 +48,8 @@ int asm_add(assembler *a, const fkfd_sample *s);
 const asm_block *asm_take(assembler *a);
 /* Done with the current block: the next one becomes current. */
 void asm_next(assembler *a);
+/* Replay: block k (> current) becomes the current one; the open blocks
+ * must be empty (their samples would be lost). */
+void asm_skip(assembler *a, int64_t k);
 
 #endif

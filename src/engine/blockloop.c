@@ -98,6 +98,22 @@ void bl_finish(block_loop *bl)
         close_block(bl, 0);
 }
 
+int bl_skip_to(block_loop *bl, int64_t t_ns, uint64_t *skipped)
+{
+    bl_finish(bl);
+    const int64_t k = asm_index(&bl->as, t_ns);
+    *skipped = 0;
+    if (k <= bl->as.current)
+        return 0;
+    const uint64_t n = (uint64_t)(k - bl->as.current);
+    int rc = est_forecast(bl->est, n);
+    if (rc != 0)
+        return rc;
+    asm_skip(&bl->as, k);
+    *skipped = n;
+    return 0;
+}
+
 void bl_counters_get(const block_loop *bl, bl_counters *out)
 {
     out->blocks = bl->blocks;

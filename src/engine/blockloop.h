@@ -50,6 +50,12 @@ void bl_advance(block_loop *bl, int64_t now_ns, double wall_time);
 int64_t bl_next_close(const block_loop *bl);
 /* Replay: close the blocks up to the last sample's. */
 void bl_finish(block_loop *bl);
+/* Replay, over a gap in the samples: bl_finish, then the blocks before
+ * t_ns's are skipped (neither closed nor estimated; the states are
+ * forecast over them, as over a restart's downtime) and t_ns's block is
+ * the current one.  *skipped: how many.  0, or a core error code (the
+ * forecast failed: nothing skipped). */
+int bl_skip_to(block_loop *bl, int64_t t_ns, uint64_t *skipped);
 void bl_counters_get(const block_loop *bl, bl_counters *out);
 
 #endif

@@ -430,6 +430,11 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
     return 0;
 }
 
+int est_forecast(estimator *e, uint64_t blocks)
+{
+    return fkf_forecast(e->core, blocks);
+}
+
 double est_time_base(const estimator *e)
 {
     return e->time_base;

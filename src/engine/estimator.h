@@ -47,6 +47,10 @@ void est_destroy(estimator *e);
  * error code (the block is then counted and the snapshot not filled). */
 int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap);
 
+/* Replay: the states over `blocks` blocks skipped without estimating
+ * them, as over the downtime of a restart (fkf_forecast).  0, or a core
+ * error code (nothing changed). */
+int est_forecast(estimator *e, uint64_t blocks);
 /* The drift terms' time at this run's t0 (0 on a first start). */
 double est_time_base(const estimator *e);
 /* Bytes of a state file of e (statefile.h), fixed at creation. */
