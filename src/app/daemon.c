@@ -20,6 +20,7 @@
 #include "queue.h"
 #include "modbus_server/regmap.h"
 #include "persist.h"
+#include "rotate.h"
 #include "schema.h"
 #include "snapshot.h"
 
@@ -366,8 +367,15 @@ static int create_all(daemon_state *d, const char *record_path, int reloaded,
                       persist_resume *r, char *err, size_t err_size)
 {
     const fkfd_config *cfg = d->cfg;
+    char aside[CFG_PATH_MAX + 40] = "";
     if (record_path) {
-        d->record = fopen(record_path, reloaded ? "a" : "w");
+        /* a reload continues the run's record; a start never truncates
+         * an earlier one (rotate.h) */
+        if (!reloaded && rotate_aside(record_path, aside, sizeof aside, err, err_size) != 0)
+            return -1;
+        if (aside[0])
+            pr_notice("record: the previous %s kept as %s", record_path, aside);
+        d->record = fopen(record_path, reloaded ? "a" : "wx");
         if (!d->record) {
             snprintf(err, err_size, "%s: cannot write: %s", record_path, strerror(errno));
             return -1;
@@ -411,6 +419,15 @@ static int create_all(daemon_state *d, const char *record_path, int reloaded,
         return -1;
     /* a user who enabled LCM wants it: a URL that does not open stops
      * start-up rather than running without */
+    char log[CFG_PATH_MAX];
+    if (lcm_config_of(cfg)->enabled &&
+        lcm_file_target(lcm_config_of(cfg), log, sizeof log) == LCM_FILE_NEW) {
+        /* liblcm's mode=w truncates: keep the earlier log (rotate.h) */
+        if (rotate_aside(log, aside, sizeof aside, err, err_size) != 0)
+            return -1;
+        if (aside[0])
+            pr_notice("lcm: the previous log %s kept as %s", log, aside);
+    }
     if (lcm_config_of(cfg)->enabled && !(d->lp = lp_create(cfg, lcm_stats, d, err, err_size)))
         return -1;
     return 0;

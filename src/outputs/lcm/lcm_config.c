@@ -12,7 +12,13 @@
  *       explicit choice and accepted, with a warning (it crosses routers).
  *   file://PATH?mode=w|a
  *       writes an LCM log directly, no network at all.  Without a mode
- *       LCM opens the file for reading and every publish fails.
+ *       LCM opens the file for reading and every publish fails.  mode=w:
+ *       a new log per start, and liblcm would truncate an existing one
+ *       (fopen "wb"); fkfd renames that aside first (src/app/rotate.h),
+ *       so that a restart never destroys a recording.  mode=a appends
+ *       (liblcm "ab"): readable by lcm-logplayer and the replay's
+ *       reader (the event numbers restart at 0 where a run begins), but
+ *       the replay takes one run at a time, so mode=w is what to replay.
  *   memq://
  *       in-process only (tests).
  *
@@ -223,4 +229,18 @@ const cfg_section lcm_section = {
 const cfg_lcm *lcm_config_of(const fkfd_config *cfg)
 {
     return config_section(cfg, &lcm_section);
+}
+
+int lcm_file_target(const cfg_lcm *l, char *path, size_t size)
+{
+    static const char file[] = "file://";
+    if (strncmp(l->url, file, sizeof file - 1) != 0)
+        return LCM_FILE_NONE;
+    const char *target = l->url + sizeof file - 1, *opts = strchr(target, '?');
+    size_t n = opts ? (size_t)(opts - target) : strlen(target);
+    snprintf(path, size, "%.*s", (int)n, target);
+    /* check_file accepted one mode=w or mode=a (the last one counts, as
+     * in liblcm) */
+    const char *w = opts ? strstr(opts, "mode=w") : NULL, *a = opts ? strstr(opts, "mode=a") : NULL;
+    return a && (!w || a > w) ? LCM_FILE_APPEND : LCM_FILE_NEW;
 }

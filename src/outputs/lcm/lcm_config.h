@@ -26,4 +26,11 @@ extern const cfg_section lcm_section;
 /* The group as parsed; NULL if the configuration's schema has no lcm. */
 const cfg_lcm *lcm_config_of(const fkfd_config *cfg);
 
+/* The log a file:// URL writes, into path: LCM_FILE_NEW for mode=w
+ * (liblcm truncates it: the daemon rotates an existing one aside
+ * first), LCM_FILE_APPEND for mode=a; LCM_FILE_NONE for other
+ * providers. */
+enum { LCM_FILE_NONE = 0, LCM_FILE_NEW = 1, LCM_FILE_APPEND = 2 };
+int lcm_file_target(const cfg_lcm *l, char *path, size_t size);
+
 #endif
