@@ -252,9 +252,9 @@ static int skip_damaged(ll_reader *r, const char *why)
     return next < 0;
 }
 
-/* Checks the header at r->off: 0 and the event's channel and data length
- * and number, 1 at the end of the file, 2 when it is damaged (skipped). */
-static int read_header(ll_reader *r, char *channel, int32_t *datalen, int64_t *num)
+/* Checks the header at r->off: 0 and the event's channel and data
+ * length, 1 at the end of the file, 2 when it is damaged (skipped). */
+static int read_header(ll_reader *r, char *channel, int32_t *datalen)
 {
     uint8_t h[HEAD];
     char why[128];
@@ -337,7 +337,6 @@ static int read_header(ll_reader *r, char *channel, int32_t *datalen, int64_t *n
     }
     r->last_num = n;
     *datalen = dl;
-    *num = n;
     return 0;
 }
 
@@ -382,8 +381,7 @@ static int next_event(ll_reader *r, char *err, size_t err_size)
     char why[256], ch[CHANNEL_MAX + 1];
     for (;;) {
         int32_t dl;
-        int64_t num;
-        int h = read_header(r, ch, &dl, &num);
+        int h = read_header(r, ch, &dl);
         if (h == 1)
             return 0;
         if (h == 2)
