@@ -106,7 +106,7 @@ static void *parse_bo(dbc_ctx *c, dbc_file *d, const char *p)
         return dbc_fail(c, "BO_: expected the message name (< %d chars)", DBC_NAME_MAX);
     if (!(p = expect(p, ':')))
         return dbc_fail(c, "BO_ %s: expected ':' after the name", m->name);
-    if (!(p = unsigned_num(p, 64, &dlc)))
+    if (!unsigned_num(p, 64, &dlc)) /* the rest, the sending node, is not used */
         return dbc_fail(c, "BO_ %s: expected the length in bytes (0..64)", m->name);
     m->dlc = (uint8_t)dlc;
     for (uint32_t i = 0; i < d->n_messages; i++) {

@@ -13,7 +13,7 @@ const char *quote_text(const char *s, char *buf, size_t size)
     size_t o = 0, i;
     if (size == 0)
         return buf;
-    for (i = 0; s[i] && i < MAXLEN && o + 1 < size; i++)
+    for (i = 0; i < MAXLEN && s[i] && o + 1 < size; i++)
         buf[o++] = (s[i] >= 0x20 && s[i] < 0x7f) ? s[i] : '?';
     buf[o] = 0;
     if (s[i] && size > 4 && o + 4 < size)

@@ -317,7 +317,9 @@ int cfg_parse_group(cfg_ctx *ctx, const config_setting_t *group, const char *pat
 {
     const cfg_key *keys[CK_MAX_KEYS];
     const cfg_scope sc = {.bus_type = -1, .base = base};
-    size_t n = t->n < CK_MAX_KEYS ? t->n : CK_MAX_KEYS;
+    size_t n = t->n; /* a clamp cppcheck 2.10 reads right, unlike "x < C ? x : C" */
+    if (n > CK_MAX_KEYS)
+        n = CK_MAX_KEYS;
     for (size_t i = 0; i < n; i++)
         keys[i] = &t->keys[i];
     if (cfg_parse_keys(ctx, group, path, keys, NULL, n, &sc, seen))

@@ -77,7 +77,8 @@ int sf_parse(void *buf, size_t len, sf_image *img, char *err, size_t err_size)
         return -1;
     }
     if (h.version != SF_VERSION || h.header_size != sizeof h) {
-        snprintf(err, err_size, "format version %u, this fkfd reads %u", h.version, SF_VERSION);
+        snprintf(err, err_size, "format version %u, this fkfd reads %u", h.version,
+                 (unsigned)SF_VERSION);
         return -1;
     }
     if (h.n_states > CFG_MAX_STATES || h.n_sensors > CFG_MAX_SENSORS ||

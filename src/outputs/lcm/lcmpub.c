@@ -146,7 +146,7 @@ static void lp_layout(arena *a, void *ctx)
 {
     lp_shape *sh = ctx;
     lp_publisher *p = arena_array(a, lp_publisher, 1);
-    spsc_ring measured;
+    spsc_ring measured = {0}; /* ring_layout writes it all; zeroed for cppcheck (uninitvar) */
     spsc_ring *q = p ? &p->queue : &measured;
     ring_layout(q, a, sizeof(lp_slot), sh->n_slots);
     for (uint32_t i = 0; i < sh->n_slots; i++) {

@@ -537,7 +537,7 @@ static void col_widen(pm_col *c, const pm *p)
         num_widen(&c->v, p->v);
         num_widen(&c->sd, p->sd);
     }
-    int numbers = c->v.i + c->v.f + (c->sd.i + c->sd.f ? 4 + c->sd.i + c->sd.f : 0);
+    int numbers = c->v.i + c->v.f + ((c->sd.i + c->sd.f) ? 4 + c->sd.i + c->sd.f : 0);
     c->width = max_i(c->width, max_i(numbers, (int)strlen(c->title)));
     if (!p->sd[0])
         c->width = max_i(c->width, (int)strlen(p->v));
@@ -584,7 +584,9 @@ static void print_block(const mbs_status *st, double now_s, FILE *out)
 
 static void print_states(const fkfd_config *cfg, const mbs_status *st, FILE *out)
 {
-    const uint32_t n = cfg->n_states < CFG_MAX_STATES ? cfg->n_states : CFG_MAX_STATES;
+    uint32_t n = cfg->n_states; /* a clamp cppcheck 2.10 reads right (cfg_parse_group) */
+    if (n > CFG_MAX_STATES)
+        n = CFG_MAX_STATES;
     pm cell[CFG_MAX_STATES];
     pm_col col = {.title = "value +- sd"};
     int name_w = (int)strlen("state"), units = 0;
@@ -607,7 +609,9 @@ static void print_states(const fkfd_config *cfg, const mbs_status *st, FILE *out
 
 static void print_sensors(const fkfd_config *cfg, const mbs_status *st, FILE *out)
 {
-    const uint32_t k = cfg->n_sensors < CFG_MAX_SENSORS ? cfg->n_sensors : CFG_MAX_SENSORS;
+    uint32_t k = cfg->n_sensors; /* (as in print_states) */
+    if (k > CFG_MAX_SENSORS)
+        k = CFG_MAX_SENSORS;
     enum { CORR, OFFSET, DRIFT, GAIN, N_COLS };
     pm_col col[N_COLS] = {{.title = "corrected +- sd"}, {.title = "offset now +- sd"},
                           {.title = "drift +- sd (/s)"}, {.title = "gain +- sd"}};
