@@ -244,11 +244,15 @@ int main(int argc, char **argv)
     fkfd_snapshot *snap = snap_alloc(cfg.n_states, cfg.n_sensors);
     if (!snap) {
         fprintf(stderr, "mbserver_harness: out of memory\n");
+        regmap_free(&map);
         return 1;
     }
     mbs_server *srv = mbs_create(&mbs, &map, -1, err, sizeof err);
     if (!srv) {
+        /* freed: LeakSanitizer reports a start-up error's leak (san run) */
         fprintf(stderr, "mbserver_harness: %s\n", err);
+        snap_free(snap);
+        regmap_free(&map);
         return 1;
     }
 
