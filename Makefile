@@ -174,6 +174,32 @@ HARNESS_BIN := $(basename $(patsubst %,$(BUILD)/plain/%,$(wildcard tests/harness
 DAEMON_BIN := $(BUILD)/plain/fkfd $(BUILD)/san/fkfd
 BENCH_BIN := $(basename $(BENCH_SRC:%=$(BUILD)/bench/%))
 
+# ---- sanitizers and static analysis (README, "Tests") ----------------------
+# The integration tests run a second time against the ASan+UBSan fkfd
+# and mbserver harness (FKFD_FLAVOUR=san, tools/run-tests.sh), and the
+# threaded daemon once under ThreadSanitizer (tests/integration/test_tsan.py):
+# a third flavour, fkfd only (no unit tests: the filter drops them all).
+SAN_BIN   := $(BUILD)/san/tests/harness/mbserver_harness $(BUILD)/tsan/fkfd
+all: $(SAN_BIN)
+$(eval $(call flavour,tsan,-fsanitize=thread -fno-omit-frame-pointer,$(UNIT_SRC)))
+# cppcheck on fkfd's C sources (make cppcheck; make check counts it as one
+# test).  Checks: warning (likely bugs), style (dead code, redundant
+# conditions, precedence), performance, portability; not "information"
+# (cppcheck is given no system headers, on purpose: it reads POSIX through
+# --library=posix), and not variableScope: declaring at the top of a
+# function is this code's (chrony's) style, not a defect.  Every layer's
+# include path at once: the layering is the compiler's to enforce (inc_of).
+# A cppcheck false positive is silenced inline, with a comment saying why.
+CPPCHECK_SRC := src drivers $(TOOL_SRC) $(TOOL_DIRS)
+CPPCHECK := cppcheck -q --std=c11 --library=posix -D_GNU_SOURCE \
+    --enable=warning,style,performance,portability --suppress=variableScope \
+    --error-exitcode=1 --inline-suppr \
+    -Isrc/base -Icore/include -Isrc/engine -Idrivers -Isrc/outputs -Isrc/app \
+    $(TOOL_DIRS:%=-I%) -I$(LCM_GEN_DIR)
+.PHONY: cppcheck
+cppcheck: $(LCM_GEN)
+	$(CPPCHECK) $(CPPCHECK_SRC)
+
 $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
 	$(CXX) $(ALL_CXXFLAGS) $(LDFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)

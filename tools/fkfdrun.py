@@ -69,9 +69,23 @@ def need(path):
 
 # ---- processes ----
 
+# Which fkfd the tests run: FKFD_FLAVOUR=san (ASan+UBSan) or tsan
+# (ThreadSanitizer) picks build/FLAVOUR/fkfd, as tools/run-tests.sh does
+# for its second, sanitized pass.  The plant simulator stays plain: it is
+# the test's instrument, not what is under test.
+FLAVOURS = ("plain", "san", "tsan")
+
+
+def flavour():
+    """The fkfd flavour the tests run (FKFD_FLAVOUR, default plain)."""
+    f = os.environ.get("FKFD_FLAVOUR", "") or "plain"
+    assert f in FLAVOURS, "FKFD_FLAVOUR=%s: not one of %s" % (f, ", ".join(FLAVOURS))
+    return f
+
+
 def binaries(build):
     """(fkfd, plantsim) of a build folder."""
-    return (os.path.join(build, "plain", "fkfd"),
+    return (os.path.join(build, flavour(), "fkfd"),
             os.path.join(build, "plain", "tools", "plantsim"))
 
 

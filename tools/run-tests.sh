@@ -1,7 +1,9 @@
 #!/bin/sh
 # run-tests.sh BUILD - every test: the C unit tests (plain and under
-# ASan+UBSan), then pytest.  Ends with one line, "N passed, N failed",
-# and a non-zero status if anything failed or no test ran.
+# ASan+UBSan), cppcheck (one test), pytest, then pytest's daemon-level
+# integration tests again against the ASan+UBSan fkfd.  Ends with one
+# line, "N passed, N failed", and a non-zero status if anything failed or
+# no test ran.
 set -u
 BUILD=${1:-build}
 RESULTS="$BUILD/test-results"
@@ -40,12 +42,26 @@ for flavour in plain san; do
     done
 done
 
-echo "== pytest"
-"$BUILD/venv/bin/python" -m pytest -q -p no:cacheprovider -c tests/pytest.ini --rootdir=. \
-    --junitxml="$RESULTS/pytest.xml" 2>&1
-rc=$?
-if [ -f "$RESULTS/pytest.xml" ]; then
-    eval "$("$BUILD/venv/bin/python" - "$RESULTS/pytest.xml" <<'PY'
+# cppcheck on the C sources: one test (the Makefile's cppcheck target
+# says which checks and why)
+echo "== cppcheck"
+if make --no-print-directory -s BUILD="$BUILD" cppcheck > "$RESULTS/cppcheck.log" 2>&1; then
+    passed=$((passed + 1))
+else
+    cat "$RESULTS/cppcheck.log"
+    echo "FAIL cppcheck"
+    failed=$((failed + 1))
+fi
+
+pytest_run() { # pytest_run NAME [ARGS...]: pytest, its junit counts added
+    name=$1
+    shift
+    "$BUILD/venv/bin/python" -m pytest -q -p no:cacheprovider -c tests/pytest.ini --rootdir=. \
+        --junitxml="$RESULTS/$name.xml" "$@" 2>&1
+    rc=$?
+    pp=0 pf=0 ps=0
+    if [ -f "$RESULTS/$name.xml" ]; then
+        eval "$("$BUILD/venv/bin/python" - "$RESULTS/$name.xml" <<'PY'
 import sys, xml.etree.ElementTree as ET
 root = ET.parse(sys.argv[1]).getroot()
 suites = [root] if root.tag == "testsuite" else list(root)
@@ -55,16 +71,34 @@ skip = sum(int(s.get("skipped", 0)) for s in suites)
 print(f"pp={t - bad - skip} pf={bad} ps={skip}")
 PY
 )"
-    passed=$((passed + pp))
-    failed=$((failed + pf))
-    # a skipped test hides a missing dependency: it counts as a failure
-    failed=$((failed + ps))
-    [ "$ps" -eq 0 ] || echo "FAIL pytest: $ps tests skipped; nothing may be skipped"
-fi
-if [ $rc -ne 0 ] && [ $failed -eq 0 ]; then
-    echo "FAIL pytest exited $rc"
-    failed=$((failed + 1))
-fi
+        passed=$((passed + pp))
+        failed=$((failed + pf))
+        # a skipped test hides a missing dependency: it counts as a failure
+        failed=$((failed + ps))
+        [ "$ps" -eq 0 ] || echo "FAIL $name: $ps tests skipped; nothing may be skipped"
+    fi
+    if [ $rc -ne 0 ] && [ $((pf + ps)) -eq 0 ]; then
+        echo "FAIL $name exited $rc"
+        failed=$((failed + 1))
+    fi
+}
+
+echo "== pytest"
+pytest_run pytest
+
+# The same daemon-level tests against build/san/fkfd and the san harness
+# (tests/integration/conftest.py fails a test on any sanitizer report or
+# abort, also at teardown).  Not the tests whose cost is boots and builds
+# (user-mode Linux: test_can, test_systemd, test_vcan_harness; the package:
+# test_package), nor test_tsan (a ThreadSanitizer run already).  The crash
+# loop takes 20 of its rounds here: the san run is for memory errors on
+# its paths (restore, a truncated or a corrupt file), which those cover.
+echo "== pytest, ASan+UBSan fkfd"
+I=tests/integration
+FKFD_FLAVOUR=san FKFD_CRASH_ROUNDS=20 pytest_run pytest-san \
+    $I/test_daemon.py $I/test_mbserver.py $I/test_persist.py $I/test_status.py \
+    $I/test_service.py $I/test_lcm.py
+
 # where the user-mode Linux tests ran (test_systemd.py writes it)
 [ -f "$RESULTS/where.log" ] && sort -u "$RESULTS/where.log"
 [ $passed -gt 0 ] || { echo "FAIL no test ran"; failed=$((failed + 1)); }

@@ -3,18 +3,39 @@ build/venv/bin/python -m pytest -c tests/pytest.ini --rootdir=. tests/integratio
 
 `mbserver` starts build/plain/tests/harness/mbserver_harness on 127.0.0.1
 with an ephemeral port and stops it after the test; a missing harness
-fails the test, it is never skipped."""
+fails the test, it is never skipped.
+
+Sanitizers: FKFD_FLAVOUR=san runs build/san/fkfd and the san harness
+(ASan+UBSan), tsan build/tsan/fkfd (tools/fkfdrun.py).  Every run sends
+ASan, LeakSanitizer and ThreadSanitizer reports to files in one folder
+(log_path), and a test during which one appears fails with it, whichever
+process wrote it (fkfd in a Stack, `fkfd --replay` run directly, the
+harness).  UBSan under ASan ignores log_path: it aborts (abort_on_error),
+and a Stack's fkfd that died of a signal it was not sent, or whose log
+holds a sanitizer report, fails the test at teardown, also when the test
+itself stopped it."""
 
 import os
 import select
 import signal
 import subprocess
+import tempfile
 import time
 
 import pytest
 
-# FKFD_MBSERVER_HARNESS: another build of it (e.g. one with sanitizers)
-HARNESS = os.environ.get("FKFD_MBSERVER_HARNESS", "build/plain/tests/harness/mbserver_harness")
+import plantrun
+
+FLAVOUR = plantrun.fkfdrun.flavour()
+# FKFD_MBSERVER_HARNESS: another build of it; by default the flavour's
+# (there is no tsan harness: the server's threads are fkfd's, test_tsan.py)
+HARNESS = os.environ.get("FKFD_MBSERVER_HARNESS", "build/%s/tests/harness/mbserver_harness"
+                         % ("san" if FLAVOUR == "san" else "plain"))
+# ThreadSanitizer's suppressions: reports that are not fkfd's (each entry says why)
+TSAN_SUPP = os.path.join(plantrun.ROOT, "tests", "integration", "tsan.supp")
+# what a sanitizer's report starts with, in a process's output
+REPORT_MARKS = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "WARNING: ThreadSanitizer",
+                "runtime error:", "ERROR: UndefinedBehaviorSanitizer")
 START_TIMEOUT = 5.0
 STOP_TIMEOUT = 5.0
 
@@ -129,7 +150,101 @@ def harness_csv(harness_run):
 @pytest.fixture
 def stack(tmp_path):
     """The processes of one test (plantrun.Stack), stopped at its end."""
-    import plantrun as pr
-    s = pr.Stack(tmp_path)
+    s = plantrun.Stack(tmp_path)
     yield s
     s.close()
+    check_exits(s)
+
+
+@pytest.fixture
+def tsan_stack(tmp_path, monkeypatch):
+    """A Stack whose fkfd is build/tsan/fkfd (ThreadSanitizer), whatever
+    the run's flavour; checked as `stack` is."""
+    monkeypatch.setenv("FKFD_FLAVOUR", "tsan")
+    s = plantrun.Stack(tmp_path)
+    yield s
+    s.close()
+    check_exits(s)
+
+
+# ---- sanitizer reports ----
+
+REPORTS = {"dir": None, "seen": set()}
+
+
+def pytest_configure(config):
+    """Sanitizer options for every process the tests start (a plain
+    binary ignores them): stop at the first report, abort so that the exit
+    status says so, and write ASan/LSan/TSan reports under one folder."""
+    d = tempfile.mkdtemp(prefix="fkfd-sanitizer-reports.")
+    REPORTS["dir"] = d
+
+    def add(var, opts):
+        os.environ[var] = ":".join(x for x in (os.environ.get(var, ""), opts) if x)
+    add("ASAN_OPTIONS", "detect_leaks=1:halt_on_error=1:abort_on_error=1:log_path=%s/asan" % d)
+    add("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1:abort_on_error=1")
+    add("TSAN_OPTIONS", "halt_on_error=1:exitcode=66:second_deadlock_stack=1:"
+        "suppressions=%s:log_path=%s/tsan" % (TSAN_SUPP, d))
+
+
+def new_reports():
+    """Report files written since the last call: [(name, text)]."""
+    d = REPORTS["dir"]
+    if not d:
+        return []
+    out = []
+    for name in sorted(set(os.listdir(d)) - REPORTS["seen"]):
+        REPORTS["seen"].add(name)
+        with open(os.path.join(d, name), errors="replace") as f:
+            out.append((name, f.read()))
+    return out
+
+
+def fail_on_reports(what):
+    found = new_reports()
+    if found:
+        pytest.fail("%s: sanitizer report%s:\n%s" % (
+            what, "s" if len(found) > 1 else "",
+            "\n".join("--- %s\n%s" % (n, t[-6000:]) for n, t in found)), pytrace=False)
+
+
+@pytest.fixture(autouse=True)
+def sanitizer_reports(request):
+    """Fails the test if any process wrote a sanitizer report meanwhile
+    (also in a module fixture's set-up before it, or in the teardown of
+    its own fixtures: autouse, so torn down after them)."""
+    yield
+    fail_on_reports(request.node.nodeid)
+
+
+def pytest_sessionfinish(session):
+    """A report written after the last test's check still fails the run."""
+    if new_reports():
+        print("\nsanitizer reports in %s written after the last test" % REPORTS["dir"])
+        session.exitstatus = 1
+    elif REPORTS["dir"]:
+        try:
+            os.rmdir(REPORTS["dir"])
+        except OSError:
+            pass
+
+
+# the signals a test sends its fkfd: dying of one of them is the test's doing
+SENT = (-signal.SIGTERM, -signal.SIGKILL, -signal.SIGINT)
+
+
+def check_exits(stack):
+    """Each fkfd of a closed Stack: no death by a signal the test did not
+    send (SIGABRT: a sanitizer's report, SIGSEGV...), no TSan exit status,
+    no sanitizer report in its log, whatever stopped it."""
+    bad = []
+    for p in stack.procs:
+        if not p.name.startswith("fkfd"):
+            continue
+        rc, log = p.p.returncode, p.text()
+        mark = next((m for m in REPORT_MARKS if m in log), None)
+        if (rc is not None and rc < 0 and rc not in SENT) or rc == 66 or mark:
+            bad.append("%s (%s) exited %s%s:\n%s" % (
+                p.name, p.argv[0], rc, ", its log has %r" % mark if mark else "", log[-6000:]))
+    if bad:
+        pytest.fail("\n".join(bad), pytrace=False)
