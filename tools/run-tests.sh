@@ -90,14 +90,16 @@ pytest_run pytest
 # (tests/integration/conftest.py fails a test on any sanitizer report or
 # abort, also at teardown).  Not the tests whose cost is boots and builds
 # (user-mode Linux: test_can, test_systemd, test_vcan_harness; the package:
-# test_package), nor test_tsan (a ThreadSanitizer run already).  The crash
+# test_package), nor test_tsan (a ThreadSanitizer run already), nor
+# test_make_install_into_destdir (it installs the plain fkfd).  The crash
 # loop takes 20 of its rounds here: the san run is for memory errors on
 # its paths (restore, a truncated or a corrupt file), which those cover.
 echo "== pytest, ASan+UBSan fkfd"
 I=tests/integration
 FKFD_FLAVOUR=san FKFD_CRASH_ROUNDS=20 pytest_run pytest-san \
     $I/test_daemon.py $I/test_mbserver.py $I/test_persist.py $I/test_status.py \
-    $I/test_service.py $I/test_lcm.py
+    $I/test_service.py $I/test_lcm.py \
+    --deselect $I/test_service.py::test_make_install_into_destdir
 
 # where the user-mode Linux tests ran (test_systemd.py writes it)
 [ -f "$RESULTS/where.log" ] && sort -u "$RESULTS/where.log"

@@ -20,8 +20,9 @@ EXTRA = ('{ name = "L4"; link = "a"; address = 40; sigma = 0.01; '
 
 
 def readers(conf, port, n, stop):
-    """n threads reading whole snapshots until stop is set; each one's
-    count of snapshots read (errors are the test's, not fkfd's: counted)."""
+    """n threads reading whole snapshots until stop is set (reconnecting
+    after a reload or a refusal; ending when fkfd is gone); each one's
+    count of snapshots read."""
     counts = [0] * n
 
     def run(i):
@@ -31,8 +32,9 @@ def readers(conf, port, n, stop):
                 try:
                     r.read_snapshot()
                     counts[i] += 1
-                except IOError:
-                    if not r.connect(5.0):
+                except Exception:  # busy, or the connection closed under it
+                    r.close()
+                    if stop.is_set() or not r.connect(3.0):
                         return
         finally:
             r.close()
@@ -81,9 +83,11 @@ def test_threaded_daemon_reload_under_tsan(tsan_stack, tmp_path):
         b = pr.wait_blocks(reader, 1, timeout=60)["block"]  # busy until a block
         pr.wait_blocks(reader, b + 20, timeout=60)
         reader.close()
+        # stopped while the clients read: the server shuts down under them
+        rc = daemon.stop(timeout=60)
     finally:
         stop.set()
         for t in threads:
             t.join(30)
     assert all(c > 0 for c in counts), "a reader got no snapshot: %s" % counts
-    assert daemon.stop(timeout=60) == 0, "fkfd under TSan:\n" + daemon.text()[-6000:]
+    assert rc == 0, "fkfd under TSan:\n" + daemon.text()[-6000:]
