@@ -13,7 +13,8 @@ process wrote it (fkfd in a Stack, `fkfd --replay` run directly, the
 harness).  UBSan under ASan ignores log_path: it aborts (abort_on_error),
 and a Stack's fkfd that died of a signal it was not sent, or whose log
 holds a sanitizer report, fails the test at teardown, also when the test
-itself stopped it."""
+itself stopped it; one still running then must exit 0 on the SIGTERM
+that stops it."""
 
 import os
 import select
@@ -152,8 +153,7 @@ def stack(tmp_path):
     """The processes of one test (plantrun.Stack), stopped at its end."""
     s = plantrun.Stack(tmp_path)
     yield s
-    s.close()
-    check_exits(s)
+    close_checked(s)
 
 
 @pytest.fixture
@@ -163,8 +163,7 @@ def tsan_stack(tmp_path, monkeypatch):
     monkeypatch.setenv("FKFD_FLAVOUR", "tsan")
     s = plantrun.Stack(tmp_path)
     yield s
-    s.close()
-    check_exits(s)
+    close_checked(s)
 
 
 # ---- sanitizer reports ----
@@ -233,18 +232,22 @@ def pytest_sessionfinish(session):
 SENT = (-signal.SIGTERM, -signal.SIGKILL, -signal.SIGINT)
 
 
-def check_exits(stack):
-    """Each fkfd of a closed Stack: no death by a signal the test did not
-    send (SIGABRT: a sanitizer's report, SIGSEGV...), no TSan exit status,
-    no sanitizer report in its log, whatever stopped it."""
+def close_checked(stack):
+    """Close a Stack, then check each of its fkfd: no death by a signal the
+    test did not send (SIGABRT: a sanitizer's report, SIGSEGV...), no TSan
+    exit status, no sanitizer report in its log, whatever stopped it; and
+    one still running at the end (stopped here, by SIGTERM) exits 0."""
+    running = {id(p) for p in stack.procs if p.alive()}
+    stack.close()
     bad = []
     for p in stack.procs:
         if not p.name.startswith("fkfd"):
             continue
         rc, log = p.p.returncode, p.text()
         mark = next((m for m in REPORT_MARKS if m in log), None)
-        if (rc is not None and rc < 0 and rc not in SENT) or rc == 66 or mark:
-            bad.append("%s (%s) exited %s%s:\n%s" % (
-                p.name, p.argv[0], rc, ", its log has %r" % mark if mark else "", log[-6000:]))
+        if (rc < 0 and rc not in SENT) or rc == 66 or mark or (id(p) in running and rc != 0):
+            bad.append("%s (%s) exited %s%s%s:\n%s" % (
+                p.name, p.argv[0], rc, ", its log has %r" % mark if mark else "",
+                " when stopped at the test's end" if id(p) in running else "", log[-6000:]))
     if bad:
         pytest.fail("\n".join(bad), pytrace=False)

@@ -1,10 +1,10 @@
 """The threaded daemon under ThreadSanitizer: build/tsan/fkfd (make all)
 on the real plant simulator, with every thread it has busy at once: the
-Modbus pollers (TCP, one link going away and coming back, and RTU
-over a socat pty pair), the estimator,
-the Modbus server with several clients reading whole snapshots, the LCM
-publisher (a file:// log, samples too), the state saver, and SIGHUP
-reloads (refused, then one adding a sensor) while all of that runs.
+Modbus pollers (TCP, one link going away and coming back; RTU over a
+socat pty pair), the estimator, the Modbus server with three clients
+reading whole snapshots, the LCM publisher (a file:// log, samples too),
+the state saver, and SIGHUP reloads (refused, then one adding a sensor)
+while all of that runs; then SIGTERM while the clients still read.
 Any TSan report fails the test: TSAN_OPTIONS (conftest.py) stops fkfd
 at the first (halt_on_error, exit status 66) and writes the report to a
 file the test's teardown reads; suppressions (tsan.supp) only for
