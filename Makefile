@@ -177,9 +177,11 @@ BENCH_BIN := $(basename $(BENCH_SRC:%=$(BUILD)/bench/%))
 # ---- sanitizers and static analysis (README, "Tests") ----------------------
 # The integration tests run a second time against the ASan+UBSan fkfd
 # and mbserver harness (FKFD_FLAVOUR=san, tools/run-tests.sh), and the
-# threaded daemon once under ThreadSanitizer (tests/integration/test_tsan.py):
-# a third flavour, fkfd only (no unit tests: the filter drops them all).
-SAN_BIN   := $(BUILD)/san/tests/harness/mbserver_harness $(BUILD)/tsan/fkfd
+# threaded daemon (tests/integration/test_tsan.py) and the server harness
+# (test_mbserver.py) once under ThreadSanitizer: a third flavour, those
+# two only (no unit tests: the filter drops them all).
+SAN_BIN   := $(BUILD)/san/tests/harness/mbserver_harness $(BUILD)/tsan/fkfd \
+             $(BUILD)/tsan/tests/harness/mbserver_harness
 all: $(SAN_BIN)
 $(eval $(call flavour,tsan,-fsanitize=thread -fno-omit-frame-pointer,$(UNIT_SRC)))
 # cppcheck on fkfd's C sources (make cppcheck; make check counts it as one

@@ -1,9 +1,10 @@
 #!/bin/sh
 # run-tests.sh BUILD - every test: the C unit tests (plain and under
 # ASan+UBSan), cppcheck (one test), pytest, then pytest's daemon-level
-# integration tests again against the ASan+UBSan fkfd.  Ends with one
-# line, "N passed, N failed", and a non-zero status if anything failed or
-# no test ran.
+# integration tests again against the ASan+UBSan fkfd, and the Modbus
+# server's against the ThreadSanitizer harness.  Ends with one line,
+# "N passed, N failed", and a non-zero status if anything failed or no
+# test ran.
 set -u
 BUILD=${1:-build}
 RESULTS="$BUILD/test-results"
@@ -14,7 +15,7 @@ failed=0
 
 count() { # count FILE: add the "N passed, N failed" line of FILE
     line=$(grep -E '[0-9]+ passed, [0-9]+ failed' "$1" | tail -n 1)
-    p=$(echo "$line" | sed -E 's/.* ?([0-9]+) passed.*/\1/')
+    p=$(echo "$line" | sed -E 's/^(.*[^0-9])?([0-9]+) passed.*/\2/')  # all its digits
     f=$(echo "$line" | sed -E 's/.* ([0-9]+) failed.*/\1/')
     passed=$((passed + ${p:-0}))
     failed=$((failed + ${f:-0}))
@@ -100,6 +101,11 @@ FKFD_FLAVOUR=san FKFD_CRASH_ROUNDS=20 pytest_run pytest-san \
     $I/test_daemon.py $I/test_mbserver.py $I/test_persist.py $I/test_status.py \
     $I/test_service.py $I/test_lcm.py \
     --deselect $I/test_service.py::test_make_install_into_destdir
+
+# The server harness under ThreadSanitizer: its thread serving while the
+# main thread publishes (test_tsan.py has the daemon's threads).
+echo "== pytest, ThreadSanitizer harness"
+FKFD_FLAVOUR=tsan pytest_run pytest-tsan $I/test_mbserver.py
 
 # where the user-mode Linux tests ran (test_systemd.py writes it)
 [ -f "$RESULTS/where.log" ] && sort -u "$RESULTS/where.log"

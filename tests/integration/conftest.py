@@ -29,9 +29,8 @@ import plantrun
 
 FLAVOUR = plantrun.fkfdrun.flavour()
 # FKFD_MBSERVER_HARNESS: another build of it; by default the flavour's
-# (there is no tsan harness: the server's threads are fkfd's, test_tsan.py)
-HARNESS = os.environ.get("FKFD_MBSERVER_HARNESS", "build/%s/tests/harness/mbserver_harness"
-                         % ("san" if FLAVOUR == "san" else "plain"))
+HARNESS = os.environ.get("FKFD_MBSERVER_HARNESS",
+                         "build/%s/tests/harness/mbserver_harness" % FLAVOUR)
 # ThreadSanitizer's suppressions: reports that are not fkfd's (each entry says why)
 TSAN_SUPP = os.path.join(plantrun.ROOT, "tests", "integration", "tsan.supp")
 # what a sanitizer's report starts with, in a process's output
