@@ -1,8 +1,8 @@
 """Fixtures for the integration tests (run from the repo root:
 build/venv/bin/python -m pytest -c tests/pytest.ini --rootdir=. tests/integration).
 
-`mbserver` starts build/plain/tests/harness/mbserver_harness on 127.0.0.1
-with an ephemeral port and stops it after the test; a missing harness
+`mbserver` starts build/FLAVOUR/tests/harness/mbserver_harness (plain by
+default) on 127.0.0.1 with an ephemeral port and stops it after the test; a missing harness
 fails the test, it is never skipped.
 
 Sanitizers: FKFD_FLAVOUR=san runs build/san/fkfd and the san harness
