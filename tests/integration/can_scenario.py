@@ -393,8 +393,21 @@ def scenario_burst(sc):
     sc.f["cangen_err"] = r.stderr[-500:]
     sc.f["cangen_s"] = time.monotonic() - t
     sc.f["sent"] = tx_packets() - tx0
-    time.sleep(0.5)
-    health.wait_blocks(5)
+    # the last frames may still be in the socket, the driver's queue or an
+    # open block (a loaded machine: seconds): wait until every frame is
+    # accounted for, or the counters have stopped moving for 2 s
+    counted = lambda l: l["samples"] + l["queue_drops"] + l["bad_data"]
+    still, last, t_end = 0, None, time.monotonic() + 20
+    while time.monotonic() < t_end:
+        health.wait_blocks(2)
+        now = counted(health.link("bus0")) - counted(before)
+        if now >= sc.f["sent"]:
+            break
+        still = still + 1 if now == last else 0
+        last = now
+        if still >= 10:   # about 2 s of blocks without a change
+            break
+    health.wait_blocks(1)
     after = health.link("bus0")
     health.close()
     sc.f["health_before"] = before
