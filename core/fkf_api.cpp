@@ -100,6 +100,22 @@ static size_t total_size(const fkf_model *model)
     return count.used() + 64;
 }
 
+size_t fkf_checkpoint_size_of(const fkf_model *model)
+{
+    try {
+        if (model_check(model) != FKF_OK || !total_size(model))
+            return 0;
+        fkf_filter tmp{};
+        copy_model_scalars(&tmp, model);
+        Arena count(nullptr, 0);
+        count.take<fkf>(1); /* as fkf_create lays it out */
+        layout(&tmp, count);
+        return checkpoint_bytes(tmp.persist_size);
+    } catch (...) {
+        return 0;
+    }
+}
+
 size_t fkf_memory_size(const fkf_model *model)
 {
     try {

@@ -32,12 +32,17 @@ struct CkptHeader {
 
 size_t ckpt_size(const fkf_filter *f)
 {
-    return sizeof(CkptHeader) + f->persist_size + sizeof(uint64_t);
+    return checkpoint_bytes(f->persist_size);
 }
 
 } // namespace
 
 namespace fkf_core {
+size_t checkpoint_bytes(size_t persist_size)
+{
+    return sizeof(CkptHeader) + persist_size + sizeof(uint64_t);
+}
+
 uint64_t fnv1a(const void *data, size_t len, uint64_t h)
 {
     const unsigned char *p = static_cast<const unsigned char *>(data);

@@ -182,6 +182,8 @@ int forecast_gap(fkf_filter *f, uint64_t blocks);
 
 /* fkf_checkpoint.cpp */
 uint64_t fnv1a(const void *data, size_t len, uint64_t h);
+/* Bytes of a checkpoint of a persistent range of persist_size bytes. */
+size_t checkpoint_bytes(size_t persist_size);
 
 /* Chi-square upper quantile (Wilson-Hilferty), used by the global test. */
 double chi2_quantile_999(double dof);

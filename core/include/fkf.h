@@ -236,6 +236,10 @@ int fkf_get_counters(const fkf *f, fkf_counters *counters);
 /* Checkpoint: the complete filter state, versioned and checksummed. */
 #define FKF_CHECKPOINT_VERSION 1
 size_t fkf_checkpoint_size(const fkf *f);
+/* The same for a filter of this model, before one is made (0 if the model
+ * is invalid): what a caller sizes its capture buffers by, and counts in
+ * its memory footprint, without taking fkf_memory_size() bytes first. */
+size_t fkf_checkpoint_size_of(const fkf_model *model);
 int fkf_checkpoint(const fkf *f, void *buf, size_t size, size_t *written);
 int fkf_restore(fkf *f, const void *buf, size_t size);
 

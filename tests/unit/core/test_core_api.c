@@ -373,6 +373,28 @@ static void test_checkpoint_roundtrip(void)
     fkf_destroy(g);
 }
 
+/* fkf_checkpoint_size_of(model) is the checkpoint of the filter made from
+ * it, with a window and with forgetting, before one is made. */
+static void test_checkpoint_size_of_model(void)
+{
+    const uint32_t windows[] = {0, 1, 7, 600};
+    for (size_t i = 0; i < sizeof windows / sizeof windows[0]; i++) {
+        scenario sc;
+        scenario_init(&sc, 14, 3, 8, windows[i]);
+        if (!windows[i])
+            sc.model.forgetting = 0.99;
+        fkf *f = make(&sc);
+        CHECK(f);
+        CHECK(fkf_checkpoint_size_of(&sc.model) == fkf_checkpoint_size(f));
+        fkf_destroy(f);
+    }
+    CHECK(fkf_checkpoint_size_of(NULL) == 0);
+    scenario sc;
+    scenario_init(&sc, 14, 3, 8, 7);
+    sc.model.n_states = 0;
+    CHECK(fkf_checkpoint_size_of(&sc.model) == 0);
+}
+
 /* Three sensors on one state; a 40-sigma spike on one of them is found by
  * data snooping and the block re-solved without it. */
 static void test_outlier_rejected(void)
@@ -468,6 +490,7 @@ static void test_biases_found(void)
 int main(void)
 {
     UNIT_RUN(test_model_validation);
+    UNIT_RUN(test_checkpoint_size_of_model);
     UNIT_RUN(test_caller_arena);
     UNIT_RUN(test_strerror);
     UNIT_RUN(test_static_bias_closed_form);
