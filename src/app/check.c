@@ -1,32 +1,23 @@
 /*
  * check.c - `fkfd --check`: a valid configuration's plant, each link and
- * sensor as its bus describes it, the outputs, the warnings and the
- * memory fixed at start-up.
+ * sensor as its bus describes it, the outputs, the warnings, the memory
+ * fixed at start-up and the time a block's estimation takes.  A
+ * configuration that cannot work here is refused: its memory beyond
+ * memory_budget (footprint.h), its step beyond a fraction of the block
+ * period (steptime.h); each limit has a flag that makes it a warning.
  */
 #include "check.h"
 
-#include "assembler.h"
 #include "bus.h"
 #include "estimator.h"
+#include "footprint.h"
 #include "lcm/lcm_config.h"
-#include "lcm/lcmpub.h"
-#include "modbus_server/image.h"
 #include "modbus_server/mbs_config.h"
 #include "modbus_server/regmap.h"
 #include "persist.h"
-#include "queue.h"
-#include "snapshot.h"
+#include "steptime.h"
 
 #include <stdio.h>
-
-static const char *mib(size_t bytes, char *buf, size_t size)
-{
-    if (bytes < 1024 * 1024)
-        snprintf(buf, size, "%.1f KiB", (double)bytes / 1024.0);
-    else
-        snprintf(buf, size, "%.2f MiB", (double)bytes / (1024.0 * 1024.0));
-    return buf;
-}
 
 static void print_terms(const cfg_sensor *s)
 {
@@ -47,15 +38,66 @@ static void print_terms(const cfg_sensor *s)
         printf("%sgain (prior sd %g)", sep, s->gain_sigma);
 }
 
-int check_print(const fkfd_config *cfg)
+/* The step's time, when the footprint is within the budget (it makes
+ * the estimator).  timed: 1 measured, 0 not (beyond the budget), -1 it
+ * could not be (why in err). */
+typedef struct step_verdict {
+    int timed, slow;
+    step_time st;
+    char err[2 * CFG_ERROR_MAX];
+} step_verdict;
+
+static void time_step(const fkfd_config *cfg, const footprint *fp, step_verdict *v)
 {
-    char err[CFG_ERROR_MAX], b1[32];
-    regmap map;
-    if (regmap_build(&map, cfg, err, sizeof err) != 0) {
-        fprintf(stderr, "%s: %s\n", cfg->file, err);
-        return -1;
+    v->timed = v->slow = 0;
+    if (fp->total > ((size_t)cfg->memory_budget << 20))
+        return;
+    char why[CFG_ERROR_MAX];
+    if (steptime_measure(cfg, &v->st, why, sizeof why) != 0) {
+        v->timed = -1;
+        snprintf(v->err, sizeof v->err, "%s: the step could not be timed: %s", cfg->file, why);
+        return;
     }
-    printf("%s: valid\n", cfg->file);
+    v->timed = 1;
+    v->slow = v->st.seconds > v->st.limit;
+    snprintf(v->err, sizeof v->err,
+             "%s: block_period: a block's estimation takes %.3g s, %.0f %% of the block period "
+             "of %g s (at most %.0f %%: the estimator also drains the queues and publishes "
+             "within it), so every block would be late: lengthen block_period, use fewer "
+             "calibration terms or sensors (--allow-slow runs it anyway)",
+             cfg->file, v->st.seconds, 100.0 * v->st.seconds / cfg->block_period,
+             cfg->block_period, 100 * STEP_MAX_FRACTION);
+}
+
+static void print_step(const fkfd_config *cfg, const step_verdict *v)
+{
+    if (v->timed == 0) {
+        printf("step: not timed (the footprint is beyond memory_budget)\n");
+        return;
+    }
+    if (v->timed < 0)
+        return;
+    const step_time *st = &v->st;
+    printf("step: %.3g ms a block (%u synthetic blocks of %u samples timed), %.3g %% of the "
+           "block period (at most %.0f %%)\n",
+           st->seconds * 1e3, st->blocks, st->rows, 100.0 * st->seconds / cfg->block_period,
+           100 * STEP_MAX_FRACTION);
+    if (st->failed)
+        printf("warning: %s: a synthetic block was not estimated: %s\n", cfg->file,
+               fkf_strerror(st->failed));
+}
+
+/* A limit exceeded: an error, or with its flag a warning. */
+static void report_limit(const char *what, int allowed, const char *flag)
+{
+    if (allowed)
+        printf("warning: %s (allowed: %s)\n", what, flag);
+    else
+        fprintf(stderr, "%s\n", what);
+}
+
+static void print_plant(const fkfd_config *cfg)
+{
     printf("plant: %u states, %u links, %u sensors, %u calibration parameters\n", cfg->n_states,
            cfg->n_links, cfg->n_sensors, cfg->n_cal);
     for (uint32_t i = 0; i < cfg->n_states; i++)
@@ -92,6 +134,32 @@ int check_print(const fkfd_config *cfg)
         printf("state: %s/fkfd.state, saved every %g s and at stop\n", dir, cfg->save_interval);
     else
         printf("state: not kept across restarts (no state.directory, no $STATE_DIRECTORY)\n");
+}
+
+int check_print(const fkfd_config *cfg, int allow_large, int allow_slow)
+{
+    char err[CFG_ERROR_MAX];
+    regmap map;
+    if (regmap_build(&map, cfg, err, sizeof err) != 0) {
+        fprintf(stderr, "%s: %s\n", cfg->file, err);
+        return -1;
+    }
+    footprint fp;
+    if (footprint_of(cfg, &fp, err, sizeof err) != 0) {
+        fprintf(stderr, "%s\n", err);
+        regmap_free(&map);
+        return -1;
+    }
+    /* the limits first: "valid" is said only of what can run here */
+    char large[2 * CFG_ERROR_MAX];
+    const int is_large = footprint_check(cfg, &fp, large, sizeof large) != 0;
+    static step_verdict step;
+    time_step(cfg, &fp, &step);
+    const int refused = (is_large && !allow_large) || (step.slow && !allow_slow) ||
+                        step.timed < 0;
+    if (!refused)
+        printf("%s: valid\n", cfg->file);
+    print_plant(cfg);
     const cfg_modbus_server *mbs = mbs_config_of(cfg);
     const cfg_lcm *lcm = lcm_config_of(cfg);
     if (mbs->enabled)
@@ -104,26 +172,15 @@ int check_print(const fkfd_config *cfg)
                lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
     for (uint32_t i = 0; i < cfg->n_warnings; i++)
         printf("warning: %s\n", cfg->warnings[i]);
-
-    const size_t est = est_memory(cfg);
-    const size_t queues = (size_t)cfg->n_links * sq_memory(cfg->queue_size);
-    const size_t blocks = asm_memory(est_block_capacity(cfg));
-    const size_t snaps = snap_memory(cfg->n_states, cfg->n_sensors);
-    /* the map, and the server's register image encoded through it */
-    const size_t mapm = (size_t)map.n_entries * sizeof(rm_entry) +
-                        (mbs->enabled ? mbs_image_memory(map.n_regs) : 0);
-    const size_t lcmq = lcm->enabled ? lp_memory(cfg) : 0;
-    printf("memory (fixed at start-up):\n");
-    printf("  estimator      %s\n", mib(est, b1, sizeof b1));
-    printf("  sample queues  %s\n", mib(queues, b1, sizeof b1));
-    printf("  block buffers  %s\n", mib(blocks, b1, sizeof b1));
-    printf("  snapshots      %s\n", mib(snaps, b1, sizeof b1));
-    printf("  register map   %s\n", mib(mapm, b1, sizeof b1));
-    if (lcm->enabled)
-        printf("  lcm queue      %s\n", mib(lcmq, b1, sizeof b1));
-    printf("  total          %s\n",
-           mib(est + queues + blocks + snaps + mapm + lcmq, b1, sizeof b1));
+    footprint_print(stdout, &fp);
+    print_step(cfg, &step);
     regmap_free(&map);
-    return 0;
+    fflush(stdout);
+    if (is_large)
+        report_limit(large, allow_large, "--allow-large");
+    if (step.slow)
+        report_limit(step.err, allow_slow, "--allow-slow");
+    if (step.timed < 0)
+        fprintf(stderr, "%s\n", step.err);
+    return refused ? -1 : 0;
 }
-

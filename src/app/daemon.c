@@ -12,6 +12,7 @@
 #include "bus.h"
 #include "clock.h"
 #include "csv/csvio.h"
+#include "footprint.h"
 #include "lcm/lcm_config.h"
 #include "lcm/lcmpub.h"
 #include "log.h"
@@ -62,6 +63,7 @@ typedef struct daemon_state {
     int64_t t0_ns;
     _Atomic int64_t heartbeat_ns; /* estimator loop's last pass */
     _Atomic uint64_t published;
+    _Atomic uint64_t passes;    /* the estimator loop's, done */
     /* the block loop's counters, copied by the estimator thread (the
      * block loop itself belongs to that thread alone) */
     _Atomic uint64_t late, overflow, block_errors;
@@ -132,15 +134,22 @@ static double drift_now(const daemon_state *d, int64_t mono_ns)
 }
 
 /* The estimator thread: drain the queues, close blocks when their time
- * comes.  Waking at least every half block keeps the queues short. */
+ * comes.  Waking at least every half block, and every EST_DRAIN_NS
+ * whatever the block, keeps the queues short; the sleep ends at a stop
+ * (within CLOCK_SLICE_NS), so a stop never waits for a long block to
+ * close, only for a block being estimated. */
+#define EST_DRAIN_NS 100000000LL
 static void *est_main(void *arg)
 {
     daemon_state *d = arg;
-    const int64_t half = llround(d->cfg->block_period * 0.5e9);
+    int64_t drain = llround(d->cfg->block_period * 0.5e9);
+    if (drain > EST_DRAIN_NS)
+        drain = EST_DRAIN_NS;
     while (!atomic_load(&d->stop)) {
         int64_t wake = d->t0_ns + bl_next_close(d->bl);
-        int64_t soon = clock_mono_ns() + half;
-        clock_sleep_until(wake < soon ? wake : soon, NULL);
+        int64_t soon = clock_mono_ns() + drain;
+        if (clock_sleep_until(wake < soon ? wake : soon, &d->stop))
+            break;
         double wall = clock_wall_s();
         for (uint32_t i = 0; i < d->cfg->n_links; i++) {
             fkfd_sample s;
@@ -159,6 +168,7 @@ static void *est_main(void *arg)
         persist_tick(d->persist, bl_estimator(d->bl), now, drift_now(d, now),
                      clock_wall_ns());
         atomic_store(&d->heartbeat_ns, now);
+        atomic_fetch_add(&d->passes, 1);
     }
     return NULL;
 }
@@ -203,6 +213,14 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
     atomic_store(&d->stop, 1);
     if (d->est_started) {
         pthread_join(d->est_thread, NULL);
+        /* a stop ends the block being gathered rather than wait for its
+         * end (block_period may be an hour): its samples are not
+         * estimated, and not recorded, as a replay would not have them */
+        int64_t open;
+        uint64_t left = bl_open_samples(d->bl, &open);
+        if (left)
+            pr_notice("stop: block %lld not closed yet: its %llu samples are not estimated",
+                      (long long)open, (unsigned long long)left);
         persist_flush(d->persist);
         int64_t now = clock_mono_ns();
         persist_final(d->persist, bl_estimator(d->bl), drift_now(d, now), clock_wall_ns(), image,
@@ -469,12 +487,14 @@ static void log_running(const daemon_state *d)
 }
 
 /* SIGHUP: the configuration file again.  1 with it in next when it is
- * valid; an invalid one is logged, and the running one goes on. */
-static int reload_config(const fkfd_config *cur, fkfd_config *next)
+ * valid (and fits memory_budget, as at start); an invalid one is logged,
+ * and the running one goes on. */
+static int reload_config(const fkfd_config *cur, fkfd_config *next, int allow_large)
 {
     char err[CFG_ERROR_MAX];
     pr_notice("reload: reading %s", cur->file);
-    if (config_load(next, cur->schema, cur->file, err, sizeof err) != 0) {
+    if (config_load(next, cur->schema, cur->file, err, sizeof err) != 0 ||
+        footprint_admit(next, allow_large, err, sizeof err) != 0) {
         pr_err("reload: %s; keeping the running configuration", err);
         return 0;
     }
@@ -483,11 +503,34 @@ static int reload_config(const fkfd_config *cur, fkfd_config *next)
     return 1;
 }
 
+/* READY (sd_notify) comes with the first estimated block, if that closes
+ * within READY_WAIT_NS of the start; a longer first block (block_period =
+ * 3600) would keep systemd waiting beyond its start timeout, so then it
+ * comes as soon as the estimator loop has run once: every thread runs, the
+ * server serves (busy until the first block), the block is being
+ * gathered.  A first block that is not estimated does not hold it up
+ * beyond READY_WAIT_NS either. */
+#define READY_WAIT_NS 5000000000LL
+static int64_t first_close_ns(const daemon_state *d)
+{
+    /* the assembler's first block, [0, T), closes at T + grace after t0 */
+    return llround((d->cfg->block_period + d->cfg->grace) * 1e9);
+}
+
+static int ready_now(daemon_state *d, int64_t now)
+{
+    if (atomic_load(&d->published) > 0)
+        return 1;
+    if (atomic_load(&d->passes) == 0)
+        return 0;
+    return first_close_ns(d) > READY_WAIT_NS || now - d->t0_ns >= READY_WAIT_NS;
+}
+
 /* The main thread until a signal to stop (SIGTERM, SIGINT: returns 0)
  * or a valid new configuration (SIGHUP: returns 1 with it in *next).
  * Signals, readiness, watchdog, status, the state file's writes.  The
  * watchdog is fed only while the estimator loop is alive. */
-static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
+static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next, int allow_large)
 {
     uint64_t wd_usec = 0;
     const int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
@@ -501,11 +544,14 @@ static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
             pr_notice("signal %d: stopping", sig);
             return 0;
         }
-        if (sig == SIGHUP && reload_config(d->cfg, next))
+        if (sig == SIGHUP && reload_config(d->cfg, next, allow_large))
             return 1;
         persist_flush(d->persist);
         int64_t now = clock_mono_ns();
-        if (!ready && atomic_load(&d->published) > 0) {
+        if (!ready && ready_now(d, now)) {
+            if (!atomic_load(&d->published))
+                pr_notice("ready: serving; the first block closes %.0f s after the start",
+                          (double)first_close_ns(d) / 1e9);
             sd_notify(0, "READY=1");
             ready = 1;
         }
@@ -521,7 +567,8 @@ static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
     }
 }
 
-int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size)
+int daemon_run(const fkfd_config *cfg, const char *record_path, int allow_large, char *err,
+               size_t err_size)
 {
     static daemon_state st;
     /* a reload's configuration: the next one is read into the other */
@@ -580,7 +627,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
         log_running(d);
         /* the one neither running nor the previous */
         fkfd_config *next = cfg == &spare[0] ? &spare[1] : &spare[0];
-        if (!main_loop(d, &sigs, next)) {
+        if (!main_loop(d, &sigs, next, allow_large)) {
             sd_notify(0, "STOPPING=1");
             teardown(d, NULL, NULL);
             return 0;

@@ -9,7 +9,10 @@
 #include <stddef.h>
 
 /* record_path: also write the estimated samples there (NULL: no).
- * Returns 0 after a clean stop, -1 with err if start-up failed. */
-int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size);
+ * allow_large: a reloaded configuration beyond memory_budget is taken
+ * with a warning (footprint.h; main.c checks the first one).  Returns 0
+ * after a clean stop, -1 with err if start-up failed. */
+int daemon_run(const fkfd_config *cfg, const char *record_path, int allow_large, char *err,
+               size_t err_size);
 
 #endif

@@ -5,6 +5,7 @@
 #include "check.h"
 #include "config.h"
 #include "daemon.h"
+#include "footprint.h"
 #include "log.h"
 #include "modbus_server/regmap.h"
 #include "modbus_server/status.h"
@@ -25,7 +26,13 @@ static void usage(FILE *f)
 {
     fputs("usage: fkfd -c FILE [options]\n"
           "  -c, --config FILE       configuration (libconfig; see conf/fkfd.conf)\n"
-          "      --check             validate, print the plant and the memory footprint\n"
+          "      --check             validate, print the plant, the memory footprint and\n"
+          "                          a block's estimation time (timed on synthetic blocks);\n"
+          "                          refuse a footprint beyond memory_budget and a step\n"
+          "                          beyond half the block period\n"
+          "      --allow-large       a footprint beyond memory_budget is a warning, not an\n"
+          "                          error (--check, running, --replay)\n"
+          "      --allow-slow        with --check: a slow step is a warning, not an error\n"
           "      --register-map      print the Modbus register map as CSV\n"
           "      --keys[=man]        print every configuration key with default and range\n"
           "                          (=man: as the manual page fkfd.conf(5), in roff)\n"
@@ -48,7 +55,7 @@ static void usage(FILE *f)
 int main(int argc, char **argv)
 {
     enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD, OPT_STATE,
-           OPT_STATUS };
+           OPT_STATUS, OPT_ALLOW_LARGE, OPT_ALLOW_SLOW };
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},  {"check", no_argument, NULL, OPT_CHECK},
         {"register-map", no_argument, NULL, OPT_MAP}, {"keys", optional_argument, NULL, OPT_KEYS},
@@ -57,12 +64,15 @@ int main(int argc, char **argv)
         {"record", required_argument, NULL, OPT_RECORD},
         {"state", optional_argument, NULL, OPT_STATE},
         {"status", optional_argument, NULL, OPT_STATUS},
+        {"allow-large", no_argument, NULL, OPT_ALLOW_LARGE},
+        {"allow-slow", no_argument, NULL, OPT_ALLOW_SLOW},
         {"verbose", no_argument, NULL, 'v'},      {"quiet", no_argument, NULL, 'q'},
         {"version", no_argument, NULL, 'V'},      {"help", no_argument, NULL, 'h'},
         {NULL, 0, NULL, 0}};
     const char *file = NULL, *replay_in = NULL, *replay_out = NULL, *record = NULL;
     const char *state_file = NULL, *status_at = NULL;
     int do_check = 0, do_map = 0, do_state = 0, do_status = 0, opt;
+    int allow_large = 0, allow_slow = 0;
     log_init();
     while ((opt = getopt_long(argc, argv, "c:vqVh", opts, NULL)) != -1) {
         switch (opt) {
@@ -84,6 +94,8 @@ int main(int argc, char **argv)
         case OPT_RECORD: record = optarg; break;
         case OPT_STATE: do_state = 1; state_file = optarg; break;
         case OPT_STATUS: do_status = 1; status_at = optarg; break;
+        case OPT_ALLOW_LARGE: allow_large = 1; break;
+        case OPT_ALLOW_SLOW: allow_slow = 1; break;
         case 'v': log_level = LOG_LVL_DEBUG; break;
         case 'q': log_level = LOG_LVL_WARNING; break;
         case 'V': printf("fkfd %s\n", FKFD_VERSION); return 0;
@@ -98,7 +110,8 @@ int main(int argc, char **argv)
         state_file = argv[optind++];
     const int modes = do_check + do_map + do_state + do_status + (replay_in != NULL);
     if (optind < argc || !file || (replay_in && !replay_out) || (replay_out && !replay_in) ||
-        modes > 1 || (record && modes)) {
+        modes > 1 || (record && modes) || (allow_slow && !do_check) ||
+        (allow_large && (do_map || do_state || do_status))) {
         usage(stderr);
         return EXIT_USAGE;
     }
@@ -110,7 +123,7 @@ int main(int argc, char **argv)
         return EXIT_CONFIG;
     }
     if (do_check)
-        return check_print(&cfg) == 0 ? 0 : EXIT_CONFIG;
+        return check_print(&cfg, allow_large, allow_slow) == 0 ? 0 : EXIT_CONFIG;
     if (do_status) {
         int rc = mbs_status_run(&cfg, status_at, stdout, err, sizeof err);
         if (rc != MBS_STATUS_OK)
@@ -133,6 +146,11 @@ int main(int argc, char **argv)
         regmap_free(&map);
         return 0;
     }
+    /* what --check refuses does not start either: before anything large */
+    if (footprint_admit(&cfg, allow_large, err, sizeof err) != 0) {
+        fprintf(stderr, "%s\n", err);
+        return EXIT_CONFIG;
+    }
     if (replay_in) {
         if (replay_run(&cfg, replay_in, replay_out, err, sizeof err) != 0) {
             fprintf(stderr, "%s\n", err);
@@ -140,7 +158,7 @@ int main(int argc, char **argv)
         }
         return 0;
     }
-    if (daemon_run(&cfg, record, err, sizeof err) != 0) {
+    if (daemon_run(&cfg, record, allow_large, err, sizeof err) != 0) {
         pr_err("%s", err);
         return EXIT_RUNTIME;
     }

@@ -106,6 +106,15 @@ void bl_counters_get(const block_loop *bl, bl_counters *out)
     out->overflow = bl->as.overflow;
 }
 
+uint64_t bl_open_samples(const block_loop *bl, int64_t *first_open)
+{
+    uint64_t n = 0;
+    for (int i = 0; i < ASM_RING; i++)
+        n += bl->as.blocks[i].n;
+    *first_open = bl->as.current;
+    return n;
+}
+
 const estimator *bl_estimator(const block_loop *bl)
 {
     return bl->est;

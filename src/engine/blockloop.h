@@ -51,5 +51,8 @@ int64_t bl_next_close(const block_loop *bl);
 /* Replay: close the blocks up to the last sample's. */
 void bl_finish(block_loop *bl);
 void bl_counters_get(const block_loop *bl, bl_counters *out);
+/* Samples in the blocks not closed yet (a stop does not wait for them),
+ * and the first of those blocks. */
+uint64_t bl_open_samples(const block_loop *bl, int64_t *first_open);
 
 #endif

@@ -76,6 +76,7 @@ typedef struct fkfd_config {
     double block_period;       /* T, s */
     double grace;              /* s after a block's end before it closes */
     uint32_t queue_size;       /* samples per driver queue */
+    uint32_t memory_budget;    /* MiB fixed at start-up at most (footprint.h) */
     /* calibration */
     uint32_t window;           /* blocks; 0: use forgetting */
     double forgetting;

@@ -440,6 +440,17 @@ size_t est_save_size(const estimator *e)
     return sf_size(e->n, e->k, e->ckpt_size);
 }
 
+size_t est_save_size_of(const fkfd_config *cfg)
+{
+    fkf_model model;
+    double *buf = build_model(cfg, NULL, &model);
+    if (!buf)
+        return 0;
+    size_t ckpt = fkf_checkpoint_size_of(&model);
+    free(buf);
+    return ckpt ? sf_size(model.n_states, cfg->n_sensors, ckpt) : 0;
+}
+
 int est_save(const estimator *e, double drift_now, int64_t wall_ns, void *buf, size_t size)
 {
     if (size < est_save_size(e))

@@ -51,6 +51,9 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
 double est_time_base(const estimator *e);
 /* Bytes of a state file of e (statefile.h), fixed at creation. */
 size_t est_save_size(const estimator *e);
+/* The same for cfg, before an estimator is made (0: the model is invalid
+ * or too large to count). */
+size_t est_save_size_of(const fkfd_config *cfg);
 /* Write e's state file image into buf (est_save_size bytes): the core's
  * checkpoint and, by name, every state and sensor, saved at wall_ns when
  * the drift time is drift_now.  0, or a core error code. */

@@ -112,6 +112,11 @@ static const cfg_key top_keys[] = {
                 .range_text = "[0, block_period)"),
     KEY_INT("queue_size", 4096, 16, 1048576, 0, CK_AT(fkfd_config, queue_size),
             "samples each driver queue holds (fixed at start)"),
+    /* src/app/footprint.c applies it: --check, the start and a reload */
+    KEY_INT("memory_budget", 1024, 1, 16777216, 0, CK_AT(fkfd_config, memory_budget),
+            "MiB that fkfd may fix at start-up at most (estimator, state captures, queues, "
+            "buffers): a configuration that needs more is refused by --check and at start "
+            "(--allow-large runs it anyway)"),
     KEY_NEST("calibration", CK_GROUP, 0, &cfg_calibration_table,
              "how the calibration is estimated"),
     KEY_NEST("states", CK_LIST, CK_REQUIRED | CK_LATE, &cfg_state_table, "the process states",
