@@ -159,6 +159,30 @@ def wait_exit(p, timeout):
         return None
 
 
+def run_briefly(argv, log_path, timeout=20):
+    """argv's exit status within timeout s (None: it was still running
+    and is killed) and its output."""
+    with open(log_path, "w+") as log:
+        p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            rc = wait_exit(p, timeout)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        log.seek(0)
+        return rc, log.read()
+
+
+def test_start_refuses_terabytes_before_allocating(tmp_path):
+    """13 TiB: refused as a configuration error (exit 1: systemd does not
+    restart it) naming memory_budget, not an "out of memory" at run time."""
+    conf = write(tmp_path, plant_conf(200, 10000000, terms=ALL_TERMS)[0])
+    rc, out = run_briefly([pr.need(pr.FKFD), "-c", conf], str(tmp_path / "fkfd.log"))
+    assert rc == 1, (rc, out)
+    assert conf + ": memory_budget: fkfd would fix 26.12 TiB at start-up" in out, out
+
+
 def test_start_and_replay_refuse_what_check_refuses(tmp_path):
     """A few MiB with memory_budget = 1: the daemon exits 1 (a
     configuration error: systemd does not restart it) with the message of
@@ -170,17 +194,8 @@ def test_start_and_replay_refuse_what_check_refuses(tmp_path):
     msg = r.stderr.strip()
     assert ": memory_budget: " in msg, msg
 
-    log = open(str(tmp_path / "fkfd.log"), "w+")
-    p = subprocess.Popen([pr.need(pr.FKFD), "-c", conf], stdout=log, stderr=subprocess.STDOUT)
-    try:
-        rc = wait_exit(p, 20)
-        assert rc == 1, "fkfd started (exit %s) with a footprint beyond its budget" % rc
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    log.seek(0)
-    out = log.read()
+    rc, out = run_briefly([pr.need(pr.FKFD), "-c", conf], str(tmp_path / "fkfd.log"))
+    assert rc == 1, "fkfd started (exit %s) with a footprint beyond its budget" % rc
     assert msg in out, out
     assert not pr.port_open(port)
 

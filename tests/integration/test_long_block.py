@@ -39,7 +39,9 @@ def receive(sock, msgs, until, timeout):
     return until(msgs)
 
 
-def test_ready_and_stop_do_not_wait_for_an_hour_long_block(tmp_path):
+def start(tmp_path):
+    """fkfd on a 3600 s block with the test's notify socket: (proc, sock,
+    log path, state folder, server port)."""
     dead, port = pr.free_ports(2)
     state = tmp_path / "state"
     state.mkdir()
@@ -55,6 +57,18 @@ def test_ready_and_stop_do_not_wait_for_an_hour_long_block(tmp_path):
     log_path = str(tmp_path / "fkfd.log")
     p = subprocess.Popen([pr.need(pr.FKFD), "-c", str(conf)], env=env,
                          stderr=open(log_path, "w"))
+    return p, sock, log_path, state, port
+
+
+def stop(p, sock):
+    if p.poll() is None:
+        p.kill()
+        p.wait()
+    sock.close()
+
+
+def test_ready_does_not_wait_for_an_hour_long_block(tmp_path):
+    p, sock, log_path, state, port = start(tmp_path)
     msgs = []
     try:
         t0 = time.monotonic()
@@ -66,7 +80,17 @@ def test_ready_and_stop_do_not_wait_for_an_hour_long_block(tmp_path):
         # ready: the server serves (busy until the first block), and says when it comes
         assert pr.port_open(port)
         assert "ready: serving; the first block closes 4500 s after the start" in log, log
+        print("READY after %.2f s" % ([t for t, x in msgs if "READY=1" in x][0] - t0))
+    finally:
+        stop(p, sock)
 
+
+def test_sigterm_mid_block_stops_promptly_and_saves(tmp_path):
+    p, sock, log_path, state, port = start(tmp_path)
+    msgs = []
+    try:
+        pr.wait_for(lambda: pr.port_open(port) or p.poll() is not None, "fkfd's server", BOUND)
+        assert p.poll() is None, open(log_path).read()
         # some time into the block, so that the stop comes mid-block
         time.sleep(1.0)
         t_term = time.monotonic()
@@ -83,10 +107,6 @@ def test_ready_and_stop_do_not_wait_for_an_hour_long_block(tmp_path):
         # what it learnt is saved at stop
         assert (state / "fkfd.state").exists(), log
         assert "state: saved %s/fkfd.state at stop" % state in log, log
-        print("READY after %.2f s, exit %.2f s after SIGTERM" % (
-            [t for t, x in msgs if "READY=1" in x][0] - t0, time.monotonic() - t_term))
+        print("exit %.2f s after SIGTERM" % (time.monotonic() - t_term))
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-        sock.close()
+        stop(p, sock)
