@@ -329,6 +329,21 @@ bench: deps
 	@mkdir -p $(BUILD)/bench
 	@for b in $(BENCH_BIN); do $$b $(BUILD)/bench $(BENCH_ARGS) || exit 1; done
 
+# ---- soak (tools/soak.py): fkfd on 1 ms blocks against the simulated
+# plant for SOAK_SECONDS, its heap allocations counted per thread by an
+# LD_PRELOAD library (tools/soak/alloccount.c); make check runs one minute
+# of it (tests/integration/test_soak.py).  SOAK_ARGS: more options.
+SOAK_SHIM := $(BUILD)/plain/tools/soak/alloccount.so
+SOAK_SECONDS ?= 600
+$(SOAK_SHIM): tools/soak/alloccount.c
+	@mkdir -p $(@D)
+	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $<
+all: $(SOAK_SHIM)
+.PHONY: soak
+soak: deps
+	@$(MAKE) --no-print-directory $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim $(SOAK_SHIM)
+	@$(VENV_PY) tools/soak.py --build $(BUILD) --duration $(SOAK_SECONDS) $(SOAK_ARGS)
+
 # lcm-spy with fkfd's types: the types jar $(BUILD)/lcm/fkf_types.jar, and
 # lcm-spy itself (tools/fkfd-spy; SPY_ARGS="--lcm-url=URL")
 .PHONY: lcm-jar spy

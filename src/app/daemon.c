@@ -193,7 +193,9 @@ static void *link_thread_main(void *arg)
     return NULL;
 }
 
-static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
+/* name: what `top -H` and ps show (and tools/soak.py counts by), at
+ * most 15 characters. */
+static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg, const char *name)
 {
     /* Eigen's blocked kernels put their buffers on the stack (Makefile,
      * EIGEN_STACK_ALLOCATION_LIMIT): give every thread 16 MiB. */
@@ -202,7 +204,44 @@ static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
     pthread_attr_setstacksize(&attr, 16u << 20);
     int rc = pthread_create(t, &attr, fn, arg);
     pthread_attr_destroy(&attr);
+    if (rc == 0) {
+        char n[16];
+        snprintf(n, sizeof n, "%s", name);
+        pthread_setname_np(*t, n);
+    }
     return rc;
+}
+
+/* Where every sample of this run went, once every thread has ended: a
+ * stop ends the block being gathered rather than wait for its end
+ * (block_period may be an hour), so its samples, and those still queued,
+ * are not estimated (nor recorded: a replay would not have them either).
+ * The sum is the links' samples: nothing is lost without a count. */
+static void account_samples(daemon_state *d)
+{
+    uint64_t in = 0, refused = 0, queued = 0;
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        link_thread *lt = &d->links[i];
+        if (!lt->inst)
+            continue;
+        link_stats c;
+        lt->bus->counters(lt->inst, &c);
+        in += c.samples;
+        refused += atomic_load(&lt->queue.dropped);
+        fkfd_sample s;
+        while (sq_pop(&lt->queue, &s))
+            queued++;
+    }
+    bl_counters bc;
+    bl_counters_get(d->bl, &bc);
+    int64_t open;
+    uint64_t left = bl_open_samples(d->bl, &open);
+    pr_notice("stop: %" PRIu64 " blocks estimated; of %" PRIu64 " samples from the links %" PRIu64
+              " were in closed blocks, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
+              " in block %lld and after it (not closed: not estimated), %" PRIu64
+              " still queued; %" PRIu64 " refused by full queues",
+              bc.blocks, in, bc.samples, bc.late, bc.overflow, left, (long long)open, queued,
+              refused);
 }
 
 /* Stop and free everything.  Once the estimator thread has ended (no
@@ -213,14 +252,6 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
     atomic_store(&d->stop, 1);
     if (d->est_started) {
         pthread_join(d->est_thread, NULL);
-        /* a stop ends the block being gathered rather than wait for its
-         * end (block_period may be an hour): its samples are not
-         * estimated, and not recorded, as a replay would not have them */
-        int64_t open;
-        uint64_t left = bl_open_samples(d->bl, &open);
-        if (left)
-            pr_notice("stop: block %lld not closed yet: its %llu samples are not estimated",
-                      (long long)open, (unsigned long long)left);
         persist_flush(d->persist);
         int64_t now = clock_mono_ns();
         persist_final(d->persist, bl_estimator(d->bl), drift_now(d, now), clock_wall_ns(), image,
@@ -234,10 +265,13 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
     d->lp = NULL;
     if (d->server_started)
         pthread_join(d->server_thread, NULL);
+    for (uint32_t i = 0; i < d->cfg->n_links; i++)
+        if (d->links[i].started)
+            pthread_join(d->links[i].thread, NULL);
+    if (d->est_started)
+        account_samples(d);
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
         link_thread *lt = &d->links[i];
-        if (lt->started)
-            pthread_join(lt->thread, NULL);
         if (lt->inst)
             lt->bus->fini(lt->inst);
         sq_free(&lt->queue);
@@ -255,6 +289,7 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
 static void report_status(daemon_state *d, int to_log)
 {
     uint64_t blocks = atomic_load(&d->published), drops = 0, timeouts = 0, reconnects = 0;
+    uint64_t samples = 0;
     uint32_t up = 0;
     /* the links down by name: what an operator goes to look at */
     char down[160] = "";
@@ -263,6 +298,7 @@ static void report_status(daemon_state *d, int to_log)
         link_stats c;
         d->links[i].bus->counters(d->links[i].inst, &c);
         drops += atomic_load(&d->links[i].queue.dropped);
+        samples += c.samples;
         timeouts += c.timeouts;
         reconnects += c.reconnects;
         up += c.connected;
@@ -272,21 +308,26 @@ static void report_status(daemon_state *d, int to_log)
     }
     if (o && o + 1 < sizeof down)
         snprintf(down + o, sizeof down - o, ")");
-    char line[512];
-    snprintf(line, sizeof line,
-             "%" PRIu64 " blocks, links up %u/%u%s, %" PRIu64 " timeouts, %" PRIu64
+    /* "STATUS=" and the line in one buffer: sd_notifyf would allocate
+     * (vasprintf) every few seconds, the only allocation of a running
+     * fkfd (tools/soak.py counts them) */
+    char msg[7 + 512], *line = msg + 7;
+    const size_t size = sizeof msg - 7;
+    memcpy(msg, "STATUS=", 7);
+    snprintf(line, size,
+             "%" PRIu64 " blocks, %" PRIu64 " samples, links up %u/%u%s, %" PRIu64
+             " timeouts, %" PRIu64
              " reconnects, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
              " queue drops, %" PRIu64 " blocks not estimated",
-             blocks, up, d->cfg->n_links, down, timeouts, reconnects, atomic_load(&d->late),
+             blocks, samples, up, d->cfg->n_links, down, timeouts, reconnects, atomic_load(&d->late),
              atomic_load(&d->overflow), drops, atomic_load(&d->block_errors));
     if (d->lp) {
         lp_counters lc;
         lp_counters_get(d->lp, &lc);
         size_t used = strlen(line);
-        snprintf(line + used, sizeof line - used, ", %" PRIu64 " blocks not on LCM",
-                 lc.missed_blocks);
+        snprintf(line + used, size - used, ", %" PRIu64 " blocks not on LCM", lc.missed_blocks);
     }
-    sd_notifyf(0, "STATUS=%s", line);
+    sd_notify(0, msg);
     if (to_log)
         pr_info("%s", line);
 }
@@ -447,7 +488,9 @@ static int start_threads(daemon_state *d, char *err, size_t err_size)
         }
         la->lt = &d->links[i];
         la->stop = &d->stop;
-        if (start_thread(&d->links[i].thread, link_thread_main, la) != 0) {
+        char name[32];
+        snprintf(name, sizeof name, "fkfd-l:%s", d->cfg->links[i].name);
+        if (start_thread(&d->links[i].thread, link_thread_main, la, name) != 0) {
             free(la);
             snprintf(err, err_size, "cannot start a thread");
             return -1;
@@ -455,13 +498,13 @@ static int start_threads(daemon_state *d, char *err, size_t err_size)
         d->links[i].started = 1;
     }
     if (d->server) {
-        if (start_thread(&d->server_thread, server_main, d) != 0) {
+        if (start_thread(&d->server_thread, server_main, d, "fkfd-mbs") != 0) {
             snprintf(err, err_size, "cannot start a thread");
             return -1;
         }
         d->server_started = 1;
     }
-    if (start_thread(&d->est_thread, est_main, d) != 0) {
+    if (start_thread(&d->est_thread, est_main, d, "fkfd-est") != 0) {
         snprintf(err, err_size, "cannot start a thread");
         return -1;
     }

@@ -13,6 +13,7 @@ struct block_loop {
     bl_output out;
     int64_t last_sample_index;   /* replay: the last block with a sample */
     uint64_t blocks, block_errors;
+    uint64_t samples;            /* in closed blocks, estimated or not */
     log_limit err_limit;
 };
 
@@ -53,6 +54,7 @@ void bl_destroy(block_loop *bl)
 static void close_block(block_loop *bl, double wall_time)
 {
     const asm_block *b = asm_take(&bl->as);
+    bl->samples += b->n;
     if (bl->out.closed)
         bl->out.closed(bl->out.ctx, b);
     fkfd_snapshot *snap = bl->out.begin(bl->out.ctx);
@@ -102,6 +104,7 @@ void bl_counters_get(const block_loop *bl, bl_counters *out)
 {
     out->blocks = bl->blocks;
     out->block_errors = bl->block_errors;
+    out->samples = bl->samples;
     out->late = bl->as.late;
     out->overflow = bl->as.overflow;
 }

@@ -30,8 +30,11 @@ typedef struct bl_output {
     void *ctx;
 } bl_output;
 
+/* samples: those in closed blocks; late and overflow: those refused
+ * (their block had closed, or was full), so that every sample added is
+ * in one of samples, late, overflow or bl_open_samples. */
 typedef struct bl_counters {
-    uint64_t blocks, block_errors, late, overflow;
+    uint64_t blocks, block_errors, late, overflow, samples;
 } bl_counters;
 
 /* start: where the estimator continues from (estimator.h), NULL: the
