@@ -52,10 +52,10 @@ STOP_RE = re.compile(
     r"\(not closed: not estimated\), (\d+) still queued; (\d+) refused by full queues")
 
 
-def soak_config(pa, pb, ps, state, save_interval):
+def soak_config(pa, pb, ps, state, save_interval, block):
     text = fkfdrun.tank_config(pa, pb, ps, more=[
         'state = { directory = "%s"; save_interval = %g; };' % (state, save_interval)])
-    text = text.replace("block_period = 0.1;", "block_period = %g;" % BLOCK)
+    text = text.replace("block_period = 0.1;", "block_period = %g;" % block)
     return text.replace("poll_period = 0.1;", "poll_period = %g;" % POLL)
 
 
@@ -148,7 +148,7 @@ def run(args):
     pa, pb, ps = fkfdrun.free_ports(3)
     conf = os.path.join(logdir, "soak.conf")
     with open(conf, "w") as f:
-        f.write(soak_config(pa, pb, ps, state, args.save_interval))
+        f.write(soak_config(pa, pb, ps, state, args.save_interval, args.block))
     plant = os.path.join(logdir, "plant.conf")
     with open(plant, "w") as f:
         f.write(fkfdrun.tank_plant())
@@ -244,7 +244,7 @@ def run(args):
     steady_allocs = sum(per_thread.values())
     steady_blocks = b[1] - a[1]
     out = {
-        "duration_s": args.duration, "warmup_s": args.warmup, "block_period_s": BLOCK,
+        "duration_s": args.duration, "warmup_s": args.warmup, "block_period_s": args.block,
         "poll_period_s": POLL, "logdir": logdir,
         "blocks": blocks,
         "samples_in": samples_in,
@@ -307,6 +307,8 @@ def main():
     ap.add_argument("--warmup", type=float, default=None,
                     help="seconds before the steady state (default: a tenth, 5 to 30 s)")
     ap.add_argument("--save-interval", type=float, default=5.0)
+    ap.add_argument("--block", type=float, default=BLOCK,
+                    help="block_period, s (default 0.001; polls every 2 ms whatever it is)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--logdir", default=None)
     ap.add_argument("--json", default=None, help="write the figures here")

@@ -93,10 +93,39 @@ static int by_time_sensor(const void *pa, const void *pb)
     return memcmp(&x->value, &y->value, sizeof x->value);
 }
 
+/* Heapsort: in place, O(n log n), and no allocation (glibc's qsort takes
+ * a malloc'd merge buffer above 1 KiB: one allocation a block, found by
+ * tools/soak.py).  Not stable, but by_time_sensor orders every field that
+ * matters, so the result is the one order whatever the arrival. */
+static void sift_down(fkfd_sample *v, size_t root, size_t n)
+{
+    for (size_t child; (child = 2 * root + 1) < n; root = child) {
+        if (child + 1 < n && by_time_sensor(&v[child], &v[child + 1]) < 0)
+            child++;
+        if (by_time_sensor(&v[root], &v[child]) >= 0)
+            return;
+        fkfd_sample t = v[root];
+        v[root] = v[child];
+        v[child] = t;
+    }
+}
+
+static void sort_samples(fkfd_sample *v, size_t n)
+{
+    for (size_t i = n / 2; i-- > 0;)
+        sift_down(v, i, n);
+    for (size_t end = n; end > 1; end--) {
+        fkfd_sample t = v[0];
+        v[0] = v[end - 1];
+        v[end - 1] = t;
+        sift_down(v, 0, end - 1);
+    }
+}
+
 const asm_block *asm_take(assembler *a)
 {
     asm_block *b = &a->blocks[a->current % ASM_RING];
-    qsort(b->samples, b->n, sizeof(fkfd_sample), by_time_sensor);
+    sort_samples(b->samples, b->n);
     return b;
 }
 

@@ -1,4 +1,4 @@
-"""One minute of `make soak` (tools/soak.py): fkfd on 1 ms blocks against
+"""One minute of `make soak` (and a shorter run of 100 ms blocks) (tools/soak.py): fkfd on 1 ms blocks against
 the simulated plant, with its heap allocations counted per thread by an
 LD_PRELOAD library (tools/soak/alloccount.c) and every sample accounted
 for by fkfd at stop.  Asserted: no allocation at all in steady state (any
@@ -14,20 +14,26 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 import plantrun as pr
 
-DURATION = 60
 SAVE_INTERVAL = 5.0
 RSS_GROWTH_KIB = 1024  # flat: page-granular noise only (a leak per block is MBs a minute)
 
 
-def test_soak_one_minute(tmp_path):
+# one minute of 1 ms blocks (a few samples each), and 25 s of 100 ms blocks
+# (about 250 samples each: glibc's qsort took a merge buffer with malloc
+# for every block above 1 KiB of samples; the block sort is fkfd's own now)
+@pytest.mark.parametrize("block,duration,warmup", [(0.001, 60, 10), (0.1, 25, 8)])
+def test_soak(tmp_path, block, duration, warmup):
     out = tmp_path / "soak.json"
     r = subprocess.run([sys.executable, os.path.join(pr.ROOT, "tools", "soak.py"),
-                        "--build", pr.BUILD, "--duration", str(DURATION), "--warmup", "10",
+                        "--build", pr.BUILD, "--duration", str(duration), "--warmup", str(warmup),
+                        "--block", str(block),
                         "--save-interval", str(SAVE_INTERVAL), "--logdir", str(tmp_path / "run"),
                         "--json", str(out), "--quiet"],
-                       capture_output=True, text=True, timeout=DURATION + 120)
+                       capture_output=True, text=True, timeout=duration + 120)
     print(r.stdout)
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads(out.read_text())
@@ -47,5 +53,5 @@ def test_soak_one_minute(tmp_path):
     assert rss["growth_steady"] < RSS_GROWTH_KIB, rss
     cp = res["checkpoints"]
     assert cp["at_stop"], res
-    assert cp["while_running"] >= 2, cp  # every 5 s over a minute
+    assert cp["while_running"] >= 2, cp  # every 5 s
     assert res["exit_status"] == 0

@@ -9,6 +9,8 @@
 #include "unit.h"
 
 #include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define MS 1000000LL
@@ -87,6 +89,48 @@ static void test_block_sorted_by_time_then_sensor(void)
     asm_free(&a2);
 }
 
+/* A large block (many links interleaved, repeated times and sensors) in
+ * the same order as a reference sort, whatever the arrival order: the
+ * block sort is allocation-free (no glibc qsort) and must still be exact. */
+static int ref_order(const void *pa, const void *pb)
+{
+    const fkfd_sample *x = pa, *y = pb;
+    if (x->t_ns != y->t_ns)
+        return x->t_ns < y->t_ns ? -1 : 1;
+    if (x->sensor != y->sensor)
+        return x->sensor < y->sensor ? -1 : 1;
+    return memcmp(&x->value, &y->value, sizeof x->value);
+}
+
+static void test_large_block_sorted(void)
+{
+    enum { N = 5000 };
+    static fkfd_sample in[N], ref[N];
+    uint64_t rng = 20261215;
+    for (int i = 0; i < N; i++) {
+        rng = rng * 6364136223846793005ULL + 1442695040888963407ULL;
+        in[i] = smp((int64_t)(rng >> 40) % 997, (uint32_t)(rng >> 20) % 7,
+                    (double)((rng >> 8) % 5));
+    }
+    memcpy(ref, in, sizeof in);
+    qsort(ref, N, sizeof ref[0], ref_order);
+    for (int rev = 0; rev < 2; rev++) {
+        assembler a;
+        CHECK(asm_init(&a, 100 * MS, 0, N) == 0);
+        for (int i = 0; i < N; i++)
+            CHECK(asm_add(&a, &in[rev ? N - 1 - i : i]) == ASM_OK);
+        const asm_block *b = asm_take(&a);
+        CHECK(b->n == N);
+        int same = 1;
+        for (int i = 0; i < N; i++)
+            same &= ref_order(&b->samples[i], &ref[i]) == 0;
+        if (!same)
+            printf("    seed 20261215: block order differs from the reference\n");
+        CHECK(same);
+        asm_free(&a);
+    }
+}
+
 static void test_csv_time_exact(void)
 {
     int64_t ns;
@@ -131,6 +175,7 @@ int main(void)
     UNIT_RUN(test_block_index_is_floor);
     UNIT_RUN(test_late_ahead_full);
     UNIT_RUN(test_block_sorted_by_time_then_sensor);
+    UNIT_RUN(test_large_block_sorted);
     UNIT_RUN(test_csv_time_exact);
     UNIT_RUN(test_queue_bounded_and_counted);
     return unit_summary("test_assembler");
