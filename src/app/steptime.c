@@ -18,8 +18,8 @@ static int by_time(const void *a, const void *b)
     return x->sensor < y->sensor ? -1 : x->sensor > y->sensor;
 }
 
-/* Block k as the assembler would close it: every sensor's samples at its
- * rate, reading what it would read at the states' initial values (kept
+/* Block k as the assembler would close it at its fullest: every sensor's
+ * samples at its rate, reading what it would read at the states' initial values (kept
  * inside its range), within the block capacity the estimator is made for. */
 static uint32_t fill_block(const fkfd_config *cfg, int64_t k, fkfd_sample *out, uint32_t cap)
 {
@@ -27,8 +27,10 @@ static uint32_t fill_block(const fkfd_config *cfg, int64_t k, fkfd_sample *out, 
     uint32_t n = 0;
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
-        double polls = floor(cfg->block_period / s->sample_period);
-        uint32_t p = polls < 1 ? 1 : polls > cap ? cap : (uint32_t)polls;
+        /* a block holds at most one sample more than its length over
+         * the period (the phase): the slowest block is the one to fit */
+        double polls = floor(cfg->block_period / s->sample_period) + 1;
+        uint32_t p = polls > cap ? cap : (uint32_t)polls;
         double v = 0;
         for (uint32_t q = 0; q < cfg->n_states; q++)
             v += s->h[q] * cfg->states[q].initial;

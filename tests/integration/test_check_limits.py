@@ -140,7 +140,8 @@ def test_check_times_a_small_plant_and_says_valid(tmp_path):
                      r"timed\), ([\d.e+-]+) % of the block period \(at most 50 %\)$",
                      r.stdout, re.M)
     assert step, r.stdout
-    assert int(step.group(3)) == 4, r.stdout   # one poll of each sensor in a 0.1 s block
+    # each sensor's polls in a 0.1 s block at its fullest: floor(0.1 / 0.1) + 1
+    assert int(step.group(3)) == 8, r.stdout
     assert "warning" not in r.stdout, r.stdout
 
 
