@@ -12,6 +12,7 @@
 #include "bus.h"
 #include "clock.h"
 #include "csv/csvio.h"
+#include "footprint.h"
 #include "lcm/lcm_config.h"
 #include "lcm/lcmpub.h"
 #include "log.h"
@@ -63,6 +64,7 @@ typedef struct daemon_state {
     int64_t t0_ns;
     _Atomic int64_t heartbeat_ns; /* estimator loop's last pass */
     _Atomic uint64_t published;
+    _Atomic uint64_t passes;    /* the estimator loop's, done */
     /* the block loop's counters, copied by the estimator thread (the
      * block loop itself belongs to that thread alone) */
     _Atomic uint64_t late, overflow, block_errors;
@@ -132,15 +134,22 @@ static double drift_now(const daemon_state *d, int64_t mono_ns)
 }
 
 /* The estimator thread: drain the queues, close blocks when their time
- * comes.  Waking at least every half block keeps the queues short. */
+ * comes.  Waking at least every half block, and every EST_DRAIN_NS
+ * whatever the block, keeps the queues short; the sleep ends at a stop
+ * (within CLOCK_SLICE_NS), so a stop never waits for a long block to
+ * close, only for a block being estimated. */
+#define EST_DRAIN_NS 100000000LL
 static void *est_main(void *arg)
 {
     daemon_state *d = arg;
-    const int64_t half = llround(d->cfg->block_period * 0.5e9);
+    int64_t drain = llround(d->cfg->block_period * 0.5e9);
+    if (drain > EST_DRAIN_NS)
+        drain = EST_DRAIN_NS;
     while (!atomic_load(&d->stop)) {
         int64_t wake = d->t0_ns + bl_next_close(d->bl);
-        int64_t soon = clock_mono_ns() + half;
-        clock_sleep_until(wake < soon ? wake : soon, NULL);
+        int64_t soon = clock_mono_ns() + drain;
+        if (clock_sleep_until(wake < soon ? wake : soon, &d->stop))
+            break;
         double wall = clock_wall_s();
         for (uint32_t i = 0; i < d->cfg->n_links; i++) {
             fkfd_sample s;
@@ -159,6 +168,7 @@ static void *est_main(void *arg)
         persist_tick(d->persist, bl_estimator(d->bl), now, drift_now(d, now),
                      clock_wall_ns());
         atomic_store(&d->heartbeat_ns, now);
+        atomic_fetch_add(&d->passes, 1);
     }
     return NULL;
 }
@@ -183,7 +193,9 @@ static void *link_thread_main(void *arg)
     return NULL;
 }
 
-static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
+/* name: what `top -H` and ps show (and tools/soak.py counts by), at
+ * most 15 characters. */
+static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg, const char *name)
 {
     /* Eigen's blocked kernels put their buffers on the stack (Makefile,
      * EIGEN_STACK_ALLOCATION_LIMIT): give every thread 16 MiB. */
@@ -192,7 +204,44 @@ static int start_thread(pthread_t *t, void *(*fn)(void *), void *arg)
     pthread_attr_setstacksize(&attr, 16u << 20);
     int rc = pthread_create(t, &attr, fn, arg);
     pthread_attr_destroy(&attr);
+    if (rc == 0) {
+        char n[16];
+        snprintf(n, sizeof n, "%s", name);
+        pthread_setname_np(*t, n);
+    }
     return rc;
+}
+
+/* Where every sample of this run went, once every thread has ended: a
+ * stop ends the block being gathered rather than wait for its end
+ * (block_period may be an hour), so its samples, and those still queued,
+ * are not estimated (nor recorded: a replay would not have them either).
+ * The sum is the links' samples: nothing is lost without a count. */
+static void account_samples(daemon_state *d)
+{
+    uint64_t in = 0, refused = 0, queued = 0;
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        link_thread *lt = &d->links[i];
+        if (!lt->inst)
+            continue;
+        link_stats c;
+        lt->bus->counters(lt->inst, &c);
+        in += c.samples;
+        refused += atomic_load(&lt->queue.dropped);
+        fkfd_sample s;
+        while (sq_pop(&lt->queue, &s))
+            queued++;
+    }
+    bl_counters bc;
+    bl_counters_get(d->bl, &bc);
+    int64_t open;
+    uint64_t left = bl_open_samples(d->bl, &open);
+    pr_notice("stop: %" PRIu64 " blocks estimated; of %" PRIu64 " samples from the links %" PRIu64
+              " were in closed blocks, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
+              " in block %lld and after it (not closed: not estimated), %" PRIu64
+              " still queued; %" PRIu64 " refused by full queues",
+              bc.blocks, in, bc.samples, bc.late, bc.overflow, left, (long long)open, queued,
+              refused);
 }
 
 /* Stop and free everything.  Once the estimator thread has ended (no
@@ -219,10 +268,13 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
     d->lp = NULL;
     if (d->server_started)
         pthread_join(d->server_thread, NULL);
+    for (uint32_t i = 0; i < d->cfg->n_links; i++)
+        if (d->links[i].started)
+            pthread_join(d->links[i].thread, NULL);
+    if (d->est_started)
+        account_samples(d);
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
         link_thread *lt = &d->links[i];
-        if (lt->started)
-            pthread_join(lt->thread, NULL);
         if (lt->inst)
             lt->bus->fini(lt->inst);
         sq_free(&lt->queue);
@@ -240,6 +292,7 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
 static void report_status(daemon_state *d, int to_log)
 {
     uint64_t blocks = atomic_load(&d->published), drops = 0, timeouts = 0, reconnects = 0;
+    uint64_t samples = 0;
     uint32_t up = 0;
     /* the links down by name: what an operator goes to look at */
     char down[160] = "";
@@ -248,6 +301,7 @@ static void report_status(daemon_state *d, int to_log)
         link_stats c;
         d->links[i].bus->counters(d->links[i].inst, &c);
         drops += atomic_load(&d->links[i].queue.dropped);
+        samples += c.samples;
         timeouts += c.timeouts;
         reconnects += c.reconnects;
         up += c.connected;
@@ -257,21 +311,26 @@ static void report_status(daemon_state *d, int to_log)
     }
     if (o && o + 1 < sizeof down)
         snprintf(down + o, sizeof down - o, ")");
-    char line[512];
-    snprintf(line, sizeof line,
-             "%" PRIu64 " blocks, links up %u/%u%s, %" PRIu64 " timeouts, %" PRIu64
+    /* "STATUS=" and the line in one buffer: sd_notifyf would allocate
+     * (vasprintf) every few seconds, the only allocation of a running
+     * fkfd (tools/soak.py counts them) */
+    char msg[7 + 512], *line = msg + 7;
+    const size_t size = sizeof msg - 7;
+    memcpy(msg, "STATUS=", 7);
+    snprintf(line, size,
+             "%" PRIu64 " blocks, %" PRIu64 " samples, links up %u/%u%s, %" PRIu64
+             " timeouts, %" PRIu64
              " reconnects, %" PRIu64 " late, %" PRIu64 " over block capacity, %" PRIu64
              " queue drops, %" PRIu64 " blocks not estimated",
-             blocks, up, d->cfg->n_links, down, timeouts, reconnects, atomic_load(&d->late),
+             blocks, samples, up, d->cfg->n_links, down, timeouts, reconnects, atomic_load(&d->late),
              atomic_load(&d->overflow), drops, atomic_load(&d->block_errors));
     if (d->lp) {
         lp_counters lc;
         lp_counters_get(d->lp, &lc);
         size_t used = strlen(line);
-        snprintf(line + used, sizeof line - used, ", %" PRIu64 " blocks not on LCM",
-                 lc.missed_blocks);
+        snprintf(line + used, size - used, ", %" PRIu64 " blocks not on LCM", lc.missed_blocks);
     }
-    sd_notifyf(0, "STATUS=%s", line);
+    sd_notify(0, msg);
     if (to_log)
         pr_info("%s", line);
 }
@@ -448,7 +507,9 @@ static int start_threads(daemon_state *d, char *err, size_t err_size)
         }
         la->lt = &d->links[i];
         la->stop = &d->stop;
-        if (start_thread(&d->links[i].thread, link_thread_main, la) != 0) {
+        char name[32];
+        snprintf(name, sizeof name, "fkfd-l:%s", d->cfg->links[i].name);
+        if (start_thread(&d->links[i].thread, link_thread_main, la, name) != 0) {
             free(la);
             snprintf(err, err_size, "cannot start a thread");
             return -1;
@@ -456,13 +517,13 @@ static int start_threads(daemon_state *d, char *err, size_t err_size)
         d->links[i].started = 1;
     }
     if (d->server) {
-        if (start_thread(&d->server_thread, server_main, d) != 0) {
+        if (start_thread(&d->server_thread, server_main, d, "fkfd-mbs") != 0) {
             snprintf(err, err_size, "cannot start a thread");
             return -1;
         }
         d->server_started = 1;
     }
-    if (start_thread(&d->est_thread, est_main, d) != 0) {
+    if (start_thread(&d->est_thread, est_main, d, "fkfd-est") != 0) {
         snprintf(err, err_size, "cannot start a thread");
         return -1;
     }
@@ -488,12 +549,14 @@ static void log_running(const daemon_state *d)
 }
 
 /* SIGHUP: the configuration file again.  1 with it in next when it is
- * valid; an invalid one is logged, and the running one goes on. */
-static int reload_config(const fkfd_config *cur, fkfd_config *next)
+ * valid (and fits memory_budget, as at start); an invalid one is logged,
+ * and the running one goes on. */
+static int reload_config(const fkfd_config *cur, fkfd_config *next, int allow_large)
 {
     char err[CFG_ERROR_MAX];
     pr_notice("reload: reading %s", cur->file);
-    if (config_load(next, cur->schema, cur->file, err, sizeof err) != 0) {
+    if (config_load(next, cur->schema, cur->file, err, sizeof err) != 0 ||
+        footprint_admit(next, allow_large, err, sizeof err) != 0) {
         pr_err("reload: %s; keeping the running configuration", err);
         return 0;
     }
@@ -502,11 +565,34 @@ static int reload_config(const fkfd_config *cur, fkfd_config *next)
     return 1;
 }
 
+/* READY (sd_notify) comes with the first estimated block, if that closes
+ * within READY_WAIT_NS of the start; a longer first block (block_period =
+ * 3600) would keep systemd waiting beyond its start timeout, so then it
+ * comes as soon as the estimator loop has run once: every thread runs, the
+ * server serves (busy until the first block), the block is being
+ * gathered.  A first block that is not estimated does not hold it up
+ * beyond READY_WAIT_NS either. */
+#define READY_WAIT_NS 5000000000LL
+static int64_t first_close_ns(const daemon_state *d)
+{
+    /* the assembler's first block, [0, T), closes at T + grace after t0 */
+    return llround((d->cfg->block_period + d->cfg->grace) * 1e9);
+}
+
+static int ready_now(daemon_state *d, int64_t now)
+{
+    if (atomic_load(&d->published) > 0)
+        return 1;
+    if (atomic_load(&d->passes) == 0)
+        return 0;
+    return first_close_ns(d) > READY_WAIT_NS || now - d->t0_ns >= READY_WAIT_NS;
+}
+
 /* The main thread until a signal to stop (SIGTERM, SIGINT: returns 0)
  * or a valid new configuration (SIGHUP: returns 1 with it in *next).
  * Signals, readiness, watchdog, status, the state file's writes.  The
  * watchdog is fed only while the estimator loop is alive. */
-static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
+static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next, int allow_large)
 {
     uint64_t wd_usec = 0;
     const int watchdog = sd_watchdog_enabled(0, &wd_usec) > 0;
@@ -520,11 +606,14 @@ static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
             pr_notice("signal %d: stopping", sig);
             return 0;
         }
-        if (sig == SIGHUP && reload_config(d->cfg, next))
+        if (sig == SIGHUP && reload_config(d->cfg, next, allow_large))
             return 1;
         persist_flush(d->persist);
         int64_t now = clock_mono_ns();
-        if (!ready && atomic_load(&d->published) > 0) {
+        if (!ready && ready_now(d, now)) {
+            if (!atomic_load(&d->published))
+                pr_notice("ready: serving; the first block closes %.0f s after the start",
+                          (double)first_close_ns(d) / 1e9);
             sd_notify(0, "READY=1");
             ready = 1;
         }
@@ -540,7 +629,8 @@ static int main_loop(daemon_state *d, const sigset_t *sigs, fkfd_config *next)
     }
 }
 
-int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_t err_size)
+int daemon_run(const fkfd_config *cfg, const char *record_path, int allow_large, char *err,
+               size_t err_size)
 {
     static daemon_state st;
     /* a reload's configuration: the next one is read into the other */
@@ -599,7 +689,7 @@ int daemon_run(const fkfd_config *cfg, const char *record_path, char *err, size_
         log_running(d);
         /* the one neither running nor the previous */
         fkfd_config *next = cfg == &spare[0] ? &spare[1] : &spare[0];
-        if (!main_loop(d, &sigs, next)) {
+        if (!main_loop(d, &sigs, next, allow_large)) {
             sd_notify(0, "STOPPING=1");
             teardown(d, NULL, NULL);
             return 0;

@@ -30,8 +30,11 @@ typedef struct bl_output {
     void *ctx;
 } bl_output;
 
+/* samples: those in closed blocks; late and overflow: those refused
+ * (their block had closed, or was full), so that every sample added is
+ * in one of samples, late, overflow or bl_open_samples. */
 typedef struct bl_counters {
-    uint64_t blocks, block_errors, late, overflow;
+    uint64_t blocks, block_errors, late, overflow, samples;
 } bl_counters;
 
 /* start: where the estimator continues from (estimator.h), NULL: the
@@ -57,5 +60,8 @@ void bl_finish(block_loop *bl);
  * forecast failed: nothing skipped). */
 int bl_skip_to(block_loop *bl, int64_t t_ns, uint64_t *skipped);
 void bl_counters_get(const block_loop *bl, bl_counters *out);
+/* Samples in the blocks not closed yet (a stop does not wait for them),
+ * and the first of those blocks. */
+uint64_t bl_open_samples(const block_loop *bl, int64_t *first_open);
 
 #endif
