@@ -4,6 +4,7 @@
  *
  *   plantsim -c FKFD.conf -p PLANT.conf [--seed N] [--truth FILE]
  *            [--duration SECONDS] [--rtu-device LINK=PATH]...
+ *            [--fault NAME:MODE:START:END[:ARG[:PROB]]]...
  *
  * FKFD.conf gives the links and sensors (where each value sits and how it
  * is scaled); PLANT.conf the truth (format: conf/demo-plant.conf).  A tick
@@ -11,7 +12,10 @@
  * thread per link serves them.  --truth writes `time,mono,name,value`
  * every 0.1 s.  --rtu-device names our end of a pty pair made by someone
  * else (socat) for an RTU link; without it plantsim makes its own pty and
- * points the link's device path at it.  Logs go to stderr; SIGTERM,
+ * points the link's device path at it.  --fault adds a fault window (the
+ * plant file's `faults` and `failure`, conf/demo-plant.conf): a link
+ * that stops answering, answers exceptions, garbage or slowly, or a
+ * sensor stuck, NaN, at a value or spiking.  Logs go to stderr; SIGTERM,
  * SIGINT or the end of --duration stop it cleanly (exit 0).
  *
  * This folder is the program: main.c (options, start-up, shutdown), the
@@ -34,7 +38,10 @@
 static void usage(void)
 {
     fprintf(stderr, "usage: plantsim -c FKFD.conf -p PLANT.conf [--seed N] [--truth FILE] "
-                    "[--duration SECONDS] [--rtu-device LINK=PATH]...\n");
+                    "[--duration SECONDS] [--rtu-device LINK=PATH]... "
+                    "[--fault NAME:MODE:START:END[:ARG[:PROB]]]...\n"
+                    "  link modes: stop, exception[:CODE], garbage, slow[:DELAY]\n"
+                    "  sensor modes: stuck, nan, value:VALUE, spike:SIZE[:PROB]\n");
 }
 
 static int rtu_device_arg(plant *p, const char *arg)
@@ -59,16 +66,17 @@ int main(int argc, char **argv)
                                          {"truth", required_argument, 0, 't'},
                                          {"duration", required_argument, 0, 'd'},
                                          {"rtu-device", required_argument, 0, 'r'},
+                                         {"fault", required_argument, 0, 'f'},
                                          {"help", no_argument, 0, 'h'},
                                          {0, 0, 0, 0}};
     const char *conf = NULL, *plant_file = NULL, *truth = NULL;
-    const char *rtu_args[CFG_MAX_LINKS];
-    int n_rtu = 0, have_seed = 0, o;
+    const char *rtu_args[CFG_MAX_LINKS], *fault_args[64];
+    int n_rtu = 0, n_fault = 0, have_seed = 0, o;
     uint64_t seed = 0;
     double duration = 0;
     char *end;
 
-    while ((o = getopt_long(argc, argv, "c:p:s:t:d:r:h", opts, NULL)) != -1) {
+    while ((o = getopt_long(argc, argv, "c:p:s:t:d:r:f:h", opts, NULL)) != -1) {
         switch (o) {
         case 'c': conf = optarg; break;
         case 'p': plant_file = optarg; break;
@@ -92,6 +100,13 @@ int main(int argc, char **argv)
         case 'r':
             if (n_rtu == CFG_MAX_LINKS) return 2;
             rtu_args[n_rtu++] = optarg;
+            break;
+        case 'f':
+            if (n_fault == (int)(sizeof fault_args / sizeof fault_args[0])) {
+                fprintf(stderr, "plantsim: more than 64 --fault\n");
+                return 2;
+            }
+            fault_args[n_fault++] = optarg;
             break;
         case 'h': usage(); return 0;
         default: usage(); return 2;
@@ -131,6 +146,13 @@ int main(int argc, char **argv)
     for (int i = 0; i < n_rtu; i++) {
         if (rtu_device_arg(&p, rtu_args[i]) < 0) {
             fprintf(stderr, "plantsim: --rtu-device %s: want RTU_LINK=PATH\n", rtu_args[i]);
+            return 2;
+        }
+    }
+    /* after the plant file: a sensor's --fault replaces its failure */
+    for (int i = 0; i < n_fault; i++) {
+        if (plant_fault_arg(&p, fault_args[i], err, sizeof err) < 0) {
+            fprintf(stderr, "plantsim: %s\n", err);
             return 2;
         }
     }

@@ -22,7 +22,29 @@
 #define PLANT_TRUTH_TICKS 10     /* a truth row every 0.1 s */
 #define PLANT_CLIENTS 16         /* TCP clients per link */
 
-enum plant_fail { PLANT_FAIL_NONE = 0, PLANT_FAIL_STUCK, PLANT_FAIL_NAN, PLANT_FAIL_VALUE };
+enum plant_fail {
+    PLANT_FAIL_NONE = 0,
+    PLANT_FAIL_STUCK,
+    PLANT_FAIL_NAN,
+    PLANT_FAIL_VALUE,
+    PLANT_FAIL_SPIKE /* +- value with probability prob per tick */
+};
+
+/* What a link's device does wrong in a fault window (plant_serve.c) */
+enum plant_link_fault {
+    PLANT_LF_NONE = 0,
+    PLANT_LF_STOP,      /* reads requests, never answers; connections stay */
+    PLANT_LF_EXCEPTION, /* answers every read with exception `arg` */
+    PLANT_LF_GARBAGE,   /* answers with malformed replies, three kinds in turn */
+    PLANT_LF_SLOW       /* answers after `arg` seconds */
+};
+#define PLANT_LINK_FAULTS 8
+
+typedef struct plant_fault {
+    enum plant_link_fault mode;
+    double start, end; /* s of plant_time */
+    double arg;        /* exception code, or delay (s) */
+} plant_fault;
 
 /* mean + amplitude sin(2 pi t / period) + a random walk */
 typedef struct plant_state {
@@ -36,6 +58,7 @@ typedef struct plant_sensor {
     double noise_sd, spike_prob, spike_size;
     enum plant_fail fail;
     double fail_start, fail_duration, fail_value;
+    double fail_prob; /* PLANT_FAIL_SPIKE */
     /* how it is served */
     mbd_format format;
     unsigned n_regs;
@@ -48,6 +71,9 @@ typedef struct plant_sensor {
 
 typedef struct plant_link {
     double outage_start, outage_duration; /* duration 0: no outage */
+    plant_fault faults[PLANT_LINK_FAULTS];
+    unsigned n_faults;
+    unsigned garbage_kind;                /* the next malformed reply's kind */
     char rtu_device[CFG_PATH_MAX];        /* our end of a pty pair; "" = make one */
     pthread_mutex_t lock;                 /* the maps: ticks write, replies read */
     modbus_mapping_t *map[256];           /* per unit id; NULL: not answered */
@@ -63,6 +89,7 @@ typedef struct plant {
     plant_sensor *sensors; /* cfg->n_sensors */
     plant_link *links;     /* cfg->n_links */
     uint64_t rng[4];
+    uint64_t fail_rng[4];  /* failures' draws: the noise sequence stays the seed's */
     uint64_t tick;         /* ticks done; the model's time is tick * 10 ms */
     int64_t t0_ns;         /* CLOCK_MONOTONIC at tick 0 */
     FILE *truth;
@@ -71,6 +98,8 @@ typedef struct plant {
 
 /* plant_conf.c */
 int plant_conf_load(plant *p, const char *file, char *err, size_t err_size);
+/* --fault NAME:MODE:START:END[:ARG[:PROB]] */
+int plant_fault_arg(plant *p, const char *arg, char *err, size_t err_size);
 
 /* plant_model.c */
 void plant_seed(plant *p, uint64_t seed);
@@ -86,6 +115,8 @@ int plant_maps_init(plant *p, char *err, size_t err_size);
 int plant_open_link(plant *p, uint32_t link, char *err, size_t err_size);
 void plant_close_link(plant *p, uint32_t link);
 int plant_in_outage(const plant *p, uint32_t link);
+/* the link's fault now (PLANT_LF_NONE: none), and its argument */
+enum plant_link_fault plant_link_fault_now(const plant *p, uint32_t link, double *arg);
 void *plant_tcp_main(void *arg);
 void *plant_rtu_main(void *arg);
 

@@ -5,6 +5,8 @@
  *   true_i(t)   = (1 + gain) h_i' state(t) + bias + drift t
  *   reading_i   = true_i + noise sd N(0,1) [+ or - spike_size, with
  *                 probability spike_prob] ; the failure value while failing
+ *                 (or, failing with "spike", + or - its value with its
+ *                 probability per tick)
  *   served_i    = what the registers decode to (quantised, clamped)
  *
  * t is the model's own time, tick * 10 ms: every tick draws the same
@@ -48,9 +50,14 @@ static uint64_t next_u64(uint64_t *s)
 }
 
 /* uniform in (0, 1] */
+static double uniform_of(uint64_t *rng)
+{
+    return (double)((next_u64(rng) >> 11) + 1) * 0x1.0p-53;
+}
+
 static double uniform(plant *p)
 {
-    return (double)((next_u64(p->rng) >> 11) + 1) * 0x1.0p-53;
+    return uniform_of(p->rng);
 }
 
 /* Box-Muller, always two uniforms per draw */
@@ -64,6 +71,7 @@ void plant_seed(plant *p, uint64_t seed)
 {
     uint64_t x = seed;
     for (int i = 0; i < 4; i++) p->rng[i] = splitmix64(&x);
+    for (int i = 0; i < 4; i++) p->fail_rng[i] = splitmix64(&x);
 }
 
 double plant_time(const plant *p)
@@ -109,6 +117,11 @@ void plant_step(plant *p)
             case PLANT_FAIL_STUCK: r = s->stuck; break;
             case PLANT_FAIL_NAN: r = NAN; break;
             case PLANT_FAIL_VALUE: r = s->fail_value; break;
+            case PLANT_FAIL_SPIKE:
+                /* its own draws: a spike does not shift the others' noise */
+                if (uniform_of(p->fail_rng) <= s->fail_prob)
+                    r += uniform_of(p->fail_rng) < 0.5 ? -s->fail_value : s->fail_value;
+                break;
             case PLANT_FAIL_NONE: break;
             }
         }

@@ -7,6 +7,9 @@
  * device.  TCP binds loopback addresses only.  RTU runs on a pty: its own
  * (the link's device path becomes a symlink to the slave side) or one end
  * of a pair someone else made (socat), given as the link's rtu_device.
+ * A link in one of its fault windows (plant file `faults`, --fault)
+ * answers as a sick device does: not at all, with an exception, with
+ * malformed replies, or late.
  */
 #include "plant.h"
 
@@ -131,11 +134,111 @@ static int tcp_listen(const cfg_link *c, char *err, size_t err_size)
     return fd;
 }
 
-/* one request: unit ids we do not have stay silent, like an absent device */
-static void answer(plant_link *l, modbus_t *ctx, const uint8_t *q, int len, int hdr)
+enum plant_link_fault plant_link_fault_now(const plant *p, uint32_t link, double *arg)
 {
+    const plant_link *l = &p->links[link];
+    if (!l->n_faults) return PLANT_LF_NONE;
+    double t = plant_time(p);
+    for (unsigned i = 0; i < l->n_faults; i++)
+        if (t >= l->faults[i].start && t < l->faults[i].end) {
+            *arg = l->faults[i].arg;
+            return l->faults[i].mode;
+        }
+    return PLANT_LF_NONE;
+}
+
+/* one log line when a link's fault begins or ends */
+static void fault_log(const plant *p, uint32_t link, enum plant_link_fault *was)
+{
+    static const char *const names[] = {"none", "stop", "exception", "garbage", "slow"};
+    double arg = 0;
+    enum plant_link_fault now = plant_link_fault_now(p, link, &arg);
+    if (now == *was) return;
+    if (now == PLANT_LF_NONE)
+        fprintf(stderr, "plantsim: %s: fault %s over at t=%.1f s\n", p->cfg->links[link].name,
+                names[*was], plant_time(p));
+    else
+        fprintf(stderr, "plantsim: %s: fault %s (%g) from t=%.1f s\n", p->cfg->links[link].name,
+                names[now], arg, plant_time(p));
+    *was = now;
+}
+
+static uint16_t crc16(const uint8_t *b, int n);
+
+/* A reply PDU of our own making, framed as the request was: hdr 7 is
+ * TCP (MBAP header), 1 RTU (unit id, CRC after).  bad_frame: the TCP
+ * transaction id or the RTU CRC is wrong. */
+static void send_pdu(modbus_t *ctx, const uint8_t *q, int hdr, const uint8_t *pdu, int n,
+                     int bad_frame)
+{
+    uint8_t b[MODBUS_TCP_MAX_ADU_LENGTH];
+    int len = 0;
+    if (hdr == 7) {
+        unsigned tid = (unsigned)(q[0] << 8 | q[1]) + (bad_frame ? 1 : 0);
+        b[len++] = (uint8_t)(tid >> 8);
+        b[len++] = (uint8_t)tid;
+        b[len++] = 0;
+        b[len++] = 0;
+        b[len++] = (uint8_t)((n + 1) >> 8);
+        b[len++] = (uint8_t)(n + 1);
+        b[len++] = q[6];
+    } else {
+        b[len++] = q[0];
+    }
+    memcpy(b + len, pdu, (size_t)n);
+    len += n;
+    if (hdr != 7) {
+        uint16_t crc = crc16(b, len) ^ (bad_frame ? 0x5A5A : 0);
+        b[len++] = (uint8_t)crc;
+        b[len++] = (uint8_t)(crc >> 8);
+    }
+    int fd = modbus_get_socket(ctx);
+    ssize_t w = hdr == 7 ? send(fd, b, (size_t)len, MSG_NOSIGNAL) : write(fd, b, (size_t)len);
+    (void)w; /* a client that went away: nothing to do */
+}
+
+/* Malformed replies, three kinds in turn, each well framed so that the
+ * client reads exactly it: one register short; the other read function's
+ * code; the wrong transaction id (TCP) or CRC (RTU). */
+static void send_garbage(plant_link *l, modbus_t *ctx, const uint8_t *q, int hdr)
+{
+    uint8_t pdu[2 + 2 * 125];
+    unsigned count = (unsigned)(q[hdr + 3] << 8 | q[hdr + 4]), kind = l->garbage_kind++ % 3;
+    if (count > 125) count = 125;
+    if (kind == 0 && count > 0) count--;
+    pdu[0] = kind == 1 ? (q[hdr] == 3 ? 4 : 3) : q[hdr];
+    pdu[1] = (uint8_t)(2 * count);
+    memset(pdu + 2, 0x55, 2 * count);
+    send_pdu(ctx, q, hdr, pdu, 2 + (int)(2 * count), kind == 2);
+}
+
+/* the slow device's wait, in slices that see the stop flag */
+static void slow_wait(plant *p, double s)
+{
+    for (int ms = (int)(s * 1000); ms > 0 && !atomic_load(&p->stop); ms -= 10)
+        nap_ms(ms < 10 ? ms : 10);
+}
+
+/* One request: unit ids we do not have stay silent, like an absent
+ * device; a link in a fault window answers as that fault does. */
+static void answer(plant *p, uint32_t link, modbus_t *ctx, const uint8_t *q, int len, int hdr)
+{
+    plant_link *l = &p->links[link];
     modbus_mapping_t *m = l->map[q[hdr - 1]];
     if (!m) return;
+    double arg = 0;
+    enum plant_link_fault f = plant_link_fault_now(p, link, &arg);
+    if (f == PLANT_LF_STOP) return;
+    if (f == PLANT_LF_SLOW) slow_wait(p, arg);
+    if ((q[hdr] == 3 || q[hdr] == 4) && f == PLANT_LF_EXCEPTION) {
+        uint8_t pdu[2] = {(uint8_t)(q[hdr] | 0x80), (uint8_t)arg};
+        send_pdu(ctx, q, hdr, pdu, 2, 0);
+        return;
+    }
+    if ((q[hdr] == 3 || q[hdr] == 4) && f == PLANT_LF_GARBAGE) {
+        send_garbage(l, ctx, q, hdr);
+        return;
+    }
     pthread_mutex_lock(&l->lock);
     if (q[hdr] == 3 || q[hdr] == 4)
         modbus_reply(ctx, q, len, m);
@@ -182,6 +285,7 @@ void *plant_tcp_main(void *arg)
     /* a backend, never connected */
     modbus_t *ctx = modbus_new_tcp("127.0.0.1", mb_link_of(c)->port);
     int cl[PLANT_CLIENTS], down = 0, relisten_logged = 0;
+    enum plant_link_fault fault = PLANT_LF_NONE;
     uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
     char err[256];
 
@@ -196,6 +300,7 @@ void *plant_tcp_main(void *arg)
 
     while (!atomic_load(&p->stop)) {
         int out = plant_in_outage(p, sv->link);
+        fault_log(p, sv->link, &fault);
         if (out && !down) {
             close_all(cl, &l->fd);
             fprintf(stderr, "plantsim: %s: outage at t=%.1f s: listener and clients closed\n",
@@ -230,7 +335,7 @@ void *plant_tcp_main(void *arg)
                 close(cl[i]);
                 cl[i] = -1;
             } else if (rc > 0) {
-                answer(l, ctx, q, rc, modbus_get_header_length(ctx));
+                answer(p, sv->link, ctx, q, rc, modbus_get_header_length(ctx));
             }
         }
     }
@@ -362,6 +467,7 @@ void *plant_rtu_main(void *arg)
     modbus_t *rx = rtu_ctx(c, l->fd);
     uint8_t q[MODBUS_RTU_MAX_ADU_LENGTH];
     int hup_logged = 0, was_out = 0;
+    enum plant_link_fault fault = PLANT_LF_NONE;
 
     if (!rx) {
         fprintf(stderr, "plantsim: %s: no Modbus context\n", c->name);
@@ -373,6 +479,7 @@ void *plant_rtu_main(void *arg)
             fprintf(stderr, "plantsim: %s: %s at t=%.1f s\n", c->name,
                     out ? "outage, not replying" : "replying again", plant_time(p));
         was_out = out;
+        fault_log(p, sv->link, &fault);
 
         struct pollfd pf = {.fd = l->fd, .events = POLLIN};
         if (poll(&pf, 1, 20) <= 0) continue;
@@ -384,14 +491,14 @@ void *plant_rtu_main(void *arg)
         }
         int rc = modbus_receive(rx, q);
         if (rc > 0) {
-            if (!out) answer(l, rx, q, rc, 1);
+            if (!out) answer(p, sv->link, rx, q, rc, 1);
         } else if (rc == 0) {
             /* For a unit id other than the context's, libmodbus returns 0
              * with the frame read, and then expects that unit's reply and
              * would swallow the next request as it.  We may be that unit
              * (a bus with several); either way start a fresh context. */
             if (!out && (q[1] == 3 || q[1] == 4) && crc16(q, 6) == (q[6] | q[7] << 8))
-                answer(l, rx, q, 8, 1);
+                answer(p, sv->link, rx, q, 8, 1);
             modbus_free(rx);
             rx = rtu_ctx(c, l->fd);
             if (!rx) break;
