@@ -1,0 +1,524 @@
+"""Faults, each asserted where an operator would look: the real fkfd on
+the real plant simulator (tools/plantsim --fault, fault_scenario.py),
+with the truth known.
+
+Three runs, each once per module (fixtures), each test asserting one
+thing about one fault:
+- modbus (host, ~30 s): links b..e stop answering, answer exception 4,
+  answer garbage, answer late (5-10 s of the plant's clock); then
+  sensors stuck, spiking, NaN, out of range (15-20 s).
+- overload (host, ~12 s): a link delivering 400 samples/s into a queue of 16.
+- uml (tests/vcan/vcan-run --mode uml, ~25 s): the wall clock stepped +1 h
+  then -2 h with `date -s`, which only that kernel's clock sees (see
+  test_wall_clock_* for why not libfaketime), then CAN bus-off with the
+  sender silent, and the controller's restart.
+
+For each: the other sensors' estimates stay within their reported 3
+sigma of the truth, and the fault shows in the registers (per-sensor
+status words and the header's flags; the map has no link status), on
+LCM (estimate_t's sensor_status, health_t's counters) and in the journal
+(fkfd's stderr).  What fkfd does not show yet is marked xfail(strict):
+each then passes, and so fails as XPASS, the day it does.  The figures
+(worst |error|/sigma of the healthy sensors, time to detect, time to
+recover) are printed.
+
+"Within 3 sigma", statistically: a consistent estimate is outside its
+3 sigma 0.27 % of the time, and ~15 calibrations over ~200 blocks are
+~3000 draws, so "never" would fail a correct fkfd in many runs.  A fault
+that leaks into the estimates moves them by tens of sigma.  So: at least
+99 % of the (sensor, block) pairs within 3 sigma, none beyond 4.5, from
+1 s before the first fault to the end (the first blocks' transient is no
+fault's); where 1 % is fewer than two pairs, two.  A fault's own sensor is left out from its start to 3 s after
+its end.
+"""
+
+import json
+import os
+import re
+import signal
+import subprocess
+
+import pytest
+
+import fault_scenario as fs
+import plantrun as pr
+
+VCAN_RUN = os.path.join(pr.ROOT, "tests", "vcan", "vcan-run")
+PY = os.path.join(pr.ROOT, "build", "venv", "bin", "python")
+ALLOWED = 0.99  # share of (sensor, block) pairs within 3 sigma (module docstring)
+RECOVER = 3.0   # s after a fault's end by which its sensor must be fine again
+DETECT = 3.0    # s after a fault's start by which it must show
+
+
+# ---- the runs ----
+
+@pytest.fixture(scope="module")
+def modbus(tmp_path_factory):
+    return fs.modbus_run(tmp_path_factory.mktemp("faults-modbus"))
+
+
+@pytest.fixture(scope="module")
+def overload(tmp_path_factory):
+    return fs.overload_run(tmp_path_factory.mktemp("faults-overload"))
+
+
+@pytest.fixture(scope="module")
+def uml(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("faults-uml"))
+    timeout = 120
+    cmd = [VCAN_RUN, "--mode", "uml", "--timeout", str(timeout), "--",
+           PY, os.path.join(pr.ROOT, "tests", "integration", "fault_scenario.py"), "uml", out]
+    proc = subprocess.Popen(cmd, cwd=pr.ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        so, se = proc.communicate(timeout=timeout + 20)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)   # vcan-run kills UML and cleans up
+        so, se = proc.communicate(timeout=15)
+        raise AssertionError("vcan-run did not finish:\n%s\n%s" % (so, se))
+    assert "inside user-mode Linux" in se, "not run inside user-mode Linux:\n" + se
+    path = os.path.join(out, "findings.json")
+    assert os.path.exists(path), "no findings (exit %d):\n%s\n%s" % (proc.returncode, so, se)
+    with open(path) as fh:
+        f = json.load(fh)
+    assert proc.returncode == 0 and "error" not in f, "the UML scenario failed (exit %d):\n%s" % (
+        proc.returncode, f.get("error", se))
+    return f
+
+
+# ---- reading the findings ----
+
+def blocks_in(f, lo, hi):
+    return [b for b in f["blocks"] if lo <= b["t"] < hi]
+
+
+def polls_in(f, lo, hi):
+    return [p for p in f["polls"] if lo <= p["t"] < hi]
+
+
+def health_in(f, lo, hi):
+    return [h for h in f["health"] if lo <= h["t"] < hi]
+
+
+def first_time(rows, cond):
+    for r in rows:
+        if cond(r):
+            return r["t"]
+    return None
+
+
+def detect_recover(f, name, bits, lo, hi, end):
+    """From the LCM estimates (every block): seconds from the fault's
+    start to the first block of `name` with any of `bits`, and from its
+    end to the first block after which a whole second has none."""
+    t_on = first_time(blocks_in(f, lo, hi), lambda b: b["sensor_status"][name] & bits)
+    after = blocks_in(f, hi, end)
+    t_off = None
+    for i, b in enumerate(after):
+        if len(after[i:i + 10]) == 10 and all(
+                not a["sensor_status"][name] & bits for a in after[i:i + 10]):
+            t_off = b["t"]
+            break
+    return (None if t_on is None else t_on - lo), (None if t_off is None else t_off - hi)
+
+
+def others_within_3_sigma(f, lo, hi, skip_states=()):
+    """Over plant time [lo, hi): (share of the healthy sensors' (sensor,
+    block) calibration pairs within 3 sigma, (worst z, sensor, time)), the
+    same for the states but those in skip_states."""
+    z = []
+    for b in blocks_in(f, lo, hi):
+        for n, v in b["bias_z"].items():
+            if not b["bias_faulty"][n]:
+                z.append((v, n, b["t"]))
+    zs = [(v, s, b["t"]) for b in blocks_in(f, lo, hi) for s, v in b["state_z"].items()
+          if s not in skip_states]
+    def share(vs):  # at most 1 % outside, or 2 pairs where 1 % is fewer
+        out = sum(v > 3 for v, _, _ in vs)
+        return 1.0 if out <= 2 else 1.0 - out / len(vs)
+    return share(z), max(z), share(zs), max(zs)
+
+
+def figure(capsys, text):
+    with capsys.disabled():
+        print("\n  [faults] " + text, end="")
+
+
+def assert_within(f, lo, hi, capsys, what, skip_states=()):
+    share, (worst, who, when), s_share, (s_worst, state, s_when) = others_within_3_sigma(
+        f, lo, hi, skip_states)
+    figure(capsys, "%s: healthy calibrations within 3 sd in %.1f %% of blocks, worst %.2f sd "
+           "(%s at %.1f s); states %.1f %%, worst %.2f sd (%s at %.1f s)"
+           % (what, 100 * share, worst, who, when, 100 * s_share, s_worst, state, s_when))
+    assert share >= ALLOWED and worst < 4.5, \
+        "%s: a healthy sensor's calibration left its 3 sd: %.1f %% within, worst %.2f sd (%s " \
+        "at %.1f s)" % (what, 100 * share, worst, who, when)
+    assert s_share >= ALLOWED and s_worst < 4.5, \
+        "%s: a state left its 3 sd: %.1f %% within, worst %.2f (%s at %.1f s)" % (
+            what, 100 * s_share, s_worst, state, s_when)
+
+
+def journal_lines(f, word):
+    """fkfd's stderr lines that name `word` (a link or sensor), other than
+    the ones every start prints."""
+    pat = re.compile(r"\b%s\b" % re.escape(word))
+    return [ln for ln in f["journal"].splitlines()
+            if pat.search(ln) and not ln.endswith(": connected") and "listening on" not in ln]
+
+
+def xfail(reason):
+    return pytest.mark.xfail(strict=True, reason=reason)
+
+
+# ---- Modbus link faults ----
+
+LINKS = list(fs.LINK_FAULTS)   # b c d e
+LINK_COUNTER = {"stop": ("timeouts",), "exception": ("exceptions",), "garbage": ("bad_data",),
+                "slow": ("timeouts", "bad_data")}
+NOT_IN_JOURNAL = xfail("fkfd counts it (health_t) but says nothing in the journal: "
+                       "drivers/modbus/modbus_poll.c logs only lost connections")
+
+
+def test_link_faults_others_within_3_sigma(modbus, capsys):
+    lo, hi = fs.LINK_FAULT_T
+    assert modbus["fkfd_alive"] and modbus["fkfd_rc"] == 0
+    assert_within(modbus, lo - 1, hi + RECOVER, capsys, "Modbus link faults")
+
+
+@pytest.mark.parametrize("link", LINKS, ids=[fs.LINK_FAULTS[k] for k in LINKS])
+def test_link_fault_in_registers(modbus, link, capsys):
+    """Its sensor is stale (and the header's flags say a sensor is), the
+    sensors of the healthy links a and f are not; fine again after it."""
+    lo, hi = fs.LINK_FAULT_T
+    name = fs.LINK_SENSOR[link]
+    during = polls_in(modbus, lo + 1.0, hi)
+    assert len(during) >= 10, "too few register reads: %d" % len(during)
+    for p in during:
+        assert p["sensor_status"][name] & fs.STALE, (p["t"], name, p["sensor_status"])
+        assert p["flags"] & 1, (p["t"], p["flags"])
+        for other in ("L0", "T0", "F0", "Lok", "Tok"):
+            assert not p["sensor_status"][other] & fs.STALE, (p["t"], other)
+    on, _ = detect_recover(modbus, name, fs.STALE, lo, hi, fs.RUN_END)
+    figure(capsys, "link %s %s: %s stale %.1f s after the start" % (
+        link, fs.LINK_FAULTS[link], name, on))
+    assert on is not None and on < DETECT, on
+
+
+SLOW_STAYS_BEHIND = xfail(
+    "drivers/modbus/modbus_poll.c: after one late reply fkfd stays one reply behind for good: "
+    "the late reply is read as the answer to the next request (transaction id mismatch: bad "
+    "data), the flush comes before that request's own reply, which is then read by the next "
+    "poll, and so on; with the device answering in 20 ms again (timeout 50 ms) every read "
+    "after the fault failed as bad data and the sensor stayed stale to the end of the run")
+
+
+@pytest.mark.parametrize("link", [pytest.param(k, marks=SLOW_STAYS_BEHIND)
+                                  if fs.LINK_FAULTS[k] == "slow" else k for k in LINKS],
+                         ids=[fs.LINK_FAULTS[k] for k in LINKS])
+def test_link_fault_recovers(modbus, link, capsys):
+    """Once the device answers again its sensor is fresh within 3 s, in
+    the registers and on LCM, and the link's reads succeed."""
+    lo, hi = fs.LINK_FAULT_T
+    name = fs.LINK_SENSOR[link]
+    _, off = detect_recover(modbus, name, fs.STALE, lo, hi, fs.RUN_END)
+    h0 = health_in(modbus, 0, hi + RECOVER)[-1]["links"][link]
+    h1 = health_in(modbus, 0, fs.RUN_END - 0.5)[-1]["links"][link]
+    bad = {k: h1[k] - h0[k] for k in ("timeouts", "exceptions", "bad_data")}
+    figure(capsys, "link %s %s: %s fresh %s s after the end; failed reads from %g s on: %s" % (
+        link, fs.LINK_FAULTS[link], name, "never" if off is None else "%.1f" % off,
+        hi + RECOVER, bad))
+    after = polls_in(modbus, hi + RECOVER, fs.RUN_END)
+    assert after and all(not p["sensor_status"][name] & fs.STALE for p in after), \
+        "%s still stale %g s after its device recovered" % (name, RECOVER)
+    assert off is not None and off < RECOVER, off
+    assert sum(bad.values()) == 0, bad
+
+
+@pytest.mark.parametrize("link", LINKS, ids=[fs.LINK_FAULTS[k] for k in LINKS])
+def test_link_fault_on_lcm(modbus, link, capsys):
+    """estimate_t says stale; health_t counts the fault on that link and
+    on no other; a stopped device is also shown disconnected."""
+    lo, hi = fs.LINK_FAULT_T
+    mode, name = fs.LINK_FAULTS[link], fs.LINK_SENSOR[link]
+    assert all(b["sensor_status"][name] & fs.STALE for b in blocks_in(modbus, lo + 1.0, hi))
+    h0, h1 = health_in(modbus, 0, lo)[-1], health_in(modbus, 0, hi + RECOVER)[-1]
+    counts = {k: h1["links"][link][k] - h0["links"][link][k] for k in (
+        "timeouts", "exceptions", "bad_data", "reconnects", "responses")}
+    figure(capsys, "link %s %s on LCM: %s" % (link, mode, counts))
+    assert sum(counts[k] for k in LINK_COUNTER[mode]) >= 20, counts
+    for other in ("a", "f"):
+        for k in ("timeouts", "exceptions", "bad_data", "reconnects"):
+            assert h1["links"][other][k] == h0["links"][other][k], (other, k)
+    if mode == "stop":
+        assert counts["reconnects"] >= 1
+        assert any(not h["links"][link]["link_connected"] for h in health_in(modbus, lo, hi))
+        figure(capsys, "link b stopped: %.1f reconnects/s (connect works, no reply)"
+               % (counts["reconnects"] / (hi - lo)))
+    if mode == "exception":  # a device that answers is connected
+        assert all(h["links"][link]["link_connected"] for h in health_in(modbus, lo, hi))
+
+
+@pytest.mark.parametrize("link", [pytest.param(k, marks=NOT_IN_JOURNAL)
+                                  if fs.LINK_FAULTS[k] != "stop" else k for k in LINKS],
+                         ids=[fs.LINK_FAULTS[k] for k in LINKS])
+def test_link_fault_in_journal(modbus, link):
+    """A stopped device: "connection lost".  The others must be named for
+    what they are: a reconnect line now and then (three timeouts in a
+    row, which a loaded machine can give a slow device) does not say that
+    a device answers exceptions, garbage or late."""
+    lines = journal_lines(modbus, "modbus " + link)
+    if fs.LINK_FAULTS[link] != "stop":
+        lines = [ln for ln in lines if not re.search(r"connection lost|cannot connect", ln)]
+    assert lines, "nothing in the journal about link %s (%s)" % (link, fs.LINK_FAULTS[link])
+
+
+@xfail("modbus_poll.c: link_up() clears down_logged on every TCP connect, so a device "
+       "that accepts connections but never answers logs 'connection lost' and 'connected' on "
+       "every attempt (~28 lines in 5 s here) where one line per outage was meant")
+def test_stopped_device_logged_once_per_outage(modbus):
+    lost = [ln for ln in journal_lines(modbus, "modbus b") if "connection lost" in ln]
+    assert 1 <= len(lost) <= 2, "%d 'connection lost' lines for one outage" % len(lost)
+
+
+# ---- sensor faults ----
+
+SENSORS = list(fs.SENSOR_FAULTS)   # Fstuck Lspike Lnan Lrange
+SENSOR_BITS = {"stuck": fs.REJECTED | fs.FAULTY, "spike": fs.REJECTED,
+               "nan": fs.OUT_OF_RANGE, "range": fs.OUT_OF_RANGE}
+SENSOR_FLAG = {"stuck": 2, "nan": 4, "range": 4}   # header flags: faulty, out of range
+SENSOR_COUNTER = {"stuck": "rejected_outlier", "spike": "rejected_outlier",
+                  "nan": "rejected_range", "range": "rejected_range"}
+NO_SENSOR_LINE = xfail("a sensor's status changes (rejected, faulty, out of range) are in the "
+                       "registers and on LCM, but src/engine logs none of them")
+
+
+def test_sensor_faults_others_within_3_sigma(modbus, capsys):
+    """flow, the state the stuck sensor measures, is dragged by it until
+    data snooping rejects it: shown, not asserted (the other sensors'
+    calibrations, and the other states, are)."""
+    lo, hi = fs.SENSOR_FAULT_T
+    assert_within(modbus, lo - 1, fs.RUN_END, capsys, "sensor faults", skip_states=("flow",))
+    flow = max((b["state_z"]["flow"], b["t"]) for b in blocks_in(modbus, lo, hi + RECOVER))
+    figure(capsys, "sensor faults: the stuck sensor's state (flow) worst %.2f sd at %.1f s"
+           % flow)
+
+
+@pytest.mark.parametrize("name", SENSORS, ids=[fs.SENSOR_FAULTS[n] for n in SENSORS])
+def test_sensor_fault_in_registers(modbus, name, capsys):
+    lo, hi = fs.SENSOR_FAULT_T
+    mode = fs.SENSOR_FAULTS[name]
+    bits = SENSOR_BITS[mode]
+    during = polls_in(modbus, lo + DETECT, hi)
+    assert len(during) >= 5
+    hits = [p for p in during if p["sensor_status"][name] & bits]
+    if mode == "spike":    # rejected in the blocks with a spike, 30 % of the polls
+        assert len(hits) >= 2, [p["sensor_status"][name] for p in during]
+    else:
+        assert len(hits) == len(during), [p["sensor_status"][name] for p in during]
+        assert all(p["flags"] & SENSOR_FLAG[mode] for p in during), [p["flags"] for p in during]
+    # the other sensors on its link and state are not blamed
+    for p in during:
+        for other in ("L0", "F0", "Lok"):
+            assert not p["sensor_status"][other] & (fs.FAULTY | fs.OUT_OF_RANGE), (p, other)
+    # after: no fault bit, but a rejection now and then (3.29 sd: 0.1 % of
+    # a healthy sensor's rows)
+    after = polls_in(modbus, hi + RECOVER, fs.RUN_END)
+    assert after and all(not p["sensor_status"][name] & (bits & ~fs.REJECTED) for p in after)
+    assert sum(1 for p in after if p["sensor_status"][name] & fs.REJECTED) <= 2, after
+    on, off = detect_recover(modbus, name, bits, lo, hi, fs.RUN_END)
+    faulty_on, _ = detect_recover(modbus, name, fs.FAULTY, lo, hi, fs.RUN_END)
+    figure(capsys, "sensor %s %s: shown %.1f s after the start%s, clear %.1f s after the end"
+           % (name, mode, on, ", faulty after %.1f s" % faulty_on if faulty_on else "", off))
+    assert on is not None and on < DETECT and off is not None and off < RECOVER, (on, off)
+
+
+@pytest.mark.parametrize("name", SENSORS, ids=[fs.SENSOR_FAULTS[n] for n in SENSORS])
+def test_sensor_fault_on_lcm(modbus, name, capsys):
+    lo, hi = fs.SENSOR_FAULT_T
+    mode = fs.SENSOR_FAULTS[name]
+    blocks = blocks_in(modbus, lo + DETECT, hi)
+    hits = sum(1 for b in blocks if b["sensor_status"][name] & SENSOR_BITS[mode])
+    assert hits >= (2 if mode == "spike" else len(blocks)), (hits, len(blocks))
+    if mode in ("nan", "range"):   # never a row
+        assert all(b["rows"][name] == 0 for b in blocks)
+    key = SENSOR_COUNTER[mode]
+    h0, h1 = health_in(modbus, 0, lo)[-1], health_in(modbus, 0, hi)[-1]
+    figure(capsys, "sensor %s %s on LCM: %s +%d" % (name, mode, key,
+                                                     h1["global"][key] - h0["global"][key]))
+    assert h1["global"][key] - h0["global"][key] >= 5
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=NO_SENSOR_LINE) for n in SENSORS],
+                         ids=[fs.SENSOR_FAULTS[n] for n in SENSORS])
+def test_sensor_fault_in_journal(modbus, name):
+    assert journal_lines(modbus, name), "nothing in the journal about sensor %s" % name
+
+
+# ---- overload: the queue fills ----
+
+def test_overload_others_within_3_sigma(overload, capsys):
+    assert overload["fkfd_alive"] and overload["fkfd_rc"] == 0
+    assert_within(overload, 3.0, fs.OVERLOAD_END, capsys, "overload")
+
+
+def test_overload_on_lcm(overload, capsys):
+    """health_t's queue_drops: on link q, not on a or f; every sensor of q
+    still has rows in every block, none goes stale."""
+    hs = health_in(overload, 0, fs.OVERLOAD_END - 0.5)
+    h0, h1 = hs[0], hs[-1]
+    drops = {k: h1["links"][k]["queue_drops"] - h0["links"][k]["queue_drops"] for k in "aqf"}
+    got = h1["links"]["q"]["samples"] - h0["links"]["q"]["samples"]
+    t_first = first_time(hs, lambda h: h["links"]["q"]["queue_drops"] > 0)
+    figure(capsys, "overload: link q delivered %d samples, dropped %d (%.0f %%); first drop "
+           "reported at %.1f s" % (got, drops["q"], 100.0 * drops["q"] / (got + drops["q"]),
+                                   t_first))
+    assert drops["q"] > max(100, 0.1 * (got + drops["q"])), (drops, got)
+    assert drops["a"] == 0 and drops["f"] == 0, drops
+    bs = blocks_in(overload, 2.0, fs.OVERLOAD_END - 0.5)
+    for b in bs:
+        for n in fs.OVERLOAD_NAMES:
+            assert not b["sensor_status"][n] & fs.STALE, (b["t"], n)
+    for n in fs.OVERLOAD_NAMES:
+        with_rows = sum(1 for b in bs if b["rows"][n] >= 1)
+        assert with_rows >= 0.9 * len(bs), (n, with_rows, len(bs))
+
+
+@xfail("the register map has no queue-drop (or late-sample) count: the snapshot has "
+       "queue_drops and late_samples but regmap.c encodes neither, and no sensor's status "
+       "changes, so the registers show nothing of a link losing 20 % of its samples")
+def test_overload_in_registers(overload):
+    first, last = overload["polls"][0]["counters"], overload["polls"][-1]["counters"]
+    grew = [k for k in last if "drop" in k and last[k] > first.get(k, 0)]
+    assert grew, "no register counts the dropped samples (header counters: %s)" % sorted(last)
+
+
+@xfail("queue drops reach the journal only in the status line logged once a minute "
+       "(daemon.c report_status); nothing says so when drops begin")
+def test_overload_in_journal(overload):
+    assert any("drop" in ln for ln in overload["journal"].splitlines())
+
+
+# ---- in user-mode Linux: the wall clock stepped ----
+#
+# Why UML and not libfaketime: the clock must really be stepped, as
+# chrony or an operator's `date -s` steps it: CLOCK_REALTIME jumps for
+# every process and for the kernel itself (SO_TIMESTAMPNS stamps of CAN
+# frames, realtime timers), CLOCK_MONOTONIC does not.  libfaketime only
+# changes what the preloaded process's libc calls return (and with
+# DONT_FAKE_MONOTONIC=1 leaves the monotonic clock alone): the kernel's
+# own stamps, and any clock read that bypasses libc's wrappers, keep the
+# real time, so a mixed-up clock would go unseen.  CLOCK_REALTIME has no
+# namespace; inside UML `date -s` steps that kernel's clock only.
+# fault_scenario.py refuses to step a clock outside UML.
+
+def steps(uml, what):
+    return [s for s in uml["steps"] if s[1] == what]
+
+
+def test_wall_clock_steps_others_within_3_sigma(uml, capsys):
+    assert uml["fkfd_alive"] and uml["fkfd_rc"] == 0
+    (t1, _, d1, _, _), (t2, _, d2, _, _) = steps(uml, "clock")
+    assert (d1, d2) == (3600.0, -7200.0)
+    assert_within(uml, t1 - 1.0, fs.BUSOFF_T[0], capsys, "wall clock +1 h, -2 h")
+
+
+def test_wall_clock_steps_blocks_carry_on(uml, capsys):
+    """The blocks keep their monotonic schedule: none missing, none twice,
+    ten a second of the plant's (monotonic) clock as the registers show
+    them; every sensor, the CAN ones too (their kernel stamps are
+    CLOCK_REALTIME), has rows through both steps and none goes stale."""
+    (t1, *_), (t2, *_) = steps(uml, "clock")
+    nums = [b["block"] for b in blocks_in(uml, 0, fs.BUSOFF_T[0])]
+    assert nums == list(range(nums[0], nums[0] + len(nums))), "blocks missing or repeated"
+    polls = polls_in(uml, 0, fs.BUSOFF_T[0])
+    p0 = polls[0]
+    lag = [p["block"] - p0["block"] - (p["t"] - p0["t"]) / fs.BLOCK for p in polls]
+    figure(capsys, "wall clock steps: blocks published vs 10/s of the monotonic clock: "
+           "%+.1f .. %+.1f blocks" % (min(lag), max(lag)))
+    assert all(abs(x) <= 5 for x in lag), lag
+    for b in blocks_in(uml, t1 - 1.0, fs.BUSOFF_T[0]):
+        for n in fs.UML_NAMES:
+            assert not b["sensor_status"][n] & fs.STALE, (b["t"], n)
+    rowless = {n: sum(1 for b in blocks_in(uml, t1 - 0.5, t2 + 1.0) if b["rows"][n] == 0)
+               for n in fs.UML_NAMES}
+    figure(capsys, "wall clock steps: blocks without a row around them: %s" % rowless)
+    assert all(v <= 3 for v in rowless.values()), rowless
+
+
+def test_wall_clock_steps_in_registers_and_on_lcm(uml, capsys):
+    """time.s (registers) and utime (LCM) are the wall clock at
+    publication: they step with it, by the step."""
+    (t1, _, d1, _, _), (t2, _, d2, _, _) = steps(uml, "clock")
+
+    def offset(rows, lo, hi):
+        xs = sorted(wall - t for t, wall in rows if lo <= t < hi)
+        assert xs, (lo, hi)
+        return xs[len(xs) // 2]
+    lcm = uml["utime"]
+    regs = [(p["t"], p["time_s"]) for p in uml["polls"]]
+    for rows, what in ((lcm, "LCM utime"), (regs, "registers time.s")):
+        a, b = offset(rows, t1 - 2.0, t1 - 0.5), offset(rows, t1 + 0.5, t2 - 0.5)
+        c = offset(rows, t2 + 0.5, fs.BUSOFF_T[0])
+        figure(capsys, "%s stepped by %+.1f s and %+.1f s" % (what, b - a, c - b))
+        assert abs(b - a - d1) < 1.0 and abs(c - b - d2) < 1.0, (what, a, b, c)
+
+
+@xfail("fkfd does not notice a wall-clock step: nothing in the journal says why time.s "
+       "and utime jumped (chronyd and systemd log a step; fkfd could compare CLOCK_REALTIME "
+       "- CLOCK_MONOTONIC block by block)")
+def test_wall_clock_steps_in_journal(uml):
+    assert any(re.search(r"\bclock\b|wall.clock|stepped", ln)
+               for ln in uml["journal"].splitlines())
+
+
+# ---- in user-mode Linux: CAN bus-off ----
+
+def test_bus_off_others_within_3_sigma(uml, capsys):
+    lo, hi = fs.BUSOFF_T
+    assert_within(uml, lo - 1.0, fs.UML_END - 0.5, capsys, "CAN bus-off")
+
+
+def test_bus_off_in_registers(uml, capsys):
+    lo, hi = fs.BUSOFF_T
+    during = polls_in(uml, lo + 1.0, hi)
+    assert len(during) >= 5
+    for p in during:
+        for n in ("C1", "C2"):
+            assert p["sensor_status"][n] & fs.STALE, (p["t"], n)
+        for n in ("L0", "T0", "Lok"):
+            assert not p["sensor_status"][n] & fs.STALE, (p["t"], n)
+        assert p["flags"] & 1
+    after = polls_in(uml, hi + RECOVER, fs.UML_END - 0.5)
+    assert after and all(not p["sensor_status"][n] & fs.STALE for p in after
+                         for n in ("C1", "C2")), after
+    on, off = detect_recover(uml, "C1", fs.STALE, lo, hi, fs.UML_END - 0.5)
+    figure(capsys, "CAN bus-off: C1 stale %.1f s after, fresh %.1f s after the restart"
+           % (on, off))
+    assert on is not None and on < DETECT and off is not None and off < RECOVER
+
+
+def test_bus_off_on_lcm(uml):
+    """health_t: bus0 disconnected from the bus-off to the restart, an
+    exception (error frame) counted for each; link a untouched."""
+    lo, hi = fs.BUSOFF_T
+    before = health_in(uml, 0, lo)[-1]["links"]
+    during = health_in(uml, lo + 0.5, hi)
+    after = health_in(uml, hi + 1.0, fs.UML_END - 0.5)
+    assert before["bus0"]["link_connected"] == 1
+    assert during and all(h["links"]["bus0"]["link_connected"] == 0 for h in during)
+    assert after and all(h["links"]["bus0"]["link_connected"] == 1 for h in after)
+    assert after[-1]["links"]["bus0"]["exceptions"] - before["bus0"]["exceptions"] == 2
+    assert all(h["links"]["a"]["link_connected"] == 1 for h in during)
+
+
+def test_bus_off_in_journal(uml):
+    lines = journal_lines(uml, "bus0")
+    assert any("bus-off" in ln for ln in lines), lines
+
+
+@xfail("drivers/can/can.c logs error frames through one rate limiter (one line per 10 s): the "
+       "controller's restart 4 s after a bus-off is suppressed, so the journal shows the bus "
+       "going off and never coming back")
+def test_bus_restart_in_journal(uml):
+    lines = journal_lines(uml, "bus0")
+    assert any("restarted" in ln for ln in lines), lines
