@@ -41,6 +41,9 @@ import plantrun as pr  # noqa: E402
 from plantrun import fkfdrun  # noqa: E402
 
 BLOCK = 0.1
+# plantsim's seeds (its noise): FKFD_FAULTS_SEED=N moves all three; the
+# findings and every failure name the one used
+SEED = int(os.environ.get("FKFD_FAULTS_SEED", "20261215"))
 GRACE = 0.25 * BLOCK  # fkfd's default grace
 STALE, REJECTED, FAULTY, OUT_OF_RANGE, NO_DATA = 1, 2, 4, 8, 16
 
@@ -68,7 +71,15 @@ PLANT_STATES = [
 ]
 
 
-def sensor(name, link, address, state, sigma, bias_prior=None, more=""):
+# stale after 1 s without a sample (2 s inside UML, slower still), not
+# the default 3 polls (0.3 s): a loaded 2-core machine (load 9 seen)
+# holds a poll back that long, and a healthy sensor going stale then is
+# the machine's doing, not a fault's
+STALE_S, UML_STALE_S = 1.0, 2.0
+STALE_AFTER = " stale_after = %g;" % STALE_S
+
+
+def sensor(name, link, address, state, sigma, bias_prior=None, more=STALE_AFTER):
     keys = "reference = true;" if bias_prior is None else "bias = %g;" % bias_prior
     return ('{ name = "%s"; link = "%s"; address = %d; sigma = %g; measures = { %s = 1.0; };\n'
             '     %s%s }' % (name, link, address, sigma, state, keys, more))
@@ -94,11 +105,11 @@ DEVICE_LATENCY = 0.02
 SENSOR_FAULTS = {"Fstuck": "stuck", "Lspike": "spike", "Lnan": "nan", "Lrange": "range"}
 SENSOR_FAULT_T = (15.0, 20.0)
 SPIKE = (0.5, 0.3)        # size (50 sigma), probability per tick
-OUT_OF_RANGE_VALUE = 50.0  # R's range is [0, 10]
+OUT_OF_RANGE_VALUE = 50.0  # Lrange's range is [0, 10]
 RUN_END = 25.0
 TRUE_BIAS = {"L2": -0.08, "Lstop": 0.05, "Lexc": -0.04, "Lgarb": 0.03, "Lslow": -0.06,
-             "F1": -0.07, "Fstuck": 0.04, "Lspike": -0.05, "Lnan": 0.06, "Lrange": 0.02, "Lok": -0.03,
-             "Tok": 1.5}
+             "F1": -0.07, "Fstuck": 0.04, "Lspike": -0.05, "Lnan": 0.06, "Lrange": 0.02,
+             "Lok": -0.03, "Tok": 1.5}
 NAMES = ["L0", "T0", "F0", "F1", "L2"] + list(LINK_SENSOR.values()) + list(SENSOR_FAULTS) + [
     "Lok", "Tok"]
 
@@ -110,7 +121,8 @@ def modbus_config(ports, server_port, lcm_url, more=()):
         sensor("L0", "a", 0, "level", 0.005),
         sensor("T0", "a", 10, "temp", 0.1),
         ('{ name = "L2"; link = "a"; address = 2; type = "int16"; scale = 0.001; sigma = 0.01;\n'
-         '     measures = { level = 1.0; }; bias = 0.2; range = [0.0, 10.0]; }'),
+         '     measures = { level = 1.0; }; bias = 0.2; range = [0.0, 10.0];%s }'
+         % STALE_AFTER),
     ] + [sensor(LINK_SENSOR[k], k, 0, "level", 0.01, 0.2) for k in "bcde"] + [
         sensor("F0", "a", 20, "flow", 0.02),
         sensor("F1", "a", 22, "flow", 0.02, 0.2),
@@ -118,7 +130,8 @@ def modbus_config(ports, server_port, lcm_url, more=()):
         sensor("Lspike", "f", 2, "level", 0.01, 0.2),
         sensor("Lnan", "f", 4, "level", 0.01, 0.2),
         ('{ name = "Lrange"; link = "f"; address = 6; type = "int16"; scale = 0.001;\n'
-         '     sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; range = [0.0, 10.0]; }'),
+         '     sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; range = [0.0, 10.0];%s }'
+         % STALE_AFTER),
         sensor("Lok", "f", 8, "level", 0.01, 0.2),
         sensor("Tok", "f", 10, "temp", 0.2, 5.0),
     ]
@@ -347,7 +360,8 @@ def modbus_run(out):
     stack = pr.Stack(out)
     try:
         extra = sum((["--fault", a] for a in modbus_faults()), [])
-        sim = stack.serve_plant(conf, plant, ports[:6], seed=20261215, extra=extra)
+        f["seed"] = SEED
+        sim = stack.serve_plant(conf, plant, ports[:6], seed=SEED, extra=extra)
         clock = PlantClock(sim.truth)
         daemon, reader = stack.serve_fkfd(conf, ports[6])
         reader.close()
@@ -375,7 +389,8 @@ def modbus_run(out):
 
 # ---- overload: a link that delivers far more than its queue holds ----
 
-OVERLOAD_END = 10.0
+OVERLOAD_END = 12.0
+OVERLOAD_CHECK = 5.0  # from here on (Tok's start-up transient reached 2.9 sd at 3 s)
 OVERLOAD_NAMES = ["L0", "T0", "Lok", "Tok"] + ["Q%d" % i for i in range(8)]
 
 
@@ -397,10 +412,7 @@ def overload_run(out):
     sensors = [sensor("L0", "a", 0, "level", 0.005), sensor("T0", "a", 10, "temp", 0.1),
                sensor("Lok", "f", 0, "level", 0.01, 0.2),
                sensor("Tok", "f", 2, "temp", 0.2, 5.0)]
-    # stale_after: the default would be 60 ms, three polls, about the
-    # time between two drains
-    sensors += [sensor("Q%d" % i, "q", 2 * i, "level", 0.01, 0.2, more=" stale_after = 0.3;")
-                for i in range(8)]
+    sensors += [sensor("Q%d" % i, "q", 2 * i, "level", 0.01, 0.2) for i in range(8)]
     text = fkfdrun.config_text(
         STATES[:2], [fkfdrun.tcp_link("a", pa), fast, fkfdrun.tcp_link("f", pf)], sensors, ps,
         more=['lcm = { enabled = true; url = "file://%s?mode=w"; };' % lcm_log,
@@ -415,7 +427,8 @@ def overload_run(out):
                                     [plant_sensor(n, b) for n, b in bias.items()]))
     stack = pr.Stack(out)
     try:
-        sim = stack.serve_plant(conf, plant, (pa, pq, pf), seed=20261216)
+        f["seed"] = SEED + 1
+        sim = stack.serve_plant(conf, plant, (pa, pq, pf), seed=SEED + 1)
         clock = PlantClock(sim.truth)
         daemon, reader = stack.serve_fkfd(conf, ps)
         reader.close()
@@ -439,15 +452,17 @@ def overload_run(out):
 # ---- inside user-mode Linux: wall-clock steps, then CAN bus-off ----
 
 CAN_LINK = '{ name = "bus0"; type = "can"; interface = "vcan0"; fd = false; }'
-UML_MODBUS = [sensor("L0", "a", 0, "level", 0.005), sensor("T0", "a", 10, "temp", 0.1),
-              sensor("Lok", "a", 2, "level", 0.01, 0.2)]
+UML_STALE = " stale_after = %g;" % UML_STALE_S
+UML_MODBUS = [sensor("L0", "a", 0, "level", 0.005, more=UML_STALE),
+              sensor("T0", "a", 10, "temp", 0.1, more=UML_STALE),
+              sensor("Lok", "a", 2, "level", 0.01, 0.2, more=UML_STALE)]
 UML_CAN = [
     """{ name = "C1"; link = "bus0"; can_id = 0x181; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.001; period = 0.1; sigma = 0.01;
-    measures = { level = 1.0; }; bias = 0.2; }""",
+    measures = { level = 1.0; }; bias = 0.2; stale_after = 2.0; }""",
     """{ name = "C2"; link = "bus0"; can_id = 0x182; start_bit = 0; length = 16;
     byte_order = "intel"; signed = true; scale = 0.01; period = 0.1; sigma = 0.2;
-    measures = { temp = 1.0; }; bias = 5.0; }""",
+    measures = { temp = 1.0; }; bias = 5.0; stale_after = 2.0; }""",
 ]
 UML_NAMES = ["L0", "T0", "Lok", "C1", "C2"]
 # the Modbus plant without a random walk, so that canplant (on its clock,
@@ -501,7 +516,8 @@ def uml_run(out, f):
     stack = pr.Stack(out)
     steps = []
     try:
-        sim = stack.serve_plant(modbus_only, plant, (pa,), seed=20261217, timeout=15)
+        f["seed"] = SEED + 2
+        sim = stack.serve_plant(modbus_only, plant, (pa,), seed=SEED + 2, timeout=15)
         clock = PlantClock(sim.truth)
         can_truth = os.path.join(out, "can-truth.csv")
         cp = stack.start("canplant", [sys.executable, os.path.join(pr.ROOT, "tools",
