@@ -210,7 +210,8 @@ int can_parse_sensor(cfg_ctx *ctx, cfg_sensor *cs, const config_setting_t *e,
     }
     if (s->has_mux && fits(max, s->mux.start_bit, s->mux.length, s->mux.byte_order)) {
         snprintf(key, sizeof key, "%s.mux", path);
-        return cfg_fail(ctx, e, key, "multiplexor bits do not fit in %s", what);
+        return cfg_fail(ctx, cfg_seen_key(seen, "mux") ? cfg_seen_key(seen, "mux") : e, key,
+                        "multiplexor bits do not fit in %s", what);
     }
     if (!cfg_seen_key(seen, "period"))
         s->period = cfg_config(ctx)->block_period;

@@ -62,10 +62,21 @@ static const cfg_key sensor_keys[] = {
              "byte order of 32-bit types, A most significant", .order = 70),
 };
 
+/* 0 is broadcast on a serial line: nobody answers a read to it, and the
+ * poller would refuse the link at start (modbus_poll.c) */
+static int rtu_unit_0(cfg_ctx *ctx, const config_setting_t *at, const char *path)
+{
+    char key[128];
+    snprintf(key, sizeof key, "%s.unit_id", path);
+    return cfg_fail(ctx, at, key,
+                    "must be 1..247 on an rtu link (0 is broadcast: no device answers it)");
+}
+
 static int parse_link(cfg_ctx *ctx, cfg_link *l, const cfg_seen *seen, const char *path)
 {
-    (void)path;
     mb_link_cfg *c = mb_link_edit(l);
+    if (l->bus_type == MB_RTU && c->unit_id == 0)
+        return rtu_unit_0(ctx, cfg_seen_key(seen, "unit_id"), path);
     if (!cfg_seen_key(seen, "poll_period"))
         c->poll_period = cfg_config(ctx)->block_period;
     if (!cfg_seen_key(seen, "timeout")) {
@@ -86,6 +97,8 @@ static int parse_sensor(cfg_ctx *ctx, cfg_sensor *s, const config_setting_t *e,
     char key[128];
     if (!cfg_seen_key(seen, "unit_id"))
         m->unit_id = mb_link_of(l)->unit_id;
+    else if (l->bus_type == MB_RTU && m->unit_id == 0)
+        return rtu_unit_0(ctx, cfg_seen_key(seen, "unit_id"), path);
     s->sample_period = mb_link_of(l)->poll_period;
     unsigned last = (unsigned)m->address + mbd_reg_count(m->type) - 1;
     if (last > 65535) {

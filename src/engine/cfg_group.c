@@ -91,6 +91,8 @@ static void store_uint(void *p, size_t size, unsigned long long v)
 
 static int in_range(const cfg_key *k, double v)
 {
+    if ((k->flags & CK_OFF_OR_MIN) && v == 0)
+        return 1;
     int lo = (k->flags & CK_MIN_OPEN) ? v > k->min : v >= k->min;
     int hi = (k->flags & CK_MAX_OPEN) ? v < k->max : v <= k->max;
     return lo && hi;
@@ -100,6 +102,10 @@ static int range_fail(cfg_ctx *ctx, const config_setting_t *m, const char *key, 
                       const char *got)
 {
     char a[32], b[32];
+    if (k->flags & CK_OFF_OR_MIN)
+        return cfg_fail(ctx, m, key, "must be 0 (off) or in %c%s, %s%c (got %s)",
+                        k->flags & CK_MIN_OPEN ? '(' : '[', cfg_num(k->min, a, sizeof a),
+                        cfg_num(k->max, b, sizeof b), k->flags & CK_MAX_OPEN ? ')' : ']', got);
     if (k->max == HUGE_VAL)
         return cfg_fail(ctx, m, key, "must be %s %s (got %s)", k->flags & CK_MIN_OPEN ? ">" : ">=",
                         cfg_num(k->min, a, sizeof a), got);

@@ -43,7 +43,8 @@ enum {
     CK_NONEMPTY = 1 << 9,  /* string: must not be "" */
     CK_LATE = 1 << 10,     /* required, but code reports it missing when it gets
                               there, so that errors come in the file's order */
-    CK_LINK_TYPE = 1 << 11 /* enum whose choices are the link types of the buses */
+    CK_LINK_TYPE = 1 << 11, /* enum whose choices are the link types of the buses */
+    CK_OFF_OR_MIN = 1 << 12 /* number: 0 (off), or within [min, max] */
 };
 
 typedef struct cfg_table cfg_table;

@@ -7,6 +7,7 @@
 
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 fkfd_config *cfg_config(cfg_ctx *ctx)
@@ -109,7 +110,12 @@ const char *cfg_type_name(int type)
 
 const char *cfg_num(double v, char *buf, size_t size)
 {
+    /* exact, but 1e+12 rather than 1000000000000 when that is the same number */
+    char s[32];
     snprintf(buf, size, "%.15g", v);
+    snprintf(s, sizeof s, "%g", v);
+    if (strlen(buf) >= 10 && strtod(s, NULL) == v)
+        snprintf(buf, size, "%s", s);
     return buf;
 }
 

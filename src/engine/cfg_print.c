@@ -45,9 +45,9 @@ static void range_text(const cfg_key *k, char *buf, size_t size)
             snprintf(buf, size, "%s %s", k->flags & CK_MIN_OPEN ? ">" : ">=",
                      cfg_num(k->min, a, sizeof a));
         else
-            snprintf(buf, size, "%c%s, %s%c", k->flags & CK_MIN_OPEN ? '(' : '[',
-                     cfg_num(k->min, a, sizeof a), cfg_num(k->max, b, sizeof b),
-                     k->flags & CK_MAX_OPEN ? ')' : ']');
+            snprintf(buf, size, "%s%c%s, %s%c", k->flags & CK_OFF_OR_MIN ? "0 or " : "",
+                     k->flags & CK_MIN_OPEN ? '(' : '[', cfg_num(k->min, a, sizeof a),
+                     cfg_num(k->max, b, sizeof b), k->flags & CK_MAX_OPEN ? ')' : ']');
     } else if (k->type == CK_BOOL) {
         snprintf(buf, size, "true|false");
     } else {

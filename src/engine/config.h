@@ -15,6 +15,10 @@
 #define CFG_MAX_STATES 64
 #define CFG_MAX_LINKS 64
 #define CFG_MAX_SENSORS 1024
+/* Most |entry| of dynamics: a state multiplied by more per block leaves
+ * what any sensor can measure (the core's FKF_MAX_MAGNITUDE, 1e12) within
+ * two blocks, and 1e300 overflows the first step's A C A'. */
+#define CFG_MAX_DYNAMICS 1e6
 #define CFG_MAX_SECTIONS 4
 #define CFG_ERROR_MAX 512
 /* Room for a bus's own part of a link, of a sensor, and for an output's

@@ -6,7 +6,9 @@
  * (its derived defaults, files, checks across its keys) its hooks do.
  */
 #include "cfg_ctx.h"
+#include "fkf.h" /* FKF_MAX_MAGNITUDE, FKF_MIN_SIGMA */
 
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -100,6 +102,20 @@ int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list)
     return 0;
 }
 
+/* A coefficient of the core's model (h, A): 0, or a magnitude the core's
+ * products neither overflow nor underflow with (its row check,
+ * FKF_ROW_RANGE, skips a row with |h| beyond FKF_MAX_MAGNITUDE). */
+static int check_coef(cfg_ctx *ctx, const config_setting_t *e, const char *key, double v,
+                      double max)
+{
+    char got[32], a[32], b[32];
+    if (v == 0 || (fabs(v) >= FKF_MIN_SIGMA && fabs(v) <= max))
+        return 0;
+    return cfg_fail(ctx, e, key, "must be 0 or of magnitude in [%s, %s] (got %s)",
+                    cfg_num(FKF_MIN_SIGMA, a, sizeof a), cfg_num(max, b, sizeof b),
+                    cfg_num(v, got, sizeof got));
+}
+
 int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s)
 {
     fkfd_config *cfg = ctx->cfg;
@@ -117,11 +133,12 @@ int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s)
                         len);
     for (int i = 0; i < len; i++) {
         const config_setting_t *e = config_setting_get_elem(s, (unsigned)i);
-        if (!cfg_get_number(e, &cfg->A[i])) {
-            snprintf(key, sizeof key, "dynamics.[%d]", i);
+        snprintf(key, sizeof key, "dynamics.[%d]", i);
+        if (!cfg_get_number(e, &cfg->A[i]))
             return cfg_fail(ctx, e, key, "expected a float, got %s",
                             cfg_type_name(config_setting_type(e)));
-        }
+        if (check_coef(ctx, e, key, cfg->A[i], CFG_MAX_DYNAMICS))
+            return -1;
     }
     return 0;
 }
@@ -207,6 +224,8 @@ static int parse_measures(cfg_ctx *ctx, const config_setting_t *ms, const char *
         if (!cfg_get_number(m, &v))
             return cfg_fail(ctx, m, key, "expected a float, got %s",
                             cfg_type_name(config_setting_type(m)));
+        if (check_coef(ctx, m, key, v, FKF_MAX_MAGNITUDE))
+            return -1;
         s->h[st] = v;
         nonzero += v != 0;
     }

@@ -6,6 +6,7 @@
  * in both directions.
  */
 #include "cfg_ctx.h"
+#include "fkf.h" /* the core's limits: what it refuses, the configuration refuses first */
 
 #include <stdbool.h>
 #include <string.h>
@@ -32,10 +33,14 @@ static const cfg_key state_keys[] = {
              "state name, unique; used in output columns and measures",
              .range_text = "[A-Za-z][A-Za-z0-9_]*, < " CK_STR(CFG_NAME_MAX) " chars"),
     KEY_STRING("unit", "", 0, CK_AT(cfg_state, unit), "engineering unit, for display only"),
-    KEY_FLOAT("initial", 0, -INF, INF, 0, CK_AT(cfg_state, initial), "initial estimate x0"),
-    KEY_FLOAT("initial_sigma", 1000, 0, INF, CK_MIN_OPEN, CK_AT(cfg_state, initial_sigma),
-              "standard deviation of the initial estimate"),
-    KEY_FLOAT("process_noise", 0.01, 0, INF, 0, CK_AT(cfg_state, process_noise),
+    /* magnitudes within the core's FKF_MAX_MAGNITUDE and sigmas within
+     * [FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE]: beyond, the squares and
+     * products of a step overflow or underflow and every block fails */
+    KEY_FLOAT("initial", 0, -FKF_MAX_MAGNITUDE, FKF_MAX_MAGNITUDE, 0, CK_AT(cfg_state, initial),
+              "initial estimate x0"),
+    KEY_FLOAT("initial_sigma", 1000, FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE, 0,
+              CK_AT(cfg_state, initial_sigma), "standard deviation of the initial estimate"),
+    KEY_FLOAT("process_noise", 0.01, 0, FKF_MAX_MAGNITUDE, 0, CK_AT(cfg_state, process_noise),
               "random walk, unit per sqrt(s): variance grows by process_noise^2 * block_period "
               "per block"),
 };
@@ -56,25 +61,32 @@ static const cfg_key sensor_keys[] = {
              "sensor name (tag), unique; used in replay input and output", .order = 10),
     KEY_NEED("link", CK_STRING, 0, CK_CODE, "the link it is polled over",
              .range_text = "a link's name", .order = 20),
-    KEY_FLOAT("scale", 1, -INF, INF, CK_NONZERO, CK_AT(cfg_sensor, scale),
-              "engineering value = raw * scale + offset", .range_text = "!= 0", .order = 80),
-    KEY_FLOAT("offset", 0, -INF, INF, 0, CK_AT(cfg_sensor, offset),
+    /* a value beyond FKF_MAX_MAGNITUDE is never used by the core */
+    KEY_FLOAT("scale", 1, -FKF_MAX_MAGNITUDE, FKF_MAX_MAGNITUDE, CK_NONZERO,
+              CK_AT(cfg_sensor, scale), "engineering value = raw * scale + offset",
+              .range_text = "[-1e+12, 1e+12], != 0", .order = 80),
+    KEY_FLOAT("offset", 0, -FKF_MAX_MAGNITUDE, FKF_MAX_MAGNITUDE, 0, CK_AT(cfg_sensor, offset),
               "engineering value = raw * scale + offset", .order = 90),
     KEY_STRING("unit", "", 0, CK_AT(cfg_sensor, unit), "engineering unit, for display only",
                .order = 100),
-    KEY_NEED("sigma", CK_FLOAT, CK_MIN_OPEN, CK_AT(cfg_sensor, sigma),
-             "noise standard deviation, engineering units", .min = 0, .max = INF, .order = 110),
+    /* the core skips every row whose sigma is outside this (FKF_ROW_SIGMA) */
+    KEY_NEED("sigma", CK_FLOAT, 0, CK_AT(cfg_sensor, sigma),
+             "noise standard deviation, engineering units", .min = FKF_MIN_SIGMA,
+             .max = FKF_MAX_MAGNITUDE, .order = 110),
     KEY_NEED("measures", CK_MAP, 0, CK_CODE,
              "what it measures: sum of coefficient * state (the row h)",
              .range_text = "{ state = coefficient; ... }", .order = 120),
     KEY_BOOL("reference", false, 0, CK_AT(cfg_sensor, reference),
              "trusted: no calibration terms (bias, drift, gain must be absent or 0)", .order = 130),
-    KEY_FLOAT("bias", 0, 0, INF, 0, CK_AT(cfg_sensor, bias_sigma),
+    KEY_FLOAT("bias", 0, FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE, CK_OFF_OR_MIN,
+              CK_AT(cfg_sensor, bias_sigma),
               "prior sd of a constant offset, engineering units; 0: no bias term", .order = 140),
-    KEY_FLOAT("drift", 0, 0, INF, 0, CK_AT(cfg_sensor, drift_sigma),
+    KEY_FLOAT("drift", 0, FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE, CK_OFF_OR_MIN,
+              CK_AT(cfg_sensor, drift_sigma),
               "prior sd of a drift rate, engineering units per second; 0: no drift term",
               .order = 150),
-    KEY_FLOAT("gain", 0, 0, INF, 0, CK_AT(cfg_sensor, gain_sigma),
+    KEY_FLOAT("gain", 0, FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE, CK_OFF_OR_MIN,
+              CK_AT(cfg_sensor, gain_sigma),
               "prior sd of the span error, a fraction (0.01 = 1 %); 0: no gain term", .order = 160),
     KEY_NEST("range", CK_ARRAY, 0, NULL, "values outside are discarded as implausible",
              .def_text = "[-1e30, 1e30]", .range_text = "[min, max], min < max", .order = 170),

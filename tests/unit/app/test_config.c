@@ -455,11 +455,11 @@ static void test_err_ranges(void)
                "t.conf:8: links.plc1.port: out of range [1, 65535] (got 70000)");
     EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = -1; "
                              "measures = { level = 1; }; bias = 1;")),
-               "t.conf:16: sensors.LT103.sigma: must be > 0 (got -1)");
+               "t.conf:16: sensors.LT103.sigma: out of range [1e-12, 1e+12] (got -1)");
     EXPECT_ERR(BASE(.state = "initial_sigma = 0;"),
-               "t.conf:4: states.level.initial_sigma: must be > 0 (got 0)");
+               "t.conf:4: states.level.initial_sigma: out of range [1e-12, 1e+12] (got 0)");
     EXPECT_ERR(BASE(.state = "process_noise = -0.5;"),
-               "t.conf:4: states.level.process_noise: must be >= 0 (got -0.5)");
+               "t.conf:4: states.level.process_noise: out of range [0, 1e+12] (got -0.5)");
     EXPECT_ERR(BASE(.top = "calibration = { window = -1; };"),
                "t.conf:2: calibration.window: out of range [0, 10000000] (got -1)");
     EXPECT_ERR(BASE(.top = "calibration = { forgetting = 0; };"),
@@ -491,7 +491,7 @@ static void test_err_ranges(void)
     EXPECT_OK(BASE(.s3 = S3("link = \"plc1\"; address = 65535; type = \"uint16\"; sigma = 1; "
                             "measures = { level = 1; }; bias = 1;")));
     EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = -0.1;")),
-               "t.conf:16: sensors.LT103.bias: must be >= 0 (got -0.1)");
+               "t.conf:16: sensors.LT103.bias: must be 0 (off) or in [1e-12, 1e+12] (got -0.1)");
     EXPECT_ERR(BASE(.end = "modbus_server = { max_clients = 0; };"),
                "t.conf:18: modbus_server.max_clients: out of range [1, 1000] (got 0)");
     EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; stale_after = 0;")),
@@ -798,7 +798,7 @@ static void test_err_syntax_and_files(void)
                "  sigma = 0; measures = { x = 1; }; reference = true; } );\n");
     fclose(f);
     EXPECT_ERR(config_load(cfg, fkfd_schema(), path, err, sizeof err),
-               "sensors.conf:2: sensors.s.sigma: must be > 0 (got 0)");
+               "sensors.conf:2: sensors.s.sigma: out of range [1e-12, 1e+12] (got 0)");
     unlink(part);
     unlink(path);
     rmdir(dir);
