@@ -42,6 +42,26 @@ typedef struct cfg_merged {
     size_t n_link_types;
 } cfg_merged;
 
+/* A configuration is a few hundred lines; anything this big (all its
+ * files together) is a wrong file, and reading it whole would only waste
+ * memory. */
+#define CFG_FILE_MAX (16u << 20)
+/* the file and those it includes */
+#define CFG_MAX_SOURCES 64
+
+/* From line at of the expanded text on: file's lines from line on. */
+typedef struct cfg_segment {
+    int at, file, line;
+} cfg_segment;
+
+/* What cfg_source.c made of the file's @include (freed at the end of a load). */
+typedef struct cfg_source {
+    char *files[CFG_MAX_SOURCES]; /* as named in messages; [0] the file itself */
+    size_t n_files;
+    cfg_segment *segs;
+    size_t n_segs, cap_segs;
+} cfg_source;
+
 struct cfg_ctx {
     const char *file;       /* as given by the caller */
     char *err;
@@ -53,6 +73,7 @@ struct cfg_ctx {
     const config_setting_t *sensor_group[CFG_MAX_SENSORS];
     const char *dir;        /* the config file's folder, NULL: cwd */
     void *link_scratch[CFG_MAX_LINKS];
+    cfg_source src;
     cfg_merged m;
 };
 
@@ -77,6 +98,16 @@ typedef struct cfg_scope {
 int cfg_parse_keys(cfg_ctx *ctx, const config_setting_t *group, const char *path,
                    const cfg_key *const *keys, const cfg_bus *const *owner, size_t n,
                    const cfg_scope *scope, cfg_seen *seen);
+
+/* cfg_source.c: text (len bytes, the file ctx->file, relative @include
+ * paths from dir, NULL: the working directory) with every @include
+ * expanded, into *out (malloc'd); 0, or -1 with the message in ctx.
+ * cfg_source_line maps a line of *out to its file and line;
+ * cfg_source_map does so for every setting libconfig made of *out. */
+int cfg_source_expand(cfg_ctx *ctx, const char *text, size_t len, const char *dir, char **out);
+int cfg_source_line(const cfg_ctx *ctx, int line, const char **file);
+void cfg_source_map(const cfg_ctx *ctx, config_setting_t *root);
+void cfg_source_free(cfg_ctx *ctx);
 
 /* plant.c: states, dynamics, links, sensors */
 int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list);

@@ -16,10 +16,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* A configuration is a few hundred lines; anything this big is a wrong
- * file, and reading it whole would only waste memory. */
-#define CFG_FILE_MAX (16u << 20)
-
 /* The outputs' groups, each into its slot of cfg->section_data. */
 static int parse_sections(cfg_ctx *ctx, const cfg_seen *top)
 {
@@ -86,15 +82,14 @@ static const char *hint(const char *why)
 {
     if (why && strstr(why, "mismatched element type"))
         return " (write all numbers of an [ array ] alike, e.g. [0.0, 5.5], or use a ( list ))";
-    if (why && strstr(why, "include file"))
-        return " (an @include path is relative to the including file's directory)";
     return "";
 }
 
-static int load_text(fkfd_config *cfg, const cfg_schema *schema, const char *text,
+static int load_text(fkfd_config *cfg, const cfg_schema *schema, const char *text, size_t len,
                      const char *name, const char *dir, char *err, size_t err_size)
 {
     cfg_ctx *ctx = calloc(1, sizeof *ctx);
+    char *expanded = NULL;
     config_t lc;
     int rc = -1;
 
@@ -118,20 +113,27 @@ static int load_text(fkfd_config *cfg, const cfg_schema *schema, const char *tex
     ctx->dir = dir;
     snprintf(cfg->file, sizeof cfg->file, "%s", name);
 
+    /* libconfig never sees an @include (cfg_source.c says why) */
+    if (cfg_source_expand(ctx, text, len, dir, &expanded) != 0) {
+        cfg_source_free(ctx);
+        free(ctx);
+        return -1;
+    }
     config_init(&lc);
-    if (dir)
-        config_set_include_dir(&lc, dir);
-    if (!config_read_string(&lc, text)) {
-        const char *why = config_error_text(&lc);
-        const char *f = config_error_file(&lc);
+    if (!config_read_string(&lc, expanded)) {
+        const char *why = config_error_text(&lc), *f;
+        int line = cfg_source_line(ctx, config_error_line(&lc), &f);
         if (err && err_size)
-            snprintf(err, err_size, "%s:%d: syntax error: %s%s", f ? f : name,
-                     config_error_line(&lc), why ? why : "?",
+            snprintf(err, err_size, "%s:%d: syntax error: %s%s", f, line, why ? why : "?",
                      hint(why));
     } else {
+        cfg_source_map(ctx, config_root_setting(&lc));
         rc = parse_top(ctx, &lc);
     }
     config_destroy(&lc);
+    free(expanded);
+    /* after config_destroy: the settings named their files from it */
+    cfg_source_free(ctx);
     for (size_t i = 0; i < schema->n_buses; i++)
         if (schema->buses[i]->load_end)
             schema->buses[i]->load_end(ctx);
@@ -142,8 +144,8 @@ static int load_text(fkfd_config *cfg, const cfg_schema *schema, const char *tex
 int config_load_string(fkfd_config *cfg, const cfg_schema *schema, const char *text,
                        const char *name, char *err, size_t err_size)
 {
-    return load_text(cfg, schema, text ? text : "", name ? name : "(string)", NULL, err,
-                     err_size);
+    return load_text(cfg, schema, text ? text : "", text ? strlen(text) : 0,
+                     name ? name : "(string)", NULL, err, err_size);
 }
 
 static void say(char *err, size_t err_size, const char *fmt, ...)
@@ -215,7 +217,7 @@ int config_load(fkfd_config *cfg, const cfg_schema *schema, const char *file, ch
         slash[slash == dir ? 1 : 0] = 0;
     else
         snprintf(dir, sizeof dir, ".");
-    rc = load_text(cfg, schema, buf, file, dir, err, err_size);
+    rc = load_text(cfg, schema, buf, len, file, dir, err, err_size);
     free(buf);
     return rc;
 }

@@ -804,6 +804,171 @@ static void test_err_syntax_and_files(void)
     rmdir(dir);
 }
 
+static void write_file(const char *path, const char *text)
+{
+    FILE *f = fopen(path, "w");
+    if (f) {
+        fputs(text, f);
+        fclose(f);
+    }
+}
+
+#define PLANT_HEAD                                                                                 \
+    "states = ( { name = \"x\"; } );\n"                                                          \
+    "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+#define ONE_SENSOR                                                                                 \
+    "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"                                  \
+    "  sigma = 1; measures = { x = 1; }; reference = true; } );\n"
+
+/* @include is expanded by fkfd (cfg_source.c): libconfig exited the
+ * process on "" or a folder, never found an absolute path and leaked on a
+ * syntax error in an included file.  Each test in a fresh folder. */
+static char inc_dir[64], inc_main[96], inc_part[96], inc_sub[96], inc_a[96], inc_b[96];
+
+static int inc_begin(void)
+{
+    snprintf(inc_dir, sizeof inc_dir, "/tmp/test_config_inc.XXXXXX");
+    if (!mkdtemp(inc_dir))
+        return -1;
+    snprintf(inc_main, sizeof inc_main, "%s/plant.conf", inc_dir);
+    snprintf(inc_part, sizeof inc_part, "%s/part.conf", inc_dir);
+    snprintf(inc_sub, sizeof inc_sub, "%s/sub", inc_dir);
+    snprintf(inc_a, sizeof inc_a, "%s/sub/a.conf", inc_dir);
+    snprintf(inc_b, sizeof inc_b, "%s/sub/b.conf", inc_dir);
+    return mkdir(inc_sub, 0700);
+}
+
+static void inc_end(void)
+{
+    unlink(inc_a);
+    unlink(inc_b);
+    rmdir(inc_sub);
+    unlink(inc_part);
+    unlink(inc_main);
+    rmdir(inc_dir);
+}
+
+static int inc_load(void)
+{
+    return config_load(cfg, fkfd_schema(), inc_main, err, sizeof err);
+}
+
+static void test_include_refusals(void)
+{
+    char want[256];
+    CHECK(inc_begin() == 0);
+    /* "" and a folder: an error naming the line, not an exit */
+    write_file(inc_main, PLANT_HEAD "@include \"\"\n" ONE_SENSOR);
+    snprintf(want, sizeof want, "%s:3: @include: empty file name", inc_main);
+    EXPECT_ERR(inc_load(), want);
+    write_file(inc_main, PLANT_HEAD "  @include \"sub\"\n" ONE_SENSOR);
+    snprintf(want, sizeof want, "%s:3: @include: cannot read \"sub\": Is a directory", inc_main);
+    EXPECT_ERR(inc_load(), want);
+    write_file(inc_main, PLANT_HEAD "@include \"missing.conf\"\n" ONE_SENSOR);
+    snprintf(want, sizeof want,
+             "%s:3: @include: cannot read \"missing.conf\": No such file or directory",
+             inc_main);
+    EXPECT_ERR(inc_load(), want);
+    /* a file that includes itself */
+    write_file(inc_main, PLANT_HEAD "@include \"part.conf\"\n");
+    write_file(inc_part, "# me again\n@include \"part.conf\"\n");
+    EXPECT_ERR(inc_load(), "part.conf:2: @include: \"part.conf\": nested too deep (at most 10 "
+                           "levels; does it include itself?)");
+    /* a NUL byte, included or in the file itself */
+    FILE *f = fopen(inc_part, "w");
+    CHECK(f);
+    fwrite("a = 1;\n\0b = 2;\n", 1, 16, f);
+    fclose(f);
+    EXPECT_ERR(inc_load(), "part.conf:2: (file): contains a NUL byte: not a configuration file");
+    f = fopen(inc_main, "w");
+    CHECK(f);
+    fwrite("# x\n\0", 1, 5, f);
+    fclose(f);
+    snprintf(want, sizeof want, "%s:2: (file): contains a NUL byte: not a configuration file",
+             inc_main);
+    EXPECT_ERR(inc_load(), want);
+    inc_end();
+}
+
+static void test_include_absolute(void)
+{
+    char text[512], want[256];
+    CHECK(inc_begin() == 0);
+    write_file(inc_part, ONE_SENSOR);
+    snprintf(text, sizeof text, PLANT_HEAD "@include \"%s\"\n", inc_part);
+    write_file(inc_main, text);
+    int rc = inc_load();
+    if (rc)
+        printf("    %s\n", err);
+    CHECK(rc == 0 && cfg->n_sensors == 1);
+    /* the lines after it are the including file's own */
+    snprintf(text, sizeof text, PLANT_HEAD "@include \"%s\"\nblock_period = 0;\n", inc_part);
+    write_file(inc_main, text);
+    snprintf(want, sizeof want, "%s:4: block_period: out of range [0.001, 3600] (got 0)",
+             inc_main);
+    EXPECT_ERR(inc_load(), want);
+    inc_end();
+}
+
+/* its own file and line (and, under ASan, no leak) */
+static void test_include_syntax_error(void)
+{
+    CHECK(inc_begin() == 0);
+    write_file(inc_part, "sensors = (\n  { name = = \"s\"; } );\n");
+    write_file(inc_main, PLANT_HEAD "@include \"part.conf\"\n");
+    EXPECT_ERR(inc_load(), "part.conf:2: syntax error: syntax error");
+    inc_end();
+}
+
+/* nested: relative to the including file's folder */
+static void test_include_nested(void)
+{
+    CHECK(inc_begin() == 0);
+    write_file(inc_main, PLANT_HEAD "@include \"sub/a.conf\"\n");
+    write_file(inc_a, "@include \"b.conf\"\n");
+    write_file(inc_b, "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"
+                      "  sigma = -1; measures = { x = 1; }; reference = true; } );\n");
+    EXPECT_ERR(inc_load(), "b.conf:2: sensors.s.sigma: out of range [1e-12, 1e+12] (got -1)");
+    inc_end();
+}
+
+/* @include in a comment or a string is text, not an include */
+static void test_include_in_comment_or_string(void)
+{
+    char want[256];
+    CHECK(inc_begin() == 0);
+    write_file(inc_main, PLANT_HEAD "/*\n@include \"\"\n*/\n" ONE_SENSOR
+                         "lcm = { url = \"udpm://239.255.76.67:7667?ttl=0\n@include \\\"x\\\"\"; "
+                         "};\n");
+    int rc = inc_load();
+    snprintf(want, sizeof want, "%s:8: lcm.url:", inc_main);
+    if (!(rc == 0 || strncmp(err, want, strlen(want)) == 0))
+        printf("    %s\n", err);
+    CHECK(rc == 0 || strncmp(err, want, strlen(want)) == 0);
+    inc_end();
+}
+
+/* libconfig 1.5 wraps an int literal beyond 32 bits (4294967312 reads as
+ * 16): refused, with the key it is given to. */
+static void test_err_int_literal_wraps(void)
+{
+    EXPECT_ERR(load("queue_size = 4294967312;\n"),
+               "t.conf:1: queue_size: 4294967312 does not fit in a 32-bit int: write "
+               "4294967312L for a 64-bit one");
+    EXPECT_ERR(load("\nlcm = { queue_blocks = -2147483649; };\n"),
+               "t.conf:2: queue_blocks: -2147483649 does not fit in a 32-bit int: write "
+               "-2147483649L for a 64-bit one");
+    EXPECT_ERR(load("calibration = { window = 0x100000258; };\n"),
+               "t.conf:1: window: 0x100000258 does not fit in a 32-bit int: write 0x100000258L "
+               "for a 64-bit one");
+    /* with L it is an int64, and the range check speaks */
+    EXPECT_ERR(load("queue_size = 4294967312L;\n"),
+               "t.conf:1: queue_size: out of range [16, 1048576] (got 4294967312)");
+    /* names with digits, floats and strings are not ints */
+    EXPECT_ERR(load("block_period = 1e99999999999;\n"),
+               "t.conf:1: block_period: out of range [0.001, 3600] (got inf)");
+}
+
 /* A config_load with a NULL or zero-size error buffer still fails cleanly. */
 static void test_err_no_buffer(void)
 {
@@ -1118,6 +1283,12 @@ int main(void)
     UNIT_RUN(test_err_overlap);
     UNIT_RUN(test_err_lists_and_arrays);
     UNIT_RUN(test_err_syntax_and_files);
+    UNIT_RUN(test_include_refusals);
+    UNIT_RUN(test_include_absolute);
+    UNIT_RUN(test_include_syntax_error);
+    UNIT_RUN(test_include_nested);
+    UNIT_RUN(test_include_in_comment_or_string);
+    UNIT_RUN(test_err_int_literal_wraps);
     UNIT_RUN(test_err_no_buffer);
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);

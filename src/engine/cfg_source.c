@@ -1,0 +1,377 @@
+/*
+ * cfg_source.c - the text libconfig parses: the file with every
+ * `@include "part.conf"` expanded by fkfd itself, and the map from the
+ * expanded text's lines back to each file's own.
+ *
+ * libconfig (1.5 here, without config_set_include_func) exits the
+ * process on `@include ""` or a folder (flex's fatal error), puts its
+ * include folder in front of an absolute path, and leaks on a syntax
+ * error inside an included file.  So it is never given an @include: the
+ * scan below finds them where libconfig's scanner would (at the start of
+ * a line, outside comments and strings), checks and reads the file, and
+ * splices it in.  The same scan refuses an int literal that libconfig
+ * would silently wrap to 32 bits (4294967297 reads as 1).
+ */
+#include "cfg_ctx.h"
+
+#include <errno.h>
+#include <limits.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+/* libconfig's own limit for nested includes */
+#define SRC_MAX_DEPTH 10
+
+typedef struct expander {
+    cfg_ctx *ctx;
+    char *out;
+    size_t len, cap;
+    int out_line;     /* line of the expanded text being written, from 1 */
+} expander;
+
+static int fail_at(expander *x, int file, int line, const char *key, const char *fmt, ...)
+    __attribute__((format(printf, 5, 6)));
+static int fail_at(expander *x, int file, int line, const char *key, const char *fmt, ...)
+{
+    cfg_ctx *ctx = x->ctx;
+    char reason[CFG_ERROR_MAX];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(reason, sizeof reason, fmt, ap);
+    va_end(ap);
+    if (ctx->err && ctx->err_size)
+        snprintf(ctx->err, ctx->err_size, "%s:%d: %s: %s", ctx->src.files[file], line, key,
+                 reason);
+    return -1;
+}
+
+static int put(expander *x, const char *s, size_t n)
+{
+    if (x->len + n + 1 > x->cap) {
+        size_t cap = x->cap ? x->cap : 4096;
+        while (x->len + n + 1 > cap)
+            cap *= 2;
+        if (x->len + n >= CFG_FILE_MAX)
+            return -1;
+        char *p = realloc(x->out, cap);
+        if (!p)
+            return -1;
+        x->out = p;
+        x->cap = cap;
+    }
+    memcpy(x->out + x->len, s, n);
+    x->len += n;
+    x->out[x->len] = 0;
+    for (size_t i = 0; i < n; i++)
+        x->out_line += s[i] == '\n';
+    return 0;
+}
+
+/* From the expanded text's line at on, file's lines from line on. */
+static int segment(expander *x, int file, int line)
+{
+    cfg_source *src = &x->ctx->src;
+    if (src->n_segs == src->cap_segs) {
+        size_t cap = src->cap_segs ? 2 * src->cap_segs : 16;
+        cfg_segment *p = realloc(src->segs, cap * sizeof *p);
+        if (!p)
+            return -1;
+        src->segs = p;
+        src->cap_segs = cap;
+    }
+    src->segs[src->n_segs++] = (cfg_segment){x->out_line, file, line};
+    return 0;
+}
+
+static int add_file(cfg_source *src, const char *name)
+{
+    if (src->n_files == CFG_MAX_SOURCES)
+        return -1;
+    if (!(src->files[src->n_files] = strdup(name)))
+        return -1;
+    return (int)src->n_files++;
+}
+
+/* A whole file, NUL-terminated; its size in *len.  0, or errno. */
+static int slurp(const char *path, char **text, size_t *len)
+{
+    struct stat st;
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return errno;
+    if (fstat(fileno(f), &st) != 0 || !S_ISREG(st.st_mode)) {
+        /* a folder would make libconfig's scanner exit the process */
+        int e = fstat(fileno(f), &st) != 0 ? errno : S_ISDIR(st.st_mode) ? EISDIR : EINVAL;
+        fclose(f);
+        return e;
+    }
+    if (st.st_size >= CFG_FILE_MAX) {
+        fclose(f);
+        return EFBIG;
+    }
+    char *buf = malloc((size_t)st.st_size + 1);
+    size_t n = buf ? fread(buf, 1, (size_t)st.st_size, f) : 0;
+    int e = !buf ? ENOMEM : ferror(f) ? EIO : 0;
+    fclose(f);
+    if (e) {
+        free(buf);
+        return e;
+    }
+    buf[n] = 0;
+    *text = buf;
+    *len = n;
+    return 0;
+}
+
+static int expand(expander *x, const char *t, size_t n, int file, const char *dir, int depth);
+
+/* `@include "path"` at t (the quote just after): the path's end, or NULL. */
+static const char *include_path(const char *t, char *path, size_t size)
+{
+    size_t o = 0;
+    for (; *t && *t != '"' && *t != '\n'; t++) {
+        if (*t == '\\' && (t[1] == '\\' || t[1] == '"'))
+            t++;
+        if (o + 1 < size)
+            path[o++] = *t;
+        else
+            return NULL;
+    }
+    path[o] = 0;
+    return *t == '"' ? t : NULL;
+}
+
+static int do_include(expander *x, const char *name, int file, int line, const char *dir,
+                      int depth)
+{
+    char path[CFG_PATH_MAX], sub[CFG_PATH_MAX];
+    char q[CFG_PATH_MAX + 8];
+    quote_text(name, q, sizeof q);
+    if (!*name)
+        return fail_at(x, file, line, "@include", "empty file name");
+    if (depth >= SRC_MAX_DEPTH)
+        return fail_at(x, file, line, "@include",
+                       "\"%s\": nested too deep (at most %d levels; does it include itself?)", q,
+                       SRC_MAX_DEPTH);
+    int w = name[0] == '/' || !dir ? snprintf(path, sizeof path, "%s", name)
+                                   : snprintf(path, sizeof path, "%s/%s", dir, name);
+    if (w < 0 || (size_t)w >= sizeof path)
+        return fail_at(x, file, line, "@include", "\"%s\": path longer than %d characters", q,
+                       CFG_PATH_MAX - 1);
+    char *text = NULL;
+    size_t len = 0;
+    int e = slurp(path, &text, &len);
+    if (e)
+        return fail_at(x, file, line, "@include", "cannot read \"%s\": %s", q,
+                       e == EINVAL ? "not a regular file" : strerror(e));
+    /* its own @include are relative to its folder */
+    snprintf(sub, sizeof sub, "%s", path);
+    char *slash = strrchr(sub, '/');
+    const char *subdir = slash ? (slash == sub ? "/" : (*slash = 0, sub)) : dir;
+    int fi = add_file(&x->ctx->src, name);
+    int rc = fi < 0 ? fail_at(x, file, line, "@include", "more than %d files", CFG_MAX_SOURCES)
+                    : expand(x, text, len, fi, subdir, depth + 1);
+    free(text);
+    return rc;
+}
+
+/* A number at t (libconfig's scanner: integer, integer64, hex, hex64,
+ * float): its end; an int libconfig would wrap is an error. */
+static const char *number(expander *x, const char *t, int file, int line, const char *key)
+{
+    const char *p = t;
+    if (*p == '+' || *p == '-')
+        p++;
+    int hex = p[0] == '0' && (p[1] == 'x' || p[1] == 'X');
+    const char *d = hex ? p + 2 : p;
+    while (hex ? (*d >= '0' && *d <= '9') || (*d >= 'a' && *d <= 'f') || (*d >= 'A' && *d <= 'F')
+               : *d >= '0' && *d <= '9')
+        d++;
+    if (!hex && (*d == '.' || *d == 'e' || *d == 'E')) {
+        char *end;
+        strtod(t, &end);
+        return end > d ? end : d;
+    }
+    if (*d == 'L')
+        return d + (d[1] == 'L' ? 2 : 1);
+    errno = 0;
+    long long v = hex ? (long long)strtoull(p, NULL, 16) : strtoll(t, NULL, 10);
+    if (errno == ERANGE || (hex ? (v < 0 || v > INT_MAX) : (v < INT_MIN || v > INT_MAX))) {
+        char lit[40];
+        snprintf(lit, sizeof lit, "%.*s", (int)(d - t) < 32 ? (int)(d - t) : 32, t);
+        fail_at(x, file, line, key ? key : "?",
+                "%s does not fit in a 32-bit int: write %sL for a 64-bit one", lit, lit);
+        return NULL;
+    }
+    return d;
+}
+
+static int is_name_start(char c)
+{
+    return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || c == '*';
+}
+
+static int is_name_char(char c)
+{
+    return is_name_start(c) || (c >= '0' && c <= '9') || c == '-' || c == '_';
+}
+
+/* Copy t (n bytes, one file) into x, expanding its @include. */
+static int expand(expander *x, const char *t, size_t n, int file, const char *dir, int depth)
+{
+    const char *p = t, *end = t + n, *copied = t;
+    char key[CFG_NAME_MAX + 16] = "";
+    int line = 1, bol = 1;
+    enum { CODE, COMMENT, STRING } st = CODE;
+
+    const char *nul = memchr(t, 0, n);
+    if (nul) {
+        for (const char *c = t; c < nul; c++)
+            line += *c == '\n';
+        return fail_at(x, file, line, "(file)", "contains a NUL byte: not a configuration file");
+    }
+    if (segment(x, file, 1))
+        return fail_at(x, file, 1, "(file)", "%s", strerror(ENOMEM));
+#define FLUSH(to)                                                                                  \
+    do {                                                                                           \
+        if (put(x, copied, (size_t)((to) - copied)))                                              \
+            return fail_at(x, file, line, "(file)", "too large (at most %u MiB in all)",          \
+                           CFG_FILE_MAX >> 20);                                                    \
+        copied = (to);                                                                             \
+    } while (0)
+    while (p < end) {
+        if (bol && st == CODE) {
+            /* ^[ \t]*@include[ \t]+\" */
+            const char *q = p;
+            while (*q == ' ' || *q == '\t')
+                q++;
+            if (strncmp(q, "@include", 8) == 0 && (q[8] == ' ' || q[8] == '\t')) {
+                q += 8;
+                while (*q == ' ' || *q == '\t')
+                    q++;
+                if (*q == '"') {
+                    char name[CFG_PATH_MAX];
+                    const char *close = include_path(q + 1, name, sizeof name);
+                    if (!close)
+                        return fail_at(x, file, line, "@include",
+                                       "expected \"file name\" on one line, of at most %d "
+                                       "characters",
+                                       CFG_PATH_MAX - 1);
+                    FLUSH(p);
+                    if (do_include(x, name, file, line, dir, depth))
+                        return -1;
+                    if (x->len && x->out[x->len - 1] != '\n' && put(x, "\n", 1))
+                        return fail_at(x, file, line, "(file)", "too large");
+                    if (segment(x, file, line))
+                        return fail_at(x, file, line, "(file)", "%s", strerror(ENOMEM));
+                    p = copied = close + 1;
+                    bol = 0;
+                    continue;
+                }
+            }
+        }
+        bol = 0;
+        char c = *p;
+        if (c == '\n') {
+            line++;
+            bol = 1;
+            p++;
+        } else if (st == COMMENT) {
+            if (c == '*' && p[1] == '/') {
+                st = CODE;
+                p++;
+            }
+            p++;
+        } else if (st == STRING) {
+            if (c == '\\' && p + 1 < end && p[1] != '\n')
+                p++;
+            else if (c == '"')
+                st = CODE;
+            p++;
+        } else if (c == '#' || (c == '/' && p[1] == '/')) {
+            while (p < end && *p != '\n')
+                p++;
+        } else if (c == '/' && p[1] == '*') {
+            st = COMMENT;
+            p += 2;
+        } else if (c == '"') {
+            st = STRING;
+            p++;
+        } else if (is_name_start(c)) {
+            const char *s = p;
+            while (p < end && is_name_char(*p))
+                p++;
+            snprintf(key, sizeof key, "%.*s", (int)(p - s) < CFG_NAME_MAX ? (int)(p - s) : 47, s);
+        } else if ((c >= '0' && c <= '9') || ((c == '+' || c == '-' || c == '.') && p + 1 < end &&
+                                              ((p[1] >= '0' && p[1] <= '9') || p[1] == '.'))) {
+            if (!(p = number(x, p, file, line, key[0] ? key : NULL)))
+                return -1;
+        } else {
+            p++;
+        }
+    }
+    FLUSH(end);
+#undef FLUSH
+    return 0;
+}
+
+int cfg_source_expand(cfg_ctx *ctx, const char *text, size_t len, const char *dir, char **out)
+{
+    expander x = {.ctx = ctx, .out_line = 1};
+    *out = NULL;
+    if (add_file(&ctx->src, ctx->file) < 0) {
+        if (ctx->err && ctx->err_size)
+            snprintf(ctx->err, ctx->err_size, "%s: cannot read: %s", ctx->file, strerror(ENOMEM));
+        return -1;
+    }
+    if (expand(&x, text, len, 0, dir, 0) || put(&x, "", 0)) {
+        free(x.out);
+        return -1;
+    }
+    *out = x.out;
+    return 0;
+}
+
+int cfg_source_line(const cfg_ctx *ctx, int line, const char **file)
+{
+    const cfg_source *src = &ctx->src;
+    size_t i = src->n_segs;
+    while (i > 0 && src->segs[i - 1].at > line)
+        i--;
+    if (i == 0) {
+        *file = ctx->file;
+        return line;
+    }
+    const cfg_segment *s = &src->segs[i - 1];
+    *file = src->files[s->file];
+    return s->line + (line - s->at);
+}
+
+static void map_tree(const cfg_ctx *ctx, config_setting_t *s)
+{
+    const char *file;
+    if (s->line > 0) {
+        s->line = (unsigned)cfg_source_line(ctx, (int)s->line, &file);
+        s->file = file;
+    }
+    if (config_setting_is_aggregate(s))
+        for (int i = 0; i < config_setting_length(s); i++)
+            map_tree(ctx, config_setting_get_elem(s, (unsigned)i));
+}
+
+void cfg_source_map(const cfg_ctx *ctx, config_setting_t *root)
+{
+    map_tree(ctx, root);
+}
+
+void cfg_source_free(cfg_ctx *ctx)
+{
+    cfg_source *src = &ctx->src;
+    for (size_t i = 0; i < src->n_files; i++)
+        free(src->files[i]);
+    free(src->segs);
+    memset(src, 0, sizeof *src);
+}
