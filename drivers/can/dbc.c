@@ -6,7 +6,11 @@
  */
 #include "dbc.h"
 
+#include "can_decode.h"
+#include "fkf.h" /* FKF_MAX_MAGNITUDE: what a sensor's scale and offset may be */
+
 #include <errno.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -176,11 +180,19 @@ static void *parse_sg(dbc_ctx *c, dbc_file *d, const char *p)
     if (!(p = expect(p, '(')) || !(p = real(p, &s->factor)) || !(p = expect(p, ',')) ||
         !(p = real(p, &s->offset)) || !(p = expect(p, ')')))
         return dbc_fail(c, "SG_ %s: expected (factor,offset)", s->name);
-    if (s->factor == 0)
-        return dbc_fail(c, "SG_ %s: factor must not be 0", s->name);
+    /* strtod reads nan and inf; they, and magnitudes the filter refuses,
+     * would make every value of the signal unusable */
+    if (s->factor == 0 || !(fabs(s->factor) <= FKF_MAX_MAGNITUDE))
+        return dbc_fail(c, "SG_ %s: factor must be nonzero and within [-1e+12, 1e+12] (got %g)",
+                        s->name, s->factor);
+    if (!(fabs(s->offset) <= FKF_MAX_MAGNITUDE))
+        return dbc_fail(c, "SG_ %s: offset must be within [-1e+12, 1e+12] (got %g)", s->name,
+                        s->offset);
     if (!(p = expect(p, '[')) || !(p = real(p, &s->min)) || !(p = expect(p, '|')) ||
         !(p = real(p, &s->max)) || !(p = expect(p, ']')))
         return dbc_fail(c, "SG_ %s: expected [min|max]", s->name);
+    if (isnan(s->min) || isnan(s->max))
+        return dbc_fail(c, "SG_ %s: [min|max] must be numbers (got nan)", s->name);
     if (!(p = expect(p, '"')))
         return dbc_fail(c, "SG_ %s: expected the unit in quotes", s->name);
     const char *q = strchr(p, '"');
@@ -190,6 +202,11 @@ static void *parse_sg(dbc_ctx *c, dbc_file *d, const char *p)
         return dbc_fail(c, "SG_ %s: unit longer than %d characters", s->name, DBC_UNIT_MAX - 1);
     memcpy(s->unit, p, (size_t)(q - p));
     s->unit[q - p] = 0;
+    /* the unit is shown (--check, the register map): no control characters */
+    for (const char *u = s->unit; *u; u++)
+        if ((unsigned char)*u < 0x20 || *u == 0x7f)
+            return dbc_fail(c, "SG_ %s: control character 0x%02x in the unit", s->name,
+                            (unsigned char)*u);
     /* receivers: node names, not used */
     const dbc_message *m = &d->messages[s->message];
     if (m->dlc && start >= 8u * m->dlc)
@@ -197,6 +214,15 @@ static void *parse_sg(dbc_ctx *c, dbc_file *d, const char *p)
                         start, m->name, m->dlc);
     s->start_bit = (uint16_t)start;
     s->length = (uint8_t)len;
+    /* every bit, in its byte order, inside the message: a frame of the
+     * message's length would never hold it */
+    static const uint8_t zero[CD_MAX_PAYLOAD];
+    const cd_signal sig = {s->start_bit, s->length, s->byte_order, 0, 1, 0};
+    uint64_t raw;
+    if (m->dlc && cd_extract(zero, m->dlc, &sig, &raw) != CD_OK)
+        return dbc_fail(c, "SG_ %s: bits %llu, %llu long (%s), extend past message %s (%u bytes)",
+                        s->name, start, len, s->byte_order ? "motorola" : "intel", m->name,
+                        m->dlc);
     if (dbc_signal_index(d, s->message, s->name) >= 0)
         return dbc_fail(c, "SG_ %s: duplicate signal in message %s", s->name, m->name);
     if (s->mux == 1 && dbc_multiplexor(d, s->message) >= 0)

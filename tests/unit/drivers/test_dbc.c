@@ -77,7 +77,8 @@ static void test_errors(void)
                "t.dbc:2: SG_ A: expected '+' (unsigned) or '-' (signed) after @1");
     expect_err(BO " SG_ A : 0|8@1+ (1;0) [0|1] \"\" N\n",
                "t.dbc:2: SG_ A: expected (factor,offset)");
-    expect_err(BO " SG_ A : 0|8@1+ (0,0) [0|1] \"\" N\n", "t.dbc:2: SG_ A: factor must not be 0");
+    expect_err(BO " SG_ A : 0|8@1+ (0,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: factor must be nonzero and within [-1e+12, 1e+12] (got 0)");
     expect_err(BO " SG_ A : 0|8@1+ (1,0) 0|1 \"\" N\n", "t.dbc:2: SG_ A: expected [min|max]");
     expect_err(BO " SG_ A : 0|8@1+ (1,0) [0|1] \"m N\n", "t.dbc:2: SG_ A: unterminated unit string");
     expect_err(BO " SG_ A x : 0|8@1+ (1,0) [0|1] \"\" N\n",
@@ -88,6 +89,65 @@ static void test_errors(void)
                "t.dbc:2: SG_ A: start bit 64 outside message M (8 bytes)");
     expect_err(BO " SG_ A : 0|8@1+ (1,0) [0|1] \"\" N\n SG_ A : 8|8@1+ (1,0) [0|1] \"\" N\n",
                "t.dbc:3: SG_ A: duplicate signal in message M");
+}
+
+/* strtod reads nan and inf: a factor or offset the filter cannot use is
+ * refused at its line, as is a magnitude beyond what a sensor's scale takes */
+static void test_factor_offset_finite(void)
+{
+    expect_err(BO " SG_ A : 0|8@1+ (nan,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: factor must be nonzero and within [-1e+12, 1e+12] (got nan)");
+    expect_err(BO " SG_ A : 0|8@1+ (-inf,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: factor must be nonzero and within [-1e+12, 1e+12] (got -inf)");
+    expect_err(BO " SG_ A : 0|8@1+ (1e13,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: factor must be nonzero and within [-1e+12, 1e+12] (got 1e+13)");
+    expect_err(BO " SG_ A : 0|8@1+ (1,NAN) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: offset must be within [-1e+12, 1e+12] (got nan)");
+    expect_err(BO " SG_ A : 0|8@1+ (1,infinity) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: offset must be within [-1e+12, 1e+12] (got inf)");
+    expect_err(BO " SG_ A : 0|8@1+ (1,0) [nan|1] \"\" N\n",
+               "t.dbc:2: SG_ A: [min|max] must be numbers (got nan)");
+    /* the extremes are taken */
+    dbc_file *d = dbc_parse(BO " SG_ A : 0|8@1+ (-1e12,1e12) [-inf|inf] \"\" N\n", "t.dbc", err,
+                            sizeof err);
+    CHECK(d && d->signals[0].factor == -1e12 && d->signals[0].offset == 1e12);
+    dbc_free(d);
+}
+
+/* A signal must lie inside its message, every bit in its byte order. */
+static void test_signal_inside_message(void)
+{
+    expect_err(BO " SG_ A : 60|8@1+ (1,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: bits 60, 8 long (intel), extend past message M (8 bytes)");
+    expect_err("BO_ 100 M: 2 N\n SG_ A : 8|16@1+ (1,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: bits 8, 16 long (intel), extend past message M (2 bytes)");
+    /* motorola: from bit 7 of byte 0 down, 16 bits reach byte 1; from byte 1 they do not fit */
+    dbc_file *d = dbc_parse("BO_ 100 M: 2 N\n SG_ A : 7|16@0+ (1,0) [0|1] \"\" N\n", "t.dbc",
+                            err, sizeof err);
+    if (!d)
+        printf("    %s\n", err);
+    CHECK(d);
+    dbc_free(d);
+    expect_err("BO_ 100 M: 2 N\n SG_ A : 15|16@0+ (1,0) [0|1] \"\" N\n",
+               "t.dbc:2: SG_ A: bits 15, 16 long (motorola), extend past message M (2 bytes)");
+    /* 64 bits: exactly a classic frame */
+    d = dbc_parse(BO " SG_ A : 0|64@1+ (1,0) [0|1] \"\" N\n", "t.dbc", err, sizeof err);
+    CHECK(d);
+    dbc_free(d);
+}
+
+/* A unit is shown by --check and the register map: no control characters. */
+static void test_unit_control_characters(void)
+{
+    expect_err(BO " SG_ A : 0|8@1+ (1,0) [0|1] \"m\x1b[2J\" N\n",
+               "t.dbc:2: SG_ A: control character 0x1b in the unit");
+    expect_err(BO " SG_ A : 0|8@1+ (1,0) [0|1] \"\tm\" N\n",
+               "t.dbc:2: SG_ A: control character 0x09 in the unit");
+    /* bytes of UTF-8 are fine: "\xc2\xb0C" */
+    dbc_file *d =
+        dbc_parse(BO " SG_ A : 0|8@1+ (1,0) [0|1] \"\xc2\xb0" "C\" N\n", "t.dbc", err, sizeof err);
+    CHECK(d && !strcmp(d->signals[0].unit, "\xc2\xb0" "C"));
+    dbc_free(d);
 }
 
 static void test_ignores_other_lines(void)
@@ -109,6 +169,9 @@ int main(void)
 {
     UNIT_RUN(test_demo_dbc);
     UNIT_RUN(test_errors);
+    UNIT_RUN(test_factor_offset_finite);
+    UNIT_RUN(test_signal_inside_message);
+    UNIT_RUN(test_unit_control_characters);
     UNIT_RUN(test_ignores_other_lines);
     return unit_summary("test_dbc");
 }
