@@ -208,6 +208,11 @@ static int check_string(cfg_ctx *ctx, const config_setting_t *m, const char *key
                         "must be a name: a letter or _, then letters, digits or _ (got \"%s\")", q);
     if ((k->flags & CK_NONEMPTY) && !*s)
         return cfg_fail(ctx, m, key, "must not be empty");
+    if (k->flags & CK_TEXT)
+        for (const char *c = s; *c; c++)
+            if ((unsigned char)*c < 0x20 || *c == 0x7f)
+                return cfg_fail(ctx, m, key, "control character 0x%02x in \"%s\"",
+                                (unsigned char)*c, q);
     if (k->flags & CK_IPV4) {
         struct in_addr a;
         if (inet_pton(AF_INET, s, &a) != 1)

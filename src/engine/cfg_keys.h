@@ -44,7 +44,9 @@ enum {
     CK_LATE = 1 << 10,     /* required, but code reports it missing when it gets
                               there, so that errors come in the file's order */
     CK_LINK_TYPE = 1 << 11, /* enum whose choices are the link types of the buses */
-    CK_OFF_OR_MIN = 1 << 12 /* number: 0 (off), or within [min, max] */
+    CK_OFF_OR_MIN = 1 << 12, /* number: 0 (off), or within [min, max] */
+    CK_TEXT = 1 << 13        /* string shown as is (--check, register map): no control
+                                characters (libconfig turns "\x1b" into one) */
 };
 
 typedef struct cfg_table cfg_table;

@@ -32,7 +32,7 @@ static const cfg_key state_keys[] = {
     KEY_NEED("name", CK_STRING, CK_IDENT, CK_AT(cfg_state, name),
              "state name, unique; used in output columns and measures",
              .range_text = "[A-Za-z][A-Za-z0-9_]*, < " CK_STR(CFG_NAME_MAX) " chars"),
-    KEY_STRING("unit", "", 0, CK_AT(cfg_state, unit), "engineering unit, for display only"),
+    KEY_STRING("unit", "", CK_TEXT, CK_AT(cfg_state, unit), "engineering unit, for display only"),
     /* magnitudes within the core's FKF_MAX_MAGNITUDE and sigmas within
      * [FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE]: beyond, the squares and
      * products of a step overflow or underflow and every block fails */
@@ -67,7 +67,7 @@ static const cfg_key sensor_keys[] = {
               .range_text = "[-1e+12, 1e+12], != 0", .order = 80),
     KEY_FLOAT("offset", 0, -FKF_MAX_MAGNITUDE, FKF_MAX_MAGNITUDE, 0, CK_AT(cfg_sensor, offset),
               "engineering value = raw * scale + offset", .order = 90),
-    KEY_STRING("unit", "", 0, CK_AT(cfg_sensor, unit), "engineering unit, for display only",
+    KEY_STRING("unit", "", CK_TEXT, CK_AT(cfg_sensor, unit), "engineering unit, for display only",
                .order = 100),
     /* the core skips every row whose sigma is outside this (FKF_ROW_SIGMA) */
     KEY_NEED("sigma", CK_FLOAT, 0, CK_AT(cfg_sensor, sigma),

@@ -948,6 +948,19 @@ static void test_include_in_comment_or_string(void)
     inc_end();
 }
 
+/* A unit goes as is into --check and the register map: libconfig turns
+ * "\x1b" into an escape character, which is refused there. */
+static void test_err_unit_control_characters(void)
+{
+    EXPECT_ERR(BASE(.state = "unit = \"m\\x1b[2J\";"),
+               "t.conf:4: states.level.unit: control character 0x1b in \"m?[2J\"");
+    EXPECT_ERR(BASE(.s2 = "unit = \"m\\n\";"),
+               "t.conf:15: sensors.FT102.unit: control character 0x0a in \"m?\"");
+    /* UTF-8 is not a control character */
+    EXPECT_OK(BASE(.state = "unit = \"\xc2\xb0" "C\";"));
+    CHECK(strcmp(cfg->states[0].unit, "\xc2\xb0" "C") == 0);
+}
+
 /* libconfig 1.5 wraps an int literal beyond 32 bits (4294967312 reads as
  * 16): refused, with the key it is given to. */
 static void test_err_int_literal_wraps(void)
@@ -1289,6 +1302,7 @@ int main(void)
     UNIT_RUN(test_include_nested);
     UNIT_RUN(test_include_in_comment_or_string);
     UNIT_RUN(test_err_int_literal_wraps);
+    UNIT_RUN(test_err_unit_control_characters);
     UNIT_RUN(test_err_no_buffer);
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);
