@@ -10,8 +10,8 @@
 #include "can_decode.h"
 #include "dbc.h"
 
+#include <linux/can.h> /* CAN_RAW_FILTER_MAX */
 #include <stdbool.h>
-
 #include <stdio.h>
 #include <string.h>
 
@@ -187,6 +187,42 @@ static int given(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *seen, 
     return 0;
 }
 
+/* The driver gives the kernel one CAN_RAW_FILTER per id of a link, and
+ * setsockopt refuses more than CAN_RAW_FILTER_MAX: the link would never
+ * bind, retrying forever with a message about its interface. */
+static int too_many_ids(cfg_ctx *ctx, const cfg_sensor *cs, const cfg_seen *seen,
+                        const char *path)
+{
+    const fkfd_config *cfg = cfg_config(ctx);
+    const can_sensor_cfg *s = can_sensor_of(cs);
+    uint32_t ids = 0;
+    for (uint32_t i = 0; i < cs->index; i++) {
+        const cfg_sensor *o = &cfg->sensors[i];
+        if (o->link != cs->link)
+            continue;
+        const can_sensor_cfg *a = can_sensor_of(o);
+        uint32_t j;
+        if (a->can_id == s->can_id && a->extended == s->extended)
+            return 0; /* not a new id */
+        for (j = 0; j < i; j++) {
+            const can_sensor_cfg *b = can_sensor_of(&cfg->sensors[j]);
+            if (cfg->sensors[j].link == cs->link && b->can_id == a->can_id &&
+                b->extended == a->extended)
+                break;
+        }
+        ids += j == i; /* the first sensor of its id */
+    }
+    if (ids < CAN_RAW_FILTER_MAX)
+        return 0;
+    const char *at = cfg_seen_key(seen, "message") ? "message" : "can_id";
+    char key[128];
+    snprintf(key, sizeof key, "%s.%s", path, at);
+    return cfg_fail(ctx, cfg_seen_key(seen, at), key,
+                    "link %s would listen to more than %d CAN ids, the most one SocketCAN "
+                    "socket filters (CAN_RAW_FILTER_MAX): give the other ids a link of their own",
+                    cfg->links[cs->link].name, CAN_RAW_FILTER_MAX);
+}
+
 int can_parse_sensor(cfg_ctx *ctx, cfg_sensor *cs, const config_setting_t *e,
                      const cfg_seen *seen, const char *path)
 {
@@ -196,8 +232,8 @@ int can_parse_sensor(cfg_ctx *ctx, cfg_sensor *cs, const config_setting_t *e,
     int rc = cfg_seen_key(seen, "message") || cfg_seen_key(seen, "signal")
                  ? from_dbc_file(ctx, seen, path, cs)
                  : given(ctx, e, seen, path, s);
-    if (rc)
-        return rc;
+    if (rc || too_many_ids(ctx, cs, seen, path))
+        return -1;
     /* a signal past the largest frame the link accepts could never arrive */
     size_t max = l->fd ? CD_MAX_PAYLOAD : 8;
     const char *what = l->fd ? "a CAN FD frame (64 bytes)"

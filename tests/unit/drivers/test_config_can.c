@@ -206,6 +206,49 @@ static void test_dbc_errors(void)
     rmdir(dir);
 }
 
+/* n sensors on link c, sensor i on id i % ids; the text in a heap buffer */
+static char *many_ids(unsigned n, unsigned ids)
+{
+    size_t size = 256 + (size_t)n * 160, o;
+    char *t = malloc(size);
+    if (!t)
+        return NULL;
+    o = (size_t)snprintf(t, size, HEAD "sensors = (\n");
+    for (unsigned i = 0; i < n; i++)
+        o += (size_t)snprintf(t + o, size - o,
+                              "%s{ name = \"S%u\"; link = \"c\"; can_id = %u; start_bit = %u; "
+                              "length = 8; sigma = 1.0; measures = { x = 1.0; }; reference = true; }\n",
+                              i ? "," : "", i, i % ids, 8 * (i / ids));
+    snprintf(t + o, size - o, ");\n");
+    return t;
+}
+
+/* The driver gives the kernel one filter per id, and setsockopt refuses
+ * more than CAN_RAW_FILTER_MAX (512): the link would never bind. */
+static void test_too_many_ids(void)
+{
+    char *t = many_ids(512, 512);
+    CHECK(t);
+    int rc = load(t);
+    free(t);
+    EXPECT_OK(rc);
+    CHECK(cfg->n_sensors == 512);
+    /* more sensors than ids: each id counts once */
+    t = many_ids(1000, 512);
+    CHECK(t);
+    rc = load(t);
+    free(t);
+    EXPECT_OK(rc);
+    /* sensor S512 (line 4 + 512) brings the 513th id */
+    t = many_ids(513, 513);
+    CHECK(t);
+    rc = load(t);
+    free(t);
+    EXPECT_ERR(rc, "t.conf:517: sensors.S512.can_id: link c would listen to more than 512 CAN "
+                   "ids, the most one SocketCAN socket filters (CAN_RAW_FILTER_MAX): give the "
+                   "other ids a link of their own");
+}
+
 int main(void)
 {
     cfg = calloc(1, sizeof *cfg);
@@ -218,6 +261,7 @@ int main(void)
     UNIT_RUN(test_signal_errors);
     UNIT_RUN(test_dbc_sensors);
     UNIT_RUN(test_dbc_errors);
+    UNIT_RUN(test_too_many_ids);
     free(cfg);
     return unit_summary("test_config_can");
 }
