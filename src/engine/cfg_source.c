@@ -195,13 +195,24 @@ static const char *number(expander *x, const char *t, int file, int line, const 
         strtod(t, &end);
         return end > d ? end : d;
     }
-    if (*d == 'L')
-        return d + (d[1] == 'L' ? 2 : 1);
+    char lit[40];
+    snprintf(lit, sizeof lit, "%.*s", (int)(d - t) < 32 ? (int)(d - t) : 32, t);
     errno = 0;
+    if (*d == 'L') {
+        /* libconfig reads it with atoll, which clamps or worse */
+        int big = 0;
+        if (hex)
+            big = strtoull(p, NULL, 16) > (unsigned long long)LLONG_MAX;
+        else
+            (void)strtoll(t, NULL, 10);
+        if (big || errno == ERANGE) {
+            fail_at(x, file, line, key ? key : "?", "%s does not fit in a 64-bit int", lit);
+            return NULL;
+        }
+        return d + (d[1] == 'L' ? 2 : 1);
+    }
     long long v = hex ? (long long)strtoull(p, NULL, 16) : strtoll(t, NULL, 10);
     if (errno == ERANGE || (hex ? (v < 0 || v > INT_MAX) : (v < INT_MIN || v > INT_MAX))) {
-        char lit[40];
-        snprintf(lit, sizeof lit, "%.*s", (int)(d - t) < 32 ? (int)(d - t) : 32, t);
         fail_at(x, file, line, key ? key : "?",
                 "%s does not fit in a 32-bit int: write %sL for a 64-bit one", lit, lit);
         return NULL;
@@ -304,7 +315,8 @@ static int expand(expander *x, const char *t, size_t n, int file, const char *di
             const char *s = p;
             while (p < end && is_name_char(*p))
                 p++;
-            snprintf(key, sizeof key, "%.*s", (int)(p - s) < CFG_NAME_MAX ? (int)(p - s) : 47, s);
+            int kn = (int)(p - s) < (int)sizeof key ? (int)(p - s) : (int)sizeof key - 1;
+            snprintf(key, sizeof key, "%.*s", kn, s);
         } else if ((c >= '0' && c <= '9') || ((c == '+' || c == '-' || c == '.') && p + 1 < end &&
                                               ((p[1] >= '0' && p[1] <= '9') || p[1] == '.'))) {
             if (!(p = number(x, p, file, line, key[0] ? key : NULL)))

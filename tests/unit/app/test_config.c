@@ -974,6 +974,8 @@ static void test_err_int_literal_wraps(void)
     EXPECT_ERR(load("calibration = { window = 0x100000258; };\n"),
                "t.conf:1: window: 0x100000258 does not fit in a 32-bit int: write 0x100000258L "
                "for a 64-bit one");
+    EXPECT_ERR(load("queue_size = 99999999999999999999L;\n"),
+               "t.conf:1: queue_size: 99999999999999999999 does not fit in a 64-bit int");
     /* with L it is an int64, and the range check speaks */
     EXPECT_ERR(load("queue_size = 4294967312L;\n"),
                "t.conf:1: queue_size: out of range [16, 1048576] (got 4294967312)");
