@@ -633,9 +633,9 @@ static void test_init_refuses_bad_links(void)
     new_plant();
     link = add_rtu_link("/dev/null", 9600, 1, 0.1, 0.5, 1);
     only = add_sensor(link, 3, 100, MB_UINT16, WORD_ABCD, 1, 0);
-    plant.s[only].unit = 0;
+    /* (the parse refuses it, modbus_bus.c: edited after, as above) */
     CHECK((c = load_plant()));
-    CHECK(mb_sensor_of(&c->sensors[only])->unit_id == 0);
+    mb_sensor_edit(&c->sensors[only])->unit_id = 0;
     CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
     CHECK(strstr(err, "unit id") != NULL);
     plant.s[only].unit = 7;
