@@ -38,7 +38,8 @@ static const cfg_key link_keys[] = {
     KEY_CHOICE("stop_bits", 1, "1|2", 0, CK_AT(mb_link_cfg, stop_bits), "rtu only: stop bits",
                .min = 1, .max = 2, .only = "rtu", .order = 90),
     KEY_INT("unit_id", 1, 0, 247, 0, CK_AT(mb_link_cfg, unit_id),
-            "Modbus unit (slave) id; the default for the link's sensors", .order = 130),
+            "Modbus unit (slave) id; the default for the link's sensors",
+            .range_text = "[0, 247]; rtu [1, 247]", .order = 130),
     KEY_DERIVED("poll_period", CK_FLOAT, "block_period", 0.001, 3600, 0,
                 CK_AT(mb_link_cfg, poll_period), "seconds between polls of the link's sensors",
                 .order = 140),
@@ -50,7 +51,8 @@ static const cfg_key link_keys[] = {
 
 static const cfg_key sensor_keys[] = {
     KEY_DERIVED("unit_id", CK_INT, "the link's", 0, 247, 0, CK_AT(mb_sensor_cfg, unit_id),
-                "Modbus unit id of the device", .order = 30),
+                "Modbus unit id of the device", .range_text = "[0, 247]; rtu [1, 247]",
+                .order = 30),
     KEY_CHOICE("function", 4, "3|4", 0, CK_AT(mb_sensor_cfg, function),
                "3: holding registers, 4: input registers", .min = 3, .max = 4, .order = 40),
     KEY_NEED("address", CK_INT, 0, CK_AT(mb_sensor_cfg, address),
