@@ -9,8 +9,10 @@
  * error inside an included file.  So it is never given an @include: the
  * scan below finds them where libconfig's scanner would (at the start of
  * a line, outside comments and strings), checks and reads the file, and
- * splices it in.  The same scan refuses an int literal that libconfig
- * would silently wrap to 32 bits (4294967297 reads as 1).
+ * splices it in.  The same scan refuses what libconfig would misread
+ * without a word: an int literal beyond 32 bits (4294967297 reads as 1),
+ * a string or comment left open at the end of a file (the rest of the
+ * file vanishes into it, and the string's buffer leaks).
  */
 #include "cfg_ctx.h"
 
@@ -235,7 +237,7 @@ static int expand(expander *x, const char *t, size_t n, int file, const char *di
 {
     const char *p = t, *end = t + n, *copied = t;
     char key[CFG_NAME_MAX + 16] = "";
-    int line = 1, bol = 1;
+    int line = 1, bol = 1, opened = 0;
     enum { CODE, COMMENT, STRING } st = CODE;
 
     const char *nul = memchr(t, 0, n);
@@ -307,9 +309,11 @@ static int expand(expander *x, const char *t, size_t n, int file, const char *di
                 p++;
         } else if (c == '/' && p[1] == '*') {
             st = COMMENT;
+            opened = line;
             p += 2;
         } else if (c == '"') {
             st = STRING;
+            opened = line;
             p++;
         } else if (is_name_start(c)) {
             const char *s = p;
@@ -325,6 +329,12 @@ static int expand(expander *x, const char *t, size_t n, int file, const char *di
             p++;
         }
     }
+    /* libconfig 1.5 takes a string left open at the end as the rest of
+     * the file, says nothing and leaks its buffer */
+    if (st != CODE)
+        return fail_at(x, file, opened, st == STRING ? "(string)" : "(comment)",
+                       "%s opened here is not closed by the end of the file",
+                       st == STRING ? "a string" : "a /* comment");
     FLUSH(end);
 #undef FLUSH
     return 0;

@@ -961,6 +961,25 @@ static void test_err_unit_control_characters(void)
     CHECK(strcmp(cfg->states[0].unit, "\xc2\xb0" "C") == 0);
 }
 
+/* libconfig 1.5 takes a string left open as the rest of the file: the
+ * keys after it vanish without an error (and its buffer leaked). */
+static void test_err_unterminated_string_or_comment(void)
+{
+    /* a typo that libconfig parsed "fine", leaking (ASan finds it) */
+    EXPECT_ERR(load("sensors = ( { link = \"l\";\n  namLT103\";\n  unit = \"m\"; } );\n"),
+               "t.conf:3: (string): a string opened here is not closed by the end of the file");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                    "block_per\"iod = 0.1;\n"
+                    "sensors = ( { name = s; } );\n"),
+               "t.conf:3: (string): a string opened here is not closed by the end of the file");
+    EXPECT_ERR(load("queue_size = 32;\nlcm = { url = \"udpm://239.255.76.67:7667; };\n"),
+               "t.conf:2: (string): a string opened here is not closed by the end of the file");
+    EXPECT_ERR(load("queue_size = 32;\n\n/* the plant\nstates = ();\n"),
+               "t.conf:3: (comment): a /* comment opened here is not closed by the end of "
+               "the file");
+}
+
 /* libconfig 1.5 wraps an int literal beyond 32 bits (4294967312 reads as
  * 16): refused, with the key it is given to. */
 static void test_err_int_literal_wraps(void)
@@ -1305,6 +1324,7 @@ int main(void)
     UNIT_RUN(test_include_in_comment_or_string);
     UNIT_RUN(test_err_int_literal_wraps);
     UNIT_RUN(test_err_unit_control_characters);
+    UNIT_RUN(test_err_unterminated_string_or_comment);
     UNIT_RUN(test_err_no_buffer);
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);
