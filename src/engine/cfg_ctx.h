@@ -108,6 +108,9 @@ int cfg_source_expand(cfg_ctx *ctx, const char *text, size_t len, const char *di
 int cfg_source_line(const cfg_ctx *ctx, int line, const char **file);
 void cfg_source_map(const cfg_ctx *ctx, config_setting_t *root);
 void cfg_source_free(cfg_ctx *ctx);
+/* 0 if text (expanded) follows libconfig's grammar; -1 with
+ * "FILE:LINE: syntax error: ..." (libconfig leaks on some syntax errors). */
+int cfg_source_syntax(const cfg_ctx *ctx, const char *text);
 
 /* plant.c: states, dynamics, links, sensors */
 int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list);

@@ -16,12 +16,14 @@
  */
 #include "cfg_ctx.h"
 
+#include <ctype.h>
 #include <errno.h>
 #include <limits.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 
 /* libconfig's own limit for nested includes */
@@ -396,4 +398,214 @@ void cfg_source_free(cfg_ctx *ctx)
         free(src->files[i]);
     free(src->segs);
     memset(src, 0, sizeof *src);
+}
+
+/* ---- the grammar, checked before libconfig parses ---------------------- */
+
+/* libconfig 1.5's parser (bison without %destructor) leaks the string of
+ * a syntax error's token ("a = 1 \"x\";"): each SIGHUP with such a file
+ * would lose memory.  So the text is checked against libconfig's grammar
+ * first, token by token as its scanner reads them, and libconfig only
+ * parses text whose syntax is right. */
+
+enum tok { T_END, T_NAME, T_VALUE, T_STRING, T_PUNCT, T_GARBAGE };
+
+typedef struct syntax {
+    const char *p;
+    int line;                  /* where the scan is: the end of the token */
+    enum tok tok;
+    char punct;
+    int depth;
+} syntax;
+
+#define SYNTAX_MAX_DEPTH 200
+
+/* length of the longest match of libconfig's number rules at p, 0: none */
+static size_t number_len(const char *p)
+{
+    size_t best = 0, i;
+    const char *s = p + (*p == '-' || *p == '+');
+    size_t sign = (size_t)(s - p);
+    /* hex, hex64: no sign */
+    if (!sign && s[0] == '0' && (s[1] == 'x' || s[1] == 'X') && isxdigit((unsigned char)s[2])) {
+        for (i = 2; isxdigit((unsigned char)s[i]); i++)
+            ;
+        if (s[i] == 'L')
+            i += 1 + (s[i + 1] == 'L');
+        best = i;
+    }
+    /* integer, integer64 */
+    for (i = 0; isdigit((unsigned char)s[i]); i++)
+        ;
+    size_t digits = i;
+    if (digits) {
+        size_t n = digits;
+        if (s[n] == 'L')
+            n += 1 + (s[n + 1] == 'L');
+        if (sign + n > best)
+            best = sign + n;
+    }
+    /* float: [0-9]*\.[0-9]*(e[-+]?[0-9]+)?  or  [0-9]+(\.[0-9]*)?e[-+]?[0-9]+ */
+    i = digits;
+    int dot = s[i] == '.';
+    if (dot)
+        for (i++; isdigit((unsigned char)s[i]); i++)
+            ;
+    if (dot || digits) {
+        size_t n = dot ? i : 0;
+        if (s[i] == 'e' || s[i] == 'E') {
+            size_t j = i + 1 + (s[i + 1] == '-' || s[i + 1] == '+');
+            if (isdigit((unsigned char)s[j])) {
+                while (isdigit((unsigned char)s[j]))
+                    j++;
+                n = j;
+            }
+        }
+        if (n && sign + n > best)
+            best = sign + n;
+    }
+    return best;
+}
+
+static int name_char(char c)
+{
+    return isalnum((unsigned char)c) || c == '-' || c == '_' || c == '*';
+}
+
+static void next(syntax *sx)
+{
+    const char *p = sx->p;
+    for (;;) {
+        if (*p == '\n') {
+            sx->line++;
+            p++;
+        } else if (*p == ' ' || *p == '\t' || *p == '\r' || *p == '\f') {
+            p++;
+        } else if (*p == '#' || (p[0] == '/' && p[1] == '/')) {
+            while (*p && *p != '\n')
+                p++;
+        } else if (p[0] == '/' && p[1] == '*') {
+            for (p += 2; *p && !(p[0] == '*' && p[1] == '/'); p++)
+                sx->line += *p == '\n';
+            p += *p ? 2 : 0;
+        } else {
+            break;
+        }
+    }
+    size_t n;
+    if (!*p) {
+        sx->tok = T_END;
+    } else if (*p == '"') {
+        /* closed: cfg_source_expand refuses an open one */
+        for (p++; *p && *p != '"'; p++) {
+            if (*p == '\\' && (p[1] == '"' || p[1] == '\\'))
+                p++;
+            sx->line += *p == '\n';
+        }
+        p += *p == '"';
+        sx->tok = T_STRING;
+    } else if (strchr("=:;,{}[]()", *p)) {
+        sx->punct = *p == ':' ? '=' : *p;
+        sx->tok = T_PUNCT;
+        p++;
+    } else if (isalpha((unsigned char)*p) || *p == '*') {
+        const char *s = p;
+        while (name_char(*p))
+            p++;
+        sx->tok = (p - s == 4 && !strncasecmp(s, "true", 4)) ||
+                          (p - s == 5 && !strncasecmp(s, "false", 5))
+                      ? T_VALUE
+                      : T_NAME;
+    } else if ((n = number_len(p))) {
+        p += n;
+        sx->tok = T_VALUE;
+    } else {
+        sx->tok = T_GARBAGE;
+        p++;
+    }
+    sx->p = p;
+}
+
+static int is_punct(const syntax *sx, char c)
+{
+    return sx->tok == T_PUNCT && sx->punct == c;
+}
+
+static int settings(syntax *sx, char end);
+
+/* a simple value (strings next to each other are one) */
+static int simple(syntax *sx)
+{
+    if (sx->tok == T_VALUE) {
+        next(sx);
+        return 0;
+    }
+    if (sx->tok != T_STRING)
+        return -1;
+    while (sx->tok == T_STRING)
+        next(sx);
+    return 0;
+}
+
+static int value(syntax *sx)
+{
+    char open = sx->tok == T_PUNCT ? sx->punct : 0;
+    if (open != '[' && open != '(' && open != '{')
+        return simple(sx);
+    if (++sx->depth > SYNTAX_MAX_DEPTH)
+        return -1;
+    next(sx);
+    if (open == '{') {
+        if (settings(sx, '}'))
+            return -1;
+    } else {
+        char close = open == '[' ? ']' : ')';
+        if (!is_punct(sx, close))
+            for (;;) {
+                if (open == '[' ? simple(sx) : value(sx))
+                    return -1;
+                if (!is_punct(sx, ','))
+                    break;
+                next(sx);
+            }
+        if (!is_punct(sx, close))
+            return -1;
+    }
+    next(sx);
+    sx->depth--;
+    return 0;
+}
+
+/* settings up to end ('}', or 0: the end of the text), which is not read */
+static int settings(syntax *sx, char end)
+{
+    while (sx->tok == T_NAME) {
+        next(sx);
+        if (!is_punct(sx, '='))
+            return -1;
+        next(sx);
+        if (value(sx))
+            return -1;
+        if (is_punct(sx, ';') || is_punct(sx, ','))
+            next(sx);
+    }
+    if (end)
+        return is_punct(sx, end) ? 0 : -1;
+    return sx->tok == T_END ? 0 : -1;
+}
+
+int cfg_source_syntax(const cfg_ctx *ctx, const char *text)
+{
+    syntax sx = {.p = text, .line = 1};
+    next(&sx);
+    if (settings(&sx, 0) == 0)
+        return 0;
+    if (ctx->err && ctx->err_size) {
+        const char *file;
+        /* libconfig's line: where the offending token ends */
+        int line = cfg_source_line(ctx, sx.line, &file);
+        snprintf(ctx->err, ctx->err_size, "%s:%d: syntax error: %s", file, line,
+                 sx.depth > SYNTAX_MAX_DEPTH ? "nested too deep" : "syntax error");
+    }
+    return -1;
 }

@@ -120,7 +120,9 @@ static int load_text(fkfd_config *cfg, const cfg_schema *schema, const char *tex
         return -1;
     }
     config_init(&lc);
-    if (!config_read_string(&lc, expanded)) {
+    if (cfg_source_syntax(ctx, expanded) != 0) {
+        /* the message is made */
+    } else if (!config_read_string(&lc, expanded)) {
         const char *why = config_error_text(&lc), *f;
         int line = cfg_source_line(ctx, config_error_line(&lc), &f);
         if (err && err_size)

@@ -980,6 +980,31 @@ static void test_err_unterminated_string_or_comment(void)
                "the file");
 }
 
+/* libconfig 1.5's parser leaked the string of a syntax error's token (a
+ * SIGHUP with such a file lost memory each time; ASan finds it): fkfd
+ * checks the grammar first, with libconfig's message and line. */
+static void test_err_syntax_checked_first(void)
+{
+    EXPECT_ERR(load("queue_size = 32 \"x\";\n"), "t.conf:1: syntax error: syntax error");
+    EXPECT_ERR(load("\nstates \"x\";\n"), "t.conf:2: syntax error: syntax error");
+    EXPECT_ERR(load("lcm = { \"x\" };\n"), "t.conf:1: syntax error: syntax error");
+    /* the line is where the offending token ends, as libconfig says */
+    EXPECT_ERR(load("a = \"x\"\n\nb \"multi\nline\";\n"), "t.conf:4: syntax error: syntax error");
+    EXPECT_ERR(load("a = [1, 2\n"), "t.conf:2: syntax error: syntax error");
+    EXPECT_ERR(load("a = @;\n"), "t.conf:1: syntax error: syntax error");
+    /* what is fine: no terminators, ':' for '=', strings next to each other,
+     * the number forms, TRUE */
+    EXPECT_ERR(load("a : \"x\" \"y\" b = ( 1, 2L, 0x1F, -.5, 1e3, TRUE, [], (), {} ), c = {}\n"),
+               "t.conf:1: a: unknown key");
+    /* nesting is bounded */
+    char deep[1024];
+    size_t o = (size_t)snprintf(deep, sizeof deep, "a = ");
+    for (int i = 0; i < 300; i++)
+        deep[o++] = '(';
+    deep[o] = 0;
+    EXPECT_ERR(load(deep), "t.conf:1: syntax error: nested too deep");
+}
+
 /* libconfig 1.5 wraps an int literal beyond 32 bits (4294967312 reads as
  * 16): refused, with the key it is given to. */
 static void test_err_int_literal_wraps(void)
@@ -1325,6 +1350,7 @@ int main(void)
     UNIT_RUN(test_err_int_literal_wraps);
     UNIT_RUN(test_err_unit_control_characters);
     UNIT_RUN(test_err_unterminated_string_or_comment);
+    UNIT_RUN(test_err_syntax_checked_first);
     UNIT_RUN(test_err_no_buffer);
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);
