@@ -38,7 +38,8 @@ static const cfg_key link_keys[] = {
     KEY_CHOICE("stop_bits", 1, "1|2", 0, CK_AT(mb_link_cfg, stop_bits), "rtu only: stop bits",
                .min = 1, .max = 2, .only = "rtu", .order = 90),
     KEY_INT("unit_id", 1, 0, 247, 0, CK_AT(mb_link_cfg, unit_id),
-            "Modbus unit (slave) id; the default for the link's sensors", .order = 130),
+            "Modbus unit (slave) id; the default for the link's sensors",
+            .range_text = "[0, 247]; rtu [1, 247]", .order = 130),
     KEY_DERIVED("poll_period", CK_FLOAT, "block_period", 0.001, 3600, 0,
                 CK_AT(mb_link_cfg, poll_period), "seconds between polls of the link's sensors",
                 .order = 140),
@@ -50,7 +51,8 @@ static const cfg_key link_keys[] = {
 
 static const cfg_key sensor_keys[] = {
     KEY_DERIVED("unit_id", CK_INT, "the link's", 0, 247, 0, CK_AT(mb_sensor_cfg, unit_id),
-                "Modbus unit id of the device", .order = 30),
+                "Modbus unit id of the device", .range_text = "[0, 247]; rtu [1, 247]",
+                .order = 30),
     KEY_CHOICE("function", 4, "3|4", 0, CK_AT(mb_sensor_cfg, function),
                "3: holding registers, 4: input registers", .min = 3, .max = 4, .order = 40),
     KEY_NEED("address", CK_INT, 0, CK_AT(mb_sensor_cfg, address),
@@ -62,10 +64,21 @@ static const cfg_key sensor_keys[] = {
              "byte order of 32-bit types, A most significant", .order = 70),
 };
 
+/* 0 is broadcast on a serial line: nobody answers a read to it, and the
+ * poller would refuse the link at start (modbus_poll.c) */
+static int rtu_unit_0(cfg_ctx *ctx, const config_setting_t *at, const char *path)
+{
+    char key[128];
+    snprintf(key, sizeof key, "%s.unit_id", path);
+    return cfg_fail(ctx, at, key,
+                    "must be 1..247 on an rtu link (0 is broadcast: no device answers it)");
+}
+
 static int parse_link(cfg_ctx *ctx, cfg_link *l, const cfg_seen *seen, const char *path)
 {
-    (void)path;
     mb_link_cfg *c = mb_link_edit(l);
+    if (l->bus_type == MB_RTU && c->unit_id == 0)
+        return rtu_unit_0(ctx, cfg_seen_key(seen, "unit_id"), path);
     if (!cfg_seen_key(seen, "poll_period"))
         c->poll_period = cfg_config(ctx)->block_period;
     if (!cfg_seen_key(seen, "timeout")) {
@@ -86,6 +99,8 @@ static int parse_sensor(cfg_ctx *ctx, cfg_sensor *s, const config_setting_t *e,
     char key[128];
     if (!cfg_seen_key(seen, "unit_id"))
         m->unit_id = mb_link_of(l)->unit_id;
+    else if (l->bus_type == MB_RTU && m->unit_id == 0)
+        return rtu_unit_0(ctx, cfg_seen_key(seen, "unit_id"), path);
     s->sample_period = mb_link_of(l)->poll_period;
     unsigned last = (unsigned)m->address + mbd_reg_count(m->type) - 1;
     if (last > 65535) {

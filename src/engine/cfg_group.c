@@ -91,6 +91,8 @@ static void store_uint(void *p, size_t size, unsigned long long v)
 
 static int in_range(const cfg_key *k, double v)
 {
+    if ((k->flags & CK_OFF_OR_MIN) && v == 0)
+        return 1;
     int lo = (k->flags & CK_MIN_OPEN) ? v > k->min : v >= k->min;
     int hi = (k->flags & CK_MAX_OPEN) ? v < k->max : v <= k->max;
     return lo && hi;
@@ -100,6 +102,10 @@ static int range_fail(cfg_ctx *ctx, const config_setting_t *m, const char *key, 
                       const char *got)
 {
     char a[32], b[32];
+    if (k->flags & CK_OFF_OR_MIN)
+        return cfg_fail(ctx, m, key, "must be 0 (off) or in %c%s, %s%c (got %s)",
+                        k->flags & CK_MIN_OPEN ? '(' : '[', cfg_num(k->min, a, sizeof a),
+                        cfg_num(k->max, b, sizeof b), k->flags & CK_MAX_OPEN ? ')' : ']', got);
     if (k->max == HUGE_VAL)
         return cfg_fail(ctx, m, key, "must be %s %s (got %s)", k->flags & CK_MIN_OPEN ? ">" : ">=",
                         cfg_num(k->min, a, sizeof a), got);
@@ -202,6 +208,11 @@ static int check_string(cfg_ctx *ctx, const config_setting_t *m, const char *key
                         "must be a name: a letter or _, then letters, digits or _ (got \"%s\")", q);
     if ((k->flags & CK_NONEMPTY) && !*s)
         return cfg_fail(ctx, m, key, "must not be empty");
+    if (k->flags & CK_TEXT)
+        for (const char *c = s; *c; c++)
+            if ((unsigned char)*c < 0x20 || *c == 0x7f)
+                return cfg_fail(ctx, m, key, "control character 0x%02x in \"%s\"",
+                                (unsigned char)*c, q);
     if (k->flags & CK_IPV4) {
         struct in_addr a;
         if (inet_pton(AF_INET, s, &a) != 1)

@@ -455,11 +455,11 @@ static void test_err_ranges(void)
                "t.conf:8: links.plc1.port: out of range [1, 65535] (got 70000)");
     EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 20; sigma = -1; "
                              "measures = { level = 1; }; bias = 1;")),
-               "t.conf:16: sensors.LT103.sigma: must be > 0 (got -1)");
+               "t.conf:16: sensors.LT103.sigma: out of range [1e-12, 1e+12] (got -1)");
     EXPECT_ERR(BASE(.state = "initial_sigma = 0;"),
-               "t.conf:4: states.level.initial_sigma: must be > 0 (got 0)");
+               "t.conf:4: states.level.initial_sigma: out of range [1e-12, 1e+12] (got 0)");
     EXPECT_ERR(BASE(.state = "process_noise = -0.5;"),
-               "t.conf:4: states.level.process_noise: must be >= 0 (got -0.5)");
+               "t.conf:4: states.level.process_noise: out of range [0, 1e+12] (got -0.5)");
     EXPECT_ERR(BASE(.top = "calibration = { window = -1; };"),
                "t.conf:2: calibration.window: out of range [0, 10000000] (got -1)");
     EXPECT_ERR(BASE(.top = "calibration = { forgetting = 0; };"),
@@ -491,7 +491,7 @@ static void test_err_ranges(void)
     EXPECT_OK(BASE(.s3 = S3("link = \"plc1\"; address = 65535; type = \"uint16\"; sigma = 1; "
                             "measures = { level = 1; }; bias = 1;")));
     EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = -0.1;")),
-               "t.conf:16: sensors.LT103.bias: must be >= 0 (got -0.1)");
+               "t.conf:16: sensors.LT103.bias: must be 0 (off) or in [1e-12, 1e+12] (got -0.1)");
     EXPECT_ERR(BASE(.end = "modbus_server = { max_clients = 0; };"),
                "t.conf:18: modbus_server.max_clients: out of range [1, 1000] (got 0)");
     EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 1; stale_after = 0;")),
@@ -798,10 +798,234 @@ static void test_err_syntax_and_files(void)
                "  sigma = 0; measures = { x = 1; }; reference = true; } );\n");
     fclose(f);
     EXPECT_ERR(config_load(cfg, fkfd_schema(), path, err, sizeof err),
-               "sensors.conf:2: sensors.s.sigma: must be > 0 (got 0)");
+               "sensors.conf:2: sensors.s.sigma: out of range [1e-12, 1e+12] (got 0)");
     unlink(part);
     unlink(path);
     rmdir(dir);
+}
+
+static void write_file(const char *path, const char *text)
+{
+    FILE *f = fopen(path, "w");
+    if (f) {
+        fputs(text, f);
+        fclose(f);
+    }
+}
+
+#define PLANT_HEAD                                                                                 \
+    "states = ( { name = \"x\"; } );\n"                                                          \
+    "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+#define ONE_SENSOR                                                                                 \
+    "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"                                  \
+    "  sigma = 1; measures = { x = 1; }; reference = true; } );\n"
+
+/* @include is expanded by fkfd (cfg_source.c): libconfig exited the
+ * process on "" or a folder, never found an absolute path and leaked on a
+ * syntax error in an included file.  Each test in a fresh folder. */
+static char inc_dir[64], inc_main[96], inc_part[96], inc_sub[96], inc_a[96], inc_b[96];
+
+static int inc_begin(void)
+{
+    snprintf(inc_dir, sizeof inc_dir, "/tmp/test_config_inc.XXXXXX");
+    if (!mkdtemp(inc_dir))
+        return -1;
+    snprintf(inc_main, sizeof inc_main, "%s/plant.conf", inc_dir);
+    snprintf(inc_part, sizeof inc_part, "%s/part.conf", inc_dir);
+    snprintf(inc_sub, sizeof inc_sub, "%s/sub", inc_dir);
+    snprintf(inc_a, sizeof inc_a, "%s/sub/a.conf", inc_dir);
+    snprintf(inc_b, sizeof inc_b, "%s/sub/b.conf", inc_dir);
+    return mkdir(inc_sub, 0700);
+}
+
+static void inc_end(void)
+{
+    unlink(inc_a);
+    unlink(inc_b);
+    rmdir(inc_sub);
+    unlink(inc_part);
+    unlink(inc_main);
+    rmdir(inc_dir);
+}
+
+static int inc_load(void)
+{
+    return config_load(cfg, fkfd_schema(), inc_main, err, sizeof err);
+}
+
+static void test_include_refusals(void)
+{
+    char want[256];
+    CHECK(inc_begin() == 0);
+    /* "" and a folder: an error naming the line, not an exit */
+    write_file(inc_main, PLANT_HEAD "@include \"\"\n" ONE_SENSOR);
+    snprintf(want, sizeof want, "%s:3: @include: empty file name", inc_main);
+    EXPECT_ERR(inc_load(), want);
+    write_file(inc_main, PLANT_HEAD "  @include \"sub\"\n" ONE_SENSOR);
+    snprintf(want, sizeof want, "%s:3: @include: cannot read \"sub\": Is a directory", inc_main);
+    EXPECT_ERR(inc_load(), want);
+    write_file(inc_main, PLANT_HEAD "@include \"missing.conf\"\n" ONE_SENSOR);
+    snprintf(want, sizeof want,
+             "%s:3: @include: cannot read \"missing.conf\": No such file or directory",
+             inc_main);
+    EXPECT_ERR(inc_load(), want);
+    /* a file that includes itself */
+    write_file(inc_main, PLANT_HEAD "@include \"part.conf\"\n");
+    write_file(inc_part, "# me again\n@include \"part.conf\"\n");
+    EXPECT_ERR(inc_load(), "part.conf:2: @include: \"part.conf\": nested too deep (at most 10 "
+                           "levels; does it include itself?)");
+    /* a NUL byte, included or in the file itself */
+    FILE *f = fopen(inc_part, "w");
+    CHECK(f);
+    fwrite("a = 1;\n\0b = 2;\n", 1, 16, f);
+    fclose(f);
+    EXPECT_ERR(inc_load(), "part.conf:2: (file): contains a NUL byte: not a configuration file");
+    f = fopen(inc_main, "w");
+    CHECK(f);
+    fwrite("# x\n\0", 1, 5, f);
+    fclose(f);
+    snprintf(want, sizeof want, "%s:2: (file): contains a NUL byte: not a configuration file",
+             inc_main);
+    EXPECT_ERR(inc_load(), want);
+    inc_end();
+}
+
+static void test_include_absolute(void)
+{
+    char text[512], want[256];
+    CHECK(inc_begin() == 0);
+    write_file(inc_part, ONE_SENSOR);
+    snprintf(text, sizeof text, PLANT_HEAD "@include \"%s\"\n", inc_part);
+    write_file(inc_main, text);
+    int rc = inc_load();
+    if (rc)
+        printf("    %s\n", err);
+    CHECK(rc == 0 && cfg->n_sensors == 1);
+    /* the lines after it are the including file's own */
+    snprintf(text, sizeof text, PLANT_HEAD "@include \"%s\"\nblock_period = 0;\n", inc_part);
+    write_file(inc_main, text);
+    snprintf(want, sizeof want, "%s:4: block_period: out of range [0.001, 3600] (got 0)",
+             inc_main);
+    EXPECT_ERR(inc_load(), want);
+    inc_end();
+}
+
+/* its own file and line (and, under ASan, no leak) */
+static void test_include_syntax_error(void)
+{
+    CHECK(inc_begin() == 0);
+    write_file(inc_part, "sensors = (\n  { name = = \"s\"; } );\n");
+    write_file(inc_main, PLANT_HEAD "@include \"part.conf\"\n");
+    EXPECT_ERR(inc_load(), "part.conf:2: syntax error: syntax error");
+    inc_end();
+}
+
+/* nested: relative to the including file's folder */
+static void test_include_nested(void)
+{
+    CHECK(inc_begin() == 0);
+    write_file(inc_main, PLANT_HEAD "@include \"sub/a.conf\"\n");
+    write_file(inc_a, "@include \"b.conf\"\n");
+    write_file(inc_b, "sensors = ( { name = \"s\"; link = \"l\"; address = 0;\n"
+                      "  sigma = -1; measures = { x = 1; }; reference = true; } );\n");
+    EXPECT_ERR(inc_load(), "b.conf:2: sensors.s.sigma: out of range [1e-12, 1e+12] (got -1)");
+    inc_end();
+}
+
+/* @include in a comment or a string is text, not an include */
+static void test_include_in_comment_or_string(void)
+{
+    char want[256];
+    CHECK(inc_begin() == 0);
+    write_file(inc_main, PLANT_HEAD "/*\n@include \"\"\n*/\n" ONE_SENSOR
+                         "lcm = { url = \"udpm://239.255.76.67:7667?ttl=0\n@include \\\"x\\\"\"; "
+                         "};\n");
+    int rc = inc_load();
+    snprintf(want, sizeof want, "%s:8: lcm.url:", inc_main);
+    if (!(rc == 0 || strncmp(err, want, strlen(want)) == 0))
+        printf("    %s\n", err);
+    CHECK(rc == 0 || strncmp(err, want, strlen(want)) == 0);
+    inc_end();
+}
+
+/* A unit goes as is into --check and the register map: libconfig turns
+ * "\x1b" into an escape character, which is refused there. */
+static void test_err_unit_control_characters(void)
+{
+    EXPECT_ERR(BASE(.state = "unit = \"m\\x1b[2J\";"),
+               "t.conf:4: states.level.unit: control character 0x1b in \"m?[2J\"");
+    EXPECT_ERR(BASE(.s2 = "unit = \"m\\n\";"),
+               "t.conf:15: sensors.FT102.unit: control character 0x0a in \"m?\"");
+    /* UTF-8 is not a control character */
+    EXPECT_OK(BASE(.state = "unit = \"\xc2\xb0" "C\";"));
+    CHECK(strcmp(cfg->states[0].unit, "\xc2\xb0" "C") == 0);
+}
+
+/* libconfig 1.5 takes a string left open as the rest of the file: the
+ * keys after it vanish without an error (and its buffer leaked). */
+static void test_err_unterminated_string_or_comment(void)
+{
+    /* a typo that libconfig parsed "fine", leaking (ASan finds it) */
+    EXPECT_ERR(load("sensors = ( { link = \"l\";\n  namLT103\";\n  unit = \"m\"; } );\n"),
+               "t.conf:3: (string): a string opened here is not closed by the end of the file");
+    EXPECT_ERR(load("states = ( { name = \"x\"; } );\n"
+                    "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                    "block_per\"iod = 0.1;\n"
+                    "sensors = ( { name = s; } );\n"),
+               "t.conf:3: (string): a string opened here is not closed by the end of the file");
+    EXPECT_ERR(load("queue_size = 32;\nlcm = { url = \"udpm://239.255.76.67:7667; };\n"),
+               "t.conf:2: (string): a string opened here is not closed by the end of the file");
+    EXPECT_ERR(load("queue_size = 32;\n\n/* the plant\nstates = ();\n"),
+               "t.conf:3: (comment): a /* comment opened here is not closed by the end of "
+               "the file");
+}
+
+/* libconfig 1.5's parser leaked the string of a syntax error's token (a
+ * SIGHUP with such a file lost memory each time; ASan finds it): fkfd
+ * checks the grammar first, with libconfig's message and line. */
+static void test_err_syntax_checked_first(void)
+{
+    EXPECT_ERR(load("queue_size = 32 \"x\";\n"), "t.conf:1: syntax error: syntax error");
+    EXPECT_ERR(load("\nstates \"x\";\n"), "t.conf:2: syntax error: syntax error");
+    EXPECT_ERR(load("lcm = { \"x\" };\n"), "t.conf:1: syntax error: syntax error");
+    /* the line is where the offending token ends, as libconfig says */
+    EXPECT_ERR(load("a = \"x\"\n\nb \"multi\nline\";\n"), "t.conf:4: syntax error: syntax error");
+    EXPECT_ERR(load("a = [1, 2\n"), "t.conf:2: syntax error: syntax error");
+    EXPECT_ERR(load("a = @;\n"), "t.conf:1: syntax error: syntax error");
+    /* what is fine: no terminators, ':' for '=', strings next to each other,
+     * the number forms, TRUE */
+    EXPECT_ERR(load("a : \"x\" \"y\" b = ( 1, 2L, 0x1F, -.5, 1e3, TRUE, [], (), {} ), c = {}\n"),
+               "t.conf:1: a: unknown key");
+    /* nesting is bounded */
+    char deep[1024];
+    size_t o = (size_t)snprintf(deep, sizeof deep, "a = ");
+    for (int i = 0; i < 300; i++)
+        deep[o++] = '(';
+    deep[o] = 0;
+    EXPECT_ERR(load(deep), "t.conf:1: syntax error: nested too deep");
+}
+
+/* libconfig 1.5 wraps an int literal beyond 32 bits (4294967312 reads as
+ * 16): refused, with the key it is given to. */
+static void test_err_int_literal_wraps(void)
+{
+    EXPECT_ERR(load("queue_size = 4294967312;\n"),
+               "t.conf:1: queue_size: 4294967312 does not fit in a 32-bit int: write "
+               "4294967312L for a 64-bit one");
+    EXPECT_ERR(load("\nlcm = { queue_blocks = -2147483649; };\n"),
+               "t.conf:2: queue_blocks: -2147483649 does not fit in a 32-bit int: write "
+               "-2147483649L for a 64-bit one");
+    EXPECT_ERR(load("calibration = { window = 0x100000258; };\n"),
+               "t.conf:1: window: 0x100000258 does not fit in a 32-bit int: write 0x100000258L "
+               "for a 64-bit one");
+    EXPECT_ERR(load("queue_size = 99999999999999999999L;\n"),
+               "t.conf:1: queue_size: 99999999999999999999 does not fit in a 64-bit int");
+    /* with L it is an int64, and the range check speaks */
+    EXPECT_ERR(load("queue_size = 4294967312L;\n"),
+               "t.conf:1: queue_size: out of range [16, 1048576] (got 4294967312)");
+    /* names with digits, floats and strings are not ints */
+    EXPECT_ERR(load("block_period = 1e99999999999;\n"),
+               "t.conf:1: block_period: out of range [0.001, 3600] (got inf)");
 }
 
 /* A config_load with a NULL or zero-size error buffer still fails cleanly. */
@@ -1118,6 +1342,15 @@ int main(void)
     UNIT_RUN(test_err_overlap);
     UNIT_RUN(test_err_lists_and_arrays);
     UNIT_RUN(test_err_syntax_and_files);
+    UNIT_RUN(test_include_refusals);
+    UNIT_RUN(test_include_absolute);
+    UNIT_RUN(test_include_syntax_error);
+    UNIT_RUN(test_include_nested);
+    UNIT_RUN(test_include_in_comment_or_string);
+    UNIT_RUN(test_err_int_literal_wraps);
+    UNIT_RUN(test_err_unit_control_characters);
+    UNIT_RUN(test_err_unterminated_string_or_comment);
+    UNIT_RUN(test_err_syntax_checked_first);
     UNIT_RUN(test_err_no_buffer);
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);
