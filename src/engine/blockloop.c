@@ -60,6 +60,7 @@ static void close_block(block_loop *bl, double wall_time)
     fkfd_snapshot *snap = bl->out.begin(bl->out.ctx);
     int rc = est_block(bl->est, b, wall_time, snap);
     snap->late_samples = bl->as.late;
+    snap->overflow_samples = bl->as.overflow;
     if (rc == 0) {
         bl->blocks++;
     } else {

@@ -9,6 +9,8 @@
 #define FKFD_SNAPSHOT_H
 
 #include "arena.h"
+#include "config.h"
+#include "stats.h"
 
 #include <stddef.h>
 #include <stdint.h>
@@ -55,6 +57,13 @@ typedef struct fkfd_snapshot {
     uint32_t rows_used, rows_rejected, rows_skipped;
     double chi2, redundancy;
     uint64_t late_samples, queue_drops;
+    uint64_t overflow_samples;  /* over a block's capacity, since start */
+    uint64_t clock_steps;       /* wall-clock steps seen (daemon: journal.h) */
+    /* the links' counters when the block was published (live only: 0 in
+     * replay); links[i].dropped is what the link lost, its queue's
+     * refusals included */
+    uint32_t n_links;
+    link_stats links[CFG_MAX_LINKS];
     uint32_t n_states, n_sensors;
     double *s, *s_sd, *cov_s;   /* n, n, n x n */
     snap_sensor *sensors;       /* k */

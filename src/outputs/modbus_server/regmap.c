@@ -55,6 +55,15 @@ static const struct {
     {RM_SRV_WRONG_UNIT, RM_U32, "server.wrong_unit", "",
      "requests for another unit id (not answered)"},
     {RM_SRV_EXCEPTIONS, RM_U32, "server.exceptions", "", "requests answered with an exception"},
+    {RM_N_LINKS, RM_U16, "n_links", "", "links in this map"},
+    {RM_LATE, RM_U32, "samples.late", "",
+     "samples that came after their block had closed, since start (mod 2^32)"},
+    {RM_DROPPED, RM_U32, "samples.dropped", "",
+     "samples the links lost (a full queue, or before it), since start (mod 2^32)"},
+    {RM_OVERFLOW, RM_U32, "samples.overflow", "",
+     "samples beyond a block's capacity, since start (mod 2^32)"},
+    {RM_CLOCK_STEPS, RM_U32, "clock.steps", "",
+     "wall-clock steps seen since start (time.s jumped; blocks go on, on the monotonic clock)"},
 };
 
 /* Per sensor fields in address order.  unit: 0 the sensor's unit, 1 the
@@ -78,12 +87,30 @@ static const struct {
     {RM_S_ROWS, RM_U16, 3, "rows", "rows in this block (saturates at 65535)"},
 };
 
+/* Per link fields in address order. */
+static const struct {
+    uint8_t field, type;
+    const char *suffix, *description;
+} link_fields[] = {
+    {RM_L_CONNECTED, RM_U16, "connected", "1 while the link is up, 0 while it is down"},
+    {RM_L_REQUESTS, RM_U32, "requests", "requests sent, or messages received (mod 2^32)"},
+    {RM_L_RESPONSES, RM_U32, "responses", "good replies or messages"},
+    {RM_L_TIMEOUTS, RM_U32, "timeouts", "requests without a reply in time"},
+    {RM_L_EXCEPTIONS, RM_U32, "exceptions", "error replies, or error messages from the bus"},
+    {RM_L_BAD_DATA, RM_U32, "bad_data", "malformed replies or messages"},
+    {RM_L_RECONNECTS, RM_U32, "reconnects", "reconnections after the link was up"},
+    {RM_L_SAMPLES, RM_U32, "samples", "samples delivered to the estimator's queue"},
+    {RM_L_DROPPED, RM_U32, "dropped",
+     "samples lost: refused by the full queue (queue_size), or lost before it"},
+    {RM_L_SKIPPED, RM_U32, "skipped", "poll cycles skipped: an earlier one overran"},
+};
+
 static const char *const type_names[] = {"uint16", "uint32", "float32"};
 
-static uint64_t map_size(uint64_t n, uint64_t k)
+uint64_t regmap_size(uint64_t n, uint64_t k, uint64_t l)
 {
     return REGMAP_HEADER_REGS + n * REGMAP_STATE_REGS + k * REGMAP_SENSOR_REGS +
-           n * (n + 1) / 2 * 2 + 2;
+           n * (n + 1) / 2 * 2 + l * REGMAP_LINK_REGS + 2;
 }
 
 static rm_entry *add(regmap *map, uint32_t *addr, uint8_t type, uint8_t field, uint32_t index,
@@ -107,18 +134,20 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
     memset(map, 0, sizeof *map);
     /* The size check comes first and needs only the counts, so it also
      * guards shapes the config struct could not hold. */
-    uint64_t n_regs = map_size(cfg->n_states, cfg->n_sensors);
+    uint64_t n_regs = regmap_size(cfg->n_states, cfg->n_sensors, cfg->n_links);
     if (n_regs > REGMAP_MAX_REGS) {
         snprintf(err, err_size,
-                 "register map: %" PRIu32 " states and %" PRIu32 " sensors need %" PRIu64
-                 " registers, more than the 65536 Modbus addresses",
-                 cfg->n_states, cfg->n_sensors, n_regs);
+                 "register map: %" PRIu32 " states, %" PRIu32 " sensors and %" PRIu32
+                 " links need %" PRIu64 " registers, more than the 65536 Modbus addresses",
+                 cfg->n_states, cfg->n_sensors, cfg->n_links, n_regs);
         return -1;
     }
-    if (cfg->n_states > CFG_MAX_STATES || cfg->n_sensors > CFG_MAX_SENSORS) {
-        snprintf(err, err_size, "register map: %" PRIu32 " states / %" PRIu32
-                 " sensors exceed the configuration's limits (%d / %d)",
-                 cfg->n_states, cfg->n_sensors, CFG_MAX_STATES, CFG_MAX_SENSORS);
+    if (cfg->n_states > CFG_MAX_STATES || cfg->n_sensors > CFG_MAX_SENSORS ||
+        cfg->n_links > CFG_MAX_LINKS) {
+        snprintf(err, err_size, "register map: %" PRIu32 " states / %" PRIu32 " sensors / %"
+                 PRIu32 " links exceed the configuration's limits (%d / %d / %d)",
+                 cfg->n_states, cfg->n_sensors, cfg->n_links, CFG_MAX_STATES, CFG_MAX_SENSORS,
+                 CFG_MAX_LINKS);
         return -1;
     }
     const enum word_order order = mbs_config_of(cfg)->word_order;
@@ -127,16 +156,18 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
         return -1;
     }
 
-    const uint32_t n = cfg->n_states, k = cfg->n_sensors;
+    const uint32_t n = cfg->n_states, k = cfg->n_sensors, l = cfg->n_links;
     const uint32_t n_entries = (uint32_t)(sizeof header / sizeof header[0]) + 2 * n +
                                k * (uint32_t)(sizeof sensor_fields / sizeof sensor_fields[0]) +
-                               n * (n + 1) / 2 + 1;
+                               n * (n + 1) / 2 +
+                               l * (uint32_t)(sizeof link_fields / sizeof link_fields[0]) + 1;
     map->entries = calloc(n_entries, sizeof *map->entries);
     if (!map->entries) {
         snprintf(err, err_size, "register map: out of memory for %" PRIu32 " entries", n_entries);
         return -1;
     }
     map->word_order = order;
+    map->n_links = l;
 
     uint32_t addr = 0;
     for (size_t i = 0; i < sizeof header / sizeof header[0]; i++) {
@@ -189,6 +220,14 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
             rm_entry *e = add(map, &addr, RM_F32, RM_COV, i, q, unit,
                               i == q ? "variance of the state" : "covariance of the two states");
             snprintf(e->name, sizeof e->name, "cov.%s.%s", a->name, b->name);
+        }
+
+    for (uint32_t i = 0; i < l; i++)
+        for (size_t f = 0; f < sizeof link_fields / sizeof link_fields[0]; f++) {
+            rm_entry *e = add(map, &addr, link_fields[f].type, link_fields[f].field, i, 0, "",
+                              link_fields[f].description);
+            snprintf(e->name, sizeof e->name, "link.%s.%s", cfg->links[i].name,
+                     link_fields[f].suffix);
         }
 
     rm_entry *e = add(map, &addr, RM_U32, RM_TRAILER_BLOCK, 0, 0, "",
@@ -275,6 +314,8 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         double f = 0;
         const snap_sensor *s = e->index < k ? &snap->sensors[e->index] : NULL;
         const int in_state = e->index < n;
+        const link_stats *ln = e->index < snap->n_links && e->index < CFG_MAX_LINKS
+                                   ? &snap->links[e->index] : NULL;
         switch ((enum rm_field)e->field) {
         case RM_MAGIC: u = REGMAP_MAGIC; break;
         case RM_VERSION: u = REGMAP_VERSION; break;
@@ -295,6 +336,11 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_SRV_CLIENTS: case RM_SRV_ACCEPTED: case RM_SRV_REFUSED: case RM_SRV_TIMED_OUT:
         case RM_SRV_EVICTED: case RM_SRV_BAD_FRAMES: case RM_SRV_WRONG_UNIT:
         case RM_SRV_EXCEPTIONS: break; /* the server's, when read */
+        case RM_N_LINKS: u = map->n_links; break;
+        case RM_LATE: u = (uint32_t)snap->late_samples; break;
+        case RM_DROPPED: u = (uint32_t)snap->queue_drops; break;
+        case RM_OVERFLOW: u = (uint32_t)snap->overflow_samples; break;
+        case RM_CLOCK_STEPS: u = (uint32_t)snap->clock_steps; break;
         case RM_STATE: f = in_state ? snap->s[e->index] : 0; break;
         case RM_STATE_SD: f = in_state ? snap->s_sd[e->index] : 0; break;
         case RM_S_CORRECTED: f = s ? s->corrected : 0; break;
@@ -312,6 +358,16 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_COV:
             f = in_state && e->index2 < n ? snap->cov_s[(size_t)e->index * n + e->index2] : 0;
             break;
+        case RM_L_CONNECTED: u = ln ? ln->connected : 0; break;
+        case RM_L_REQUESTS: u = ln ? (uint32_t)ln->requests : 0; break;
+        case RM_L_RESPONSES: u = ln ? (uint32_t)ln->responses : 0; break;
+        case RM_L_TIMEOUTS: u = ln ? (uint32_t)ln->timeouts : 0; break;
+        case RM_L_EXCEPTIONS: u = ln ? (uint32_t)ln->exceptions : 0; break;
+        case RM_L_BAD_DATA: u = ln ? (uint32_t)ln->bad_data : 0; break;
+        case RM_L_RECONNECTS: u = ln ? (uint32_t)ln->reconnects : 0; break;
+        case RM_L_SAMPLES: u = ln ? (uint32_t)ln->samples : 0; break;
+        case RM_L_DROPPED: u = ln ? (uint32_t)ln->dropped : 0; break;
+        case RM_L_SKIPPED: u = ln ? (uint32_t)ln->skipped : 0; break;
         }
         uint16_t *r = regs + e->address;
         switch ((enum rm_type)e->type) {

@@ -5,18 +5,25 @@
  * holding registers (FC 3); 32-bit values in two registers in the
  * configured word order.
  *
- * Layout (map version 2):
+ * Layout (map version 3):
  *   0   header: magic 0x464B ("FK"), map version, block counter, block
  *       time (UNIX s + ms), status, sizes, row counts, flags, chi2;
  *       blocks the core refused and this block's error; the Modbus
  *       server's own counters (live: as they are when the read is
- *       answered, regmap_encode_server)
- *   34  per state: value, sd (float32)
+ *       answered, regmap_encode_server); the number of links; samples
+ *       late, dropped by full queues, over block capacity; wall-clock
+ *       steps seen
+ *   43  per state: value, sd (float32)
  *       per sensor: corrected, corrected sd, raw, bias, bias sd, drift,
  *       drift sd, gain, gain sd, w (float32), status, rows (uint16)
  *       state covariance, upper triangle row by row (float32)
+ *       per link: connected (uint16), requests, responses, timeouts,
+ *       exceptions, bad data, reconnects, samples, dropped, skipped polls
+ *       (uint32, as at the block's publication)
  *       trailer: block counter again (a read spanning header and trailer
  *       sees the same value: one block)
+ * Version 3 added the header's last five fields and the link blocks;
+ * every address of version 2 but the states' and after is the same.
  */
 #ifndef FKFD_REGMAP_H
 #define FKFD_REGMAP_H
@@ -30,10 +37,11 @@
 #include <stdio.h>
 
 #define REGMAP_MAGIC 0x464B
-#define REGMAP_VERSION 2
-#define REGMAP_HEADER_REGS 34
+#define REGMAP_VERSION 3
+#define REGMAP_HEADER_REGS 43
 #define REGMAP_STATE_REGS 4
 #define REGMAP_SENSOR_REGS 22
+#define REGMAP_LINK_REGS 19
 
 enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
 
@@ -44,10 +52,14 @@ enum rm_field {
     RM_BLOCK_ERRORS, RM_ERROR,
     RM_SRV_CLIENTS, RM_SRV_ACCEPTED, RM_SRV_REFUSED, RM_SRV_TIMED_OUT, RM_SRV_EVICTED,
     RM_SRV_BAD_FRAMES, RM_SRV_WRONG_UNIT, RM_SRV_EXCEPTIONS,
+    RM_N_LINKS, RM_LATE, RM_DROPPED, RM_OVERFLOW, RM_CLOCK_STEPS,
     RM_STATE, RM_STATE_SD,
     RM_S_CORRECTED, RM_S_CORRECTED_SD, RM_S_RAW, RM_S_BIAS, RM_S_BIAS_SD, RM_S_DRIFT,
     RM_S_DRIFT_SD, RM_S_GAIN, RM_S_GAIN_SD, RM_S_W, RM_S_STATUS, RM_S_ROWS,
-    RM_COV, RM_TRAILER_BLOCK
+    RM_COV,
+    RM_L_CONNECTED, RM_L_REQUESTS, RM_L_RESPONSES, RM_L_TIMEOUTS, RM_L_EXCEPTIONS,
+    RM_L_BAD_DATA, RM_L_RECONNECTS, RM_L_SAMPLES, RM_L_DROPPED, RM_L_SKIPPED,
+    RM_TRAILER_BLOCK
 };
 
 typedef struct rm_entry {
@@ -55,7 +67,7 @@ typedef struct rm_entry {
     uint8_t registers;
     uint8_t type;              /* enum rm_type */
     uint8_t field;             /* enum rm_field */
-    uint16_t index;            /* state or sensor index */
+    uint16_t index;            /* state, sensor or link index */
     uint16_t index2;           /* second state index (covariance) */
     char name[2 * CFG_NAME_MAX + 8];
     char unit[2 * CFG_UNIT_MAX + 2];
@@ -66,9 +78,12 @@ typedef struct regmap {
     rm_entry *entries;
     uint32_t n_entries;
     uint32_t n_regs;
+    uint32_t n_links;          /* the configuration's (the header's n_links) */
     enum word_order word_order;
 } regmap;
 
+/* Registers of the map of n states, k sensors and l links. */
+uint64_t regmap_size(uint64_t n, uint64_t k, uint64_t l);
 /* Build the map for cfg; returns -1 (and err) if it would exceed 65536. */
 int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size);
 void regmap_free(regmap *map);

@@ -274,13 +274,6 @@ static int read_input(client *c, uint16_t addr, uint16_t qty, uint16_t *out)
 
 /* ---- the map ---- */
 
-/* The size of the map of n states and k sensors (regmap.h's layout). */
-static uint64_t map_regs(uint64_t n, uint64_t k)
-{
-    return REGMAP_HEADER_REGS + n * REGMAP_STATE_REGS + k * REGMAP_SENSOR_REGS +
-           n * (n + 1) / 2 * 2 + 2;
-}
-
 /* Every entry of map that lies within regs[0, n_regs) into out. */
 static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs_status *out)
 {
@@ -298,6 +291,7 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         }
         mbs_status_sensor *s = e->index < CFG_MAX_SENSORS ? &out->sensors[e->index] : NULL;
         const int st = e->index < CFG_MAX_STATES;
+        mbs_status_link *l = e->index < CFG_MAX_LINKS ? &out->links[e->index] : NULL;
         switch ((enum rm_field)e->field) {
         case RM_MAGIC: out->magic = u; break;
         case RM_VERSION: out->version = u; break;
@@ -322,6 +316,11 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         case RM_SRV_BAD_FRAMES: out->srv_bad_frames = u; break;
         case RM_SRV_WRONG_UNIT: out->srv_wrong_unit = u; break;
         case RM_SRV_EXCEPTIONS: out->srv_exceptions = u; break;
+        case RM_N_LINKS: out->n_links = u; break;
+        case RM_LATE: out->late = u; break;
+        case RM_DROPPED: out->dropped = u; break;
+        case RM_OVERFLOW: out->overflow = u; break;
+        case RM_CLOCK_STEPS: out->clock_steps = u; break;
         case RM_STATE: if (st) out->state[e->index] = f; break;
         case RM_STATE_SD: if (st) out->state_sd[e->index] = f; break;
         case RM_S_CORRECTED: if (s) s->corrected = f; break;
@@ -337,6 +336,16 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         case RM_S_STATUS: if (s) s->status = u; break;
         case RM_S_ROWS: if (s) s->rows = u; break;
         case RM_COV: break;
+        case RM_L_CONNECTED: if (l) l->connected = u; break;
+        case RM_L_REQUESTS: if (l) l->requests = u; break;
+        case RM_L_RESPONSES: if (l) l->responses = u; break;
+        case RM_L_TIMEOUTS: if (l) l->timeouts = u; break;
+        case RM_L_EXCEPTIONS: if (l) l->exceptions = u; break;
+        case RM_L_BAD_DATA: if (l) l->bad_data = u; break;
+        case RM_L_RECONNECTS: if (l) l->reconnects = u; break;
+        case RM_L_SAMPLES: if (l) l->samples = u; break;
+        case RM_L_DROPPED: if (l) l->dropped = u; break;
+        case RM_L_SKIPPED: if (l) l->skipped = u; break;
         case RM_TRAILER_BLOCK: out->trailer_block = u; break;
         }
     }
@@ -375,12 +384,15 @@ static int read_map(client *c, const fkfd_config *cfg, const regmap *map, uint16
                     REGMAP_MAGIC);
     if (out->version != REGMAP_VERSION)
         return fail(c, "map version %" PRIu32 ", expected %d", out->version, REGMAP_VERSION);
-    if (out->n_states != cfg->n_states || out->n_sensors != cfg->n_sensors)
+    if (out->n_states != cfg->n_states || out->n_sensors != cfg->n_sensors ||
+        out->n_links != cfg->n_links)
         return fail(c, "the map has %" PRIu64 " registers (%" PRIu32 " states, %" PRIu32
-                    " sensors), this configuration gives %" PRIu32 " (%" PRIu32 " states, %"
-                    PRIu32 " sensors): a different configuration?",
-                    map_regs(out->n_states, out->n_sensors), out->n_states, out->n_sensors,
-                    n_regs, cfg->n_states, cfg->n_sensors);
+                    " sensors, %" PRIu32 " links), this configuration gives %" PRIu32 " (%"
+                    PRIu32 " states, %" PRIu32 " sensors, %" PRIu32
+                    " links): a different configuration?",
+                    regmap_size(out->n_states, out->n_sensors, out->n_links), out->n_states,
+                    out->n_sensors, out->n_links, n_regs, cfg->n_states, cfg->n_sensors,
+                    cfg->n_links);
     for (uint32_t a = REGMAP_HEADER_REGS; a < n_regs; a += READ_MAX) {
         uint32_t qty = n_regs - a < READ_MAX ? n_regs - a : READ_MAX;
         rc = read_input(c, (uint16_t)a, (uint16_t)qty, regs + a);
@@ -601,6 +613,33 @@ static void print_block(const mbs_status *st, double now_s, FILE *out)
             " answered with an exception\n",
             st->srv_clients, st->srv_accepted, st->srv_refused, st->srv_timed_out,
             st->srv_evicted, st->srv_bad_frames, st->srv_wrong_unit, st->srv_exceptions);
+    fprintf(out, "samples lost since start: %" PRIu32 " dropped by the links, %" PRIu32
+            " late, %" PRIu32 " over block capacity; wall-clock steps: %" PRIu32 "\n",
+            st->dropped, st->late, st->overflow, st->clock_steps);
+}
+
+/* Up or DOWN first: a link down is what an operator looks for. */
+static void print_links(const fkfd_config *cfg, const mbs_status *st, FILE *out)
+{
+    uint32_t up = 0, n = cfg->n_links < CFG_MAX_LINKS ? cfg->n_links : CFG_MAX_LINKS;
+    for (uint32_t i = 0; i < n; i++)
+        up += st->links[i].connected != 0;
+    fprintf(out, "links: %" PRIu32 " of %" PRIu32 " up\n", up, n);
+    int w = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        int len = (int)strlen(cfg->links[i].name);
+        w = len > w ? len : w;
+    }
+    for (uint32_t i = 0; i < n; i++) {
+        const mbs_status_link *l = &st->links[i];
+        fprintf(out, "  %-*s  %-4s  %" PRIu32 " samples, %" PRIu32 " dropped; %" PRIu32
+                " requests, %" PRIu32 " replies, %" PRIu32 " timeouts, %" PRIu32
+                " exceptions, %" PRIu32 " bad data, %" PRIu32 " reconnects, %" PRIu32
+                " polls skipped\n",
+                w, cfg->links[i].name, l->connected ? "up" : "DOWN", l->samples, l->dropped,
+                l->requests, l->responses, l->timeouts, l->exceptions, l->bad_data,
+                l->reconnects, l->skipped);
+    }
 }
 
 static void print_states(const fkfd_config *cfg, const mbs_status *st, FILE *out)
@@ -709,6 +748,7 @@ static void print_sensors(const fkfd_config *cfg, const mbs_status *st, FILE *ou
 void mbs_status_print(const fkfd_config *cfg, const mbs_status *st, double now_s, FILE *out)
 {
     print_block(st, now_s, out);
+    print_links(cfg, st, out);
     print_states(cfg, st, out);
     print_sensors(cfg, st, out);
 }

@@ -45,6 +45,12 @@ typedef struct mbs_status_sensor {
     uint32_t status, rows;     /* SENSOR_* bits (snapshot.h), rows this block */
 } mbs_status_sensor;
 
+/* One link's counters as the block's publication saw them. */
+typedef struct mbs_status_link {
+    uint32_t connected, requests, responses, timeouts, exceptions, bad_data, reconnects;
+    uint32_t samples, dropped, skipped;
+} mbs_status_link;
+
 /* One block of the map, decoded (float32 values as doubles). */
 typedef struct mbs_status {
     char peer[320];            /* HOST:PORT as read */
@@ -55,10 +61,12 @@ typedef struct mbs_status {
     /* the server's counters (live when the header was read) */
     uint32_t srv_clients, srv_accepted, srv_refused, srv_timed_out, srv_evicted;
     uint32_t srv_bad_frames, srv_wrong_unit, srv_exceptions;
+    uint32_t n_links, late, dropped, overflow, clock_steps;
     uint32_t trailer_block;
     unsigned reads;            /* reads of the whole map it took (1: no retry) */
     double state[CFG_MAX_STATES], state_sd[CFG_MAX_STATES];
     mbs_status_sensor sensors[CFG_MAX_SENSORS];
+    mbs_status_link links[CFG_MAX_LINKS];
 } mbs_status;
 
 /* HOST:PORT, HOST or :PORT into host and port; what is missing comes from
@@ -77,7 +85,7 @@ int mbs_status_read(const fkfd_config *cfg, const regmap *map, const char *host,
 
 /* The table: block, time (UTC), status in words (a block not estimated
  * with the core's reason), rows, blocks not estimated, the server's
- * counters; per state value and
+ * counters, samples lost; per link up or DOWN with its counters; per state value and
  * sd; per sensor corrected value, offset (bias now), drift and gain (where
  * configured) with their sd, Baarda w, status bits in words; units from
  * cfg.  now_s: the wall-clock time the block's age is taken against (0:

@@ -105,9 +105,11 @@ static void test_layout(void)
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == 0);
-    /* 34 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 2 */
-    CHECK(m.n_regs == 104);
-    CHECK(m.n_entries == 23 + 6 + 24 + 6 + 1);
+    /* 43 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 1 x 19
+     * link + 2 */
+    CHECK(m.n_regs == 132);
+    CHECK(m.n_entries == 28 + 6 + 24 + 6 + 10 + 1);
+    CHECK(m.n_links == 1);
     CHECK(m.word_order == WORD_ABCD);
 
     CHECK(at(&m, "magic", 0, RM_U16, NULL));
@@ -133,19 +135,24 @@ static void test_layout(void)
     CHECK(at(&m, "server.bad_frames", 28, RM_U32, NULL));
     CHECK(at(&m, "server.wrong_unit", 30, RM_U32, NULL));
     CHECK(at(&m, "server.exceptions", 32, RM_U32, NULL));
+    CHECK(at(&m, "n_links", 34, RM_U16, NULL));
+    CHECK(at(&m, "samples.late", 35, RM_U32, NULL));
+    CHECK(at(&m, "samples.dropped", 37, RM_U32, NULL));
+    CHECK(at(&m, "samples.overflow", 39, RM_U32, NULL));
+    CHECK(at(&m, "clock.steps", 41, RM_U32, NULL));
 
-    CHECK(at(&m, "state.level", 34, RM_F32, "m"));
-    CHECK(at(&m, "state.level.sd", 36, RM_F32, "m"));
-    CHECK(at(&m, "state.flow", 38, RM_F32, "m3/h"));
-    CHECK(at(&m, "state.flow.sd", 40, RM_F32, "m3/h"));
-    CHECK(at(&m, "state.temp", 42, RM_F32, ""));
-    CHECK(at(&m, "state.temp.sd", 44, RM_F32, ""));
+    CHECK(at(&m, "state.level", 43, RM_F32, "m"));
+    CHECK(at(&m, "state.level.sd", 45, RM_F32, "m"));
+    CHECK(at(&m, "state.flow", 47, RM_F32, "m3/h"));
+    CHECK(at(&m, "state.flow.sd", 49, RM_F32, "m3/h"));
+    CHECK(at(&m, "state.temp", 51, RM_F32, ""));
+    CHECK(at(&m, "state.temp.sd", 53, RM_F32, ""));
 
     static const char *const fields[] = {"corrected", "corrected.sd", "raw",   "bias",
                                          "bias.sd",   "drift",        "drift.sd", "gain",
                                          "gain.sd",   "w"};
     for (unsigned j = 0; j < 2; j++) {
-        unsigned base = 46 + 22 * j;
+        unsigned base = 55 + 22 * j;
         char name[128], unit[32];
         for (unsigned f = 0; f < 10; f++) {
             snprintf(name, sizeof name, "sensor.%s.%s", sensor_names[j], fields[f]);
@@ -164,14 +171,24 @@ static void test_layout(void)
         CHECK(at(&m, name, base + 21, RM_U16, NULL));
     }
 
-    CHECK(at(&m, "cov.level.level", 90, RM_F32, "m^2"));
-    CHECK(at(&m, "cov.level.flow", 92, RM_F32, "m*m3/h"));
-    CHECK(at(&m, "cov.level.temp", 94, RM_F32, "m"));
-    CHECK(at(&m, "cov.flow.flow", 96, RM_F32, "m3/h^2"));
-    CHECK(at(&m, "cov.flow.temp", 98, RM_F32, "m3/h"));
-    CHECK(at(&m, "cov.temp.temp", 100, RM_F32, ""));
+    CHECK(at(&m, "cov.level.level", 99, RM_F32, "m^2"));
+    CHECK(at(&m, "cov.level.flow", 101, RM_F32, "m*m3/h"));
+    CHECK(at(&m, "cov.level.temp", 103, RM_F32, "m"));
+    CHECK(at(&m, "cov.flow.flow", 105, RM_F32, "m3/h^2"));
+    CHECK(at(&m, "cov.flow.temp", 107, RM_F32, "m3/h"));
+    CHECK(at(&m, "cov.temp.temp", 109, RM_F32, ""));
     CHECK(find(&m, "cov.flow.level") == NULL); /* upper triangle only */
-    CHECK(at(&m, "trailer.block", 102, RM_U32, NULL));
+
+    CHECK(at(&m, "link.plc.connected", 111, RM_U16, ""));
+    static const char *const link_fields[] = {"requests", "responses", "timeouts",
+                                              "exceptions", "bad_data", "reconnects",
+                                              "samples", "dropped", "skipped"};
+    for (unsigned f = 0; f < 9; f++) {
+        char name[64];
+        snprintf(name, sizeof name, "link.plc.%s", link_fields[f]);
+        CHECK(at(&m, name, 112 + 2 * f, RM_U32, ""));
+    }
+    CHECK(at(&m, "trailer.block", 130, RM_U32, NULL));
 
     /* no gaps, no overlaps, every entry described */
     unsigned next = 0;
@@ -191,15 +208,26 @@ static void test_sizes(void)
     fkfd_config *cfg = make_config(0, 0, WORD_ABCD);
     CHECK(cfg);
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 36);
+    CHECK(rc == 0 && m.n_regs == 43 + 19 + 2); /* header, its one link, trailer */
     regmap_free(&m);
 
-    /* the largest configuration fits: 34 + 256 + 22528 + 4160 + 2 */
+    /* the largest configuration fits: 43 + 256 + 22528 + 4160 + 64 x 19 +
+     * 2 (links edited after the parse: the same one 64 times) */
     cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
+    for (uint32_t i = 1; i < CFG_MAX_LINKS; i++) {
+        cfg->links[i] = cfg->links[0];
+        snprintf(cfg->links[i].name, sizeof cfg->links[i].name, "l%u", (unsigned)i);
+    }
+    cfg->n_links = CFG_MAX_LINKS;
     rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 26980);
-    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 26978);
+    CHECK(rc == 0 && m.n_regs == 28205);
+    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 28203);
+    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 28201);
+    cfg->n_links = CFG_MAX_LINKS + 1; /* beyond what the config holds */
+    regmap_free(&m);
+    err[0] = '\0';
+    CHECK(regmap_build(&m, cfg, err, sizeof err) == -1 && strstr(err, "links"));
     regmap_free(&m);
 }
 
@@ -209,7 +237,7 @@ static void test_limit(void)
     regmap m;
     /* The config's maxima cannot reach 65536 registers (see test_sizes),
      * so the counts alone go beyond: the check must come before any
-     * array is read.  34 + 1000 + 22528 + 62750 + 2 = 86314. */
+     * array is read.  43 + 1000 + 22528 + 62750 + 19 + 2 = 86342. */
     fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
     /* Counts edited after the parse, here and below: no configuration
@@ -217,7 +245,7 @@ static void test_limit(void)
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == -1);
-    CHECK(strstr(err, "65536") && strstr(err, "86314"));
+    CHECK(strstr(err, "65536") && strstr(err, "86342"));
     CHECK(m.entries == NULL);
     regmap_free(&m); /* harmless after a failure */
 
@@ -248,6 +276,15 @@ static void fill_snapshot(fkfd_snapshot *s)
     s->chi2 = 12.5;
     s->block_errors = 0x100000007ull; /* mod 2^32 too */
     s->error = -6;
+    s->late_samples = 0x100000011ull; /* counters mod 2^32 */
+    s->queue_drops = 0x12;
+    s->overflow_samples = 0x13;
+    s->clock_steps = 2;
+    s->n_links = 1;
+    s->links[0] = (link_stats){.requests = 21, .responses = 22, .timeouts = 23,
+                               .exceptions = 24, .bad_data = 25, .reconnects = 26,
+                               .samples = 0x10000001Bull, .dropped = 28, .skipped = 29,
+                               .connected = 1};
     for (uint32_t i = 0; i < s->n_states; i++) {
         s->s[i] = 1.0 + i;
         s->s_sd[i] = 0.5 + i;
@@ -298,7 +335,7 @@ static void check_encoding(enum word_order wo)
 
     /* header, register by register; 32-bit words written out by hand */
     CHECK(r[0] == 0x464B);
-    CHECK(r[1] == 2);
+    CHECK(r[1] == 3);
     CHECK(r[2] == (abcd ? 0x1234 : 0x5678) && r[3] == (abcd ? 0x5678 : 0x1234));
     /* 1700000000 = 0x6553F100 */
     CHECK(r[4] == (abcd ? 0x6553 : 0xF100) && r[5] == (abcd ? 0xF100 : 0x6553));
@@ -314,15 +351,19 @@ static void check_encoding(enum word_order wo)
     /* the server's counters are the server's (regmap_encode_server): 0 */
     for (unsigned a = 19; a < 34; a++)
         CHECK(r[a] == 0);
+    CHECK(r[34] == 1); /* links */
+    CHECK(r[35] == (abcd ? 0 : 0x11) && r[36] == (abcd ? 0x11 : 0));
+    CHECK(words_get_u32(r + 37, wo) == 0x12 && words_get_u32(r + 39, wo) == 0x13);
+    CHECK(words_get_u32(r + 41, wo) == 2);
     /* state.level 1.0f = 0x3F800000, state.level.sd 0.5f = 0x3F000000 */
-    CHECK(r[34] == (abcd ? 0x3F80 : 0) && r[35] == (abcd ? 0 : 0x3F80));
-    CHECK(r[36] == (abcd ? 0x3F00 : 0) && r[37] == (abcd ? 0 : 0x3F00));
+    CHECK(r[43] == (abcd ? 0x3F80 : 0) && r[44] == (abcd ? 0 : 0x3F80));
+    CHECK(r[45] == (abcd ? 0x3F00 : 0) && r[46] == (abcd ? 0 : 0x3F00));
     for (unsigned i = 0; i < 3; i++) {
-        CHECK(words_get_f32(r + 34 + 4 * i, wo) == (float)(1.0 + i));
-        CHECK(words_get_f32(r + 36 + 4 * i, wo) == (float)(0.5 + i));
+        CHECK(words_get_f32(r + 43 + 4 * i, wo) == (float)(1.0 + i));
+        CHECK(words_get_f32(r + 45 + 4 * i, wo) == (float)(0.5 + i));
     }
     for (unsigned j = 0; j < 2; j++) {
-        const uint16_t *b = r + 46 + 22 * j;
+        const uint16_t *b = r + 55 + 22 * j;
         for (unsigned f = 0; f < 10; f++) {
             float want = (float)(1000.0 * (j + 1) + f + 1);
             float got = words_get_f32(b + 2 * f, wo);
@@ -339,13 +380,22 @@ static void check_encoding(enum word_order wo)
         CHECK(b[21] == 7 + j);
     }
     /* sensor.LT101.corrected 1001.0f = 0x447A4000 */
-    CHECK(r[46] == (abcd ? 0x447A : 0x4000) && r[47] == (abcd ? 0x4000 : 0x447A));
-    unsigned a = 90;
+    CHECK(r[55] == (abcd ? 0x447A : 0x4000) && r[56] == (abcd ? 0x4000 : 0x447A));
+    unsigned a = 99;
     for (unsigned i = 0; i < 3; i++)
         for (unsigned q = i; q < 3; q++, a += 2)
             CHECK(words_get_f32(r + a, wo) == (float)(100 + 10 * i + q));
-    CHECK(a == 102);
-    CHECK(r[102] == r[2] && r[103] == r[3]);
+    CHECK(a == 111);
+    /* the link: connected, then its counters mod 2^32 */
+    CHECK(r[111] == 1);
+    for (unsigned f = 0; f < 9; f++)
+        CHECK(words_get_u32(r + 112 + 2 * f, wo) == 21 + f);
+    CHECK(r[130] == r[2] && r[131] == r[3]);
+    /* a snapshot without links (replay): the link's registers 0 */
+    s->n_links = 0;
+    regmap_encode(&m, s, r, m.n_regs);
+    CHECK(r[34] == 1 && r[111] == 0 && words_get_u32(r + 124, wo) == 0);
+    s->n_links = 1;
 
     /* a block the core refused: status 4, flag bit 3, no error when fine */
     s->status = SNAP_STATUS_FAILED;
@@ -360,10 +410,10 @@ static void check_encoding(enum word_order wo)
     server_stats st = {.clients = 70000, .accepted = 0x100000002ull, .refused = 3,
                        .timed_out = 4, .evicted = 5, .bad_frames = 6, .wrong_unit = 7,
                        .exceptions = 8, .requests = 99};
-    uint16_t h[40];
+    uint16_t h[43];
     memset(h, 0xAB, sizeof h);
-    regmap_encode_server(&m, &st, 0, 34, h);
-    CHECK(h[0] == 0xABAB && h[18] == 0xABAB); /* not the server's: untouched */
+    regmap_encode_server(&m, &st, 0, 43, h);
+    CHECK(h[0] == 0xABAB && h[18] == 0xABAB && h[34] == 0xABAB && h[42] == 0xABAB);
     CHECK(h[19] == 65535); /* clients saturate */
     CHECK(words_get_u32(h + 20, wo) == 2); /* mod 2^32 */
     for (unsigned i = 0; i < 6; i++)
@@ -373,7 +423,7 @@ static void check_encoding(enum word_order wo)
     regmap_encode_server(&m, &st, 23, 2, h);
     CHECK(h[0] == (abcd ? 3 : 0) && h[1] == (abcd ? 0 : 4) && h[2] == 0xABAB);
     memset(h, 0xAB, sizeof h);
-    regmap_encode_server(&m, &st, 34, 6, h); /* past the header: nothing */
+    regmap_encode_server(&m, &st, 43, 6, h); /* past the header: nothing */
     for (unsigned i = 0; i < 6; i++)
         CHECK(h[i] == 0xABAB);
 
@@ -390,9 +440,9 @@ static void check_encoding(enum word_order wo)
 
     /* a smaller image gets the entries that fit, nothing past its end */
     memset(r, 0xAB, m.n_regs * sizeof *r);
-    regmap_encode(&m, s, r, 35); /* chi2 (14, 15) fits, state.level (34, 35) not */
+    regmap_encode(&m, s, r, 44); /* chi2 (14, 15) fits, state.level (43, 44) not */
     CHECK(r[0] == 0x464B && words_get_f32(r + 14, wo) == 12.5f);
-    CHECK(r[34] == 0xABAB && r[35] == 0xABAB);
+    CHECK(r[43] == 0xABAB && r[44] == 0xABAB);
     snap_free(s);
     free(r);
     regmap_free(&m);
@@ -489,7 +539,8 @@ static void test_csv(void)
         line = strchr(line, '\n') + 1;
     }
     CHECK(quoted_seen == 12); /* the odd sensor's twelve names */
-    CHECK(strstr(buf, "\n46,2,float32,sensor.LT101.corrected,m,"));
+    CHECK(strstr(buf, "\n55,2,float32,sensor.LT101.corrected,m,"));
+    CHECK(strstr(buf, "\n111,1,uint16,link.plc.connected,,\"1 while the link is up"));
     CHECK(strstr(buf, "\"sensor.odd,\"\"name\"\".corrected\""));
     /* the status description has commas: quoted */
     CHECK(strstr(buf, "\n7,1,uint16,status,,\"block status: 0 ok, 1 degraded"));
@@ -665,42 +716,42 @@ static void test_image_basics(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 104);
+    CHECK(rc == 0 && m.n_regs == 132);
     mbs_image *img = mbs_image_create(&m);
     fkfd_snapshot *s = snap_alloc(3, 2);
-    CHECK(img && s && mbs_image_regs(img) == 104);
+    CHECK(img && s && mbs_image_regs(img) == 132);
 
     /* before the first block: busy, and nothing written */
-    uint16_t out[108];
+    uint16_t out[136];
     uint64_t blk = 77;
     memset(out, 0xFF, sizeof out);
-    CHECK(mbs_image_read(img, 0, 104, out, &blk) == MBS_IMAGE_BUSY);
-    CHECK(blk == 77 && out[0] == 0xFFFF && out[103] == 0xFFFF);
+    CHECK(mbs_image_read(img, 0, 132, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[131] == 0xFFFF);
 
     /* one block: what regmap_encode makes of it, register by register */
-    uint16_t want[104];
+    uint16_t want[132];
     fill_snapshot(s);
-    regmap_encode(&m, s, want, 104);
+    regmap_encode(&m, s, want, 132);
     mbs_image_publish(img, s);
-    CHECK(mbs_image_read(img, 0, 104, out, &blk) == 0 && blk == s->block);
+    CHECK(mbs_image_read(img, 0, 132, out, &blk) == 0 && blk == s->block);
     CHECK(memcmp(out, want, sizeof want) == 0);
-    CHECK(mbs_image_read(img, 46, 3, out, &blk) == 0);
-    CHECK(out[0] == want[46] && out[1] == want[47] && out[2] == want[48]);
+    CHECK(mbs_image_read(img, 55, 3, out, &blk) == 0);
+    CHECK(out[0] == want[55] && out[1] == want[56] && out[2] == want[57]);
     /* beyond the image: zeros, never past the array */
-    CHECK(mbs_image_read(img, 102, 4, out, &blk) == 0);
-    CHECK(out[0] == want[102] && out[1] == want[103] && out[2] == 0 && out[3] == 0);
+    CHECK(mbs_image_read(img, 130, 4, out, &blk) == 0);
+    CHECK(out[0] == want[130] && out[1] == want[131] && out[2] == 0 && out[3] == 0);
     CHECK(mbs_image_read(img, 70000, 2, out, &blk) == 0 && out[0] == 0 && out[1] == 0);
 
     /* the next block replaces it whole; the snapshot may change after */
     fill_all(s, 5, 2.5);
     mbs_image_publish(img, s);
     fill_all(s, 6, 3.5);
-    CHECK(mbs_image_read(img, 0, 104, out, &blk) == 0 && blk == 5);
-    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 102, WORD_ABCD) == 5);
-    CHECK(words_get_f32(out + 34, WORD_ABCD) == 2.5f && words_get_f32(out + 100, WORD_ABCD) == 2.5f);
+    CHECK(mbs_image_read(img, 0, 132, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 130, WORD_ABCD) == 5);
+    CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 109, WORD_ABCD) == 2.5f);
     CHECK(out[8] == 3 && out[9] == 2);
 
-    CHECK(mbs_image_memory(104) >= 2 * 104 * sizeof(uint16_t));
+    CHECK(mbs_image_memory(132) >= 2 * 132 * sizeof(uint16_t));
     CHECK(mbs_image_memory(65536) < 300 * 1024);
     snap_free(s);
     mbs_image_destroy(img);
@@ -711,7 +762,7 @@ static void test_image_basics(void)
 /* A writer publishing blocks whose every float holds the block number
  * while a reader reads the whole image: each read is one block, header
  * and trailer counter and every value alike. */
-#define MIX_IMAGE_SENSORS 90 /* 34 + 4 + 90 x 22 + 2 + 2 = 2022 registers */
+#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 22 + 2 + 19 + 2 = 2050 registers */
 typedef struct {
     mbs_image *img;
     fkfd_snapshot *snap;
@@ -738,10 +789,10 @@ static void test_image_one_block_per_read(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 2022);
+    CHECK(rc == 0 && m.n_regs == 2050);
     image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
     CHECK(x.img && x.snap);
-    static uint16_t out[2022];
+    static uint16_t out[2050];
     pthread_t t;
     CHECK(pthread_create(&t, NULL, image_mix_writer, &x) == 0);
     int mixed = 0, reads = 0, distinct = 0, busy = 0;
@@ -757,7 +808,7 @@ static void test_image_one_block_per_read(void)
             distinct++;
         last = blk;
         int bad = words_get_u32(out + 2, WORD_CDAB) != blk ||
-                  words_get_u32(out + 2020, WORD_CDAB) != blk;
+                  words_get_u32(out + 2048, WORD_CDAB) != blk;
         for (uint32_t i = 0; i < m.n_entries && !bad; i++) {
             const rm_entry *e = &m.entries[i];
             if (e->type == RM_F32)

@@ -62,6 +62,15 @@ static void fill(fkfd_snapshot *s)
     s->rows_skipped = 0;
     s->chi2 = 3.5;
     s->block_errors = 5;
+    s->late_samples = 11;
+    s->queue_drops = 12;
+    s->overflow_samples = 13;
+    s->clock_steps = 2;
+    /* the link is down: what a SCADA must see */
+    s->n_links = 1;
+    s->links[0] = (link_stats){.requests = 100, .responses = 90, .timeouts = 7,
+                               .exceptions = 1, .bad_data = 2, .reconnects = 3,
+                               .samples = 180, .dropped = 12, .skipped = 4, .connected = 0};
     s->s[0] = 2.0412;
     s->s_sd[0] = 0.0021;
     s->s[1] = 60.125;
@@ -353,6 +362,20 @@ static void test_reads_and_prints_a_block(void)
     /* the core's refusals and the server's counters as they were when the
      * header was read: this client only, the first */
     ok = ok && st.block_errors == 5 && st.error == 0;
+    ok = ok && st.n_links == 1 && st.late == 11 && st.dropped == 12 && st.overflow == 13 &&
+         st.clock_steps == 2;
+    const mbs_status_link *l = &st.links[0];
+    ok = ok && l->connected == 0 && l->requests == 100 && l->responses == 90 &&
+         l->timeouts == 7 && l->exceptions == 1 && l->bad_data == 2 && l->reconnects == 3 &&
+         l->samples == 180 && l->dropped == 12 && l->skipped == 4;
+    ok = ok && line_of(text, "samples lost", line, sizeof line) &&
+         strcmp(line, "samples lost since start: 12 dropped by the links, 11 late, 13 over "
+                      "block capacity; wall-clock steps: 2") == 0;
+    ok = ok && line_of(text, "links: ", line, sizeof line) &&
+         strcmp(line, "links: 0 of 1 up") == 0;
+    ok = ok && line_of(text, "  l  ", line, sizeof line) &&
+         strcmp(line, "  l  DOWN  180 samples, 12 dropped; 100 requests, 90 replies, 7 "
+                      "timeouts, 1 exceptions, 2 bad data, 3 reconnects, 4 polls skipped") == 0;
     ok = ok && line_of(text, "blocks not estimated", line, sizeof line) &&
          strcmp(line, "blocks not estimated since start: 5") == 0;
     ok = ok && line_of(text, "modbus server: ", line, sizeof line) &&
@@ -530,8 +553,9 @@ static void test_map_of_another_size(void)
     cfg = load_plant(0, 1);
     int ok = cfg != NULL;
     ok = ok && expect(read_error(cfg, port, 2.0),
-                      "127.0.0.1:%d: the map has %u registers (2 states, 4 sensors), this "
-                      "configuration gives %u (2 states, 3 sensors): a different configuration?",
+                      "127.0.0.1:%d: the map has %u registers (2 states, 4 sensors, 1 links), "
+                      "this configuration gives %u (2 states, 3 sensors, 1 links): a different "
+                      "configuration?",
                       port, (unsigned)server_regs, (unsigned)(server_regs - REGMAP_SENSOR_REGS));
     unserve(&sv);
     snap_free(snap);
@@ -618,7 +642,7 @@ static void test_fake_servers(void)
     CHECK(strncmp(e, "127.0.0.1:", 10) == 0);
     CHECK(expect(after_peer(e), "not an fkfd map (magic 0x1234, expected 0x464B)"));
     e = fake_read(cfg, bad_version, 0);
-    CHECK(expect(after_peer(e), "map version 1, expected 2"));
+    CHECK(expect(after_peer(e), "map version 1, expected 3"));
     /* a block published after every reply: header and trailer never agree */
     e = fake_read(cfg, NULL, 1000);
     CHECK(expect(after_peer(e),
