@@ -13,6 +13,7 @@
 #include "clock.h"
 #include "csv/csvio.h"
 #include "footprint.h"
+#include "journal/journal.h"
 #include "lcm/lcm_config.h"
 #include "lcm/lcmpub.h"
 #include "log.h"
@@ -59,6 +60,7 @@ typedef struct daemon_state {
     int server_inherited;       /* serving a socket from systemd (fkfd.socket) */
     block_loop *bl;
     lp_publisher *lp;           /* NULL: LCM off */
+    jw *journal;                /* the estimator thread's (pub_publish) */
     persist *persist;
     FILE *record;
     int64_t t0_ns;
@@ -79,13 +81,40 @@ static fkfd_snapshot *pub_begin(void *ctx)
     return snap_back(d->pub);
 }
 
+/* A link's samples lost: a driver's `dropped` counts what its sink (this
+ * queue) refused and what was lost before it (CAN: the kernel's socket
+ * queue); a queue's own count may be ahead of the driver's copy. */
+static uint64_t link_dropped(link_thread *lt, const link_stats *c)
+{
+    uint64_t q = atomic_load(&lt->queue.dropped);
+    return c->dropped > q ? c->dropped : q;
+}
+
+/* CLOCK_REALTIME - CLOCK_MONOTONIC, the wall clock read between two
+ * monotonic reads (a preemption between them moves it by their gap, far
+ * below a step) */
+static int64_t clock_offset_ns(void)
+{
+    int64_t m0 = clock_mono_ns(), wall = clock_wall_ns(), m1 = clock_mono_ns();
+    return wall - (m0 + (m1 - m0) / 2);
+}
+
+/* On the estimator thread, every block: the links' counters and the
+ * clock into the snapshot, the journal's look at it, then the outputs. */
 static void pub_publish(void *ctx, fkfd_snapshot *snap, const asm_block *block)
 {
     daemon_state *d = ctx;
     uint64_t drops = 0;
-    for (uint32_t i = 0; i < d->cfg->n_links; i++)
-        drops += atomic_load(&d->links[i].queue.dropped);
+    snap->n_links = d->cfg->n_links;
+    for (uint32_t i = 0; i < d->cfg->n_links; i++) {
+        link_stats *c = &snap->links[i];
+        d->links[i].bus->counters(d->links[i].inst, c);
+        c->dropped = link_dropped(&d->links[i], c);
+        drops += c->dropped;
+    }
     snap->queue_drops = drops;
+    snap->clock_steps = jw_clock(d->journal, clock_offset_ns(), snap->time);
+    jw_block(d->journal, snap);
     if (d->server)
         mbs_publish(d->server, snap);
     snap_publish(d->pub);
@@ -115,10 +144,7 @@ static void lcm_stats(void *ctx, lm_stats *out)
     out->n_links = d->cfg->n_links;
     for (uint32_t i = 0; i < d->cfg->n_links; i++) {
         d->links[i].bus->counters(d->links[i].inst, &out->link[i]);
-        /* a driver's `dropped` counts what its sink (this queue) refused
-         * and what was lost before it (CAN: the kernel's socket queue) */
-        uint64_t q = atomic_load(&d->links[i].queue.dropped);
-        out->queue_drops[i] = out->link[i].dropped > q ? out->link[i].dropped : q;
+        out->queue_drops[i] = link_dropped(&d->links[i], &out->link[i]);
     }
     out->overflow = atomic_load(&d->overflow);
     if (d->server) {
@@ -281,6 +307,7 @@ static void teardown(daemon_state *d, void **image, size_t *image_len)
     }
     mbs_destroy(d->server);
     bl_destroy(d->bl);
+    jw_destroy(d->journal);
     snap_destroy(d->pub);
     regmap_free(&d->map);
     if (d->record)
@@ -447,7 +474,8 @@ static int create_all(daemon_state *d, const char *record_path, int reloaded,
     if (regmap_build(&d->map, cfg, err, err_size) != 0)
         return -1;
     d->pub = snap_create(cfg->n_states, cfg->n_sensors);
-    if (!d->pub) {
+    d->journal = jw_create(cfg);
+    if (!d->pub || !d->journal) {
         snprintf(err, err_size, "out of memory");
         return -1;
     }
