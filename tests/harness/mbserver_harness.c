@@ -27,7 +27,7 @@
  * Block b (1, 2, ...) is synthetic so that a client can tell which block
  * every register of a reply came from: the float32 at address a is
  * (float)(b + a / 1000.0); header and trailer hold b; the uint16 fields
- * are functions of b (see fill_block); the server.* header fields are
+ * and counters are functions of b (see fill_block); the server.* header fields are
  * the server's live counters.
  */
 #include "clock.h"
@@ -126,6 +126,19 @@ static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
     s->rows_skipped = (uint32_t)((b * 7) % 65536);
     s->block_errors = b * 11;
     s->error = -(int32_t)(b % 12);
+    s->late_samples = b * 13;
+    s->queue_drops = b * 17;
+    s->overflow_samples = b * 19;
+    s->clock_steps = b % 5;
+    /* every link: its counters b times 23, 29, ... (LINK_FACTORS in
+     * test_mbserver.py), up in odd blocks */
+    s->n_links = map->n_links;
+    for (uint32_t i = 0; i < map->n_links && i < CFG_MAX_LINKS; i++)
+        s->links[i] = (link_stats){.requests = b * 23, .responses = b * 29,
+                                   .timeouts = b * 31, .exceptions = b * 37,
+                                   .bad_data = b * 41, .reconnects = b * 43, .samples = b * 47,
+                                   .dropped = b * 53, .skipped = b * 59,
+                                   .connected = (uint32_t)(b % 2)};
     for (uint32_t j = 0; j < s->n_sensors; j++) {
         s->sensors[j].status = (uint32_t)((b + j) % 32);
         s->sensors[j].rows = (uint32_t)((b + j) % 65536);

@@ -145,6 +145,11 @@ def parse_map(text):
     return entries
 
 
+# mbserver_harness.c fill_block: link "plant"'s counters are b times these
+LINK_FACTORS = {"requests": 23, "responses": 29, "timeouts": 31, "exceptions": 37,
+                "bad_data": 41, "reconnects": 43, "samples": 47, "dropped": 53, "skipped": 59}
+
+
 class Block:
     """What block B puts in every register (the harness's fill_block)."""
 
@@ -159,6 +164,8 @@ class Block:
                     self.sensors.append(s)
         self.n_states = sum(1 for e in entries
                             if e["name"].startswith("state.") and e["name"].endswith(".sd"))
+        self.n_links = sum(1 for e in entries
+                           if e["name"].startswith("link.") and e["name"].endswith(".connected"))
 
     def expected(self, e, b):
         name = e["name"]
@@ -167,12 +174,19 @@ class Block:
         k = len(self.sensors)
         if name.startswith("server."):
             return None  # the server's live counters: not the block's
-        fixed = {"magic": 0x464B, "version": 2, "block": b % 2**32,
+        fixed = {"magic": 0x464B, "version": 3, "block": b % 2**32,
                  "trailer.block": b % 2**32, "time.s": WALL0 + b, "time.ms": 250,
                  "status": b % 4, "n_states": self.n_states, "n_sensors": k,
                  "rows.used": (3 * b) % 65536, "rows.rejected": (5 * b) % 65536,
                  "rows.skipped": (7 * b) % 65536, "blocks.failed": (11 * b) % 2**32,
-                 "error": b % 12}
+                 "error": b % 12, "n_links": self.n_links, "samples.late": (13 * b) % 2**32,
+                 "samples.dropped": (17 * b) % 2**32, "samples.overflow": (19 * b) % 2**32,
+                 "clock.steps": b % 5}
+        if name.startswith("link."):   # the harness's links (fill_block)
+            field = name.split(".")[-1]
+            if field == "connected":
+                return b % 2
+            return (LINK_FACTORS[field] * b) % 2**32
         if name in fixed:
             return fixed[name]
         if name == "flags":
@@ -231,7 +245,7 @@ def test_fc3_and_fc4_read_the_same_registers(mbserver):
         m3 = read_map(c, 3, h.regs)
         m4 = read_map(c, 4, h.regs)
         assert m3 == m4
-        assert m3[0] == 0x464B and m3[1] == 2
+        assert m3[0] == 0x464B and m3[1] == 3
         for a, n in ((0, 1), (5, 17), (h.regs - 1, 1), (h.regs - 125, 125)):
             assert read(c, 3, a, n) == read(c, 4, a, n) == m3[a:a + n]
     finally:
@@ -248,7 +262,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
     for e in entries:
         assert e["address"] == nxt, e
         nxt += e["registers"]
-    assert nxt == h.regs == 34 + 3 * 4 + 5 * 22 + 6 * 2 + 2
+    assert nxt == h.regs == 43 + 3 * 4 + 5 * 22 + 6 * 2 + 19 + 2
     names = [e["name"] for e in entries]
     assert names[:3] == ["magic", "version", "block"]
     assert names[-1] == "trailer.block"
@@ -266,7 +280,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
         c.close()
     blk = Block(entries, order)
     assert blk.check(0, regs) == 1  # every entry of the CSV, decoded by type
-    assert regs[0] == 0x464B and regs[1] == 2
+    assert regs[0] == 0x464B and regs[1] == 3
     assert blk.n_states == 3 and len(blk.sensors) == 5
 
 
@@ -323,7 +337,7 @@ def test_writes_and_other_functions_are_exception_1(mbserver):
         assert exception_of(c.write_registers(0, [5, 6], slave=UNIT)) == 1
         assert exception_of(c.write_coil(0, True, slave=UNIT)) == 1
         assert exception_of(c.read_coils(0, count=1, slave=UNIT)) == 1
-        assert read(c, 4, 0, 2) == [0x464B, 2]
+        assert read(c, 4, 0, 2) == [0x464B, 3]
     finally:
         c.close()
     for pdu in (struct.pack(">BHHB", 15, 0, 1, 1) + b"\1",     # write coils
@@ -342,7 +356,7 @@ def test_wrong_unit_id_gets_no_reply(mbserver):
         with pytest.raises(ModbusIOException):
             c.read_input_registers(0, count=2, slave=1)
         assert time.monotonic() - t0 >= 0.25
-        assert read(c, 4, 0, 2, unit=17) == [0x464B, 2]
+        assert read(c, 4, 0, 2, unit=17) == [0x464B, 3]
     finally:
         c.close()
     with raw(h.port) as s:
@@ -380,7 +394,7 @@ def test_pipelined_requests_in_one_segment(mbserver):
         s.sendall(adu(1, UNIT, read_pdu(4, 0, 1)) + adu(2, UNIT, read_pdu(3, 1, 1))
                   + adu(3, UNIT, bytes([6, 0, 0, 0, 1])))
         assert recv_adu(s) == (1, UNIT, bytes([4, 2, 0x46, 0x4B]))
-        assert recv_adu(s) == (2, UNIT, bytes([3, 2, 0, 2]))
+        assert recv_adu(s) == (2, UNIT, bytes([3, 2, 0, 3]))
         assert recv_adu(s) == (3, UNIT, bytes([0x86, 1]))
 
 
@@ -435,7 +449,7 @@ HEADER = ["server.clients", "server.accepted", "server.refused", "server.timed_o
 
 def header_counters(c, entries, order="ABCD", unit=UNIT):
     """The server's counters from the map's header, by the CSV's names."""
-    regs = read(c, 4, 0, 34, unit=unit)
+    regs = read(c, 4, 0, 43, unit=unit)
     blk = Block(entries, order)
     by_name = {e["name"]: e for e in entries}
     return {n.split(".", 1)[1]: blk.value(by_name[n], regs, 0) for n in HEADER}
@@ -623,7 +637,7 @@ def test_garbage_drops_the_client_not_the_server(mbserver):
             with raw(h.port) as s:
                 s.sendall(frame)
                 assert closed_within(s, 2.0), "seed %d: not dropped: %r" % (seed, frame[:8])
-            assert read(good, 4, 0, 2) == [0x464B, 2]
+            assert read(good, 4, 0, 2) == [0x464B, 3]
 
         # anything at all: the server answers, stays silent or drops; it
         # keeps serving the others
@@ -634,7 +648,7 @@ def test_garbage_drops_the_client_not_the_server(mbserver):
                     closed_within(s, 0.03)
                 except OSError:
                     pass
-        assert read(good, 3, 0, 2) == [0x464B, 2], "seed %d" % seed
+        assert read(good, 3, 0, 2) == [0x464B, 3], "seed %d" % seed
     finally:
         good.close()
     assert h.stop()["bad_frames"] >= len(bad_headers), "seed %d" % seed
@@ -695,7 +709,7 @@ def test_client_that_does_not_read_is_dropped(mbserver):
         s.close()
     c = client(h.port)
     try:
-        assert read(c, 4, 0, 2) == [0x464B, 2]
+        assert read(c, 4, 0, 2) == [0x464B, 3]
     finally:
         c.close()
     cnt = h.stop()
@@ -738,7 +752,7 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
     args = ["-n", "3", "-k", "8"]
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "2", *args)
-    assert h.regs == 236
+    assert h.regs == 264
     block = Block(entries, "ABCD")
     # header and first sensors; the end of the map with the trailer
     seen = run_readers(h.port, block.check, [(0, 125), (h.regs - 125, 125), (1, 124)], 4, 150)
@@ -746,18 +760,18 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
 
 
 def test_whole_small_map_header_to_trailer_in_one_read(mbserver, harness_csv):
-    args = ["-n", "2", "-k", "3"]
+    args = ["-n", "1", "-k", "2"]   # 43 + 4 + 2 x 22 + 2 + 19 + 2: one read of 125
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "1", *args)
-    assert h.regs == 116
+    assert h.regs == 114
     block = Block(entries, "ABCD")
 
     def both_counters(start, regs):
         b = block.check(start, regs)
-        assert u32(regs, 2, "ABCD") == u32(regs, 114, "ABCD") == b
+        assert u32(regs, 2, "ABCD") == u32(regs, 112, "ABCD") == b
         return b
 
-    seen = run_readers(h.port, both_counters, [(0, 116)], 3, 200)
+    seen = run_readers(h.port, both_counters, [(0, 114)], 3, 200)
     assert len(seen) > 20, sorted(seen)
 
 

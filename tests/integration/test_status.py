@@ -62,6 +62,20 @@ def parse_status(out):
     t.update(status=m.group(1), rows=(int(m.group(2)), int(m.group(3)), int(m.group(4))),
              chi2=m.group(5))
     i = lines.index("") + 1
+    # the links, up or DOWN first, then their counters
+    m = [re.fullmatch(r"links: (\d+) of (\d+) up", ln) for ln in lines[2:i]]
+    m = [x for x in m if x]
+    assert len(m) == 1, lines[:i]
+    t["links_up"] = (int(m[0].group(1)), int(m[0].group(2)))
+    t["links"] = {}
+    for line in lines[2:i]:
+        m = re.fullmatch(r"  (\S+) +(up|DOWN) +(\d+) samples, (\d+) dropped; (\d+) requests, "
+                         r"(\d+) replies, (\d+) timeouts, (\d+) exceptions, (\d+) bad data, "
+                         r"(\d+) reconnects, (\d+) polls skipped", line)
+        if m:
+            t["links"][m.group(1)] = (m.group(2),) + tuple(int(x) for x in m.groups()[2:])
+    assert len(t["links"]) == t["links_up"][1], lines[:i]
+    i = lines.index("") + 1
     assert lines[i].split() == ["state", "value", "+-", "sd", "unit"], lines[i]
     t["states"] = {}
     for line in lines[i + 1:]:
@@ -203,6 +217,14 @@ def test_status_table_equals_the_registers(stack, tmp_path):
             else:
                 assert all(w in dict(SENSOR_BITS).values() or w == "ok"
                            for w in row["status"].split(", ")), row
+        # the plant simulator serves both links: up, their counters the block's
+        assert t["links_up"] == (2, 2) and sorted(t["links"]) == ["a", "b"], t["links"]
+        for n, (up, *counts) in t["links"].items():
+            assert up == "up", (n, up)
+            if snap:
+                assert counts == [snap["link.%s.%s" % (n, f)] for f in (
+                    "samples", "dropped", "requests", "responses", "timeouts", "exceptions",
+                    "bad_data", "reconnects", "skipped")], (n, counts)
         if snap:
             assert t["status"] == BLOCK_STATUS[snap["status"]]
             assert t["rows"] == (snap["rows.used"], snap["rows.rejected"], snap["rows.skipped"])
@@ -231,9 +253,9 @@ def test_status_errors(stack, tmp_path):
         '     bias = 0.2; }']))
     r = run_status(str(other))
     assert r.returncode == EXIT_STATUS, (r.returncode, r.stdout, r.stderr)
-    assert re.fullmatch(r"127\.0\.0\.1:%d: the map has \d+ registers \(2 states, 5 sensors\), "
-                        r"this configuration gives \d+ \(2 states, 6 sensors\): a different "
-                        r"configuration\?" % ps, r.stderr.strip()), r.stderr
+    assert re.fullmatch(r"127\.0\.0\.1:%d: the map has \d+ registers \(2 states, 5 sensors, 2 "
+                        r"links\), this configuration gives \d+ \(2 states, 6 sensors, 2 "
+                        r"links\): a different configuration\?" % ps, r.stderr.strip()), r.stderr
     # a malformed address is a usage error
     r = run_status(conf, "127.0.0.1:http")
     assert r.returncode == 2 and "is not a TCP port" in r.stderr, (r.returncode, r.stderr)
