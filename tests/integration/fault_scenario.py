@@ -304,13 +304,13 @@ def health_rows(healths, estimates, t0):
     return out
 
 
-COUNTER_WORDS = ("drop", "late", "queue", "overflow", "error")
+COUNTER_WORDS = ("drop", "late", "queue", "overflow", "error", "steps")
 
 
 def snap_rows(seen, names):
     """The register polls, reduced to what the tests look at: the header,
-    each sensor's status and rows, and any header register that counts
-    losses (none today: test_faults.py looks for one)."""
+    each sensor's status and rows, every register that counts losses (or
+    clock steps), and each link's connected register."""
     out = []
     for t, v in seen:
         out.append({"t": t, "block": v["block"], "status": v["status"], "flags": v["flags"],
@@ -318,7 +318,9 @@ def snap_rows(seen, names):
                     "sensor_status": {n: v["sensor.%s.status" % n] for n in names},
                     "rows": {n: v["sensor.%s.rows" % n] for n in names},
                     "counters": {k: x for k, x in v.items() if not k.startswith(
-                        ("sensor.", "state.", "cov.")) and any(w in k for w in COUNTER_WORDS)}})
+                        ("sensor.", "state.", "cov.")) and any(w in k for w in COUNTER_WORDS)},
+                    "links_up": {k[5:-10]: x for k, x in v.items()
+                                 if k.startswith("link.") and k.endswith(".connected")}})
     return out
 
 

@@ -306,8 +306,6 @@ SENSOR_BITS = {"stuck": fs.REJECTED | fs.FAULTY, "spike": fs.REJECTED,
 SENSOR_FLAG = {"stuck": 2, "nan": 4, "range": 4}   # header flags: faulty, out of range
 SENSOR_COUNTER = {"stuck": "rejected_outlier", "spike": "rejected_outlier",
                   "nan": "rejected_range", "range": "rejected_range"}
-NO_SENSOR_LINE = xfail("a sensor's status changes (rejected, faulty, out of range) are in the "
-                       "registers and on LCM, but src/engine logs none of them")
 
 
 def test_sensor_faults_others_within_3_sigma(modbus, capsys):
@@ -366,10 +364,14 @@ def test_sensor_fault_on_lcm(modbus, name, capsys):
     assert h1["global"][key] - h0["global"][key] >= 5
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=NO_SENSOR_LINE) for n in SENSORS],
-                         ids=[fs.SENSOR_FAULTS[n] for n in SENSORS])
+@pytest.mark.parametrize("name", SENSORS, ids=[fs.SENSOR_FAULTS[n] for n in SENSORS])
 def test_sensor_fault_in_journal(modbus, name):
-    assert journal_lines(modbus, name), "nothing in the journal about sensor %s" % name
+    """A line when the status changes, in words (src/outputs/journal)."""
+    lines = journal_lines(modbus, name)
+    words = {"stuck": "faulty", "spike": "rejected", "nan": "out of range",
+             "range": "out of range"}[fs.SENSOR_FAULTS[name]]
+    assert any("->" in ln and words in ln for ln in lines), \
+        "nothing in the journal about sensor %s being %s: %s" % (name, words, lines)
 
 
 # ---- overload: the queue fills ----
@@ -406,19 +408,24 @@ def test_overload_on_lcm(overload, capsys):
         assert with_rows >= 0.9 * len(bs), (n, with_rows, len(bs))
 
 
-@xfail("the register map has no queue-drop (or late-sample) count: the snapshot has "
-       "queue_drops and late_samples but regmap.c encodes neither, and no sensor's status "
-       "changes, so the registers show nothing of a link losing 20 % of its samples")
 def test_overload_in_registers(overload):
+    """The header's samples.dropped and link q's own link.q.dropped grow;
+    links a and f drop nothing and every link is up."""
     first, last = overload["polls"][0]["counters"], overload["polls"][-1]["counters"]
     grew = [k for k in last if "drop" in k and last[k] > first.get(k, 0)]
-    assert grew, "no register counts the dropped samples (header counters: %s)" % sorted(last)
+    assert "samples.dropped" in grew and "link.q.dropped" in grew, \
+        "no register counts the dropped samples (counters: %s)" % sorted(last)
+    assert last["link.a.dropped"] == 0 and last["link.f.dropped"] == 0, last
+    assert all(p["links_up"] == {"a": 1, "q": 1, "f": 1} for p in overload["polls"])
 
 
-@xfail("queue drops reach the journal only in the status line logged once a minute "
-       "(daemon.c report_status); nothing says so when drops begin")
 def test_overload_in_journal(overload):
-    assert any("drop" in ln for ln in overload["journal"].splitlines())
+    """A line when link q begins to drop samples (with the count), and
+    none about links a and f."""
+    lines = overload["journal"].splitlines()
+    began = [ln for ln in lines if "link q: dropping samples" in ln]
+    assert len(began) == 1 and re.search(r"\b\d+ lost\b", began[0]), lines
+    assert not any(re.search(r"link [af]: .*drop", ln) for ln in lines), lines
 
 
 # ---- in user-mode Linux: the wall clock stepped ----
@@ -486,12 +493,18 @@ def test_wall_clock_steps_in_registers_and_on_lcm(uml, capsys):
         assert abs(b - a - d1) < 1.0 and abs(c - b - d2) < 1.0, (what, a, b, c)
 
 
-@xfail("fkfd does not notice a wall-clock step: nothing in the journal says why time.s "
-       "and utime jumped (chronyd and systemd log a step; fkfd could compare CLOCK_REALTIME "
-       "- CLOCK_MONOTONIC block by block)")
 def test_wall_clock_steps_in_journal(uml):
-    assert any(re.search(r"\bclock\b|wall.clock|stepped", ln)
-               for ln in uml["journal"].splitlines())
+    """Each step once, with its size (+1 h, then -2 h); and counted in
+    the header's clock.steps."""
+    lines = [ln for ln in uml["journal"].splitlines()
+             if re.search(r"\bclock\b|wall.clock|stepped", ln)]
+    sizes = [float(m.group(1)) for ln in lines
+             for m in [re.search(r"wall clock stepped by ([-+]\d+\.\d+) s", ln)] if m]
+    assert len(sizes) == 2 and abs(sizes[0] - 3600) < 1 and abs(sizes[1] + 7200) < 1, lines
+    (t1, *_), (t2, *_) = steps(uml, "clock")
+    counts = [(p["t"], p["counters"]["clock.steps"]) for p in uml["polls"]]
+    assert all(c == 0 for t, c in counts if t < t1 - 0.5), counts
+    assert all(c == 2 for t, c in counts if t > t2 + 1.0), counts
 
 
 # ---- in user-mode Linux: CAN bus-off ----
