@@ -178,7 +178,8 @@ static void sensor_block(jw *w, uint32_t j, uint32_t status, double t)
         if (limit_pass(l, t)) {
             jw_status_words(s->status, was, sizeof was);
             jw_status_words(status, now, sizeof now);
-            int level = status & TROUBLE & ~s->status ? LOG_LVL_WARNING : LOG_LVL_NOTICE;
+            /* newly in trouble: a warning; rejected now and then, or better: a notice */
+            int level = (status & TROUBLE & ~s->status) ? LOG_LVL_WARNING : LOG_LVL_NOTICE;
             if (pending)
                 LOG_AT(level, "sensor %s: %s -> %s (%u changes not said in the %.0f s before)",
                        name, was, now, pending, span);

@@ -621,7 +621,9 @@ static void print_block(const mbs_status *st, double now_s, FILE *out)
 /* Up or DOWN first: a link down is what an operator looks for. */
 static void print_links(const fkfd_config *cfg, const mbs_status *st, FILE *out)
 {
-    uint32_t up = 0, n = cfg->n_links < CFG_MAX_LINKS ? cfg->n_links : CFG_MAX_LINKS;
+    /* cfg->links holds at most CFG_MAX_LINKS, as st->links */
+    const uint32_t n = cfg->n_links;
+    uint32_t up = 0;
     for (uint32_t i = 0; i < n; i++)
         up += st->links[i].connected != 0;
     fprintf(out, "links: %" PRIu32 " of %" PRIu32 " up\n", up, n);
