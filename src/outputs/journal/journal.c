@@ -41,6 +41,12 @@ static int limit_pass(limit *l, double t)
     return l->lines < JW_BURST;
 }
 
+/* Would limit_pass open a new window now? */
+static int limit_new_window(const limit *l, double t)
+{
+    return !l->open || t - l->since_s >= JW_INTERVAL_S;
+}
+
 /* Is a summary of what was not said due? */
 static int limit_due(const limit *l, double t)
 {
@@ -56,6 +62,7 @@ static void limit_said(limit *l)
 typedef struct jw_sensor {
     uint32_t status;    /* watched bits as last seen */
     uint32_t seen;      /* bits set in the changes not said */
+    uint32_t said;      /* trouble bits said in this window */
     limit lim;
 } jw_sensor;
 
@@ -172,21 +179,28 @@ static void sensor_block(jw *w, uint32_t j, uint32_t status, double t)
     const char *name = w->cfg->sensors[j].name;
     char was[160], now[160], seen[160];
     status &= WATCHED;
+    if (limit_new_window(l, t))
+        s->said = 0;
     if (status != s->status) {
         double span = limit_span(l, t);
         uint32_t pending = l->pending;
-        if (limit_pass(l, t)) {
+        /* beyond the window's lines, trouble not yet said in it still is:
+         * a sensor flapping between ok and rejected that then turns
+         * faulty must not have that swallowed (at most 3 more lines) */
+        int pass = limit_pass(l, t);
+        if (pass || (status & TROUBLE & ~s->said)) {
             jw_status_words(s->status, was, sizeof was);
             jw_status_words(status, now, sizeof now);
             /* newly in trouble: a warning; rejected now and then, or better: a notice */
             int level = (status & TROUBLE & ~s->status) ? LOG_LVL_WARNING : LOG_LVL_NOTICE;
             if (pending)
-                LOG_AT(level, "sensor %s: %s -> %s (%u changes not said in the %.0f s before)",
+                LOG_AT(level, "sensor %s: %s -> %s; %u changes before it in %.0f s not said",
                        name, was, now, pending, span);
             else
                 LOG_AT(level, "sensor %s: %s -> %s", name, was, now);
             limit_said(l);
             s->seen = 0;
+            s->said |= status & TROUBLE;
         } else {
             l->pending++;
             s->seen |= status;

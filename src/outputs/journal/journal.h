@@ -11,7 +11,8 @@
  * (a sensor going rejected, then faulty); further ones are counted and
  * said as one summary line (or with the next line) once the window has
  * passed, so that a flapping sensor gives at most JW_BURST + 1 lines a
- * minute.  Time is the block's (fkfd_snapshot.time,
+ * minute.  A sensor's new trouble (stale, faulty, out of range) not yet
+ * said in the window is said all the same: at most 3 lines more.  Time is the block's (fkfd_snapshot.time,
  * on the monotonic clock).
  *
  * The estimator thread calls jw_block for every block it publishes; every

@@ -150,7 +150,32 @@ static void test_flapping_sensor_is_held(void)
     /* five windows and the quiet one: at most JW_BURST + 1 lines each */
     CHECK(lines >= 6 && lines <= 6 * (JW_BURST + 1));
     CHECK(summaries >= 1 && strstr(t, "(rejected as an outlier among them), now ok"));
-    CHECK(strstr(t, "changes not said in the 60 s before)"));
+    CHECK(strstr(t, "; 597 changes before it in 60 s not said\n"));
+}
+
+/* Issue 10's stuck sensor: rejected, back, rejected (the window's lines
+ * spent), then faulty: that is said all the same, once. */
+static void test_trouble_is_said_past_the_burst(void)
+{
+    run r;
+    CHECK(run_begin(&r, plant()));
+    catch_begin();
+    for (int b = 0; b < 6; b++) {
+        r.s->sensors[1].status = b % 2 ? SENSOR_OK : SENSOR_REJECTED;
+        step(&r);
+    }
+    r.s->sensors[1].status = SENSOR_REJECTED | SENSOR_FAULTY;
+    step(&r);
+    r.s->sensors[1].status = SENSOR_OK;
+    step(&r);
+    r.s->sensors[1].status = SENSOR_REJECTED | SENSOR_FAULTY; /* said once this window */
+    step(&r);
+    const char *t = catch_end();
+    printf("%s", t);
+    run_end(&r);
+    CHECK(strstr(t, "sensor LT2: ok -> rejected as an outlier, faulty (rejected block after "
+                    "block); 3 changes before it in 1 s not said\n"));
+    CHECK(count(t, "faulty") == 1 && count(t, "\n") == 4);
 }
 
 static void test_link_drops_begin_and_end(void)
@@ -203,6 +228,7 @@ int main(void)
     log_level = LOG_LVL_INFO;
     UNIT_RUN(test_sensor_changes_in_words);
     UNIT_RUN(test_flapping_sensor_is_held);
+    UNIT_RUN(test_trouble_is_said_past_the_burst);
     UNIT_RUN(test_link_drops_begin_and_end);
     UNIT_RUN(test_wall_clock_steps);
     return unit_summary("test_journal");
