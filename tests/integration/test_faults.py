@@ -472,7 +472,12 @@ def test_wall_clock_steps_blocks_carry_on(uml, capsys):
     rowless = {n: sum(1 for b in blocks_in(uml, t1 - 0.5, t2 + 1.0) if b["rows"][n] == 0)
                for n in fs.UML_NAMES}
     figure(capsys, "wall clock steps: blocks without a row around them: %s" % rowless)
-    assert all(v <= 3 for v in rowless.values()), rowless
+    # a few rowless blocks are load, not the step: on a loaded 2-core
+    # machine the CAN plant inside user-mode Linux was seen 0.4-0.6 s late
+    # (4-6 blocks) with no step at all; frames misplaced by a step would
+    # leave a sensor without rows for the step's size (tens of blocks) or
+    # stale (asserted above)
+    assert all(v <= 10 for v in rowless.values()), rowless
 
 
 def test_wall_clock_steps_in_registers_and_on_lcm(uml, capsys):
