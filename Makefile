@@ -148,6 +148,29 @@ $(eval $(call flavour,plain,))
 # whose smaller address space leaves no room for ASan's shadow memory.
 $(eval $(call flavour,san,$(SAN_FLAGS) -DEIGEN_RUNTIME_NO_MALLOC,tests/unit/core/test_alloc_% tests/unit/drivers/test_can_poll.c))
 
+# ---- fuzzing (tests/fuzz/README) -------------------------------------------
+# A third flavour, built by clang: libFuzzer needs clang's coverage
+# instrumentation in every object it explores.  The objects get
+# fuzzer-no-link (coverage, no main); only a target's link adds libFuzzer's
+# main.  No unit test is built in this flavour.  make fuzz runs each target
+# FUZZ_SECONDS (new crashes: $(BUILD)/fuzz/crashes/NAME/); make check runs
+# tests/fuzz/smoke.sh over each committed corpus.
+FUZZ_FLAGS := -fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer \
+              -fno-sanitize-recover=all
+FUZZ_SRC   := $(wildcard tests/fuzz/fuzz_*.c)
+FUZZ_BIN   := $(FUZZ_SRC:tests/fuzz/%.c=$(BUILD)/fuzz/%)
+FUZZ_SECONDS ?= 60
+$(BUILD)/fuzz/%: CC := clang
+$(BUILD)/fuzz/%: CXX := clang++
+$(eval $(call flavour,fuzz,$(FUZZ_FLAGS),$(UNIT_SRC)))
+$(BUILD)/fuzz/fuzz_%: $(BUILD)/fuzz/tests/fuzz/fuzz_%.o $(BUILD)/fuzz/libfkfd.a $(BUILD)/fuzz/libfkfcore.a
+	$(CXX) -fsanitize=fuzzer,address,undefined $(LDFLAGS) -o $@ $^ $(DAEMON_LIBS) $(LDLIBS)
+.PHONY: fuzz fuzz-build
+fuzz-build: $(FUZZ_BIN)
+fuzz: deps
+	@$(MAKE) --no-print-directory fuzz-build
+	@tests/fuzz/run.sh $(BUILD) $(FUZZ_SECONDS)
+
 # A multi-file tool: every C file of its folder, compiled on its own,
 # linked with the daemon's library like a one-file tool.  The objects go
 # to NAME.objs/, since the program itself takes the folder's name.
@@ -185,7 +208,7 @@ print-inc:
 
 .PHONY: all deps check bench demo clean
 all: $(BUILD)/plain/libfkfcore.a $(plain_UNIT_BIN) $(san_UNIT_BIN) $(REF_BIN) \
-     $(DAEMON_BIN) $(TOOL_BIN) $(HARNESS_BIN)
+     $(DAEMON_BIN) $(TOOL_BIN) $(HARNESS_BIN) $(FUZZ_BIN)
 
 deps:
 	@tools/deps.sh $(BUILD)
