@@ -165,6 +165,7 @@ $(BUILD)/fuzz/%: CXX := clang++
 $(eval $(call flavour,fuzz,$(FUZZ_FLAGS),$(UNIT_SRC)))
 $(BUILD)/fuzz/fuzz_%: $(BUILD)/fuzz/tests/fuzz/fuzz_%.o $(BUILD)/fuzz/libfkfd.a $(BUILD)/fuzz/libfkfcore.a
 	$(CXX) -fsanitize=fuzzer,address,undefined $(LDFLAGS) -o $@ $^ $(DAEMON_LIBS) $(LDLIBS)
+.SECONDARY: $(FUZZ_SRC:%.c=$(BUILD)/fuzz/%.o)
 .PHONY: fuzz fuzz-build
 fuzz-build: $(FUZZ_BIN)
 fuzz: deps

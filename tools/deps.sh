@@ -31,12 +31,14 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 #                               candump/cansend as CAN peers
 #   systemd                     systemd-analyze verify for the unit file
 #   groff-base man-db           the man pages rendered and checked (man -l)
+#   clang libclang-rt-14-dev    the fuzz targets (tests/fuzz): clang, libFuzzer
+#                               and clang's sanitizers (a recommends only)
 PACKAGES="build-essential pkg-config libeigen3-dev python3 python3-venv
           libmodbus-dev libconfig-dev libsystemd-dev socat gnuplot-nox
           liblcm-dev libglib2.0-dev
           liblcm-bin liblcm-java default-jdk-headless libjchart2d-java
           xvfb xauth iproute2 user-mode-linux kmod can-utils systemd
-          groff-base man-db"
+          groff-base man-db clang libclang-rt-14-dev"
 # For make deb only: Debian's own packaging tools.  make check builds the
 # package too (tests/integration/test_package.py), so they are installed
 # whenever this runs; drop this line and that test to keep them off.

@@ -1,7 +1,8 @@
 #!/bin/sh
 # run-tests.sh BUILD - every test: the C unit tests (plain and under
-# ASan+UBSan), then pytest.  Ends with one line, "N passed, N failed",
-# and a non-zero status if anything failed or no test ran.
+# ASan+UBSan), the fuzz targets' smoke (tests/fuzz), then pytest.  Ends
+# with one line, "N passed, N failed", and a non-zero status if anything
+# failed or no test ran.
 set -u
 BUILD=${1:-build}
 RESULTS="$BUILD/test-results"
@@ -39,6 +40,20 @@ for flavour in plain san; do
         fi
     done
 done
+
+# the fuzz targets: each over its committed corpus, then a short seeded
+# mutation (tests/fuzz/README); one result per target
+echo "== fuzz"
+log="$RESULTS/fuzz.log"
+tests/fuzz/smoke.sh "$BUILD" > "$log" 2>&1
+rc=$?
+cat "$log"
+if grep -qE '[0-9]+ passed, [0-9]+ failed' "$log"; then
+    count "$log"
+else
+    echo "FAIL fuzz: exited $rc before its summary"
+    failed=$((failed + 1))
+fi
 
 echo "== pytest"
 "$BUILD/venv/bin/python" -m pytest -q -p no:cacheprovider -c tests/pytest.ini --rootdir=. \
