@@ -100,6 +100,33 @@ static inline void fuzz_say(const char *fmt, ...)
         }                                                                                          \
     } while (0)
 
+/* How much a replay of some samples costs, in blocks, so that the
+ * replay targets can leave out what is merely long: the block loop
+ * estimates every block from t = 0 to the last sample, about 60 us each
+ * under ASan.  A gap of more than FUZZ_GAP_BLOCKS counts as one block:
+ * replay must skip such a gap as one counted gap (issue 10, defect 3),
+ * so that an input with one is always replayed, and one that still takes
+ * every empty block times out.  Smaller gaps count in full; inputs of
+ * more than FUZZ_REPLAY_BLOCKS are not replayed (a few seconds each: a
+ * timeout there would be a slow input, not a defect). */
+#define FUZZ_GAP_BLOCKS 10000
+#define FUZZ_REPLAY_BLOCKS 20000
+
+typedef struct fuzz_span {
+    int64_t period_ns;         /* the block period */
+    int64_t last_ns;           /* the latest sample time so far (0: t0) */
+    uint64_t blocks;
+} fuzz_span;
+
+static inline void fuzz_span_add(fuzz_span *sp, int64_t t_ns)
+{
+    if (t_ns <= sp->last_ns)
+        return; /* late, or in a block already counted */
+    const uint64_t gap = ((uint64_t)t_ns - (uint64_t)sp->last_ns) / (uint64_t)sp->period_ns;
+    sp->blocks += gap > FUZZ_GAP_BLOCKS ? 1 : gap;
+    sp->last_ns = t_ns;
+}
+
 /* The replay and Modbus targets' plant (that of tests/unit/support/lcmplant.c): two
  * states, four sensors L0, L1, T0, T1 on two links, biases, a drift, a
  * gain, a range; LCM samples on the default channel FKF_SAMPLES. */

@@ -7,9 +7,10 @@
  * file and a line of the input, and "too long" only for a line of more
  * than 511 bytes; a last line reads the same without its '\n' as with it;
  * csv_parse_time accepts only a number and reads back what
- * csv_format_time wrote for it; the replay ends (within
- * libFuzzer's -timeout: a time jump must not make it write every empty
- * block, issue 10 defect 3) with 0 or an error.
+ * csv_format_time wrote for it; the replay ends within libFuzzer's
+ * -timeout (a time jump must not make it estimate every empty block up
+ * to it, issue 10 defect 3; fuzz_span in fuzz.h leaves out inputs that
+ * are merely long) with 0 or an error.
  */
 #include "fuzz.h"
 
@@ -18,6 +19,7 @@
 #include "replay.h"
 
 #include <ctype.h>
+#include <math.h>
 
 int LLVMFuzzerInitialize(int *argc, char ***argv);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -93,6 +95,7 @@ static size_t line_length(const uint8_t *data, size_t size, unsigned long line)
 typedef struct csv_result {
     int rc;                    /* csv_in_open's, then csv_in_next's last */
     uint64_t samples;
+    fuzz_span span;
     char err[CFG_ERROR_MAX];
 } csv_result;
 
@@ -108,11 +111,13 @@ static void read_all(const fkfd_config *cfg, const uint8_t *data, size_t size, c
     csv_in_reader r;
     out->samples = 0;
     out->err[0] = 0;
+    out->span = (fuzz_span){llround(cfg->block_period * 1e9), 0, 0};
     out->rc = csv_in_open(&r, f, "fuzz.csv", cfg, out->err, sizeof out->err);
     if (out->rc == 0) {
         fkfd_sample s;
         while ((out->rc = csv_in_next(&r, &s, out->err, sizeof out->err)) == 1) {
             FUZZ_CHECK(s.sensor < cfg->n_sensors && s.pad == 0, "sensor %u", s.sensor);
+            fuzz_span_add(&out->span, s.t_ns);
             out->samples++;
         }
     }
@@ -128,14 +133,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 
     static csv_result res, with_nl;
     read_all(cfg, data, size, &res);
-    fuzz_say("%llu samples, %s", (unsigned long long)res.samples, res.rc ? res.err : "the end");
+    fuzz_say("%llu samples up to %lld ns (%llu blocks to replay), %s",
+             (unsigned long long)res.samples, (long long)res.span.last_ns,
+             (unsigned long long)res.span.blocks, res.rc ? res.err : "the end");
     if (res.rc < 0) {
         check_where(res.err, lines);
         /* "too long" only for a line longer than the 511 characters that
          * the reader's 512 bytes hold: not for a NUL in a short one, nor
          * for a 511-character last line (issue 10, defect 11) */
-        unsigned long line = strtoul(res.err + 9, NULL, 10);
-        if (strstr(res.err, "too long"))
+        char *reason;
+        unsigned long line = strtoul(res.err + 9, &reason, 10);
+        if (strncmp(reason, ": line too long", 15) == 0)
             FUZZ_CHECK(line_length(data, size, line) > 511, "line %lu of %zu bytes: %s", line,
                        line_length(data, size, line), res.err);
     }
@@ -157,6 +165,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     }
 
     /* the replay, from a file as fkfd --replay reads one */
+    if (res.span.blocks > FUZZ_REPLAY_BLOCKS) {
+        fuzz_say("not replayed: %llu blocks", (unsigned long long)res.span.blocks);
+        return 0;
+    }
     err[0] = 0;
     if (replay_run(cfg, fuzz_file(data, size), "/dev/null", err, sizeof err) != 0)
         FUZZ_CHECK(err[0], "replay failed without a reason");

@@ -8,13 +8,15 @@
  * Checked: the reader gives only configured sensors and counts that add
  * up; an error names the file; a corrupt event header (a data length of
  * 0x7fffffff, issue 10 defect 2) is an error, not a crash or a 2 GiB
- * allocation; the replay ends (within -timeout: defect 3) with 0 or an
- * error.
+ * allocation; the replay ends within -timeout (defect 3; fuzz_span in
+ * fuzz.h leaves out inputs that are merely long) with 0 or an error.
  */
 #include "fuzz.h"
 
 #include "lcmlog.h"
 #include "replay.h"
+
+#include <math.h>
 
 int LLVMFuzzerInitialize(int *argc, char ***argv);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -43,14 +45,18 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     fkfd_sample s;
     int rc;
     uint64_t n = 0;
+    fuzz_span span = {llround(cfg->block_period * 1e9), 0, 0};
     while ((rc = ll_next(r, &s, err, sizeof err)) == 1) {
         FUZZ_CHECK(s.sensor < cfg->n_sensors && s.pad == 0, "sensor %u", s.sensor);
+        fuzz_span_add(&span, s.t_ns);
         n++;
     }
     if (rc < 0)
         FUZZ_CHECK(strncmp(err, path, strlen(path)) == 0, "error without the file: %s", err);
     ll_counts c;
     ll_counts_get(r, &c);
+    fuzz_say("%llu samples up to %lld ns (%llu blocks to replay), %s", (unsigned long long)n,
+             (long long)span.last_ns, (unsigned long long)span.blocks, rc ? err : "the end");
     FUZZ_CHECK(c.samples == n && c.sample_events + c.ignored <= c.events &&
                    c.events <= size / 28,
                "counts: %llu samples (%llu given), %llu + %llu of %llu events",
@@ -60,6 +66,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     ll_close(r);
 
     /* the replay */
+    if (span.blocks > FUZZ_REPLAY_BLOCKS) {
+        fuzz_say("not replayed: %llu blocks", (unsigned long long)span.blocks);
+        return 0;
+    }
     err[0] = 0;
     if (replay_run(cfg, path, "/dev/null", err, sizeof err) != 0)
         FUZZ_CHECK(err[0], "replay failed without a reason");

@@ -25,7 +25,8 @@ why() {
     elif grep -q 'runtime error:' "$1"; then grep -m1 'runtime error:' "$1" | sed 's/^[^ ]* //'
     elif grep -q 'ERROR: AddressSanitizer' "$1"; then grep -m1 'ERROR: AddressSanitizer' "$1" | sed 's/.*AddressSanitizer: //'
     elif grep -q '^fuzz: ' "$1"; then grep -m1 '^fuzz: ' "$1" | cut -c1-200
-    elif grep -q 'fuzz target exited' "$1"; then echo "exited: $(grep -v '^INFO\|^Running\|^==' "$1" | head -n 1)"
+    elif grep -q 'fuzz target exited' "$1"; then
+        echo "exited: $(grep -B1 'fuzz target exited' "$1" | head -n 1)"
     else echo "exit status $2"
     fi
 }
