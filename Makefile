@@ -4,6 +4,8 @@
 #   make demo       simulated plant + fkfd: calibrations found, a plot
 #   make deps       install what the build and tests need (Debian 12, root)
 #   make check      deps, build, every test (also under ASan+UBSan)
+#   make fuzz       each libFuzzer target for FUZZ_SECONDS (60), failures kept
+#                   in build/fuzz/crashes/ (tests/fuzz/README)
 #   make bench      core benchmark table -> build/bench/core.csv
 #                   (BENCH_ARGS=--quick: a smoke run of seconds)
 #   make spy        lcm-spy with fkfd's types (SPY_ARGS=--lcm-url=...)
