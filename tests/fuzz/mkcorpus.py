@@ -97,6 +97,13 @@ def config():
     put("config", "edge_initial_sigma_1e-300",
         plant("initial_sigma = 10.0;", "initial_sigma = 1e-300;"))
     put("config", "repro_8_bias_prior_1e-300", plant("bias = 0.5;", "bias = 1e-300;"))
+    # found by fuzz_config: a state whose dynamics row is zero and whose
+    # process_noise is 0 has a predicted variance of exactly 0, so every
+    # block fails ("covariance or information matrix not positive
+    # definite"), though each value alone is accepted (defect 8's kind)
+    put("config", "found_8_zero_dynamics_row_no_noise",
+        plant("dynamics = [1.0, 0.0, 0.0, 1.0];", "dynamics = [0.0, 0.0, 0.0, 1.0];")
+        .replace("process_noise = 0.01;", "process_noise = 0.0;"))
 
 
 # ---- dbc -----------------------------------------------------------------
