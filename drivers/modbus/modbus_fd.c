@@ -136,6 +136,52 @@ int mbfd_adopt(mb_fd *f, int fd, char *why, size_t why_size)
     return move_to_slot(f, fd, slot, why, why_size);
 }
 
+/* whole MBAP frames at the front of buf (length field: the bytes after
+ * it) are dropped; returns what is left, the start of one not yet whole */
+static size_t drop_mbap_frames(uint8_t *buf, size_t have)
+{
+    for (;;) {
+        if (have < 6) return have;
+        size_t len = 6 + (size_t)(buf[4] << 8 | buf[5]);
+        if (have < len) return have;
+        memmove(buf, buf + len, have - len);
+        have -= len;
+    }
+}
+
+int mbfd_drain(mb_fd *f, int mbap, int64_t window_ns, int64_t quiet_ns, const atomic_int *stop,
+               int64_t *first_ns)
+{
+    int s = atomic_load(&f->slot);
+    if (s < 0) return 0;
+    uint8_t buf[512]; /* two TCP ADUs: the start of a frame not yet whole */
+    size_t have = 0;
+    int total = 0;
+    const int64_t end = clock_mono_ns() + window_ns, last = end + quiet_ns;
+    int64_t quiet_end = 0;
+    for (;;) {
+        if (stop && atomic_load(stop)) return total;
+        int64_t until = total ? (quiet_end < last ? quiet_end : last) : end;
+        int64_t left = until - clock_mono_ns();
+        if (left <= 0) return total;
+        if (left > CLOCK_SLICE_NS) left = CLOCK_SLICE_NS;
+        struct pollfd p = {.fd = s, .events = POLLIN};
+        int n = poll(&p, 1, (int)((left + 999999) / 1000000));
+        if (n < 0 && errno != EINTR) return -1;
+        if (n <= 0) continue;
+        ssize_t r = read(s, buf + have, sizeof buf - have);
+        if (r == 0) errno = ECONNRESET;
+        if (r < 0 && (errno == EAGAIN || errno == EINTR)) continue;
+        if (r <= 0) return -1;
+        if (!total && first_ns) *first_ns = clock_mono_ns();
+        total += (int)r;
+        have += (size_t)r;
+        quiet_end = clock_mono_ns() + quiet_ns;
+        if (mbap && (have = drop_mbap_frames(buf, have)) == 0) return total;
+        if (have == sizeof buf) have = 0; /* no frame is that long: not one */
+    }
+}
+
 void mbfd_park(mb_fd *f)
 {
     int s = atomic_load(&f->slot);

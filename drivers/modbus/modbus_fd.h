@@ -41,6 +41,19 @@ int mbfd_tcp_connect(mb_fd *f, const char *host, uint16_t port, int64_t timeout_
  * why. */
 int mbfd_adopt(mb_fd *f, int fd, char *why, size_t why_size);
 
+/* Reads and throws away what arrives on the slot within window_ns: what a
+ * device still sends for a request already given up (a late reply, or the
+ * request's own reply behind a stale one).  libmodbus's flush takes only
+ * what has already arrived, so the next request would read it instead.
+ * With mbap (Modbus TCP) it ends as soon as whole MBAP frames are read;
+ * otherwise, and for bytes that are no frame, at the first silence of
+ * quiet_ns after some bytes.  Never longer than window_ns + quiet_ns; in
+ * slices that look at *stop.  Returns the bytes thrown away (*first_ns:
+ * when the first came, if any), or -1 with errno if the connection was
+ * closed (ECONNRESET) or failed. */
+int mbfd_drain(mb_fd *f, int mbap, int64_t window_ns, int64_t quiet_ns, const atomic_int *stop,
+               int64_t *first_ns);
+
 /* Closes the connection in the slot (the slot holds /dev/null again). */
 void mbfd_park(mb_fd *f);
 

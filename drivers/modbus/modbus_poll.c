@@ -5,16 +5,21 @@
  * Every poll_period, on an absolute CLOCK_MONOTONIC schedule, it issues
  * the link's planned reads and turns each good reply into one sample per
  * sensor, timestamped when the reply came in.  Errors are counted and
- * never stop the thread: timeouts and bad data flush the context (a late
- * reply would otherwise be read as the answer to the next request),
- * exception replies are a live device saying no, anything else drops the
- * connection and reconnects with exponential backoff, which only a reply
- * resets (a plant that accepts connections and never answers is retried
- * ever more slowly, not at once).  Nothing blocks longer than the response
- * timeout, sleeps and connects are cut into slices so that the stop flag
- * is seen within CLOCK_SLICE_NS, and mb_wake ends a wait for a reply on
- * TCP at once.  The descriptor libmodbus sees is kept below FD_SETSIZE
- * (modbus_fd.h).
+ * never stop the thread.  After a timeout or a bad reply the link waits
+ * (one response timeout at most) for what the device may still send for
+ * that request and throws it away (mbfd_drain): a late reply, or the
+ * request's own reply behind a stale one, would otherwise be read as the
+ * answer to the next request, and the link would stay one reply behind
+ * for good.  Exception replies are a live device saying no; anything
+ * else drops the connection and reconnects with exponential backoff,
+ * which only a reply resets (a plant that accepts connections and never
+ * answers is retried ever more slowly, not at once).  The journal gets
+ * one line when a link goes down and one when it replies again, and its
+ * reply failures through modbus_report.h.  Nothing blocks longer than
+ * the response timeout (or a drain's timeout and byte timeout), sleeps
+ * and connects are cut into slices so that the stop flag is seen within
+ * CLOCK_SLICE_NS, and mb_wake ends a wait for a reply on TCP at once.
+ * The descriptor libmodbus sees is kept below FD_SETSIZE (modbus_fd.h).
  */
 #include "modbus_poll.h"
 
@@ -22,8 +27,10 @@
 #include "linkstats.h"
 #include "log.h"
 #include "modbus_fd.h"
+#include "modbus_report.h"
 
 #include <errno.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -43,10 +50,15 @@ struct mb_link {
     mb_fd fd;               /* the descriptor ctx is lent */
     const char *host;       /* the configuration's: it outlives us */
     uint16_t port;
-    int64_t connect_timeout_ns;
+    int64_t timeout_ns, byte_timeout_ns; /* libmodbus's, and a drain's */
+    const mb_request *timed_out; /* TCP: its reply may still come (poll_once) */
+    int64_t timed_out_ns;        /* when it was sent */
     int ever_connected;     /* the first connect is not a reconnect */
-    int down_logged;        /* one log line per outage, not per attempt */
+    int down_logged;        /* in an outage that was logged: one line per outage */
+    int64_t down_since_ns;
+    unsigned attempts;      /* connects tried since the last reply */
     unsigned timeouts_in_row;
+    mb_report report;
     uint16_t regs[MB_MAX_READ];
     link_counters ctr;
 };
@@ -158,28 +170,50 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
     modbus_set_error_recovery(l->ctx, MODBUS_ERROR_RECOVERY_NONE);
     int64_t timeout_ns = (int64_t)(c->timeout * NS_PER_S);
     if (timeout_ns < 1000000) timeout_ns = 1000000; /* libmodbus refuses 0 */
-    l->connect_timeout_ns = timeout_ns; /* what libmodbus's own connect waits */
+    l->timeout_ns = timeout_ns; /* a connect waits as long (as libmodbus's own would) */
+    l->byte_timeout_ns = timeout_ns < MB_BYTE_TIMEOUT_NS ? timeout_ns : MB_BYTE_TIMEOUT_NS;
     set_timeout(l->ctx, modbus_set_response_timeout, timeout_ns);
-    set_timeout(l->ctx, modbus_set_byte_timeout,
-                timeout_ns < MB_BYTE_TIMEOUT_NS ? timeout_ns : MB_BYTE_TIMEOUT_NS);
+    set_timeout(l->ctx, modbus_set_byte_timeout, l->byte_timeout_ns);
     return l;
 }
 
 static void close_link(struct mb_link *l)
 {
+    l->timed_out = NULL;
     /* never modbus_close: it would free the slot's number */
     mbfd_park(&l->fd);
     modbus_set_socket(l->ctx, -1);
     atomic_store(&l->ctr.connected, 0);
 }
 
+/* An outage begins: said once, however many connects fail or bring no
+ * reply before the device answers again (replied). */
+static void outage(struct mb_link *l, const char *fmt, const char *why, const atomic_int *stop)
+{
+    if (l->down_logged) return;
+    if (!stopped(stop)) /* mb_wake's shutdown is no lost connection */
+        LOG_AT(LOG_LVL_WARNING, fmt, l->name, why);
+    l->down_logged = 1;
+    l->down_since_ns = clock_mono_ns();
+}
+
 static void link_down(struct mb_link *l, const char *why, const atomic_int *stop)
 {
     close_link(l);
     l->timeouts_in_row = 0;
-    if (!stopped(stop)) /* mb_wake's shutdown is no lost connection */
-        mb_log(l, LOG_LVL_WARNING, "connection lost (%s), reconnecting", why);
-    l->down_logged = 1;
+    outage(l, "modbus %s: connection lost (%s), reconnecting", why, stop);
+}
+
+/* The device answered (a value, an exception, a late reply). */
+static void replied(struct mb_link *l)
+{
+    l->timeouts_in_row = 0;
+    if (l->down_logged)
+        mb_log(l, LOG_LVL_NOTICE, "replying again after %.1f s down, %u connection attempt%s",
+               (double)(clock_mono_ns() - l->down_since_ns) / 1e9, l->attempts,
+               l->attempts == 1 ? "" : "s");
+    l->down_logged = 0;
+    l->attempts = 0;
 }
 
 /* The connection, in the link's slot below FD_SETSIZE: libmodbus never
@@ -188,7 +222,7 @@ static int connect_link(struct mb_link *l, const atomic_int *stop, char *why, si
 {
     int s;
     if (l->type == MB_TCP) {
-        s = mbfd_tcp_connect(&l->fd, l->host, l->port, l->connect_timeout_ns, stop, why,
+        s = mbfd_tcp_connect(&l->fd, l->host, l->port, l->timeout_ns, stop, why,
                              why_size);
     } else if (modbus_connect(l->ctx) < 0) {
         snprintf(why, why_size, "%s", modbus_strerror(errno));
@@ -204,21 +238,23 @@ static int connect_link(struct mb_link *l, const atomic_int *stop, char *why, si
 static int link_up(struct mb_link *l, const atomic_int *stop)
 {
     char why[160];
+    l->attempts++;
     if (connect_link(l, stop, why, sizeof why) < 0) {
-        if (!l->down_logged && !stopped(stop)) {
-            mb_log(l, LOG_LVL_WARNING, "cannot connect (%s), will retry", why);
-            l->down_logged = 1;
-        }
+        outage(l, "modbus %s: cannot connect (%s), will retry", why, stop);
         return -1;
     }
     /* bytes left over from before (serial lines keep them) */
     modbus_flush(l->ctx);
     if (l->ever_connected) link_count(&l->ctr.reconnects, 1);
     l->ever_connected = 1;
-    l->down_logged = 0;
     l->timeouts_in_row = 0;
     atomic_store(&l->ctr.connected, 1);
-    mb_log(l, LOG_LVL_NOTICE, "connected");
+    /* in an outage a connect is no news (a frozen plant accepts them):
+     * the first reply is (replied) */
+    if (l->down_logged)
+        mb_log(l, LOG_LVL_DEBUG, "connected (attempt %u), waiting for a reply", l->attempts);
+    else
+        mb_log(l, LOG_LVL_NOTICE, "connected");
     return 0;
 }
 
@@ -236,56 +272,137 @@ static void deliver(struct mb_link *l, const mb_request *r, int64_t t_ns)
     }
 }
 
+/* After a bad reply (on a serial line, a timeout too): what the device
+ * still sends for that request is read and thrown away (modbus_fd.h,
+ * mbfd_drain), for at most a response timeout.  Returns the bytes thrown
+ * away (*first_ns: when the first came), -1 if the connection went. */
+static int resync(struct mb_link *l, const atomic_int *stop, int64_t *first_ns)
+{
+    return mbfd_drain(&l->fd, l->type == MB_TCP, l->timeout_ns, l->byte_timeout_ns, stop,
+                      first_ns);
+}
+
+/* "unit 1 function 3 address 100 (2 registers): " + what */
+static void trouble(struct mb_link *l, const mb_request *r, enum mb_trouble kind,
+                    const char *fmt, ...) __attribute__((format(printf, 4, 5)));
+static void trouble(struct mb_link *l, const mb_request *r, enum mb_trouble kind,
+                    const char *fmt, ...)
+{
+    char what[256];
+    int n = snprintf(what, sizeof what, "unit %u function %u address %u (%u register%s): ",
+                     (unsigned)r->unit_id, (unsigned)r->function, (unsigned)r->address,
+                     (unsigned)r->count, r->count == 1 ? "" : "s");
+    va_list ap;
+    va_start(ap, fmt);
+    if (n > 0 && (size_t)n < sizeof what) vsnprintf(what + n, sizeof what - (size_t)n, fmt, ap);
+    va_end(ap);
+    mbr_trouble(&l->report, l->name, clock_mono_ns(), kind, what);
+}
+
+static double ms(int64_t ns)
+{
+    return (double)ns / 1e6;
+}
+
 /* One pass over the plan.  Returns -1 if the connection was dropped;
- * *replied says whether the device answered anything (a value or an
- * exception). */
-static int poll_once(struct mb_link *l, const atomic_int *stop, int *replied)
+ * *any_reply says whether the device answered anything (a value, an
+ * exception or a late reply), *clean whether all it said were values. */
+static int poll_once(struct mb_link *l, const atomic_int *stop, int *any_reply, int *clean)
 {
     /* unit ids that timed out in this pass: their other reads would only
      * time out too, and a dead device on a serial bus must not hold the
      * thread for one timeout per request */
     uint8_t silent[256 / 8] = {0};
+    *clean = 1;
 
     for (uint32_t i = 0; i < l->plan.n_requests; i++) {
         const mb_request *r = &l->plan.requests[i];
         if (stopped(stop)) return 0;
         if (silent[r->unit_id / 8] & (1u << (r->unit_id % 8))) continue;
 
+        /* a TCP request that timed out: a reply that came since is late,
+         * not this request's (a later one still is caught by its
+         * transaction id: bad data) */
+        if (l->timed_out && modbus_flush(l->ctx) > 0) {
+            *any_reply = 1;
+            replied(l);
+            trouble(l, l->timed_out, MB_TR_LATE, "reply later than the %.0f ms timeout "
+                    "(within %.0f ms), discarded", ms(l->timeout_ns),
+                    ms(clock_mono_ns() - l->timed_out_ns));
+        }
+        l->timed_out = NULL;
+
         modbus_set_slave(l->ctx, r->unit_id);
         link_count(&l->ctr.requests, 1);
+        int64_t t_req = clock_mono_ns();
         int rc = r->function == 4
                      ? modbus_read_input_registers(l->ctx, r->address, r->count, l->regs)
                      : modbus_read_registers(l->ctx, r->address, r->count, l->regs);
         int e = errno;
-        int64_t t_ns = clock_mono_ns();
+        int64_t t_ns = clock_mono_ns(), t_late = 0;
         if (rc == r->count) {
             link_count(&l->ctr.responses, 1);
-            l->timeouts_in_row = 0;
-            *replied = 1;
+            *any_reply = 1;
+            replied(l);
             deliver(l, r, t_ns);
             continue;
         }
         if (rc >= 0) e = EMBBADDATA; /* libmodbus checks the count; belt and braces */
+        *clean = 0;
 
         switch (mb_classify(e)) {
-        case MB_ERR_TIMEOUT:
+        case MB_ERR_TIMEOUT: {
             link_count(&l->ctr.timeouts, 1);
-            modbus_flush(l->ctx);
             silent[r->unit_id / 8] |= (uint8_t)(1u << (r->unit_id % 8));
-            if (l->type == MB_TCP && ++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
-                link_down(l, "no reply to several requests in a row", stop);
+            if (l->type == MB_TCP) {
+                /* a late reply is seen before the next request, which
+                 * costs no wait: a stopped device is not polled slower */
+                l->timed_out = r;
+                l->timed_out_ns = t_req;
+                if (++l->timeouts_in_row >= MB_TCP_TIMEOUTS_RECONNECT) {
+                    link_down(l, "no reply to several requests in a row", stop);
+                    return -1;
+                }
+                break;
+            }
+            /* a serial line has no transaction id: a late reply would be
+             * taken for the next request's, with another register's
+             * values, so it is waited for */
+            int late = resync(l, stop, &t_late);
+            if (late < 0) {
+                link_down(l, strerror(errno), stop);
                 return -1;
             }
+            if (stopped(stop)) return 0;
+            if (late > 0) {
+                *any_reply = 1;
+                replied(l);
+                trouble(l, r, MB_TR_LATE, "reply after %.0f ms (timeout %.0f ms), discarded",
+                        ms(t_late - t_req), ms(l->timeout_ns));
+            } else { /* nothing else would say it: a serial link is never "lost" */
+                trouble(l, r, MB_TR_SILENT, "no reply within %.0f ms", ms(l->timeout_ns));
+            }
             break;
+        }
         case MB_ERR_EXCEPTION:
             link_count(&l->ctr.exceptions, 1);
-            l->timeouts_in_row = 0;
-            *replied = 1;
+            *any_reply = 1;
+            replied(l);
+            trouble(l, r, MB_TR_EXCEPTION, "exception %d (%s)", e - MODBUS_ENOBASE,
+                    modbus_strerror(e));
             break;
-        case MB_ERR_BAD_DATA:
+        case MB_ERR_BAD_DATA: {
             link_count(&l->ctr.bad_data, 1);
-            modbus_flush(l->ctx);
+            int n = resync(l, stop, &t_late);
+            if (n < 0) {
+                link_down(l, strerror(errno), stop);
+                return -1;
+            }
+            if (stopped(stop)) return 0;
+            trouble(l, r, MB_TR_BAD, "bad reply (%s), discarded%s", modbus_strerror(e),
+                    n > 0 ? " with what followed it" : "");
             break;
+        }
         case MB_ERR_CONNECTION:
             link_down(l, modbus_strerror(e), stop);
             return -1;
@@ -321,9 +438,10 @@ void mb_run(void *inst, const atomic_int *stop)
 
         /* a connection is no success: a frozen plant accepts them and
          * never answers; only a reply starts the backoff again */
-        int replied = 0;
-        int rc = poll_once(l, stop, &replied);
-        if (replied) clock_backoff_reset(&backoff);
+        int any_reply = 0, clean = 1;
+        int rc = poll_once(l, stop, &any_reply, &clean);
+        if (any_reply) clock_backoff_reset(&backoff);
+        if (rc == 0 && clean && any_reply) mbr_clean(&l->report, l->name, clock_mono_ns());
         if (rc < 0) {
             next = clock_mono_ns() + clock_backoff_next(&backoff);
             continue;

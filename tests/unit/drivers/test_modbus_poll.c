@@ -9,6 +9,7 @@
 #include "unit.h"
 
 #include "modbus/modbus_poll.h"
+#include "modbus/modbus_report.h"
 #include "testplant.h"
 #include "words.h"
 
@@ -55,6 +56,8 @@ typedef struct tcp_server {
     atomic_int stop;
     _Atomic int accepted;
     int slow_ms;
+    _Atomic int latency_ms; /* before every reply, as a real device takes */
+    _Atomic int late_ms;    /* before the next reply only, instead */
     pthread_t th;
     pthread_mutex_t lock; /* the mapping */
     modbus_mapping_t *map;
@@ -129,6 +132,8 @@ static void *tcp_server_main(void *p)
             }
             if (rc == 0 || mode == SRV_SILENT) continue;
             if (mode == SRV_SLOW) ds_sleep_ms(sv->slow_ms);
+            int late = atomic_exchange(&sv->late_ms, 0);
+            ds_sleep_ms(late ? late : atomic_load(&sv->latency_ms));
             pthread_mutex_lock(&sv->lock);
             modbus_reply(ctx, q, rc, sv->map);
             pthread_mutex_unlock(&sv->lock);
@@ -555,13 +560,19 @@ static void test_exception_counted(void)
     ds_reset(0);
 
     drv_thread d;
+    CHECK(ds_log_begin() == 0);
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(counters(&d).exceptions >= 5, 3000);
     link_stats k = counters(&d);
     drv_stop(&d);
+    const char *log = ds_log_end();
     tcp_server_stop(&sv);
 
     CHECK(k.exceptions >= 5);
+    /* in the journal once, in full: a minute passes before the counts */
+    CHECK(ds_count(log, "modbus test0: unit 1 function 3 address 150 (1 register): "
+                        "exception 2 (Illegal data address)\n") == 1);
+    CHECK(ds_count(log, "modbus test0:") == 2); /* and "connected" */
     CHECK(k.timeouts == 0 && k.bad_data == 0 && k.reconnects == 0 && k.connected == 1);
     CHECK(sink_count(bad) == 0);
     CHECK(sink_count(good) >= 4);
@@ -776,6 +787,7 @@ typedef struct rtu_server {
     int master, slave_keep;
     char path[64];
     atomic_int stop;
+    _Atomic int latency_ms, late_ms; /* as the TCP server's */
     pthread_t th;
     modbus_mapping_t *map;
 } rtu_server;
@@ -801,6 +813,8 @@ static void *rtu_server_main(void *p)
         if (poll(&pf, 1, 10) <= 0) continue;
         int rc = modbus_receive(ctx, q);
         if (rc > 0) {
+            int late = atomic_exchange(&sv->late_ms, 0);
+            ds_sleep_ms(late ? late : atomic_load(&sv->latency_ms));
             modbus_reply(ctx, q, rc, sv->map);
         } else if (rc == 0) {
             /* a request for another unit: libmodbus now expects that
@@ -876,6 +890,178 @@ static void test_rtu_over_pty(void)
         if (ds_sink.s[n].sensor == f) CHECK(ds_sink.s[n].value == 21.75);
         if (ds_sink.s[n].sensor == i) CHECK_CLOSE(ds_sink.s[n].value, -50.0, 1e-12);
     }
+}
+
+/* A device that answers in 10 ms, and once in 80 ms (timeout 50 ms,
+ * period 100 ms: before the next request), then once in 130 ms (after
+ * it, if the machine keeps time).  Neither late reply may be read as the answer to the next request:
+ * libmodbus's flush at the timeout takes only what has arrived, and the
+ * poller stayed one reply behind for good (every read bad data: the
+ * previous reply's transaction id), the fault scenario's slow link
+ * (issue 10). */
+static void test_late_reply_resyncs_tcp(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    atomic_store(&sv.latency_ms, 10);
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.1, 0.05, 1);
+    uint32_t s = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+
+    drv_thread d;
+    CHECK(ds_log_begin() == 0);
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s) >= 3, 3000);
+    atomic_store(&sv.late_ms, 80); /* seen before the next request */
+    WAIT_FOR(counters(&d).timeouts >= 1, 3000);
+    uint32_t at = sink_count(s);
+    WAIT_FOR(sink_count(s) >= at + 5 || counters(&d).bad_data >= 5, 5000);
+    link_stats a = counters(&d);
+    atomic_store(&sv.late_ms, 130); /* read by the next request: its id is wrong */
+    WAIT_FOR(counters(&d).timeouts >= 2, 3000);
+    uint32_t at2 = sink_count(s);
+    WAIT_FOR(sink_count(s) >= at2 + 5 || counters(&d).bad_data >= 5, 5000);
+    link_stats k = counters(&d);
+    drv_stop(&d);
+    const char *log = ds_log_end();
+    tcp_server_stop(&sv);
+
+    printf("    after the late replies: %u, %u samples, %llu bad replies, %llu timeouts\n",
+           at2 - at, sink_count(s) - at2, (unsigned long long)k.bad_data,
+           (unsigned long long)k.timeouts);
+    CHECK(sink_count(s) >= at + 5 && a.bad_data == 0 && a.timeouts == 1);
+    /* the second: one bad reply (the stale one, or late as the first if
+     * the next request came late), then in step again */
+    CHECK(sink_count(s) >= at2 + 5 && k.bad_data <= 1 && k.timeouts <= 3);
+    CHECK(k.reconnects == 0);
+    /* said, with what; a second late reply within a minute is counted
+     * for the next line, not said again (a bad reply is news) */
+    CHECK(ds_count(log, "modbus test0: unit 1 function 3 address 100 (2 registers): reply later "
+                        "than the 50 ms timeout") == 1);
+    CHECK(ds_count(log, "modbus test0: replies good again after ") >= 1);
+    for (uint32_t i = 0; i < ds_sink.n; i++) CHECK(ds_sink.s[i].value == -2.5);
+}
+
+/* The same on a serial line, where no transaction id tells a late reply
+ * from the next one: taken for the next request's answer, it gave that
+ * sensor the other register's values, and the link stayed behind. */
+static void test_late_reply_resyncs_rtu(void)
+{
+    rtu_server sv;
+    CHECK(rtu_server_start(&sv) == 0);
+    words_put_f32(sv.map->tab_registers + 2, 21.75f, WORD_BADC);            /* 102,103 */
+    words_put_u32(sv.map->tab_input_registers, (uint32_t)-5000, WORD_DCBA); /* 200,201 */
+    atomic_store(&sv.latency_ms, 20);
+
+    new_plant();
+    uint32_t link = add_rtu_link(sv.path, 19200, 7, 0.05, 0.1, 1);
+    uint32_t f = add_sensor(link, 3, 102, MB_FLOAT32, WORD_BADC, 1, 0);
+    uint32_t i = add_sensor(link, 4, 200, MB_INT32, WORD_DCBA, 0.01, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(i) >= 3, 3000);
+    atomic_store(&sv.late_ms, 150);
+    WAIT_FOR(counters(&d).timeouts >= 1, 3000);
+    uint32_t at = sink_count(i);
+    WAIT_FOR(sink_count(i) >= at + 10 || counters(&d).bad_data >= 10, 5000);
+    link_stats k = counters(&d);
+    drv_stop(&d);
+    rtu_server_stop(&sv);
+
+    printf("    after the late reply: %u samples, %llu bad replies, %llu timeouts\n",
+           sink_count(i) - at, (unsigned long long)k.bad_data, (unsigned long long)k.timeouts);
+    CHECK(sink_count(i) >= at + 10 && sink_count(f) >= at + 10);
+    CHECK(k.bad_data == 0 && k.timeouts == 1);
+    for (uint32_t n = 0; n < ds_sink.n; n++) {
+        if (ds_sink.s[n].sensor == f) CHECK(ds_sink.s[n].value == 21.75);
+        if (ds_sink.s[n].sensor == i) CHECK_CLOSE(ds_sink.s[n].value, -50.0, 1e-12);
+    }
+}
+
+/* A plant that accepts connections and does not answer, then answers:
+ * one line when the link went down and one when it replied again, with
+ * the attempts in between, not a pair of lines per attempt (issue 10). */
+static void test_outage_logged_once(void)
+{
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    new_plant();
+    uint32_t link = add_link(sv.port, 0.02, 0.02, 0.05);
+    uint32_t s = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+
+    drv_thread d;
+    CHECK(ds_log_begin() == 0);
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s) >= 2, 3000);
+    atomic_store(&sv.mode, SRV_SILENT);
+    WAIT_FOR(counters(&d).reconnects >= 3, 5000);
+    atomic_store(&sv.mode, SRV_NORMAL);
+    uint32_t at = sink_count(s);
+    WAIT_FOR(sink_count(s) >= at + 2, 3000);
+    link_stats k = counters(&d);
+    drv_stop(&d);
+    const char *log = ds_log_end();
+    tcp_server_stop(&sv);
+
+    CHECK(k.reconnects >= 3 && sink_count(s) >= at + 2);
+    CHECK(ds_count(log, "modbus test0: connection lost (") == 1);
+    CHECK(ds_count(log, "modbus test0: connected\n") == 1); /* the first, at start */
+    CHECK(ds_count(log, "modbus test0: replying again after ") == 1);
+    CHECK(strstr(log, " connection attempts\n") != NULL);
+}
+
+/* The journal lines of reply failures, on the report's own clock: the
+ * first in full, then counts at most once a minute, a line when clean
+ * again; a fault that comes and goes is counted, not repeated. */
+static void test_report_rate_limited(void)
+{
+    const int64_t S = 1000000000LL;
+    mb_report r;
+    memset(&r, 0, sizeof r);
+    CHECK(ds_log_begin() == 0);
+    /* comes and goes: the first episode shown, the next four counted */
+    mbr_trouble(&r, "t", 1 * S, MB_TR_EXCEPTION, "unit 1 function 3 address 7 (1 register): "
+                                                 "exception 2 (Illegal data address)");
+    mbr_clean(&r, "t", 2 * S);
+    for (int i = 0; i < 4; i++) {
+        mbr_trouble(&r, "t", (3 + 2 * i) * S, MB_TR_EXCEPTION, "x");
+        mbr_clean(&r, "t", (4 + 2 * i) * S);
+    }
+    mbr_clean(&r, "t", 61 * S); /* not yet a minute since the last line */
+    mbr_clean(&r, "t", 62 * S);
+    mbr_clean(&r, "t", 63 * S);
+    /* lasts: a line at its start, one a minute later, one for a new kind */
+    mbr_trouble(&r, "t", 100 * S, MB_TR_EXCEPTION, "exc at 100");
+    for (int i = 0; i < 50; i++) mbr_trouble(&r, "t", 101 * S + i * S, MB_TR_EXCEPTION, "y");
+    mbr_trouble(&r, "t", 161 * S, MB_TR_EXCEPTION, "exc at 161");
+    mbr_trouble(&r, "t", 162 * S, MB_TR_LATE, "late at 162");
+    mbr_trouble(&r, "t", 162 * S, MB_TR_LATE, "z");
+    mbr_clean(&r, "t", 163 * S);
+    const char *log = ds_log_end();
+
+    CHECK(ds_count(log, "\n") == 7);
+    CHECK(ds_count(log, "modbus t: unit 1 function 3 address 7 (1 register): exception 2 "
+                        "(Illegal data address)\n") == 1);
+    CHECK(ds_count(log, "modbus t: replies good again after 1.0 s\n") == 1);
+    CHECK(ds_count(log, "modbus t: 4 exceptions in the last 60 s, each time good again") == 1);
+    CHECK(ds_count(log, "modbus t: exc at 100\n") == 1);
+    CHECK(ds_count(log, "modbus t: still failing after 61 s: 51 exceptions in the last 61 s; "
+                        "latest: exc at 161\n") == 1);
+    CHECK(ds_count(log, "modbus t: late at 162\n") == 1);
+    CHECK(ds_count(log, "modbus t: replies good again after 63.0 s (since the last line: "
+                        "1 late reply)\n") == 1);
 }
 
 /* ---- descriptors past FD_SETSIZE (issue 10, defect 1) ---- */
@@ -1008,6 +1194,10 @@ int main(void)
     UNIT_RUN(test_frozen_plant_backs_off);
     UNIT_RUN(test_init_refuses_bad_links);
     UNIT_RUN(test_rtu_over_pty);
+    UNIT_RUN(test_late_reply_resyncs_tcp);
+    UNIT_RUN(test_late_reply_resyncs_rtu);
+    UNIT_RUN(test_outage_logged_once);
+    UNIT_RUN(test_report_rate_limited);
     UNIT_RUN(test_descriptors_past_fd_setsize);
     return unit_summary("test_modbus_poll");
 }

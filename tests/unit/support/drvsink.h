@@ -28,4 +28,14 @@ void ds_sleep_ms(int ms);
 int ds_add(void *ctx, const fkfd_sample *s);
 void ds_reset(int refuse);
 
+/* The journal (stderr, which log.c writes unbuffered) into a file from
+ * ds_log_begin to ds_log_end, which returns it (at most DS_LOG_MAX - 1
+ * bytes, NUL-terminated; static, valid until the next ds_log_end) and
+ * puts stderr back; "" if it could not be captured. */
+#define DS_LOG_MAX 65536
+int ds_log_begin(void);
+const char *ds_log_end(void);
+/* how many times what occurs in text */
+unsigned ds_count(const char *text, const char *what);
+
 #endif
