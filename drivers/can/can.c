@@ -4,6 +4,11 @@
  * only for frames it decodes), CAN FD when the link says so, error frames
  * for bus-off, controller problems and restarts, kernel receive
  * timestamps and the receive-queue drop count as ancillary data.  The
+ * controller's state (error-active, -warning, -passive, bus-off) follows
+ * its error frames; each change of it is logged, being what an operator
+ * must see and rare by nature (a burst beyond CAN_STATE_LINES in
+ * CAN_STATE_WINDOW_NS goes through the rate limiter), while error frames
+ * that change nothing are rate-limited.  The
  * socket is non-blocking and waited on with poll() in CAN_SLICE_MS
  * slices, so the stop flag is seen promptly.  An interface that goes
  * down (ENETDOWN) or away (ENODEV) closes the socket; the thread then
@@ -34,6 +39,14 @@
 #define NS_PER_S 1000000000LL
 /* frames read per wake-up before looking at the stop flag again */
 #define CAN_BATCH 256
+/* state changes logged one by one in a window; more go to the limiter */
+#define CAN_STATE_LINES 10
+#define CAN_STATE_WINDOW_NS (10 * NS_PER_S)
+
+/* the controller's state, from its error frames */
+enum can_state { CAN_ST_ACTIVE, CAN_ST_WARNING, CAN_ST_PASSIVE, CAN_ST_BUSOFF };
+static const char *const can_state_name[] = {"error-active", "error-warning", "error-passive",
+                                             "bus-off"};
 
 typedef struct can_sig {
     uint32_t sensor;
@@ -57,7 +70,11 @@ struct can_link {
     int ever_bound;          /* the first bind is not a reconnect */
     int down_logged;         /* one log line per outage, not per attempt */
     uint32_t last_ovfl;      /* SO_RXQ_OVFL is cumulative per socket */
-    log_limit err_lim, bad_lim;
+    enum can_state state;
+    int64_t state_since_ns;
+    int64_t state_win_ns;    /* the window of the state lines */
+    unsigned state_lines;    /* logged in it */
+    log_limit err_lim, state_lim, bad_lim;
     link_counters ctr;       /* no timeouts or skipped polls on CAN */
 };
 
@@ -165,6 +182,9 @@ static int open_bind(struct can_link *l)
     }
     l->sock = s;
     l->last_ovfl = 0;
+    /* a controller that comes up (again) starts error-active */
+    l->state = CAN_ST_ACTIVE;
+    l->state_since_ns = clock_mono_ns();
     return 0;
 }
 
@@ -179,17 +199,64 @@ static void lose(struct can_link *l, int e)
     l->down_logged = 1;
 }
 
+/* The state an error frame reports, or -1 if it reports none (an
+ * overflow, a protocol error). */
+static int frame_state(canid_t cls, uint8_t crtl)
+{
+    if (cls & CAN_ERR_BUSOFF) return CAN_ST_BUSOFF;
+    if (cls & CAN_ERR_RESTARTED) return CAN_ST_ACTIVE;
+    if (!(cls & CAN_ERR_CRTL)) return -1;
+    if (crtl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE)) return CAN_ST_PASSIVE;
+    if (crtl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING)) return CAN_ST_WARNING;
+    if (crtl & CAN_ERR_CRTL_ACTIVE) return CAN_ST_ACTIVE;
+    return -1;
+}
+
+/* "error frame: bus-off controller (class 0x44, controller 0x10)" */
+static void describe(char *out, size_t size, canid_t cls, uint8_t crtl)
+{
+    snprintf(out, size, "error frame:%s%s%s (class 0x%x, controller 0x%02x)",
+             cls & CAN_ERR_BUSOFF ? " bus-off" : "", cls & CAN_ERR_CRTL ? " controller" : "",
+             cls & CAN_ERR_RESTARTED ? " restarted" : "", (unsigned)cls, (unsigned)crtl);
+}
+
+static void set_state(struct can_link *l, enum can_state to, const char *what)
+{
+    enum can_state from = l->state;
+    int64_t now = clock_mono_ns();
+    double was = (double)(now - l->state_since_ns) / 1e9;
+    l->state = to;
+    l->state_since_ns = now;
+    atomic_store(&l->ctr.connected, to != CAN_ST_BUSOFF);
+    if (now - l->state_win_ns >= CAN_STATE_WINDOW_NS) {
+        l->state_win_ns = now;
+        l->state_lines = 0;
+    }
+    int level = to > from ? LOG_LVL_WARNING : LOG_LVL_NOTICE;
+    if (l->state_lines++ < CAN_STATE_LINES) {
+        LOG_AT(level, "can %s: %s (%s for %.1f s before; %s)", l->name,
+               to == CAN_ST_ACTIVE && from == CAN_ST_BUSOFF ? "restarted, error-active"
+                                                            : can_state_name[to],
+               can_state_name[from], was, what);
+    } else {
+        pr_limited(&l->state_lim, level, "can %s: %s (%s for %.1f s before; %s; changing often)",
+                   l->name, can_state_name[to], can_state_name[from], was, what);
+    }
+}
+
 static void error_frame(struct can_link *l, const struct canfd_frame *f)
 {
     link_count(&l->ctr.exceptions, 1);
     canid_t c = f->can_id & CAN_ERR_MASK;
-    if (c & CAN_ERR_BUSOFF)
-        atomic_store(&l->ctr.connected, 0);
-    else if (c & CAN_ERR_RESTARTED)
-        atomic_store(&l->ctr.connected, 1);
-    pr_limited(&l->err_lim, LOG_LVL_WARNING, "can %s: error frame:%s%s%s (class 0x%x)", l->name,
-               c & CAN_ERR_BUSOFF ? " bus-off" : "", c & CAN_ERR_CRTL ? " controller" : "",
-               c & CAN_ERR_RESTARTED ? " restarted" : "", (unsigned)c);
+    uint8_t crtl = f->len > 1 ? f->data[1] : 0;
+    char what[96];
+    describe(what, sizeof what, c, crtl);
+    int to = frame_state(c, crtl);
+    if (to >= 0 && (enum can_state)to != l->state)
+        set_state(l, (enum can_state)to, what);
+    else /* nothing new: the same frame again, or an overflow */
+        pr_limited(&l->err_lim, LOG_LVL_WARNING, "can %s: %s, %s", l->name, what,
+                   can_state_name[l->state]);
 }
 
 static void data_frame(struct can_link *l, const struct canfd_frame *f, int64_t t_ns)
@@ -231,6 +298,10 @@ static void data_frame(struct can_link *l, const struct canfd_frame *f, int64_t 
     }
     if (good) {
         link_count(&l->ctr.responses, 1);
+        /* frames again: the controller is back, whether or not its
+         * restart's error frame came through */
+        if (l->state == CAN_ST_BUSOFF)
+            set_state(l, CAN_ST_ACTIVE, "data frames again, no restart error frame seen");
         atomic_store(&l->ctr.connected, 1);
     }
 }

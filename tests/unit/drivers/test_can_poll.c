@@ -232,6 +232,42 @@ static void test_error_frame(void)
     CHECK(counters().connected == 1);
 }
 
+/* Every change of the controller's state is in the journal, however soon
+ * after the last: the restart 4 s after a bus-off was swallowed by the
+ * one rate limiter of all error frames (10 s), so the journal showed the
+ * bus going off and never coming back (issue 10).  The same error frame
+ * again changes nothing and is rate-limited. */
+static void test_state_changes_logged(void)
+{
+    uint8_t d[8] = {0};
+    uint64_t ex = counters().exceptions;
+    CHECK(ds_log_begin() == 0);
+    CHECK(send_frame(CAN_ERR_FLAG | CAN_ERR_BUSOFF, d, CAN_ERR_DLC, 0) == 0);
+    WAIT_COUNTER(exceptions, ex + 1, 1000);
+    CHECK(counters().connected == 0);
+    CHECK(send_frame(CAN_ERR_FLAG | CAN_ERR_RESTARTED, d, CAN_ERR_DLC, 0) == 0);
+    WAIT_COUNTER(exceptions, ex + 2, 1000);
+    CHECK(counters().connected == 1);
+    d[1] = CAN_ERR_CRTL_TX_PASSIVE;
+    CHECK(send_frame(CAN_ERR_FLAG | CAN_ERR_CRTL, d, CAN_ERR_DLC, 0) == 0);
+    d[1] = CAN_ERR_CRTL_RX_OVERFLOW;
+    for (int i = 0; i < 3; i++)
+        CHECK(send_frame(CAN_ERR_FLAG | CAN_ERR_CRTL, d, CAN_ERR_DLC, 0) == 0);
+    d[1] = CAN_ERR_CRTL_ACTIVE;
+    CHECK(send_frame(CAN_ERR_FLAG | CAN_ERR_CRTL, d, CAN_ERR_DLC, 0) == 0);
+    WAIT_COUNTER(exceptions, ex + 7, 1000);
+    const char *log = ds_log_end();
+    CHECK(counters().exceptions == ex + 7 && counters().connected == 1);
+    CHECK(ds_count(log, "can c: bus-off (error-active for ") == 1);
+    CHECK(ds_count(log, "can c: restarted, error-active (bus-off for ") == 1);
+    CHECK(ds_count(log, "can c: error-passive (error-active for ") == 1);
+    CHECK(ds_count(log, "can c: error-active (error-passive for ") == 1);
+    /* three overflows: one line at most (none if the limiter's last line
+     * is under 10 s old) */
+    CHECK(ds_count(log, "controller 0x01") <= 1);
+    CHECK(ds_count(log, "can c: ") <= 5);
+}
+
 static void recovers(uint64_t reconnects)
 {
     const uint8_t d[8] = {0x10, 0x27};
@@ -324,6 +360,7 @@ int main(int argc, char **argv)
     UNIT_RUN(test_fd_and_short_frame);
     UNIT_RUN(test_mux);
     UNIT_RUN(test_error_frame);
+    UNIT_RUN(test_state_changes_logged);
     UNIT_RUN(test_down_up);
     UNIT_RUN(test_delete_recreate);
     UNIT_RUN(test_stop);
