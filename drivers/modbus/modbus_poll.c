@@ -245,16 +245,16 @@ static int link_up(struct mb_link *l, const atomic_int *stop)
     }
     /* bytes left over from before (serial lines keep them) */
     modbus_flush(l->ctx);
+    /* in an outage a reconnect is no news (a frozen plant accepts them):
+     * the first reply is (replied); the first connect ever is */
+    if (l->ever_connected && l->down_logged)
+        mb_log(l, LOG_LVL_DEBUG, "connected (attempt %u), waiting for a reply", l->attempts);
+    else
+        mb_log(l, LOG_LVL_NOTICE, "connected");
     if (l->ever_connected) link_count(&l->ctr.reconnects, 1);
     l->ever_connected = 1;
     l->timeouts_in_row = 0;
     atomic_store(&l->ctr.connected, 1);
-    /* in an outage a connect is no news (a frozen plant accepts them):
-     * the first reply is (replied) */
-    if (l->down_logged)
-        mb_log(l, LOG_LVL_DEBUG, "connected (attempt %u), waiting for a reply", l->attempts);
-    else
-        mb_log(l, LOG_LVL_NOTICE, "connected");
     return 0;
 }
 

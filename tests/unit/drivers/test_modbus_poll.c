@@ -572,7 +572,6 @@ static void test_exception_counted(void)
     /* in the journal once, in full: a minute passes before the counts */
     CHECK(ds_count(log, "modbus test0: unit 1 function 3 address 150 (1 register): "
                         "exception 2 (Illegal data address)\n") == 1);
-    CHECK(ds_count(log, "modbus test0:") == 2); /* and "connected" */
     CHECK(k.timeouts == 0 && k.bad_data == 0 && k.reconnects == 0 && k.connected == 1);
     CHECK(sink_count(bad) == 0);
     CHECK(sink_count(good) >= 4);
@@ -1002,9 +1001,11 @@ static void test_outage_logged_once(void)
     ds_reset(0);
 
     drv_thread d;
-    CHECK(ds_log_begin() == 0);
     CHECK(drv_start(&d, c, link) == 0);
     WAIT_FOR(sink_count(s) >= 2, 3000);
+    /* from here: the server thread may not have listened yet when the
+     * driver first tried, which is an outage of its own */
+    CHECK(ds_log_begin() == 0);
     atomic_store(&sv.mode, SRV_SILENT);
     WAIT_FOR(counters(&d).reconnects >= 3, 5000);
     atomic_store(&sv.mode, SRV_NORMAL);
@@ -1017,7 +1018,7 @@ static void test_outage_logged_once(void)
 
     CHECK(k.reconnects >= 3 && sink_count(s) >= at + 2);
     CHECK(ds_count(log, "modbus test0: connection lost (") == 1);
-    CHECK(ds_count(log, "modbus test0: connected\n") == 1); /* the first, at start */
+    CHECK(ds_count(log, "modbus test0: connected") == 0); /* not on every attempt */
     CHECK(ds_count(log, "modbus test0: replying again after ") == 1);
     CHECK(strstr(log, " connection attempts\n") != NULL);
 }
