@@ -191,8 +191,6 @@ def xfail(reason):
 LINKS = list(fs.LINK_FAULTS)   # b c d e
 LINK_COUNTER = {"stop": ("timeouts",), "exception": ("exceptions",), "garbage": ("bad_data",),
                 "slow": ("timeouts", "bad_data")}
-NOT_IN_JOURNAL = xfail("fkfd counts it (health_t) but says nothing in the journal: "
-                       "drivers/modbus/modbus_poll.c logs only lost connections")
 
 
 def test_link_faults_others_within_3_sigma(modbus, capsys):
@@ -220,17 +218,7 @@ def test_link_fault_in_registers(modbus, link, capsys):
     assert on is not None and on < DETECT, on
 
 
-SLOW_STAYS_BEHIND = xfail(
-    "drivers/modbus/modbus_poll.c: after one late reply fkfd stays one reply behind for good: "
-    "the late reply is read as the answer to the next request (transaction id mismatch: bad "
-    "data), the flush comes before that request's own reply, which is then read by the next "
-    "poll, and so on; with the device answering in 20 ms again (timeout 50 ms) every read "
-    "after the fault failed as bad data and the sensor stayed stale to the end of the run")
-
-
-@pytest.mark.parametrize("link", [pytest.param(k, marks=SLOW_STAYS_BEHIND)
-                                  if fs.LINK_FAULTS[k] == "slow" else k for k in LINKS],
-                         ids=[fs.LINK_FAULTS[k] for k in LINKS])
+@pytest.mark.parametrize("link", LINKS, ids=[fs.LINK_FAULTS[k] for k in LINKS])
 def test_link_fault_recovers(modbus, link, capsys):
     """Once the device answers again its sensor is fresh within 3 s, in
     the registers and on LCM, and the link's reads succeed."""
@@ -276,26 +264,38 @@ def test_link_fault_on_lcm(modbus, link, capsys):
         assert all(h["links"][link]["link_connected"] for h in health_in(modbus, lo, hi))
 
 
-@pytest.mark.parametrize("link", [pytest.param(k, marks=NOT_IN_JOURNAL)
-                                  if fs.LINK_FAULTS[k] != "stop" else k for k in LINKS],
-                         ids=[fs.LINK_FAULTS[k] for k in LINKS])
+JOURNAL_SAYS = {"stop": r"connection lost", "exception": r"exception 4 ",
+                "garbage": r"bad reply", "slow": r"reply later than|reply after"}
+
+
+@pytest.mark.parametrize("link", LINKS, ids=[fs.LINK_FAULTS[k] for k in LINKS])
 def test_link_fault_in_journal(modbus, link):
     """A stopped device: "connection lost".  The others must be named for
     what they are: a reconnect line now and then (three timeouts in a
     row, which a loaded machine can give a slow device) does not say that
-    a device answers exceptions, garbage or late."""
+    a device answers exceptions, garbage or late.  Each names the read
+    (unit, function, address) and has a line when the replies are good
+    again."""
+    mode = fs.LINK_FAULTS[link]
     lines = journal_lines(modbus, "modbus " + link)
-    if fs.LINK_FAULTS[link] != "stop":
+    if mode != "stop":
         lines = [ln for ln in lines if not re.search(r"connection lost|cannot connect", ln)]
-    assert lines, "nothing in the journal about link %s (%s)" % (link, fs.LINK_FAULTS[link])
+    assert lines, "nothing in the journal about link %s (%s)" % (link, mode)
+    said = [ln for ln in lines if re.search(JOURNAL_SAYS[mode], ln)]
+    assert said, "the journal does not say what link %s does (%s): %s" % (link, mode, lines)
+    if mode != "stop":
+        assert re.search(r"unit \d+ function [34] address \d+", said[0]), said[0]
+        assert any("replies good again" in ln for ln in lines), lines
 
 
-@xfail("modbus_poll.c: link_up() clears down_logged on every TCP connect, so a device "
-       "that accepts connections but never answers logs 'connection lost' and 'connected' on "
-       "every attempt (~28 lines in 5 s here) where one line per outage was meant")
 def test_stopped_device_logged_once_per_outage(modbus):
-    lost = [ln for ln in journal_lines(modbus, "modbus b") if "connection lost" in ln]
+    """One line when it stops, one when it replies again (with the
+    connection attempts in between), not two per attempt."""
+    lines = journal_lines(modbus, "modbus b")
+    lost = [ln for ln in lines if "connection lost" in ln]
     assert 1 <= len(lost) <= 2, "%d 'connection lost' lines for one outage" % len(lost)
+    back = [ln for ln in lines if "replying again" in ln]
+    assert len(back) == len(lost) and "connection attempt" in back[-1], lines
 
 
 # ---- sensor faults ----
@@ -541,9 +541,6 @@ def test_bus_off_in_journal(uml):
     assert any("bus-off" in ln for ln in lines), lines
 
 
-@xfail("drivers/can/can.c logs error frames through one rate limiter (one line per 10 s): the "
-       "controller's restart 4 s after a bus-off is suppressed, so the journal shows the bus "
-       "going off and never coming back")
 def test_bus_restart_in_journal(uml):
     lines = journal_lines(uml, "bus0")
     assert any("restarted" in ln for ln in lines), lines

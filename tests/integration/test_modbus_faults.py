@@ -32,8 +32,9 @@ HELD_LINK = ('{ name = "x%d"; type = "tcp"; port = %d; poll_period = 1.0; timeou
              '     reconnect_max = 5.0; }')
 HELD_SENSOR = ('{ name = "X%d"; link = "x%d"; address = 0; sigma = 0.01;\n'
                '     measures = { level = 1.0; }; bias = 0.2; }')
-CONNECTED = re.compile(r"^fkfd: modbus [ab]: connected$", re.M)
 LOST = re.compile(r"^fkfd: modbus [ab]: connection lost", re.M)
+# after an outage a connect is no news (debug); the first reply is
+BACK = re.compile(r"^fkfd: modbus [ab]: replying again after ", re.M)
 
 
 class HungDevice:
@@ -188,8 +189,8 @@ def test_reconnect_past_fd_setsize(stack, tmp_path):
 
         # the plant comes back: new connections while no low number is free
         stack.serve_plant(str(sim_conf), str(plant), (pa, pb))
-        daemon.wait_up(lambda: len(CONNECTED.findall(daemon.text())) >= 4,
-                       "both links connected again", 15)
+        daemon.wait_up(lambda: len(BACK.findall(daemon.text())) >= 2,
+                       "both links connected and replying again", 15)
         time.sleep(1.0)  # polling on the new connections
         assert daemon.alive(), daemon.text()[-4000:]
         assert len(LOST.findall(daemon.text())) == 2, daemon.text()[-4000:]
