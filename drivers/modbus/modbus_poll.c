@@ -5,12 +5,14 @@
  * Every poll_period, on an absolute CLOCK_MONOTONIC schedule, it issues
  * the link's planned reads and turns each good reply into one sample per
  * sensor, timestamped when the reply came in.  Errors are counted and
- * never stop the thread.  After a timeout or a bad reply the link waits
- * (one response timeout at most) for what the device may still send for
- * that request and throws it away (mbfd_drain): a late reply, or the
- * request's own reply behind a stale one, would otherwise be read as the
- * answer to the next request, and the link would stay one reply behind
- * for good.  Exception replies are a live device saying no; anything
+ * never stop the thread.  A late reply, or a request's own reply behind
+ * a stale one, must not be read as the answer to the next request (the
+ * link would stay one reply behind for good): on TCP a reply that came
+ * after a timeout is thrown away before the next request, and after a bad
+ * reply (a stale one's transaction id) the link waits, one response
+ * timeout at most, for the request's own reply and throws it away
+ * (mbfd_drain); a serial line, with no transaction id, waits so after a
+ * timeout too.  Exception replies are a live device saying no; anything
  * else drops the connection and reconnects with exponential backoff,
  * which only a reply resets (a plant that accepts connections and never
  * answers is retried ever more slowly, not at once).  The journal gets
