@@ -197,7 +197,8 @@ static const char *number(expander *x, const char *t, int file, int line, const 
     if (!hex && (*d == '.' || *d == 'e' || *d == 'E')) {
         char *end;
         strtod(t, &end);
-        return end > d ? end : d;
+        /* "..", ".e": not a number, and the scan must still move on */
+        return end > d ? end : d > t ? d : t + 1;
     }
     char lit[40];
     snprintf(lit, sizeof lit, "%.*s", (int)(d - t) < 32 ? (int)(d - t) : 32, t);

@@ -116,6 +116,50 @@ static int check_coef(cfg_ctx *ctx, const config_setting_t *e, const char *key, 
                     cfg_num(v, got, sizeof got));
 }
 
+/* The predicted covariance A P A' + Q (P positive definite) is positive
+ * definite exactly when A A' + Q is: otherwise some combination of the
+ * states is predicted with no uncertainty at all (a dynamics row of zeros
+ * with no process_noise, two equal rows, ...) and the core refuses every
+ * block as not positive definite.  Cholesky of A A' + Q; a pivot that
+ * vanishes against its own diagonal names the state. */
+static int check_prediction(cfg_ctx *ctx, const config_setting_t *s)
+{
+    const fkfd_config *cfg = ctx->cfg;
+    const uint32_t n = cfg->n_states;
+    static double M[CFG_MAX_STATES * CFG_MAX_STATES]; /* config parsing is single-threaded */
+    for (uint32_t i = 0; i < n; i++)
+        for (uint32_t j = 0; j <= i; j++) {
+            double v = 0;
+            for (uint32_t k = 0; k < n; k++)
+                v += cfg->A[i * n + k] * cfg->A[j * n + k];
+            if (i == j)
+                v += cfg->states[i].process_noise * cfg->states[i].process_noise *
+                     cfg->block_period;
+            M[i * n + j] = v;
+        }
+    for (uint32_t j = 0; j < n; j++) {
+        double d = M[j * n + j];
+        const double scale = d;
+        for (uint32_t k = 0; k < j; k++)
+            d -= M[j * n + k] * M[j * n + k];
+        if (!(d > 1e-13 * scale))
+            return cfg_fail(ctx, s, "dynamics",
+                            "state %s is predicted with no uncertainty (its row, with the rows "
+                            "before it, leaves nothing for it and its process_noise is 0): "
+                            "give states.%s.process_noise > 0 or change the row",
+                            cfg->states[j].name, cfg->states[j].name);
+        d = sqrt(d);
+        M[j * n + j] = d;
+        for (uint32_t i = j + 1; i < n; i++) {
+            double v = M[i * n + j];
+            for (uint32_t k = 0; k < j; k++)
+                v -= M[i * n + k] * M[j * n + k];
+            M[i * n + j] = v / d;
+        }
+    }
+    return 0;
+}
+
 int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s)
 {
     fkfd_config *cfg = ctx->cfg;
@@ -140,7 +184,7 @@ int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s)
         if (check_coef(ctx, e, key, cfg->A[i], CFG_MAX_DYNAMICS))
             return -1;
     }
-    return 0;
+    return check_prediction(ctx, s);
 }
 
 /* The link type named by a group's "type" key (read before the table

@@ -1028,6 +1028,34 @@ static void test_err_int_literal_wraps(void)
                "t.conf:1: block_period: out of range [0.001, 3600] (got inf)");
 }
 
+/* Dots that are not a number ("..", "..." in code, as a mangled comment
+ * leaves them) hung the source scan: it did not move past them (the fuzz
+ * corpus' found_11_dots_hang).  The alarm turns a hang into a failure. */
+static void test_err_dots_are_not_a_number(void)
+{
+    alarm(10);
+    EXPECT_ERR(load("a = ...;\n"), "t.conf:1: syntax error: syntax error");
+    EXPECT_ERR(load("\nstates = ( { ... }, { .. } );\n"), "t.conf:2: syntax error: syntax error");
+    EXPECT_ERR(load("x = [ .e ];\n"), "t.conf:1: syntax error: syntax error");
+    alarm(0);
+}
+
+/* A combination of states that the dynamics loses, with no process noise
+ * on it, is predicted exactly: the core then refuses every block as not
+ * positive definite (the fuzz corpus' found_8_zero_dynamics_row_no_noise). */
+static void test_err_dynamics_predicts_exactly(void)
+{
+    EXPECT_ERR(BASE(.top = "dynamics = [0.0, 0.0, 0.0, 1.0];", .state = "process_noise = 0.0;"),
+               "t.conf:2: dynamics: state level is predicted with no uncertainty (its row, with "
+               "the rows before it, leaves nothing for it and its process_noise is 0): give "
+               "states.level.process_noise > 0 or change the row");
+    /* process noise on what the dynamics loses makes it a model: on the
+     * state itself, or (equal rows) on the other one */
+    EXPECT_OK(BASE(.top = "dynamics = [0.0, 0.0, 0.0, 1.0];", .state = "process_noise = 0.1;"));
+    EXPECT_OK(BASE(.top = "dynamics = [1.0, 1.0, 1.0, 1.0];", .state = "process_noise = 0.0;"));
+    EXPECT_OK(BASE(.top = "dynamics = [0.9, 0.1, 0.0, 1.0];", .state = "process_noise = 0.0;"));
+}
+
 /* A config_load with a NULL or zero-size error buffer still fails cleanly. */
 static void test_err_no_buffer(void)
 {
@@ -1348,6 +1376,8 @@ int main(void)
     UNIT_RUN(test_include_nested);
     UNIT_RUN(test_include_in_comment_or_string);
     UNIT_RUN(test_err_int_literal_wraps);
+    UNIT_RUN(test_err_dots_are_not_a_number);
+    UNIT_RUN(test_err_dynamics_predicts_exactly);
     UNIT_RUN(test_err_unit_control_characters);
     UNIT_RUN(test_err_unterminated_string_or_comment);
     UNIT_RUN(test_err_syntax_checked_first);
