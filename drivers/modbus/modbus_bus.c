@@ -74,18 +74,33 @@ static int rtu_unit_0(cfg_ctx *ctx, const config_setting_t *at, const char *path
                     "must be 1..247 on an rtu link (0 is broadcast: no device answers it)");
 }
 
+/* A read in flight on a serial line cannot be woken: libmodbus select()s
+ * on the tty and retries on EINTR, and nothing else makes a tty readable.
+ * A stop waits for it, so its timeout stays well inside systemd's
+ * TimeoutStopSec (10 s in systemd/fkfd.service).  A TCP read is woken by
+ * shutting its socket down (mb_wake) and may wait up to the key's 60 s. */
+#define MB_RTU_MAX_TIMEOUT 4.0
+
 static int parse_link(cfg_ctx *ctx, cfg_link *l, const cfg_seen *seen, const char *path)
 {
     mb_link_cfg *c = mb_link_edit(l);
+    const double max_timeout = l->bus_type == MB_RTU ? MB_RTU_MAX_TIMEOUT : 60;
     if (l->bus_type == MB_RTU && c->unit_id == 0)
         return rtu_unit_0(ctx, cfg_seen_key(seen, "unit_id"), path);
     if (!cfg_seen_key(seen, "poll_period"))
         c->poll_period = cfg_config(ctx)->block_period;
     if (!cfg_seen_key(seen, "timeout")) {
-        /* half the poll period, kept inside the key's range */
+        /* half the poll period, kept inside the range */
         c->timeout = 0.5 * c->poll_period;
-        if (c->timeout > 60) c->timeout = 60;
+        if (c->timeout > max_timeout) c->timeout = max_timeout;
         if (c->timeout < 0.001) c->timeout = 0.001;
+    } else if (c->timeout > max_timeout) {
+        char key[128];
+        snprintf(key, sizeof key, "%s.timeout", path);
+        return cfg_fail(ctx, cfg_seen_key(seen, "timeout"), key,
+                        "at most %g s on an rtu link (got %g): a read in flight on a serial "
+                        "line cannot be interrupted, and a stop waits for it",
+                        MB_RTU_MAX_TIMEOUT, c->timeout);
     }
     return 0;
 }

@@ -184,7 +184,7 @@ static void test_derived_defaults(void)
     CHECK(cfg->block_period == 2.0 && cfg->grace == 0.5);
     const mb_link_cfg *l0 = mb_link_of(&cfg->links[0]), *l1 = mb_link_of(&cfg->links[1]);
     CHECK(l0->poll_period == 2.0 && l0->timeout == 1.0);
-    CHECK(l1->poll_period == 200 && l1->timeout == 60);
+    CHECK(l1->poll_period == 200 && l1->timeout == 4); /* rtu: at most 4 s (a stop waits) */
     CHECK(mb_sensor_of(sensor("LT101"))->unit_id == 9 && sensor("LT101")->stale_after == 6.0);
     CHECK(mb_sensor_of(sensor("LT103"))->unit_id == 3 && sensor("LT103")->stale_after == 600);
     /* given values win over the derived ones */

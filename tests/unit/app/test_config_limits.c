@@ -453,6 +453,8 @@ static void test_reported_cases(void)
         {"", "", "", "gain = 1e-300;", "t.conf:5: sensors.s.gain: must be 0 (off) or in"},
         {"", "", "", "sigma = 1e-13;", "t.conf:5: sensors.s.sigma: out of range"},
         {"", "", "unit_id = 0;", "", "t.conf:4: links.b.unit_id: must be 1..247 on an rtu"},
+        /* a stop waits for a serial read in flight: its timeout is bounded */
+        {"", "", "timeout = 4.5;", "", "t.conf:4: links.b.timeout: at most 4 s on an rtu link"},
         {"", "", "", "link = \"b\"; unit_id = 0;",
          "t.conf:5: sensors.s.unit_id: must be 1..247 on an rtu"},
     };
