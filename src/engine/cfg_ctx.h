@@ -8,6 +8,8 @@
 
 #include "cfg_schema.h"
 
+#include <stdarg.h>
+
 /* Every link type of the schema, flattened: links[].type's choices. */
 #define CFG_MAX_LINK_TYPES 16
 
@@ -104,6 +106,11 @@ int cfg_parse_keys(cfg_ctx *ctx, const config_setting_t *group, const char *path
  * expanded, into *out (malloc'd); 0, or -1 with the message in ctx.
  * cfg_source_line maps a line of *out to its file and line;
  * cfg_source_map does so for every setting libconfig made of *out. */
+/* "FILE:LINE: KEY: reason" into the context's error buffer, for a place
+ * that is not a setting (cfg_fail's own, and the @include expansion's);
+ * returns -1. */
+int cfg_fail_va(cfg_ctx *ctx, const char *file, int line, const char *key, const char *fmt,
+                va_list ap) __attribute__((format(printf, 5, 0)));
 int cfg_source_expand(cfg_ctx *ctx, const char *text, size_t len, const char *dir, char **out);
 int cfg_source_line(const cfg_ctx *ctx, int line, const char **file);
 void cfg_source_map(const cfg_ctx *ctx, config_setting_t *root);

@@ -44,16 +44,22 @@ const char *cfg_file_of(const cfg_ctx *ctx, const config_setting_t *s)
     return f ? f : ctx->file;
 }
 
-int cfg_fail(cfg_ctx *ctx, const config_setting_t *s, const char *key, const char *fmt, ...)
+int cfg_fail_va(cfg_ctx *ctx, const char *file, int line, const char *key, const char *fmt,
+                va_list ap)
 {
     char reason[CFG_ERROR_MAX];
+    vsnprintf(reason, sizeof reason, fmt, ap);
+    if (ctx->err && ctx->err_size)
+        snprintf(ctx->err, ctx->err_size, "%s:%d: %s: %s", file, line, key, reason);
+    return -1;
+}
+
+int cfg_fail(cfg_ctx *ctx, const config_setting_t *s, const char *key, const char *fmt, ...)
+{
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(reason, sizeof reason, fmt, ap);
+    cfg_fail_va(ctx, cfg_file_of(ctx, s), cfg_line(s), key, fmt, ap);
     va_end(ap);
-    if (ctx->err && ctx->err_size)
-        snprintf(ctx->err, ctx->err_size, "%s:%d: %s: %s", cfg_file_of(ctx, s), cfg_line(s), key,
-                 reason);
     return -1;
 }
 

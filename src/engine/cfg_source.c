@@ -40,15 +40,10 @@ static int fail_at(expander *x, int file, int line, const char *key, const char 
     __attribute__((format(printf, 5, 6)));
 static int fail_at(expander *x, int file, int line, const char *key, const char *fmt, ...)
 {
-    cfg_ctx *ctx = x->ctx;
-    char reason[CFG_ERROR_MAX];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(reason, sizeof reason, fmt, ap);
+    cfg_fail_va(x->ctx, x->ctx->src.files[file], line, key, fmt, ap);
     va_end(ap);
-    if (ctx->err && ctx->err_size)
-        snprintf(ctx->err, ctx->err_size, "%s:%d: %s: %s", ctx->src.files[file], line, key,
-                 reason);
     return -1;
 }
 
