@@ -22,7 +22,13 @@ enum {
     SENSOR_REJECTED = 2,     /* data snooping rejected its row this block */
     SENSOR_FAULTY = 4,       /* rejected in fault_blocks consecutive blocks */
     SENSOR_OUT_OF_RANGE = 8, /* a sample outside the plausible range or not finite */
-    SENSOR_NO_DATA = 16      /* no row this block (not yet stale) */
+    SENSOR_NO_DATA = 16,     /* no row this block (not yet stale) */
+    /* issue 11: what is served instead, and how a sensor comes back */
+    SENSOR_SUBSTITUTED = 32, /* corrected value served is the reconciled
+                                one (h s): its own reading is not trusted */
+    SENSOR_READMITTED = 64,  /* rejected or faulty before, used again this block */
+    SENSOR_STEP = 128        /* a step in its bias was found this block: the
+                                bias covariance was re-opened */
 };
 
 typedef struct snap_sensor {
