@@ -126,9 +126,11 @@ static void print_plant(const fkfd_config *cfg)
     if (cfg->window)
         printf("calibration: moving window of %u blocks (%g s)\n", cfg->window,
                cfg->window * cfg->block_period);
-    else
+    else if (cfg->forgetting < 1)
         printf("calibration: forgetting factor %g (time constant %g s)\n", cfg->forgetting,
-               cfg->forgetting < 1 ? cfg->block_period / (1 - cfg->forgetting) : 0.0);
+               cfg->block_period / (1 - cfg->forgetting));
+    else
+        printf("calibration: no forgetting (infinite memory)\n");
     char dir[CFG_PATH_MAX];
     if (persist_dir(cfg, dir, sizeof dir))
         printf("state: %s/fkfd.state, saved every %g s and at stop\n", dir, cfg->save_interval);

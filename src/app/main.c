@@ -42,6 +42,8 @@ static void usage(FILE *f)
           "      --replay IN         estimate recorded samples: a CSV (time,sensor,value)\n"
           "                          or an LCM log with fkf.samples_t ...\n"
           "      --output OUT.csv    ... into this file (one row per block)\n"
+          "      --output-covariance replay: each row also carries the full covariance of\n"
+          "                          states and calibration terms (cov:<a>:<b> columns)\n"
           "      --max-gap SECONDS   replay: a stretch without samples longer than this is\n"
           "                          skipped as one gap, said and counted (default 3600)\n"
           "      --record FILE       while running, also record the estimated samples\n"
@@ -57,13 +59,15 @@ static void usage(FILE *f)
 int main(int argc, char **argv)
 {
     enum { OPT_CHECK = 256, OPT_MAP, OPT_KEYS, OPT_REPLAY, OPT_OUTPUT, OPT_RECORD, OPT_STATE,
-           OPT_STATUS, OPT_MAX_GAP, OPT_ALLOW_LARGE, OPT_ALLOW_SLOW };
+           OPT_STATUS, OPT_MAX_GAP, OPT_ALLOW_LARGE, OPT_ALLOW_SLOW,
+           OPT_OUTPUT_COV };
     static const struct option opts[] = {
         {"config", required_argument, NULL, 'c'},  {"check", no_argument, NULL, OPT_CHECK},
         {"register-map", no_argument, NULL, OPT_MAP}, {"keys", optional_argument, NULL, OPT_KEYS},
         {"replay", required_argument, NULL, OPT_REPLAY},
         {"output", required_argument, NULL, OPT_OUTPUT},
         {"max-gap", required_argument, NULL, OPT_MAX_GAP},
+        {"output-covariance", no_argument, NULL, OPT_OUTPUT_COV},
         {"record", required_argument, NULL, OPT_RECORD},
         {"state", optional_argument, NULL, OPT_STATE},
         {"status", optional_argument, NULL, OPT_STATUS},
@@ -106,6 +110,7 @@ int main(int argc, char **argv)
             max_gap_set = 1;
             break;
         }
+        case OPT_OUTPUT_COV: ropt.output_covariance = 1; break;
         case OPT_RECORD: record = optarg; break;
         case OPT_STATE: do_state = 1; state_file = optarg; break;
         case OPT_STATUS: do_status = 1; status_at = optarg; break;
@@ -125,7 +130,7 @@ int main(int argc, char **argv)
         state_file = argv[optind++];
     const int modes = do_check + do_map + do_state + do_status + (replay_in != NULL);
     if (optind < argc || !file || (replay_in && !replay_out) || (replay_out && !replay_in) ||
-        modes > 1 || (record && modes) || (max_gap_set && !replay_in) ||
+        modes > 1 || (record && modes) || ((max_gap_set || ropt.output_covariance) && !replay_in) ||
         (allow_slow && !do_check) || (allow_large && (do_map || do_state || do_status))) {
         usage(stderr);
         return EXIT_USAGE;

@@ -12,12 +12,16 @@
 #include <inttypes.h>
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef struct replay_out {
     fkfd_snapshot *snap;
     FILE *f;
     const fkfd_config *cfg;
+    const block_loop *bl;
+    csv_cov cov;               /* --output-covariance: its buffers (NULL: off) */
+    double *cov_buf;
 } replay_out;
 
 static fkfd_snapshot *out_begin(void *ctx)
@@ -29,7 +33,10 @@ static void out_publish(void *ctx, fkfd_snapshot *snap, const asm_block *block)
 {
     replay_out *o = ctx;
     (void)block;
-    csv_write_estimates(o->f, o->cfg, snap);
+    if (o->cov_buf)
+        est_covariances(bl_estimator(o->bl), o->cov_buf, o->cov_buf + (size_t)o->cov.n * o->cov.n,
+                        o->cov_buf + (size_t)o->cov.n * o->cov.n + (size_t)o->cov.m * o->cov.m);
+    csv_write_estimates(o->f, o->cfg, snap, o->cov_buf ? &o->cov : NULL);
 }
 
 /* Where the samples come from, in their recorded order: a CSV file or an
@@ -83,7 +90,22 @@ static int replay_samples(const fkfd_config *cfg, sample_source src, const repla
     block_loop *bl = bl_create(cfg, NULL, out, err, err_size);
     if (!bl)
         return -1;
-    csv_write_estimates_header(ro->f, cfg);
+    ro->bl = bl;
+    if (opt->output_covariance) {
+        const size_t n = cfg->n_states, m = est_n_cal(bl_estimator(bl));
+        ro->cov = (csv_cov){.n = (uint32_t)n, .m = (uint32_t)m};
+        ro->cov_buf = calloc(n * n + m * m + n * m, sizeof(double));
+        if (!ro->cov_buf) {
+            snprintf(err, err_size, "out of memory (--output-covariance: %zu values)",
+                     n * n + m * m + n * m);
+            bl_destroy(bl);
+            return -1;
+        }
+        ro->cov.cov_s = ro->cov_buf;
+        ro->cov.cov_c = ro->cov_buf + n * n;
+        ro->cov.cov_sc = ro->cov_buf + n * n + m * m;
+    }
+    csv_write_estimates_header(ro->f, cfg, ro->cov_buf ? &ro->cov : NULL);
     const int64_t t_max = last_time(cfg);
     const double gap_max = opt->max_gap;
     char where[CFG_PATH_MAX + 64], t1[32], t2[32];
@@ -141,6 +163,8 @@ static int replay_samples(const fkfd_config *cfg, sample_source src, const repla
                 samples, c.blocks, c.late, c.overflow, c.block_errors, gaps, gap_blocks);
     }
     bl_destroy(bl);
+    free(ro->cov_buf);
+    ro->cov_buf = NULL;
     return got < 0 ? -1 : 0;
 }
 
@@ -180,6 +204,7 @@ static void report_log(const ll_reader *lr, const fkfd_config *cfg, const char *
 void replay_opts_default(replay_opts *o)
 {
     o->max_gap = REPLAY_MAX_GAP_DEFAULT;
+    o->output_covariance = 0;
 }
 
 int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *err,
@@ -198,7 +223,7 @@ int replay_run_opts(const fkfd_config *cfg, const char *in, const char *out,
     FILE *fi = NULL, *fo = NULL;
     ll_reader *lr = NULL;
     csv_in_reader rd;
-    replay_out ro = {snap_alloc(cfg->n_states, cfg->n_sensors), NULL, cfg};
+    replay_out ro = {.snap = snap_alloc(cfg->n_states, cfg->n_sensors), .cfg = cfg};
     if (is_log) {
         lr = ll_open(in, cfg, err, err_size);
         if (!lr)

@@ -28,6 +28,9 @@ int replay_run(const fkfd_config *cfg, const char *in, const char *out, char *er
 
 typedef struct replay_opts {
     double max_gap;            /* seconds, >= 0 */
+    int output_covariance;     /* nonzero: every row carries the joint
+                                  covariance of states and calibration
+                                  (csvio.h: cov:<a>:<b>) */
 } replay_opts;
 
 void replay_opts_default(replay_opts *o);

@@ -486,6 +486,22 @@ int est_forecast(estimator *e, uint64_t blocks)
     return fkf_forecast(e->core, blocks);
 }
 
+uint32_t est_n_cal(const estimator *e)
+{
+    return e->m;
+}
+
+/* The core's getters: every block after the last one estimated. */
+int est_covariances(const estimator *e, double *cov_s, double *cov_c, double *cov_sc)
+{
+    int rc = fkf_get_state(e->core, NULL, cov_s);
+    if (rc == 0)
+        rc = fkf_get_cal(e->core, NULL, cov_c);
+    if (rc == 0)
+        rc = fkf_get_cross(e->core, cov_sc);
+    return rc;
+}
+
 double est_time_base(const estimator *e)
 {
     return e->time_base;

@@ -52,6 +52,13 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
  * them, as over the downtime of a restart (fkf_forecast).  0, or a core
  * error code (nothing changed). */
 int est_forecast(estimator *e, uint64_t blocks);
+/* Calibration columns of the core (at least 1: a plant without terms
+ * has one unused column). */
+uint32_t est_n_cal(const estimator *e);
+/* The covariances after the last block, row-major: Cov(s) n x n,
+ * Cov(c) m x m (m = est_n_cal), Cov(s, c) n x m.  0, or a core error
+ * code. */
+int est_covariances(const estimator *e, double *cov_s, double *cov_c, double *cov_sc);
 /* The drift terms' time at this run's t0 (0 on a first start). */
 double est_time_base(const estimator *e);
 /* Bytes of a state file of e (statefile.h), fixed at creation. */

@@ -14,8 +14,9 @@
 static const cfg_key calibration_keys[] = {
     KEY_INT("window", 600, 0, 1e7, 0, CK_AT(fkfd_config, window),
             "moving window of the calibration, in blocks; 0: use forgetting instead"),
-    KEY_FLOAT("forgetting", 0.999, 0, 1, CK_MIN_OPEN, CK_AT(fkfd_config, forgetting),
-              "forgetting factor per block, used only when window = 0"),
+    KEY_FLOAT("forgetting", 1, 0, 1, CK_MIN_OPEN, CK_AT(fkfd_config, forgetting),
+              "forgetting factor per block, used only when window = 0 (1: no forgetting, "
+              "infinite memory, as the core's default)"),
     KEY_FLOAT("snoop_threshold", 3.29, 0, 100, 0, CK_AT(fkfd_config, snoop_threshold),
               "|w| above this rejects a measurement as an outlier (3.29: alpha 0.001); 0: off"),
     KEY_INT("snoop_max_iter", 5, 0, 1000, 0, CK_AT(fkfd_config, snoop_max_iter),

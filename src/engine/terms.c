@@ -1,6 +1,8 @@
 /* terms.c - see terms.h */
 #include "terms.h"
 
+#include <stdio.h>
+
 uint32_t terms_of(const cfg_sensor *s, double t, fkf_term out[TERMS_MAX])
 {
     uint32_t n = 0;
@@ -34,4 +36,19 @@ void terms_apply(const cfg_sensor *s, double t, double hs, const double *c, cons
             var += f[a] * f[b] * cov[(size_t)term[a].col * m + term[b].col];
     *Fc = v;
     *FSF = var;
+}
+
+int terms_col_name(const fkfd_config *cfg, uint32_t col, char *buf, size_t size)
+{
+    static const char *const kind[3] = {"bias", "drift", "gain"};
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        const int cols[3] = {s->bias_col, s->drift_col, s->gain_col};
+        for (int k = 0; k < 3; k++)
+            if (cols[k] >= 0 && (uint32_t)cols[k] == col) {
+                snprintf(buf, size, "%s.%s", s->name, kind[k]);
+                return 0;
+            }
+    }
+    return -1;
 }

@@ -16,6 +16,7 @@
 #include "config.h"
 #include "fkf.h"
 
+#include <stddef.h>
 #include <stdint.h>
 
 #define TERMS_MAX 3
@@ -31,5 +32,9 @@ double terms_coef(const fkf_term *term, double hs);
  * now: bias + drift t, without the gain's share. */
 void terms_apply(const cfg_sensor *s, double t, double hs, const double *c, const double *cov,
                  uint32_t m, double *Fc, double *FSF);
+
+/* The name of calibration column col ("TT1.bias", "TT1.drift",
+ * "TT1.gain") into buf; 0, or -1 if no term has that column. */
+int terms_col_name(const fkfd_config *cfg, uint32_t col, char *buf, size_t size);
 
 #endif

@@ -77,7 +77,9 @@ def test_live_equals_replay_and_biases_converge(stack, tmp_path):
     rc = subprocess.run([pr.FKFD, "-c", conf, "--replay", record, "--output", out],
                         capture_output=True, text=True)
     assert rc.returncode == 0, rc.stderr
-    rows = {int(r["block"]): r for r in read_csv(out)}
+    # the replay's `block` is the block index k; the live header's is the
+    # blocks estimated, k + 1 in a run that started at block 0
+    rows = {int(r["block"]) + 1: r for r in read_csv(out)}
     compared = 0
     for v in snaps:
         row = rows.get(v["block"])

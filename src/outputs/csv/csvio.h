@@ -7,7 +7,9 @@
  * to the nanosecond, so a replay sees exactly the live times), sensor by
  * its configured name, value in engineering units (%.17g: exact).
  *
- * Estimates (replay output): one row per block, `block,time`, then per
+ * Estimates (replay output): one row per block, `block,time` (the
+ * block's index k on the time axis, and its end (k + 1) x period in
+ * seconds since t0), then per
  * state `<state>,<state>.sd`, then per sensor `<s>.corrected,
  * <s>.corrected.sd,<s>.bias,<s>.bias.sd` (+ `.drift,.drift.sd`,
  * `.gain,.gain.sd` where configured), `<s>.w,<s>.status`; %.17g.
@@ -27,7 +29,18 @@ void csv_write_sample(FILE *f, const fkfd_config *cfg, const fkfd_sample *s);
 void csv_write_samples(FILE *f, const fkfd_config *cfg, const fkfd_sample *s, uint32_t n);
 void csv_write_samples_header(FILE *f);
 
-void csv_write_estimates_header(FILE *f, const fkfd_config *cfg);
-void csv_write_estimates(FILE *f, const fkfd_config *cfg, const fkfd_snapshot *snap);
+/* With cov (replay --output-covariance) every row ends with the joint
+ * covariance of [states; calibration columns], upper triangle by rows,
+ * named `cov:<a>:<b>` (a state's name, or a term's: `TT1.bias`). */
+typedef struct csv_cov {
+    uint32_t n, m;              /* states, calibration columns */
+    const double *cov_s;        /* n x n */
+    const double *cov_c;        /* m x m */
+    const double *cov_sc;       /* n x m */
+} csv_cov;
+
+void csv_write_estimates_header(FILE *f, const fkfd_config *cfg, const csv_cov *cov);
+void csv_write_estimates(FILE *f, const fkfd_config *cfg, const fkfd_snapshot *snap,
+                         const csv_cov *cov);
 
 #endif

@@ -135,7 +135,7 @@ static void test_defaults(void)
     CHECK(cfg->block_period == 0.1);
     CHECK_CLOSE(cfg->grace, 0.025, 1e-15);
     CHECK(cfg->queue_size == 4096);
-    CHECK(cfg->window == 600 && cfg->forgetting == 0.999 && cfg->snoop_threshold == 3.29);
+    CHECK(cfg->window == 600 && cfg->forgetting == 1.0 && cfg->snoop_threshold == 3.29);
     CHECK(cfg->snoop_max_iter == 5 && cfg->fault_blocks == 10 && cfg->reweight == 0);
     const cfg_state *st = &cfg->states[0];
     CHECK(strcmp(st->unit, "") == 0 && st->initial == 0 && st->initial_sigma == 1000);
@@ -1334,7 +1334,7 @@ static void test_print_keys_columns(void)
     const char *g = strstr(out, "\ngrace ");
     CHECK(g && strstr(g, "0.25*block_period") && strstr(g, "[0, block_period)"));
     const char *fg = strstr(out, "\ncalibration.forgetting ");
-    CHECK(fg && strstr(fg, "0.999") && strstr(fg, "(0, 1]"));
+    CHECK(fg && strstr(fg, " 1 ") && strstr(fg, "(0, 1]"));
     const char *s = strstr(out, "\nsensors[].sigma ");
     CHECK(s && strstr(s, "(required)") && strstr(s, "> 0"));
     free(out);

@@ -162,7 +162,7 @@ static fkfd_snapshot *live_begin(void *ctx)
 static void live_publish(void *ctx, fkfd_snapshot *snap, const asm_block *b)
 {
     live_out *o = ctx;
-    csv_write_estimates(o->f, o->cfg, snap);
+    csv_write_estimates(o->f, o->cfg, snap, NULL);
     o->dropped += lp_publish(o->lp, snap, b->samples, b->n) != 0;
 }
 
@@ -199,7 +199,7 @@ static void test_log_replays_as_live_and_as_csv(void)
     bl_output out = {.begin = live_begin, .publish = live_publish, .closed = live_closed, .ctx = &o};
     block_loop *bl = bl_create(cfg, NULL, out, err, sizeof err);
     CHECK(bl);
-    csv_write_estimates_header(o.f, cfg);
+    csv_write_estimates_header(o.f, cfg, NULL);
     /* the estimator thread's loop: wake every 50 ms, take what arrived,
      * close what is due; stop after the last block closed */
     const int64_t grace = llround(cfg->grace * 1e9), end = BLOCKS * T_NS + grace + 10000000;
