@@ -15,7 +15,7 @@
  * points the link's device path at it.  --fault adds a fault window (the
  * plant file's `faults` and `failure`, conf/demo-plant.conf): a link
  * that stops answering, answers exceptions, garbage or slowly, or a
- * sensor stuck, NaN, at a value or spiking.  Logs go to stderr; SIGTERM,
+ * sensor stuck, NaN, at a value, spiking or with its bias stepped.  Logs go to stderr; SIGTERM,
  * SIGINT or the end of --duration stop it cleanly (exit 0).
  *
  * This folder is the program: main.c (options, start-up, shutdown), the
@@ -41,7 +41,7 @@ static void usage(void)
                     "[--duration SECONDS] [--rtu-device LINK=PATH]... "
                     "[--fault NAME:MODE:START:END[:ARG[:PROB]]]...\n"
                     "  link modes: stop, exception[:CODE], garbage, slow[:DELAY]\n"
-                    "  sensor modes: stuck, nan, value:VALUE, spike:SIZE[:PROB]\n");
+                    "  sensor modes: stuck, nan, value:VALUE, spike:SIZE[:PROB], step:SIZE\n");
 }
 
 static int rtu_device_arg(plant *p, const char *arg)

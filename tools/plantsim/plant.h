@@ -27,7 +27,9 @@ enum plant_fail {
     PLANT_FAIL_STUCK,
     PLANT_FAIL_NAN,
     PLANT_FAIL_VALUE,
-    PLANT_FAIL_SPIKE /* +- value with probability prob per tick */
+    PLANT_FAIL_SPIKE, /* +- value with probability prob per tick */
+    PLANT_FAIL_STEP   /* its bias steps by value for the window: a real
+                         calibration change (the truth's bias follows) */
 };
 
 /* What a link's device does wrong in a fault window (plant_serve.c) */
@@ -59,6 +61,7 @@ typedef struct plant_sensor {
     enum plant_fail fail;
     double fail_start, fail_duration, fail_value;
     double fail_prob; /* PLANT_FAIL_SPIKE */
+    double step;      /* PLANT_FAIL_STEP: the bias step now (0 outside its window) */
     /* how it is served */
     mbd_format format;
     unsigned n_regs;

@@ -124,7 +124,8 @@ static int failure_mode(const char *mode, int have_value, enum plant_fail *out)
     } modes[] = {{"stuck", PLANT_FAIL_STUCK, 0},
                  {"nan", PLANT_FAIL_NAN, 0},
                  {"value", PLANT_FAIL_VALUE, 1},
-                 {"spike", PLANT_FAIL_SPIKE, 1}};
+                 {"spike", PLANT_FAIL_SPIKE, 1},
+                 {"step", PLANT_FAIL_STEP, 1}};
     for (size_t i = 0; i < sizeof modes / sizeof modes[0]; i++)
         if (strcmp(mode, modes[i].name) == 0 && (have_value || !modes[i].needs_value)) {
             *out = modes[i].mode;
@@ -133,7 +134,7 @@ static int failure_mode(const char *mode, int have_value, enum plant_fail *out)
     return -1;
 }
 
-#define FAILURE_MODES "\"stuck\", \"nan\", \"value\" or \"spike\" (the last two with a value)"
+#define FAILURE_MODES "\"stuck\", \"nan\", \"value\", \"spike\" or \"step\" (the last three with a value)"
 
 static int pc_failure(pc_ctx *c, plant_sensor *s, const config_setting_t *f, const char *n)
 {
@@ -415,11 +416,11 @@ int plant_fault_arg(plant *p, const char *arg, char *err, size_t err_size)
     int k = sensor_index(p->cfg, f[0]);
     enum plant_fail sm;
     if (k < 0 || failure_mode(f[1], n >= 5, &sm) < 0 || (n == 6 && sm != PLANT_FAIL_SPIKE) ||
-        (n == 5 && sm != PLANT_FAIL_VALUE && sm != PLANT_FAIL_SPIKE) ||
+        (n == 5 && sm != PLANT_FAIL_VALUE && sm != PLANT_FAIL_SPIKE && sm != PLANT_FAIL_STEP) ||
         (n == 6 && !(x[3] >= 0 && x[3] <= 1))) {
         snprintf(err, err_size, "--fault %s: want a link with stop, exception[:CODE], garbage "
-                 "or slow[:DELAY], or a sensor with stuck, nan, value:VALUE or "
-                 "spike:SIZE[:PROB]", arg);
+                 "or slow[:DELAY], or a sensor with stuck, nan, value:VALUE, "
+                 "spike:SIZE[:PROB] or step:SIZE", arg);
         return -1;
     }
     plant_sensor *s = &p->sensors[k];

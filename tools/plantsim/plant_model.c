@@ -101,14 +101,16 @@ void plant_step(plant *p)
         plant_sensor *s = &p->sensors[i];
         double hs = 0;
         for (uint32_t j = 0; j < cfg->n_states; j++) hs += c->h[j] * p->states[j].value;
-        s->true_value = (1.0 + s->gain) * hs + s->bias + s->drift * t;
+        int failing = s->fail != PLANT_FAIL_NONE && t >= s->fail_start &&
+                      t < s->fail_start + s->fail_duration;
+        /* a step is the sensor's calibration moving: part of the truth */
+        s->step = failing && s->fail == PLANT_FAIL_STEP ? s->fail_value : 0;
+        s->true_value = (1.0 + s->gain) * hs + s->bias + s->step + s->drift * t;
 
         double n = normal(p), u = uniform(p), sign = uniform(p);
         double r = s->true_value + s->noise_sd * n;
         if (u <= s->spike_prob) r += sign < 0.5 ? -s->spike_size : s->spike_size;
 
-        int failing = s->fail != PLANT_FAIL_NONE && t >= s->fail_start &&
-                      t < s->fail_start + s->fail_duration;
         /* stuck at what the device showed last */
         if (failing && !s->failing) s->stuck = p->tick ? s->served : r;
         s->failing = failing;
@@ -122,6 +124,7 @@ void plant_step(plant *p)
                 if (uniform_of(p->fail_rng) <= s->fail_prob)
                     r += uniform_of(p->fail_rng) < 0.5 ? -s->fail_value : s->fail_value;
                 break;
+            case PLANT_FAIL_STEP: /* in true_value already */
             case PLANT_FAIL_NONE: break;
             }
         }
@@ -181,7 +184,7 @@ void plant_truth_row(plant *p, int64_t tick_ns)
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const char *n = cfg->sensors[i].name;
         const plant_sensor *s = &p->sensors[i];
-        fprintf(f, "%.6f,%.6f,bias.%s,%.9g\n", wall, mono, n, s->bias + s->drift * t);
+        fprintf(f, "%.6f,%.6f,bias.%s,%.9g\n", wall, mono, n, s->bias + s->step + s->drift * t);
         fprintf(f, "%.6f,%.6f,gain.%s,%.9g\n", wall, mono, n, s->gain);
         fprintf(f, "%.6f,%.6f,true.%s,%.9g\n", wall, mono, n, s->true_value);
         fprintf(f, "%.6f,%.6f,reading.%s,%.9g\n", wall, mono, n, s->served);
