@@ -15,8 +15,17 @@ typedef struct sensor_track {
     int64_t last_t_ns;       /* last sample in range; INT64_MIN: never */
     double last_drift_t;     /* the drift term's time of that sample's row */
     int have_value;
+    int distrusted;          /* its last reading was not believed (DISTRUST) */
     uint64_t samples, rejected_range;
 } sensor_track;
+
+/* A reading with one of these is not served: the reconciled value is, with
+ * SENSOR_SUBSTITUTED (README "Reconciled and substituted values").  Not
+ * SENSOR_NO_DATA: between the samples of a slower sensor its last reading
+ * is held while it is younger than stale_after (what a SCADA tag of a
+ * slow analyser shows), unless that reading itself was distrusted; a tag
+ * does not flip between substituted and not at the sensor's own rate. */
+#define DISTRUST (SENSOR_STALE | SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_OUT_OF_RANGE)
 
 struct estimator {
     const fkfd_config *cfg;
@@ -348,6 +357,37 @@ static void correct_last(const estimator *e, uint32_t i, const double *s_est, sn
     out->corrected_sd = sqrt(s->sigma * s->sigma + (FSF > 0 ? FSF : 0));
 }
 
+/* h s and sqrt(h Cov(s) h') of sensor s from the block's state. */
+static void reconcile(const estimator *e, const cfg_sensor *s, const double *st,
+                      const double *cov, snap_sensor *out)
+{
+    double hs = 0, var = 0;
+    for (uint32_t q = 0; q < e->n; q++) {
+        if (s->h[q] == 0)
+            continue;
+        hs += s->h[q] * st[q];
+        for (uint32_t p = 0; p < e->n; p++)
+            var += s->h[q] * cov[(size_t)q * e->n + p] * s->h[p];
+    }
+    out->reconciled = hs;
+    out->reconciled_sd = sqrt(var > 0 ? var : 0);
+}
+
+/* The sensor's status with SENSOR_SUBSTITUTED decided, and its served
+ * value replaced by the reconciled one where it is. */
+static uint32_t substitute(sensor_track *tr, uint32_t st, snap_sensor *o)
+{
+    /* a block with a reading of it (a row, or one out of range) decides
+     * anew; a block without keeps what the last reading was */
+    if (o->rows || (st & SENSOR_OUT_OF_RANGE))
+        tr->distrusted = (st & DISTRUST) != 0;
+    if (!(st & DISTRUST) && !tr->distrusted)
+        return st;
+    o->corrected = o->reconciled;
+    o->corrected_sd = o->reconciled_sd;
+    return st | SENSOR_SUBSTITUTED;
+}
+
 /* The sensor's offset at drift time t, bias + drift t, and its sd from
  * Cov(c): what a user reads as "how far off is it now". */
 static void offset_now(const estimator *e, const cfg_sensor *s, double t, double *value,
@@ -401,6 +441,7 @@ static void failed_block(estimator *e, const asm_block *b, uint32_t r, double wa
             o->rows += e->rows[j].sensor == i;
         o->raw = tr->have_value ? tr->last_value : 0;
         o->corrected = o->corrected_sd = o->bias = o->bias_sd = o->drift = o->drift_sd = NAN;
+        o->reconciled = o->reconciled_sd = NAN;
         o->gain = o->gain_sd = o->w = o->variance_factor = NAN;
         o->status = e->row_flags[i] | age_bits(e, i, t_end_ns, o->rows);
         o->samples = tr->samples;
@@ -473,7 +514,8 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
         o->variance_factor = e->sres[i].variance_factor;
         if (e->sres[i].faulty)
             st |= SENSOR_FAULTY;
-        o->status = st | age_bits(e, i, t_end_ns, o->rows);
+        reconcile(e, s, snap->s, snap->cov_s, o);
+        o->status = substitute(&e->track[i], st | age_bits(e, i, t_end_ns, o->rows), o);
         o->samples = tr->samples;
         o->rejected_range = tr->rejected_range;
         o->rejected_outlier = e->sres[i].rows_rejected;

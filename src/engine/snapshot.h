@@ -33,7 +33,12 @@ enum {
 
 typedef struct snap_sensor {
     double raw;                 /* last value in the block (or before) */
+    /* served: the sensor's own reading with the calibration removed
+     * (raw - F c), or, with SENSOR_SUBSTITUTED, the reconciled value */
     double corrected, corrected_sd;
+    /* h s and sqrt(h Cov(s) h'): what it should read from all sensors
+     * together (every estimated block, with or without its row) */
+    double reconciled, reconciled_sd;
     double bias, bias_sd;       /* offset now: bias + drift * t */
     double drift, drift_sd;     /* per second */
     double gain, gain_sd;       /* span error (fraction) */
