@@ -74,6 +74,8 @@ static void fill(fkfd_snapshot *s)
         o->raw = 10.0 * j;
         o->corrected = 10.0 * j - 0.5;
         o->corrected_sd = 0.01;
+        o->reconciled = 10.0 * j - 0.4;
+        o->reconciled_sd = 0.02;
         o->bias = j == 1 ? INFINITY : 0.5;
         o->w = -2.0;
         o->status = j % 32;

@@ -112,6 +112,8 @@ static void set_float(fkfd_snapshot *s, const rm_entry *e, double v)
     case RM_S_GAIN: o->gain = v; break;
     case RM_S_GAIN_SD: o->gain_sd = v; break;
     case RM_S_W: o->w = v; break;
+    case RM_S_RECONCILED: o->reconciled = v; break;
+    case RM_S_RECONCILED_SD: o->reconciled_sd = v; break;
     default: break;
     }
 }
@@ -140,7 +142,7 @@ static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
                                    .dropped = b * 53, .skipped = b * 59,
                                    .connected = (uint32_t)(b % 2)};
     for (uint32_t j = 0; j < s->n_sensors; j++) {
-        s->sensors[j].status = (uint32_t)((b + j) % 32);
+        s->sensors[j].status = (uint32_t)((b + j) % 64); /* 32: substituted */
         s->sensors[j].rows = (uint32_t)((b + j) % 65536);
     }
     for (uint32_t i = 0; i < map->n_entries; i++)

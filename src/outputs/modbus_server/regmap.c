@@ -36,7 +36,7 @@ static const struct {
     {RM_ROWS_SKIPPED, RM_U16, "rows.skipped", "", "rows skipped as bad input in this block"},
     {RM_FLAGS, RM_U16, "flags", "",
      "bit 0: a sensor is stale, bit 1: a sensor is faulty, bit 2: a sensor is out of range, "
-     "bit 3: this block was not estimated"},
+     "bit 3: this block was not estimated, bit 4: a sensor's corrected value is substituted"},
     {RM_CHI2, RM_F32, "chi2", "1", "sum of squared whitened residuals of this block"},
     {RM_BLOCK_ERRORS, RM_U32, "blocks.failed", "",
      "blocks the core refused since start (mod 2^32)"},
@@ -72,7 +72,9 @@ static const struct {
     uint8_t field, type, unit;
     const char *suffix, *description;
 } sensor_fields[] = {
-    {RM_S_CORRECTED, RM_F32, 0, "corrected", "value with the estimated calibration removed"},
+    {RM_S_CORRECTED, RM_F32, 0, "corrected",
+     "value with the estimated calibration removed; the reconciled value when substituted "
+     "(status 32)"},
     {RM_S_CORRECTED_SD, RM_F32, 0, "corrected.sd", "standard deviation of corrected"},
     {RM_S_RAW, RM_F32, 0, "raw", "last value read in the block (or before it)"},
     {RM_S_BIAS, RM_F32, 0, "bias", "estimated offset now: bias + drift x time (0 without either)"},
@@ -83,8 +85,12 @@ static const struct {
     {RM_S_GAIN_SD, RM_F32, 2, "gain.sd", "standard deviation of gain"},
     {RM_S_W, RM_F32, 2, "w", "Baarda w statistic of its last row"},
     {RM_S_STATUS, RM_U16, 3, "status",
-     "bits: 1 stale, 2 rejected, 4 faulty, 8 out of range, 16 no data this block"},
+     "bits: 1 stale, 2 rejected, 4 faulty, 8 out of range, 16 no data this block, "
+     "32 substituted (corrected is the reconciled value)"},
     {RM_S_ROWS, RM_U16, 3, "rows", "rows in this block (saturates at 65535)"},
+    {RM_S_RECONCILED, RM_F32, 0, "reconciled",
+     "what it should read from all sensors together: h s, the data-reconciliation estimate"},
+    {RM_S_RECONCILED_SD, RM_F32, 0, "reconciled.sd", "standard deviation of reconciled"},
 };
 
 /* Per link fields in address order. */
@@ -300,6 +306,7 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         if (st & SENSOR_STALE) flags |= 1;
         if (st & SENSOR_FAULTY) flags |= 2;
         if (st & SENSOR_OUT_OF_RANGE) flags |= 4;
+        if (st & SENSOR_SUBSTITUTED) flags |= 16;
     }
     if (snap->status == SNAP_STATUS_FAILED)
         flags |= 8;
@@ -355,6 +362,8 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_S_W: f = s ? s->w : 0; break;
         case RM_S_STATUS: u = s ? s->status : 0; break;
         case RM_S_ROWS: u = s ? s->rows : 0; break;
+        case RM_S_RECONCILED: f = s ? s->reconciled : 0; break;
+        case RM_S_RECONCILED_SD: f = s ? s->reconciled_sd : 0; break;
         case RM_COV:
             f = in_state && e->index2 < n ? snap->cov_s[(size_t)e->index * n + e->index2] : 0;
             break;

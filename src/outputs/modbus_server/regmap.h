@@ -5,7 +5,7 @@
  * holding registers (FC 3); 32-bit values in two registers in the
  * configured word order.
  *
- * Layout (map version 3):
+ * Layout (map version 4):
  *   0   header: magic 0x464B ("FK"), map version, block counter, block
  *       time (UNIX s + ms), status, sizes, row counts, flags, chi2;
  *       blocks the core refused and this block's error; the Modbus
@@ -15,7 +15,8 @@
  *       steps seen
  *   43  per state: value, sd (float32)
  *       per sensor: corrected, corrected sd, raw, bias, bias sd, drift,
- *       drift sd, gain, gain sd, w (float32), status, rows (uint16)
+ *       drift sd, gain, gain sd, w (float32), status, rows (uint16),
+ *       reconciled, reconciled sd (float32)
  *       state covariance, upper triangle row by row (float32)
  *       per link: connected (uint16), requests, responses, timeouts,
  *       exceptions, bad data, reconnects, samples, dropped, skipped polls
@@ -24,6 +25,10 @@
  *       sees the same value: one block)
  * Version 3 added the header's last five fields and the link blocks;
  * every address of version 2 but the states' and after is the same.
+ * Version 4 added the sensors' reconciled value and sd at the end of each
+ * sensor's block (a sensor's block is 26 registers: the covariance and
+ * the links move), status bit 32 (substituted) and header flag bit 4;
+ * the header and a sensor's first 22 registers are as in version 3.
  */
 #ifndef FKFD_REGMAP_H
 #define FKFD_REGMAP_H
@@ -37,10 +42,10 @@
 #include <stdio.h>
 
 #define REGMAP_MAGIC 0x464B
-#define REGMAP_VERSION 3
+#define REGMAP_VERSION 4
 #define REGMAP_HEADER_REGS 43
 #define REGMAP_STATE_REGS 4
-#define REGMAP_SENSOR_REGS 22
+#define REGMAP_SENSOR_REGS 26
 #define REGMAP_LINK_REGS 19
 
 enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
@@ -56,6 +61,7 @@ enum rm_field {
     RM_STATE, RM_STATE_SD,
     RM_S_CORRECTED, RM_S_CORRECTED_SD, RM_S_RAW, RM_S_BIAS, RM_S_BIAS_SD, RM_S_DRIFT,
     RM_S_DRIFT_SD, RM_S_GAIN, RM_S_GAIN_SD, RM_S_W, RM_S_STATUS, RM_S_ROWS,
+    RM_S_RECONCILED, RM_S_RECONCILED_SD,
     RM_COV,
     RM_L_CONNECTED, RM_L_REQUESTS, RM_L_RESPONSES, RM_L_TIMEOUTS, RM_L_EXCEPTIONS,
     RM_L_BAD_DATA, RM_L_RECONNECTS, RM_L_SAMPLES, RM_L_DROPPED, RM_L_SKIPPED,

@@ -335,6 +335,8 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         case RM_S_W: if (s) s->w = f; break;
         case RM_S_STATUS: if (s) s->status = u; break;
         case RM_S_ROWS: if (s) s->rows = u; break;
+        case RM_S_RECONCILED: if (s) s->reconciled = f; break;
+        case RM_S_RECONCILED_SD: if (s) s->reconciled_sd = f; break;
         case RM_COV: break;
         case RM_L_CONNECTED: if (l) l->connected = u; break;
         case RM_L_REQUESTS: if (l) l->requests = u; break;
@@ -455,7 +457,7 @@ const char *mbs_status_sensor_words(uint32_t bits, char *buf, size_t size)
     static const struct { uint32_t bit; const char *word; } words[] = {
         {SENSOR_STALE, "stale"},         {SENSOR_REJECTED, "rejected"},
         {SENSOR_FAULTY, "faulty"},       {SENSOR_OUT_OF_RANGE, "out of range"},
-        {SENSOR_NO_DATA, "no data"},
+        {SENSOR_NO_DATA, "no data"},     {SENSOR_SUBSTITUTED, "substituted"},
     };
     size_t n = 0;
     buf[0] = '\0';
@@ -674,8 +676,9 @@ static void print_sensors(const fkfd_config *cfg, const mbs_status *st, FILE *ou
     uint32_t k = cfg->n_sensors; /* (as in print_states) */
     if (k > CFG_MAX_SENSORS)
         k = CFG_MAX_SENSORS;
-    enum { CORR, OFFSET, DRIFT, GAIN, N_COLS };
-    pm_col col[N_COLS] = {{.title = "corrected +- sd"}, {.title = "offset now +- sd"},
+    enum { CORR, RECON, OFFSET, DRIFT, GAIN, N_COLS };
+    pm_col col[N_COLS] = {{.title = "corrected +- sd"}, {.title = "reconciled +- sd"},
+                          {.title = "offset now +- sd"},
                           {.title = "drift +- sd (/s)"}, {.title = "gain +- sd"}};
     pm(*cell)[N_COLS] = calloc(k ? k : 1, sizeof *cell);
     char(*w_txt)[16] = calloc(k ? k : 1, sizeof *w_txt);
@@ -691,6 +694,7 @@ static void print_sensors(const fkfd_config *cfg, const mbs_status *st, FILE *ou
         const cfg_sensor *cs = &cfg->sensors[j];
         const mbs_status_sensor *s = &st->sensors[j];
         fmt_pm(&cell[j][CORR], s->corrected, s->corrected_sd);
+        fmt_pm(&cell[j][RECON], s->reconciled, s->reconciled_sd);
         if (cs->reference)
             fmt_word(&cell[j][OFFSET], "reference");
         else if (cs->bias_col >= 0 || cs->drift_col >= 0)

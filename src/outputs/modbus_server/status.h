@@ -42,6 +42,7 @@ enum {
 
 typedef struct mbs_status_sensor {
     double corrected, corrected_sd, raw, bias, bias_sd, drift, drift_sd, gain, gain_sd, w;
+    double reconciled, reconciled_sd;
     uint32_t status, rows;     /* SENSOR_* bits (snapshot.h), rows this block */
 } mbs_status_sensor;
 

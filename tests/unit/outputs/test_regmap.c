@@ -105,10 +105,10 @@ static void test_layout(void)
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == 0);
-    /* 43 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 1 x 19
+    /* 43 header + 3 x 4 state + 2 x 26 sensor + 6 x 2 covariance + 1 x 19
      * link + 2 */
-    CHECK(m.n_regs == 132);
-    CHECK(m.n_entries == 28 + 6 + 24 + 6 + 10 + 1);
+    CHECK(m.n_regs == 140);
+    CHECK(m.n_entries == 28 + 6 + 28 + 6 + 10 + 1);
     CHECK(m.n_links == 1);
     CHECK(m.word_order == WORD_ABCD);
 
@@ -152,7 +152,7 @@ static void test_layout(void)
                                          "bias.sd",   "drift",        "drift.sd", "gain",
                                          "gain.sd",   "w"};
     for (unsigned j = 0; j < 2; j++) {
-        unsigned base = 55 + 22 * j;
+        unsigned base = 55 + 26 * j;
         char name[128], unit[32];
         for (unsigned f = 0; f < 10; f++) {
             snprintf(name, sizeof name, "sensor.%s.%s", sensor_names[j], fields[f]);
@@ -169,26 +169,31 @@ static void test_layout(void)
         CHECK(at(&m, name, base + 20, RM_U16, NULL));
         snprintf(name, sizeof name, "sensor.%s.rows", sensor_names[j]);
         CHECK(at(&m, name, base + 21, RM_U16, NULL));
+        /* map version 4: reconciled and its sd after rows */
+        snprintf(name, sizeof name, "sensor.%s.reconciled", sensor_names[j]);
+        CHECK(at(&m, name, base + 22, RM_F32, sensor_units[j]));
+        snprintf(name, sizeof name, "sensor.%s.reconciled.sd", sensor_names[j]);
+        CHECK(at(&m, name, base + 24, RM_F32, sensor_units[j]));
     }
 
-    CHECK(at(&m, "cov.level.level", 99, RM_F32, "m^2"));
-    CHECK(at(&m, "cov.level.flow", 101, RM_F32, "m*m3/h"));
-    CHECK(at(&m, "cov.level.temp", 103, RM_F32, "m"));
-    CHECK(at(&m, "cov.flow.flow", 105, RM_F32, "m3/h^2"));
-    CHECK(at(&m, "cov.flow.temp", 107, RM_F32, "m3/h"));
-    CHECK(at(&m, "cov.temp.temp", 109, RM_F32, ""));
+    CHECK(at(&m, "cov.level.level", 107, RM_F32, "m^2"));
+    CHECK(at(&m, "cov.level.flow", 109, RM_F32, "m*m3/h"));
+    CHECK(at(&m, "cov.level.temp", 111, RM_F32, "m"));
+    CHECK(at(&m, "cov.flow.flow", 113, RM_F32, "m3/h^2"));
+    CHECK(at(&m, "cov.flow.temp", 115, RM_F32, "m3/h"));
+    CHECK(at(&m, "cov.temp.temp", 117, RM_F32, ""));
     CHECK(find(&m, "cov.flow.level") == NULL); /* upper triangle only */
 
-    CHECK(at(&m, "link.plc.connected", 111, RM_U16, ""));
+    CHECK(at(&m, "link.plc.connected", 119, RM_U16, ""));
     static const char *const link_fields[] = {"requests", "responses", "timeouts",
                                               "exceptions", "bad_data", "reconnects",
                                               "samples", "dropped", "skipped"};
     for (unsigned f = 0; f < 9; f++) {
         char name[64];
         snprintf(name, sizeof name, "link.plc.%s", link_fields[f]);
-        CHECK(at(&m, name, 112 + 2 * f, RM_U32, ""));
+        CHECK(at(&m, name, 120 + 2 * f, RM_U32, ""));
     }
-    CHECK(at(&m, "trailer.block", 130, RM_U32, NULL));
+    CHECK(at(&m, "trailer.block", 138, RM_U32, NULL));
 
     /* no gaps, no overlaps, every entry described */
     unsigned next = 0;
@@ -211,7 +216,7 @@ static void test_sizes(void)
     CHECK(rc == 0 && m.n_regs == 43 + 19 + 2); /* header, its one link, trailer */
     regmap_free(&m);
 
-    /* the largest configuration fits: 43 + 256 + 22528 + 4160 + 64 x 19 +
+    /* the largest configuration fits: 43 + 256 + 26624 + 4160 + 64 x 19 +
      * 2 (links edited after the parse: the same one 64 times) */
     cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
@@ -221,9 +226,9 @@ static void test_sizes(void)
     }
     cfg->n_links = CFG_MAX_LINKS;
     rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 28205);
-    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 28203);
-    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 28201);
+    CHECK(rc == 0 && m.n_regs == 32301);
+    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 32299);
+    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 32297);
     cfg->n_links = CFG_MAX_LINKS + 1; /* beyond what the config holds */
     regmap_free(&m);
     err[0] = '\0';
@@ -237,7 +242,7 @@ static void test_limit(void)
     regmap m;
     /* The config's maxima cannot reach 65536 registers (see test_sizes),
      * so the counts alone go beyond: the check must come before any
-     * array is read.  43 + 1000 + 22528 + 62750 + 19 + 2 = 86342. */
+     * array is read.  43 + 1000 + 26624 + 62750 + 19 + 2 = 90438. */
     fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
     /* Counts edited after the parse, here and below: no configuration
@@ -245,7 +250,7 @@ static void test_limit(void)
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == -1);
-    CHECK(strstr(err, "65536") && strstr(err, "86342"));
+    CHECK(strstr(err, "65536") && strstr(err, "90438"));
     CHECK(m.entries == NULL);
     regmap_free(&m); /* harmless after a failure */
 
@@ -306,8 +311,10 @@ static void fill_snapshot(fkfd_snapshot *s)
         o->gain_sd = b + 9;
         o->w = -(b + 10);
         o->rows = 7 + j;
+        o->reconciled = b + 11;
+        o->reconciled_sd = b + 12;
     }
-    s->sensors[0].status = SENSOR_STALE | SENSOR_NO_DATA;
+    s->sensors[0].status = SENSOR_STALE | SENSOR_NO_DATA | SENSOR_SUBSTITUTED;
     s->sensors[1].status = SENSOR_OUT_OF_RANGE;
     s->sensors[1].w = 1e40; /* beyond float: +inf */
     s->sensors[0].drift = NAN;
@@ -335,7 +342,7 @@ static void check_encoding(enum word_order wo)
 
     /* header, register by register; 32-bit words written out by hand */
     CHECK(r[0] == 0x464B);
-    CHECK(r[1] == 3);
+    CHECK(r[1] == 4);
     CHECK(r[2] == (abcd ? 0x1234 : 0x5678) && r[3] == (abcd ? 0x5678 : 0x1234));
     /* 1700000000 = 0x6553F100 */
     CHECK(r[4] == (abcd ? 0x6553 : 0xF100) && r[5] == (abcd ? 0xF100 : 0x6553));
@@ -343,7 +350,7 @@ static void check_encoding(enum word_order wo)
     CHECK(r[7] == 3);
     CHECK(r[8] == 3 && r[9] == 2);
     CHECK(r[10] == 65535 && r[11] == 2 && r[12] == 1);
-    CHECK(r[13] == (1 | 4)); /* stale and out of range, not faulty */
+    CHECK(r[13] == (1 | 4 | 16)); /* stale, out of range and substituted, not faulty */
     /* 12.5f = 0x41480000 */
     CHECK(r[14] == (abcd ? 0x4148 : 0x0000) && r[15] == (abcd ? 0x0000 : 0x4148));
     CHECK(r[16] == (abcd ? 0 : 7) && r[17] == (abcd ? 7 : 0));
@@ -363,7 +370,7 @@ static void check_encoding(enum word_order wo)
         CHECK(words_get_f32(r + 45 + 4 * i, wo) == (float)(0.5 + i));
     }
     for (unsigned j = 0; j < 2; j++) {
-        const uint16_t *b = r + 55 + 22 * j;
+        const uint16_t *b = r + 55 + 26 * j;
         for (unsigned f = 0; f < 10; f++) {
             float want = (float)(1000.0 * (j + 1) + f + 1);
             float got = words_get_f32(b + 2 * f, wo);
@@ -376,35 +383,38 @@ static void check_encoding(enum word_order wo)
             else
                 CHECK(got == want);
         }
-        CHECK(b[20] == (j == 0 ? (SENSOR_STALE | SENSOR_NO_DATA) : SENSOR_OUT_OF_RANGE));
+        CHECK(b[20] == (j == 0 ? (SENSOR_STALE | SENSOR_NO_DATA | SENSOR_SUBSTITUTED)
+                               : SENSOR_OUT_OF_RANGE));
         CHECK(b[21] == 7 + j);
+        CHECK(words_get_f32(b + 22, wo) == (float)(1000.0 * (j + 1) + 11));
+        CHECK(words_get_f32(b + 24, wo) == (float)(1000.0 * (j + 1) + 12));
     }
     /* sensor.LT101.corrected 1001.0f = 0x447A4000 */
     CHECK(r[55] == (abcd ? 0x447A : 0x4000) && r[56] == (abcd ? 0x4000 : 0x447A));
-    unsigned a = 99;
+    unsigned a = 107;
     for (unsigned i = 0; i < 3; i++)
         for (unsigned q = i; q < 3; q++, a += 2)
             CHECK(words_get_f32(r + a, wo) == (float)(100 + 10 * i + q));
-    CHECK(a == 111);
+    CHECK(a == 119);
     /* the link: connected, then its counters mod 2^32 */
-    CHECK(r[111] == 1);
+    CHECK(r[119] == 1);
     for (unsigned f = 0; f < 9; f++)
-        CHECK(words_get_u32(r + 112 + 2 * f, wo) == 21 + f);
-    CHECK(r[130] == r[2] && r[131] == r[3]);
+        CHECK(words_get_u32(r + 120 + 2 * f, wo) == 21 + f);
+    CHECK(r[138] == r[2] && r[139] == r[3]);
     /* a snapshot without links (replay): the link's registers 0 */
     s->n_links = 0;
     regmap_encode(&m, s, r, m.n_regs);
-    CHECK(r[34] == 1 && r[111] == 0 && words_get_u32(r + 124, wo) == 0);
+    CHECK(r[34] == 1 && r[119] == 0 && words_get_u32(r + 132, wo) == 0);
     s->n_links = 1;
 
     /* a block the core refused: status 4, flag bit 3, no error when fine */
     s->status = SNAP_STATUS_FAILED;
     regmap_encode(&m, s, r, m.n_regs);
-    CHECK(r[7] == 4 && r[13] == (1 | 4 | 8) && r[18] == 6);
+    CHECK(r[7] == 4 && r[13] == (1 | 4 | 8 | 16) && r[18] == 6);
     s->status = 3;
     s->error = 0;
     regmap_encode(&m, s, r, m.n_regs);
-    CHECK(r[13] == (1 | 4) && r[18] == 0);
+    CHECK(r[13] == (1 | 4 | 16) && r[18] == 0);
 
     /* the server's counters: into the registers of a read that has them */
     server_stats st = {.clients = 70000, .accepted = 0x100000002ull, .refused = 3,
@@ -459,7 +469,7 @@ static void test_encode_cdab(void)
 }
 
 /* Split one CSV line (RFC 4180 quoting) into at most max fields. */
-static int csv_split(const char *line, char fields[][128], int max)
+static int csv_split(const char *line, char fields[][256], int max)
 {
     int n = 0;
     const char *p = line;
@@ -479,12 +489,12 @@ static int csv_split(const char *line, char fields[][128], int max)
                         break;
                     }
                 }
-                if (len < 127)
+                if (len < 255)
                     o[len++] = *p;
             }
         } else {
             for (; *p && *p != ',' && *p != '\n'; p++)
-                if (len < 127)
+                if (len < 255)
                     o[len++] = *p;
         }
         o[len] = '\0';
@@ -525,7 +535,7 @@ static void test_csv(void)
     int quoted_seen = 0;
     for (uint32_t i = 0; i < m.n_entries; i++) {
         const rm_entry *e = &m.entries[i];
-        char fields[8][128];
+        char fields[8][256];
         int n = csv_split(line, fields, 8);
         CHECK(n == 6);
         CHECK((unsigned)atoi(fields[0]) == e->address);
@@ -538,9 +548,10 @@ static void test_csv(void)
         quoted_seen += line[strlen(fields[0]) + strlen(fields[1]) + strlen(fields[2]) + 3] == '"';
         line = strchr(line, '\n') + 1;
     }
-    CHECK(quoted_seen == 12); /* the odd sensor's twelve names */
+    CHECK(quoted_seen == 14); /* the odd sensor's fourteen names */
     CHECK(strstr(buf, "\n55,2,float32,sensor.LT101.corrected,m,"));
-    CHECK(strstr(buf, "\n111,1,uint16,link.plc.connected,,\"1 while the link is up"));
+    CHECK(strstr(buf, "\n119,1,uint16,link.plc.connected,,\"1 while the link is up"));
+    CHECK(strstr(buf, "\n77,2,float32,sensor.LT101.reconciled,m,\"what it should read"));
     CHECK(strstr(buf, "\"sensor.odd,\"\"name\"\".corrected\""));
     /* the status description has commas: quoted */
     CHECK(strstr(buf, "\n7,1,uint16,status,,\"block status: 0 ok, 1 degraded"));
@@ -705,6 +716,7 @@ static void fill_all(fkfd_snapshot *s, uint64_t blk, double v)
         snap_sensor *o = &s->sensors[j];
         o->corrected = o->corrected_sd = o->raw = o->bias = o->bias_sd = v;
         o->drift = o->drift_sd = o->gain = o->gain_sd = o->w = v;
+        o->reconciled = o->reconciled_sd = v;
         o->rows = (uint32_t)blk;
     }
 }
@@ -716,42 +728,42 @@ static void test_image_basics(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 132);
+    CHECK(rc == 0 && m.n_regs == 140);
     mbs_image *img = mbs_image_create(&m);
     fkfd_snapshot *s = snap_alloc(3, 2);
-    CHECK(img && s && mbs_image_regs(img) == 132);
+    CHECK(img && s && mbs_image_regs(img) == 140);
 
     /* before the first block: busy, and nothing written */
-    uint16_t out[136];
+    uint16_t out[144];
     uint64_t blk = 77;
     memset(out, 0xFF, sizeof out);
-    CHECK(mbs_image_read(img, 0, 132, out, &blk) == MBS_IMAGE_BUSY);
-    CHECK(blk == 77 && out[0] == 0xFFFF && out[131] == 0xFFFF);
+    CHECK(mbs_image_read(img, 0, 140, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[139] == 0xFFFF);
 
     /* one block: what regmap_encode makes of it, register by register */
-    uint16_t want[132];
+    uint16_t want[140];
     fill_snapshot(s);
-    regmap_encode(&m, s, want, 132);
+    regmap_encode(&m, s, want, 140);
     mbs_image_publish(img, s);
-    CHECK(mbs_image_read(img, 0, 132, out, &blk) == 0 && blk == s->block);
+    CHECK(mbs_image_read(img, 0, 140, out, &blk) == 0 && blk == s->block);
     CHECK(memcmp(out, want, sizeof want) == 0);
     CHECK(mbs_image_read(img, 55, 3, out, &blk) == 0);
     CHECK(out[0] == want[55] && out[1] == want[56] && out[2] == want[57]);
     /* beyond the image: zeros, never past the array */
-    CHECK(mbs_image_read(img, 130, 4, out, &blk) == 0);
-    CHECK(out[0] == want[130] && out[1] == want[131] && out[2] == 0 && out[3] == 0);
+    CHECK(mbs_image_read(img, 138, 4, out, &blk) == 0);
+    CHECK(out[0] == want[138] && out[1] == want[139] && out[2] == 0 && out[3] == 0);
     CHECK(mbs_image_read(img, 70000, 2, out, &blk) == 0 && out[0] == 0 && out[1] == 0);
 
     /* the next block replaces it whole; the snapshot may change after */
     fill_all(s, 5, 2.5);
     mbs_image_publish(img, s);
     fill_all(s, 6, 3.5);
-    CHECK(mbs_image_read(img, 0, 132, out, &blk) == 0 && blk == 5);
-    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 130, WORD_ABCD) == 5);
-    CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 109, WORD_ABCD) == 2.5f);
+    CHECK(mbs_image_read(img, 0, 140, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 138, WORD_ABCD) == 5);
+    CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 117, WORD_ABCD) == 2.5f);
     CHECK(out[8] == 3 && out[9] == 2);
 
-    CHECK(mbs_image_memory(132) >= 2 * 132 * sizeof(uint16_t));
+    CHECK(mbs_image_memory(140) >= 2 * 140 * sizeof(uint16_t));
     CHECK(mbs_image_memory(65536) < 300 * 1024);
     snap_free(s);
     mbs_image_destroy(img);
@@ -762,7 +774,7 @@ static void test_image_basics(void)
 /* A writer publishing blocks whose every float holds the block number
  * while a reader reads the whole image: each read is one block, header
  * and trailer counter and every value alike. */
-#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 22 + 2 + 19 + 2 = 2050 registers */
+#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 26 + 2 + 19 + 2 = 2410 registers */
 typedef struct {
     mbs_image *img;
     fkfd_snapshot *snap;
@@ -789,10 +801,10 @@ static void test_image_one_block_per_read(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 2050);
+    CHECK(rc == 0 && m.n_regs == 2410);
     image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
     CHECK(x.img && x.snap);
-    static uint16_t out[2050];
+    static uint16_t out[2410];
     pthread_t t;
     CHECK(pthread_create(&t, NULL, image_mix_writer, &x) == 0);
     int mixed = 0, reads = 0, distinct = 0, busy = 0;
@@ -808,7 +820,7 @@ static void test_image_one_block_per_read(void)
             distinct++;
         last = blk;
         int bad = words_get_u32(out + 2, WORD_CDAB) != blk ||
-                  words_get_u32(out + 2048, WORD_CDAB) != blk;
+                  words_get_u32(out + 2408, WORD_CDAB) != blk;
         for (uint32_t i = 0; i < m.n_entries && !bad; i++) {
             const rm_entry *e = &m.entries[i];
             if (e->type == RM_F32)

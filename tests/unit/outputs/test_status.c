@@ -79,11 +79,14 @@ static void fill(fkfd_snapshot *s)
         s->cov_s[i] = 1e-4;
     snap_sensor *a = &s->sensors[0], *b = &s->sensors[1], *c = &s->sensors[2];
     *a = (snap_sensor){.raw = 2.04, .corrected = 2.0412, .corrected_sd = 0.005, .w = 0.98,
-                       .status = 0, .rows = 1};
-    *b = (snap_sensor){.raw = 2.1, .corrected = 2.0398, .corrected_sd = 0.01, .bias = 0.0542,
+                       .reconciled = 2.0408, .reconciled_sd = 0.0031, .status = 0, .rows = 1};
+    /* stale: served as its reconciled value */
+    *b = (snap_sensor){.raw = 2.1, .corrected = 2.0398, .corrected_sd = 0.0021, .bias = 0.0542,
                        .bias_sd = 0.0024, .drift = 1.5e-5, .drift_sd = 3.0e-6, .w = -0.82,
-                       .status = SENSOR_STALE | SENSOR_NO_DATA, .rows = 0};
+                       .reconciled = 2.0398, .reconciled_sd = 0.0021,
+                       .status = SENSOR_STALE | SENSOR_NO_DATA | SENSOR_SUBSTITUTED, .rows = 0};
     *c = (snap_sensor){.raw = 61.7, .corrected = 60.2, .corrected_sd = 0.2, .bias = 1.51,
+                       .reconciled = 60.125, .reconciled_sd = 0.08,
                        .bias_sd = 0.59, .gain = 0.0021, .gain_sd = 0.0096, .w = 4.25,
                        .status = SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_OUT_OF_RANGE,
                        .rows = 1};
@@ -334,8 +337,9 @@ static void test_reads_and_prints_a_block(void)
     ok = ok && st.time_s == 1700000000u && st.time_ms == 250 && st.status == 2;
     ok = ok && st.n_states == 2 && st.n_sensors == 3 && st.rows_used == 2 &&
          st.rows_rejected == 1 && st.rows_skipped == 0 && st.chi2 == 3.5;
-    /* flags: a sensor stale (1), one faulty (2), one out of range (4) */
-    ok = ok && st.flags == 7;
+    /* flags: a sensor stale (1), one faulty (2), one out of range (4), one
+     * substituted (16) */
+    ok = ok && st.flags == 23;
     for (uint32_t i = 0; ok && i < 2; i++)
         ok = st.state[i] == (float)snap->s[i] && st.state_sd[i] == (float)snap->s_sd[i];
     for (uint32_t j = 0; ok && j < 3; j++) {
@@ -346,7 +350,8 @@ static void test_reads_and_prints_a_block(void)
              g->bias_sd == (float)e->bias_sd && g->drift == (float)e->drift &&
              g->drift_sd == (float)e->drift_sd && g->gain == (float)e->gain &&
              g->gain_sd == (float)e->gain_sd && g->w == (float)e->w && g->status == e->status &&
-             g->rows == e->rows;
+             g->rows == e->rows && g->reconciled == (float)e->reconciled &&
+             g->reconciled_sd == (float)e->reconciled_sd;
         if (!ok)
             printf("    sensor %u decoded wrong\n", (unsigned)j);
     }
@@ -391,16 +396,17 @@ static void test_reads_and_prints_a_block(void)
          strcmp(line, "temp   60.125  +- 0.080   degC") == 0;
     /* sensors: columns, the terms configured or "-", w, the status words */
     ok = ok && line_of(text, "sensor ", line, sizeof line) &&
-         in_order(line, "unit", "corrected +- sd", "offset now +- sd", "drift +- sd (/s)",
+         in_order(line, "unit", "corrected +- sd", "reconciled +- sd", "offset now +- sd",
+                  "drift +- sd (/s)",
                   "gain +- sd", "w", "status", NULL);
     ok = ok && line_of(text, "LT1 ", line, sizeof line) &&
-         in_order(line, " m ", "2.0412 +- 0.0050", "reference", " - ", " - ", "0.98", "ok",
-                  NULL);
+         in_order(line, " m ", "2.0412 +- 0.0050", "2.0408 +- 0.0031", "reference", " - ", " - ",
+                  "0.98", "ok", NULL);
     ok = ok && line_of(text, "LT2 ", line, sizeof line) &&
-         in_order(line, " m ", "2.040", "+- 0.010", "0.0542 +- 0.0024", "1.50e-05 +- 3.00e-06",
-                  " - ", "-0.82", "stale, no data", NULL);
+         in_order(line, " m ", "2.0398 +- 0.0021", "2.0398 +- 0.0021", "0.0542 +- 0.0024",
+                  "1.50e-05 +- 3.00e-06", " - ", "-0.82", "stale, no data, substituted", NULL);
     ok = ok && line_of(text, "TT1 ", line, sizeof line) &&
-         in_order(line, " degC ", "60.20", "+- 0.20", "1.51", "+- 0.59", " - ",
+         in_order(line, " degC ", "60.20", "+- 0.20", "60.125", "+- 0.080", "1.51", "+- 0.59", " - ",
                   "0.0021 +- 0.0096", "4.25", "rejected, faulty, out of range", NULL);
     /* --status's own run: the same table from the same block */
     ok = ok && run_text && strncmp(run_text, "fkfd at ", 8) == 0 &&
@@ -426,6 +432,7 @@ static void test_words(void)
     CHECK(strcmp(mbs_status_sensor_words(31, b, sizeof b),
                  "stale, rejected, faulty, out of range, no data") == 0);
     CHECK(strcmp(mbs_status_sensor_words(8 | 64, b, sizeof b), "out of range, bits 0x40") == 0);
+    CHECK(strcmp(mbs_status_sensor_words(1 | 32, b, sizeof b), "stale, substituted") == 0);
 }
 
 static void test_address(void)
@@ -642,7 +649,7 @@ static void test_fake_servers(void)
     CHECK(strncmp(e, "127.0.0.1:", 10) == 0);
     CHECK(expect(after_peer(e), "not an fkfd map (magic 0x1234, expected 0x464B)"));
     e = fake_read(cfg, bad_version, 0);
-    CHECK(expect(after_peer(e), "map version 1, expected 3"));
+    CHECK(expect(after_peer(e), "map version 1, expected 4"));
     /* a block published after every reply: header and trailer never agree */
     e = fake_read(cfg, NULL, 1000);
     CHECK(expect(after_peer(e),
