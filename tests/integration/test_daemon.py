@@ -87,7 +87,8 @@ def test_live_equals_replay_and_biases_converge(stack, tmp_path):
             assert v["state.%s.sd" % st] == f32(float(row[st + ".sd"])), (v["block"], st)
         for s in ("L0", "L1", "L2", "T0", "T1"):
             for reg, col in (("corrected", "corrected"), ("corrected.sd", "corrected.sd"),
-                             ("bias", "bias"), ("bias.sd", "bias.sd"), ("w", "w")):
+                             ("bias", "bias"), ("bias.sd", "bias.sd"), ("w", "w"),
+                             ("reconciled", "reconciled"), ("reconciled.sd", "reconciled.sd")):
                 assert v["sensor.%s.%s" % (s, reg)] == f32(float(row["%s.%s" % (s, col)])), \
                     (v["block"], s, reg, v["sensor.%s.%s" % (s, reg)], row["%s.%s" % (s, col)])
             assert v["sensor.%s.status" % s] == int(row["%s.status" % s]), (v["block"], s)

@@ -41,11 +41,15 @@ LINKS = ["a", "b"]
 SENSOR_FIELDS = [  # register suffix -> estimate_t field
     ("corrected", "corrected"), ("corrected.sd", "corrected_sd"), ("raw", "raw"),
     ("bias", "bias"), ("bias.sd", "bias_sd"), ("drift", "drift"), ("drift.sd", "drift_sd"),
-    ("gain", "gain"), ("gain.sd", "gain_sd"), ("w", "w")]
+    ("gain", "gain"), ("gain.sd", "gain_sd"), ("w", "w"),
+    ("reconciled", "reconciled"), ("reconciled.sd", "reconciled_sd")]  # map v4
 CSV_FIELDS = [  # replay CSV column suffix -> estimate_t field
     ("corrected", "corrected"), ("corrected.sd", "corrected_sd"), ("bias", "bias"),
     ("bias.sd", "bias_sd"), ("drift", "drift"), ("drift.sd", "drift_sd"), ("gain", "gain"),
-    ("gain.sd", "gain_sd"), ("w", "w")]
+    ("gain.sd", "gain_sd"), ("w", "w"), ("reconciled", "reconciled"),
+    ("reconciled.sd", "reconciled_sd")]
+ALWAYS_IN_CSV = {"corrected", "corrected.sd", "bias", "bias.sd", "reconciled", "reconciled.sd",
+                 "w"}
 LINK_COUNTERS = ["requests", "responses", "timeouts", "exceptions", "bad_data", "reconnects",
                  "samples", "queue_drops", "skipped_polls"]
 TOTAL_COUNTERS = ["late_samples", "overflow_samples", "block_errors", "rejected_range",
@@ -215,6 +219,7 @@ def compare_with_replay(est, rows, what):
         for k, s in enumerate(SENSORS):
             for col, field in CSV_FIELDS:
                 key = "%s.%s" % (s, col)
+                assert key in row or col not in ALWAYS_IN_CSV, (what, key)
                 if key in row:
                     assert same(float(row[key]), getattr(m, field)[k]), (
                         what, b, key, row[key], repr(getattr(m, field)[k]))

@@ -30,7 +30,8 @@ void csv_write_estimates_header(FILE *f, const fkfd_config *cfg)
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
         const char *n = s->name;
-        fprintf(f, ",%s.corrected,%s.corrected.sd,%s.bias,%s.bias.sd", n, n, n, n);
+        fprintf(f, ",%s.corrected,%s.corrected.sd,%s.reconciled,%s.reconciled.sd,%s.bias,%s.bias.sd",
+                n, n, n, n, n, n);
         if (s->drift_col >= 0)
             fprintf(f, ",%s.drift,%s.drift.sd", n, n);
         if (s->gain_col >= 0)
@@ -48,7 +49,8 @@ void csv_write_estimates(FILE *f, const fkfd_config *cfg, const fkfd_snapshot *s
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
         const snap_sensor *o = &snap->sensors[i];
-        fprintf(f, ",%.17g,%.17g,%.17g,%.17g", o->corrected, o->corrected_sd, o->bias, o->bias_sd);
+        fprintf(f, ",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g", o->corrected, o->corrected_sd,
+                o->reconciled, o->reconciled_sd, o->bias, o->bias_sd);
         if (s->drift_col >= 0)
             fprintf(f, ",%.17g,%.17g", o->drift, o->drift_sd);
         if (s->gain_col >= 0)

@@ -9,8 +9,10 @@
  *
  * Estimates (replay output): one row per block, `block,time`, then per
  * state `<state>,<state>.sd`, then per sensor `<s>.corrected,
- * <s>.corrected.sd,<s>.bias,<s>.bias.sd` (+ `.drift,.drift.sd`,
- * `.gain,.gain.sd` where configured), `<s>.w,<s>.status`; %.17g.
+ * <s>.corrected.sd,<s>.reconciled,<s>.reconciled.sd,<s>.bias,<s>.bias.sd`
+ * (+ `.drift,.drift.sd`, `.gain,.gain.sd` where configured),
+ * `<s>.w,<s>.status`; %.17g.  corrected is what is served (the
+ * reconciled value where status has SENSOR_SUBSTITUTED, 32).
  */
 #ifndef FKFD_CSVIO_H
 #define FKFD_CSVIO_H

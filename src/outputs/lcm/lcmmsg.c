@@ -43,9 +43,10 @@ static void layout(arena *c, void *ctx)
     e->state_sd = take(c, n, sizeof(double));
     e->state_cov = take(c, n, sizeof(double *));
     e->sensor_name = take(c, k, sizeof(char *));
-    double **const kd[] = {&e->corrected, &e->corrected_sd, &e->raw,   &e->bias,
-                           &e->bias_sd,   &e->drift,        &e->drift_sd, &e->gain,
-                           &e->gain_sd,   &e->w,            &e->variance_factor};
+    double **const kd[] = {&e->corrected, &e->corrected_sd, &e->reconciled, &e->reconciled_sd,
+                           &e->raw,       &e->bias,         &e->bias_sd,    &e->drift,
+                           &e->drift_sd,  &e->gain,         &e->gain_sd,    &e->w,
+                           &e->variance_factor};
     for (size_t i = 0; i < sizeof kd / sizeof kd[0]; i++)
         *kd[i] = take(c, k, sizeof(double));
     e->sensor_status = take(c, k, sizeof(int32_t));
@@ -170,6 +171,8 @@ void lm_fill_estimate(lm_msgs *m, const fkfd_snapshot *snap)
         const snap_sensor *o = j < ck ? &snap->sensors[j] : &none;
         e->corrected[j] = o->corrected;
         e->corrected_sd[j] = o->corrected_sd;
+        e->reconciled[j] = o->reconciled;
+        e->reconciled_sd[j] = o->reconciled_sd;
         e->raw[j] = o->raw;
         e->bias[j] = o->bias;
         e->bias_sd[j] = o->bias_sd;

@@ -43,10 +43,10 @@ static fkfd_snapshot *hand_made(void)
         snap_sensor *o = &s->sensors[k];
         double *f[] = {&o->raw,   &o->corrected, &o->corrected_sd, &o->bias, &o->bias_sd,
                        &o->drift, &o->drift_sd,  &o->gain,         &o->gain_sd, &o->w,
-                       &o->variance_factor};
+                       &o->variance_factor, &o->reconciled, &o->reconciled_sd};
         for (size_t q = 0; q < sizeof f / sizeof f[0]; q++)
             *f[q] = (v += 0.5) * (q % 2 ? -1 : 1);
-        o->status = SENSOR_STALE | (k << 2);
+        o->status = SENSOR_STALE | (k << 2) | (k % 2 ? SENSOR_SUBSTITUTED : 0);
         o->rows = 10 + k;
         o->rejected_range = 100 + k;
         o->rejected_outlier = 1000 * (k + 1);
@@ -83,6 +83,8 @@ static void test_estimate_round_trip(void)
         CHECK(strcmp(e.sensor_name[k], cfg->sensors[k].name) == 0);
         CHECK(e.raw[k] == o->raw && e.corrected[k] == o->corrected);
         CHECK(e.corrected_sd[k] == o->corrected_sd);
+        CHECK(e.reconciled[k] == o->reconciled && e.reconciled_sd[k] == o->reconciled_sd);
+        CHECK(e.reconciled[k] != e.corrected[k]);
         CHECK(e.bias[k] == o->bias && e.bias_sd[k] == o->bias_sd);
         CHECK(e.drift[k] == o->drift && e.drift_sd[k] == o->drift_sd);
         CHECK(e.gain[k] == o->gain && e.gain_sd[k] == o->gain_sd);
