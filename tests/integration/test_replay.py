@@ -158,6 +158,79 @@ def test_time_jump_is_one_gap(build, tmp_path):
     assert r.returncode == 2 and "--max-gap" in r.stderr
 
 
+# ---- (d) reconciled and substituted values in the replay CSV (issue 11) ----
+
+def test_replay_csv_has_reconciled_and_substituted(tmp_path):
+    """A samples CSV of the tank (no noise on the references, a fixed-seed
+    noise on the others) with L1 stuck from 8 s to 14 s and T1 silent from
+    10 s to 13 s: the replay CSV has <s>.reconciled and <s>.reconciled.sd
+    after <s>.corrected.sd; where L1's reading is rejected or faulty and
+    where T1 is stale, corrected and its sd are the reconciled ones and
+    status has 32 (substituted), within 3 sd of the truth; elsewhere a
+    good sensor's corrected is its own reading (not the reconciled one)."""
+    import csv
+    import math
+    import random
+    conf, _ = tank_conf(tmp_path)
+    rnd = random.Random(11)
+
+    def level(t):
+        return 2.0 + 0.3 * math.sin(2 * math.pi * t / 20.0)
+
+    def temp(t):
+        return 60.0 + 3.0 * math.sin(2 * math.pi * t / 30.0)
+
+    lines = ["time,sensor,value"]
+    stuck = None
+    for k in range(200):
+        t = 0.05 + 0.1 * k
+        l1 = level(t) + 0.05 + rnd.gauss(0, 0.01)
+        if 8.0 <= t < 14.0:
+            stuck = l1 if stuck is None else stuck
+            l1 = stuck
+        lines += ["%.2f,L0,%.6f" % (t, level(t)), "%.2f,L1,%.6f" % (t, l1),
+                  "%.2f,L2,%.6f" % (t, level(t) - 0.08 + rnd.gauss(0, 0.01)),
+                  "%.2f,T0,%.6f" % (t, temp(t))]
+        if not 10.0 <= t < 13.0:
+            lines.append("%.2f,T1,%.6f" % (t, temp(t) + 1.5 + rnd.gauss(0, 0.2)))
+    src = tmp_path / "stuck.csv"
+    src.write_text("\n".join(lines) + "\n")
+    out = str(tmp_path / "out.csv")
+    r = replay(pr.FKFD, conf, str(src), out)
+    assert r.returncode == 0, r.stderr
+    with open(out) as f:
+        header = f.readline().strip().split(",")
+        f.seek(0)
+        table = list(csv.DictReader(f))
+    for s in ("L0", "L1", "L2", "T0", "T1"):
+        i = header.index(s + ".corrected.sd")
+        assert header[i + 1:i + 3] == [s + ".reconciled", s + ".reconciled.sd"], header
+    assert len(table) == 200
+    subst = {"L1": 0, "T1": 0}
+    for row in table:
+        t = float(row["time"])  # the block's end
+        truth = {"L1": level(t), "T1": temp(t), "L2": level(t)}
+        for s in ("L1", "T1", "L2"):
+            st = int(row[s + ".status"])
+            cor, sd = float(row[s + ".corrected"]), float(row[s + ".corrected.sd"])
+            rec, rsd = float(row[s + ".reconciled"]), float(row[s + ".reconciled.sd"])
+            assert rsd > 0 and math.isfinite(rec), (t, s, row)
+            if st & 32:
+                assert st & (1 | 2 | 4 | 8), (t, s, st)  # a reason is given
+                assert (cor, sd) == (rec, rsd), (t, s, cor, rec)
+                assert abs(cor - truth[s]) < 3 * sd, (t, s, cor, sd, truth[s])
+                subst[s] = subst.get(s, 0) + 1
+            else:
+                assert not st & (1 | 2 | 4 | 8), (t, s, st)
+                assert cor != rec, (t, s)
+        if 9.0 <= t < 14.0:  # the stuck L1, once found
+            assert int(row["L1.status"]) & 32 or t < 10.0, (t, row["L1.status"])
+        if 10.5 <= t < 13.0:  # T1 stale after 0.3 s
+            assert int(row["T1.status"]) & (1 | 32) == 1 | 32, (t, row["T1.status"])
+    print("substituted blocks:", subst)
+    assert subst["L1"] >= 40 and subst["T1"] >= 25, subst
+
+
 # ---- (c) restarts ----
 
 def run_once(stack, conf, ports, record, blocks=15):
