@@ -6,7 +6,11 @@ on loopback; reads fkfd's Modbus registers every block for DURATION
 seconds with an independent client (pymodbus) and prints the bias
 estimates as they converge; then prints, per sensor, the true bias beside
 the estimate and its sd, and the RMS error of raw and corrected values
-against the truth; and writes a PNG plot (gnuplot).
+against the truth; then the stretches where a sensor's reading was not
+believed and its reconciled value was served instead (substituted: the
+TT302 burn-out, plc2's outage, and FT201 stuck at 80 m3/h, FT201_STUCK), with
+how far the served value was from the truth; and writes a PNG plot
+(gnuplot), substituted stretches shaded and drawn dashed.
 """
 
 import argparse
@@ -29,8 +33,16 @@ RTU_PLANT = "/tmp/fkfd-demo-rtu-plant"  # the simulator's end of the pair
 PLANT_PORTS = (15020, 15021)             # conf/demo.conf's TCP links
 SERVER_PORT = 15502
 # sensor status bits (README, register map): stale, rejected, out of range,
-# no data this block
+# no data this block; substituted (the reconciled value is served)
 NOT_FRESH = 1 | 2 | 8 | 16
+SUBSTITUTED = 32
+# plantsim --fault: FT201 (a vortex meter) stuck at 80 m3/h, in range
+# but some 20 m3/h off, on top of conf/demo-plant.conf's faults: a reading
+# the outlier test rejects and then calls faulty, served as its reconciled
+# value.  (A frozen last reading, plantsim's "stuck", is only found once
+# the flow has moved away from it, which this slow plant does over tens of
+# seconds, while the bias estimate soaks part of it up.)
+FT201_STUCK = (12.0, 20.0, 80.0)
 
 
 def read_truth(path):
@@ -54,8 +66,8 @@ def sensors_of(regmap):
 
 
 def watch(reader, sensors, duration, out_path):
-    fields = ("raw", "corrected", "corrected.sd", "bias", "bias.sd", "drift", "drift.sd",
-              "status")
+    fields = ("raw", "corrected", "corrected.sd", "reconciled", "reconciled.sd", "bias",
+              "bias.sd", "drift", "drift.sd", "status")
     cols = ["block", "time"] + ["%s.%s" % (s, f) for s in sensors for f in fields]
     rows = []
     start = time.monotonic()
@@ -101,7 +113,8 @@ def report(cols, series, truth, sensors, skip_s=10.0):
         b = series[-1, idx["%s.bias" % s]]
         sd = series[-1, idx["%s.bias.sd" % s]]
         # blocks where the sensor reported a value that was used
-        fresh = keep & ((series[:, idx["%s.status" % s]].astype(int) & NOT_FRESH) == 0)
+        fresh = keep & ((series[:, idx["%s.status" % s]].astype(int)
+                         & (NOT_FRESH | 4 | SUBSTITUTED)) == 0)
         rms_raw = float(np.sqrt(np.mean((raw[fresh] - process[fresh]) ** 2)))
         rms_cor = float(np.sqrt(np.mean((cor[fresh] - process[fresh]) ** 2)))
         bt = bias_true[-1]
@@ -113,7 +126,64 @@ def report(cols, series, truth, sensors, skip_s=10.0):
             print("  %-8s %12.4f %22s %6s   %10.4f %10.4f" % (s, bt, "(reference)", "", rms_raw,
                                                            rms_cor))
         summary[s] = (bt, b, sd, rms_raw, rms_cor)
+    report_substituted(idx, series, truth, sensors, t)
     return summary, t, keep
+
+
+def stretches(mask):
+    """(first, last) index pairs of the runs of True in mask."""
+    out, start = [], None
+    for i, m in enumerate(mask):
+        if m and start is None:
+            start = i
+        if not m and start is not None:
+            out.append((start, i - 1))
+            start = None
+    if start is not None:
+        out.append((start, len(mask) - 1))
+    return out
+
+
+def substituted_of(idx, series, s):
+    return (series[:, idx["%s.status" % s]].astype(int) & SUBSTITUTED) != 0
+
+
+def report_substituted(idx, series, truth, sensors, t):
+    """Per sensor with substituted blocks: when, why (the status words), and
+    the served (reconciled) value against the truth: RMS, and the share
+    within 2 and 3 of its sd; beside what its own reading would have
+    shown (raw - offset)."""
+    print()
+    print("demo: substituted values (the sensor's reading not believed: the reconciled value,")
+    print("      what all sensors together say it should read, served with its sd)")
+    print("  %-8s %-22s %-26s %10s %8s %8s %12s" % ("sensor", "t [s]", "why", "RMS served",
+                                                   "<2 sd", "<3 sd", "RMS own"))
+    why_bits = ((1, "stale"), (2, "rejected"), (4, "faulty"), (8, "out of range"))
+    any_seen = False
+    for s in sensors:
+        sub = substituted_of(idx, series, s)
+        if not sub.any():
+            continue
+        any_seen = True
+        _, process = truth_at(truth, s, t)
+        cor = series[:, idx["%s.corrected" % s]]
+        sd = series[:, idx["%s.corrected.sd" % s]]
+        own = series[:, idx["%s.raw" % s]] - series[:, idx["%s.bias" % s]]
+        st = series[:, idx["%s.status" % s]].astype(int)
+        for a, b in stretches(sub):
+            if b - a < 2:  # a lone false alarm of the outlier test
+                continue
+            r = slice(a, b + 1)
+            err = cor[r] - process[r]
+            z = np.abs(err) / np.where(sd[r] > 0, sd[r], np.inf)
+            why = ", ".join(w for bit, w in why_bits if (st[r] & bit).any())
+            print("  %-8s %6.1f .. %6.1f (%3d) %-26s %10.4f %7.0f%% %7.0f%% %12.4f"
+                  % (s, t[a] - t[0], t[b] - t[0], b - a + 1, why,
+                     float(np.sqrt(np.mean(err ** 2))), 100 * float(np.mean(z < 2)),
+                     100 * float(np.mean(z < 3)),
+                     float(np.sqrt(np.mean((own[r] - process[r]) ** 2)))))
+    if not any_seen:
+        print("  (none)")
 
 
 def plot(cols, series, truth, sensors, png, workdir):
@@ -125,7 +195,11 @@ def plot(cols, series, truth, sensors, png, workdir):
     idx = {c: i for i, c in enumerate(cols)}
     t = series[:, idx["time"]]
     t0 = t[0]
-    shown = [s for s in sensors if series[-1, idx["%s.bias.sd" % s]] > 0][:4]
+    biased = [s for s in sensors if series[-1, idx["%s.bias.sd" % s]] > 0]
+    # the four with the most substituted blocks (the faults, not a lone
+    # outlier), in the configuration's order
+    most = sorted(biased, key=lambda s: -int(substituted_of(idx, series, s).sum()))[:4]
+    shown = [s for s in biased if s in most]
     script = ["set terminal pngcairo size 1600,%d font ',10'" % (420 * len(shown)),
               "set output '%s'" % png, "set datafile separator ','",
               "set multiplot layout %d,2 title 'fkfd demo: calibrations found live'" % len(shown),
@@ -135,13 +209,27 @@ def plot(cols, series, truth, sensors, png, workdir):
         data = os.path.join(workdir, "plot_%s.csv" % s)
         b = series[:, idx["%s.bias" % s]]
         sd = series[:, idx["%s.bias.sd" % s]]
-        np.savetxt(data, np.column_stack([t - t0, series[:, idx["%s.raw" % s]],
-                                          series[:, idx["%s.corrected" % s]], process, b,
-                                          b - 2 * sd, b + 2 * sd, bias_true]), delimiter=",")
-        script += [
-            "set title '%s: values'" % s, "set xlabel 't [s]'",
-            "plot '%s' u 1:2 w l lc rgb '#bbbbbb' t 'raw', '' u 1:3 w l lc rgb '#1f77b4' "
-            "t 'corrected', '' u 1:4 w l lw 2 lc rgb '#000000' t 'true'" % data,
+        cor = series[:, idx["%s.corrected" % s]]
+        csd = series[:, idx["%s.corrected.sd" % s]]
+        sub = substituted_of(idx, series, s)
+        # served as read, and served substituted: each NaN where the other is
+        # (gnuplot breaks a line at a NaN of an expression, u 1:($3))
+        own = np.where(sub, np.nan, cor)
+        rec = np.where(sub, cor, np.nan)
+        np.savetxt(data, np.column_stack([t - t0, series[:, idx["%s.raw" % s]], own, process, b,
+                                          b - 2 * sd, b + 2 * sd, bias_true, rec,
+                                          rec - 2 * csd, rec + 2 * csd]), delimiter=",")
+        shade = ["set object %d rect from %.3f, graph 0 to %.3f, graph 1 behind "
+                 "fc rgb '#fff0d8' fs solid 1.0 noborder" % (n + 1, t[a] - t0 - 0.05,
+                                                            t[z] - t0 + 0.05)
+                 for n, (a, z) in enumerate(stretches(sub))]
+        script += shade + [
+            "set title '%s: values (shaded: substituted)'" % s, "set xlabel 't [s]'",
+            "plot '%s' u 1:2 w l lc rgb '#bbbbbb' t 'raw', '' u 1:($10):($11) w filledcurves "
+            "lc rgb '#ffc080' t 'substituted: 2 sigma', '' u 1:($3) w l lc rgb '#1f77b4' "
+            "t 'corrected', '' u 1:($9) w l lw 2 dt 2 lc rgb '#e6550d' "
+            "t 'substituted (reconciled)', '' u 1:4 w l lw 2 lc rgb '#000000' t 'true'" % data,
+            "unset object",
             "set title '%s: bias estimate, 2 sigma band, true bias'" % s,
             "plot '%s' u 1:6:7 w filledcurves lc rgb '#cce5ff' t '2 sigma', '' u 1:5 w l "
             "lc rgb '#1f77b4' t 'estimate', '' u 1:8 w l lw 2 lc rgb '#d62728' t 'true'" % data]
@@ -172,7 +260,8 @@ def main():
                               "pty,raw,echo=0,link=" + RTU_PLANT]).wait_up(
             lambda: os.path.exists(RTU_FKFD) and os.path.exists(RTU_PLANT), "socat pty pair")
         sim = stack.serve_plant(CONF, PLANT, PLANT_PORTS, seed=args.seed,
-                                extra=["--rtu-device", "rtu1=" + RTU_PLANT])
+                                extra=["--rtu-device", "rtu1=" + RTU_PLANT,
+                                       "--fault", "FT201:value:%g:%g:%g" % FT201_STUCK])
         with open(os.path.join(out, "map.csv"), "w") as f:
             f.write(subprocess.run([fkfd, "-c", CONF, "--register-map"], check=True,
                                    capture_output=True, text=True).stdout)

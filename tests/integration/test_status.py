@@ -21,7 +21,7 @@ from plantrun import fkfdrun
 
 EXIT_STATUS = 4
 SENSOR_BITS = [(1, "stale"), (2, "rejected"), (4, "faulty"), (8, "out of range"),
-               (16, "no data")]
+               (16, "no data"), (32, "substituted")]
 BLOCK_STATUS = {0: "ok", 1: "degraded", 2: "forecast only", 3: "inconsistent"}
 # units on the tank's sensors, a drift term on L1 and a gain term on T1:
 # every column of the table has something to show
@@ -86,13 +86,13 @@ def parse_status(out):
         t["states"][name] = (v, sd, unit)
     header = lines[lines.index("", i) + 1]
     assert header.split()[:2] == ["sensor", "unit"], header
-    assert re.fullmatch(r"sensor +unit +corrected \+- sd +offset now \+- sd +drift \+- sd \(/s\)"
-                        r" +gain \+- sd +w +status", header), header
+    assert re.fullmatch(r"sensor +unit +corrected \+- sd +reconciled \+- sd +offset now \+- sd"
+                        r" +drift \+- sd \(/s\) +gain \+- sd +w +status", header), header
     t["sensors"] = {}
     for line in lines[lines.index(header) + 1:]:
         tok = line.split()
         name, unit, k, cols = tok[0], tok[1], 2, []
-        for _ in range(4):  # corrected, offset, drift, gain: "v +- sd" or a word
+        for _ in range(5):  # corrected, reconciled, offset, drift, gain: "v +- sd" or a word
             if k + 1 < len(tok) and tok[k + 1] == "+-":
                 cols.append((tok[k], tok[k + 2]))
                 k += 3
@@ -198,9 +198,11 @@ def test_status_table_equals_the_registers(stack, tmp_path):
         assert sorted(t["sensors"]) == sorted(UNITS)
         for s, row in t["sensors"].items():
             assert row["unit"] == UNITS[s], (s, row)
-            (corr, corr_sd), offset, drift, gain = row["cols"]
+            (corr, corr_sd), (rec, rec_sd), offset, drift, gain = row["cols"]
             check_number(corr, "sensor.%s.corrected" % s, b, snaps)
             check_number(corr_sd, "sensor.%s.corrected.sd" % s, b, snaps)
+            check_number(rec, "sensor.%s.reconciled" % s, b, snaps)
+            check_number(rec_sd, "sensor.%s.reconciled.sd" % s, b, snaps)
             check_number(row["w"], "sensor.%s.w" % s, b, snaps)
             if TERMS[s] is None:
                 assert (offset, drift, gain) == ("reference", "-", "-"), (s, row)
