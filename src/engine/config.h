@@ -108,6 +108,9 @@ typedef struct fkfd_config {
      * no sensor can ever observe) */
     uint32_t n_warnings;
     char warnings[16][CFG_ERROR_MAX];
+    /* combinations of calibration terms no data can determine (observe.c),
+     * each in a warning; -1: not checked */
+    int obs_undetermined;
 } fkfd_config;
 
 /* Read and check FILE against schema (cfg_schema.h: the buses and the

@@ -1,8 +1,42 @@
 /*
- * observe.c - calibration columns, and which calibration terms the data
- * can ever determine (warnings: the filter still runs, but such a term
- * keeps its prior sigma forever, and an engineer should know before
- * trusting it).
+ * observe.c - calibration columns, and which combinations of calibration
+ * terms the data can never determine (warnings: the filter still runs, but
+ * such a combination keeps its prior forever, and an engineer should know
+ * before trusting it).
+ *
+ * The question is exact.  A combination of terms is never determined when
+ * changing c along it, together with some change of the states that the
+ * dynamics allow, changes nothing any sensor reads.  Over J samples of
+ * every sensor, those are the c-parts of the null space of
+ *
+ *     h_i A^(t-1) s + F_i(t) c = 0     for every sample (sensor i, block t)
+ *
+ * with s the states of the first block.  The states there are unknown (the
+ * initial prior is a one-off that a window forgets), and the dynamics hold
+ * exactly (process noise of any size only weights s_t - A s_(t-1) = 0; the
+ * null space does not depend on weights).  F_i(t) comes from terms.c's
+ * builder at drift time t and at a nominal trajectory of the states (the
+ * configured initial values, moved by the process noise): a gain separates
+ * from a bias exactly when the process can move.  J = n + 4: for regular
+ * samples, a sensor's rows [h A^(qj), 1, qj T] follow a recurrence of order
+ * at most n + 2 (Cayley-Hamilton on A^q and the time ramp), so their span
+ * stops growing after n + 2 samples; a gain's coefficient adds one.
+ *
+ * How, without the dense (J k) x (n + m) design: sensors that share no term
+ * are separate groups (today every group is one sensor; a term shared by
+ * several sensors joins them).  A group's rows [F H] are reduced to a
+ * square R (Givens), its F columns (unit norm) pivoted out: rank r, and the
+ * rows below r are the part of H that no change of the group's terms can
+ * explain.  Stacked over all groups (R_S) they give the states that every
+ * group could absorb; R_H, all of H, the states seen at all.  In
+ * coordinates z where the seen states have unit information, the null
+ * space of R_S is the set S of state changes the terms can absorb
+ * everywhere; each s in S needs c = -F^+ H s in every group, and a group's
+ * own rank deficiency adds its null vectors.  Cost: O(k J (n + 3)^2).
+ *
+ * Rank decisions: one relative tolerance, OBS_TOL, on matrices whose
+ * columns have unit norm (units and prior sigmas drop out): a singular
+ * value below OBS_TOL times the largest counts as zero.
  */
 #include "cfg_ctx.h"
 #include "terms.h"
@@ -12,12 +46,23 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Above this many unknowns the dense elimination below costs more than a
- * start-up check should (600^2 doubles per row block, cubic time). */
-#define OBS_MAX_UNKNOWNS 600
-/* Relative to the (row-equilibrated) entries: far above rounding, far
- * below any real coefficient ratio in a plant model. */
-#define OBS_TOL 1e-9
+/* Far above rounding (the matrices here are at most 67 wide), far below a
+ * real ratio between coefficients of a plant model. */
+#define OBS_TOL 1e-8
+/* samples of each sensor beyond n (see above: n + 3 suffice) */
+#define OBS_EXTRA 4
+/* Terms of one group of sensors that share terms: its R is (m + n)^2.  A
+ * group beyond it is not checked (said in a warning). */
+#define OBS_MAX_GROUP 512
+/* Blocks the samples span at most (a sensor slower than the block is
+ * sampled every sample_period / block_period blocks): bounds the powers of
+ * A kept (one per bit). */
+#define OBS_MAX_BITS 24
+/* A row whose states shrank by more than 2^-OBS_MAX_EXP against its terms
+ * (a stable A over a long span) keeps them at that ratio. */
+#define OBS_MAX_EXP 600
+/* entries of the null directions said together (32 MB) */
+#define OBS_MAX_KEPT ((size_t)1 << 22)
 
 void cfg_assign_columns(fkfd_config *cfg)
 {
@@ -31,72 +76,615 @@ void cfg_assign_columns(fkfd_config *cfg)
     cfg->n_cal = (uint32_t)col;
 }
 
-/* Gaussian elimination with partial pivoting of M (rows x cols, row
- * major) into echelon form in place: rows 0..rank-1 of M, row r with its
- * pivot in column piv[r] and zeros left of it.  Returns the rank. */
-static size_t echelon(double *M, size_t rows, size_t cols, size_t *piv)
+/* ---- what a column is ---------------------------------------------------- */
+
+/* A column's name ("TT1.bias"), prior sigma and unit, its sensor (-1 if
+ * no sensor owns it: a kind this table does not know yet gets a neutral
+ * name, and is checked all the same). */
+typedef struct obs_col {
+    int sensor;
+    const char *kind;
+    double sigma;
+    char unit[CFG_UNIT_MAX + 2];
+} obs_col;
+
+static void describe_columns(const fkfd_config *cfg, obs_col *col)
 {
-    size_t r = 0;
-    for (size_t i = 0; i < rows; i++) {
-        /* equilibrate, so that one tolerance fits every row */
-        double mx = 0;
-        for (size_t j = 0; j < cols; j++)
-            mx = fmax(mx, fabs(M[i * cols + j]));
-        if (mx > 0)
-            for (size_t j = 0; j < cols; j++)
-                M[i * cols + j] /= mx;
-    }
-    for (size_t c = 0; c < cols && r < rows; c++) {
-        size_t p = r;
-        for (size_t i = r + 1; i < rows; i++)
-            if (fabs(M[i * cols + c]) > fabs(M[p * cols + c]))
-                p = i;
-        if (fabs(M[p * cols + c]) <= OBS_TOL) {
-            for (size_t i = r; i < rows; i++)
-                M[i * cols + c] = 0;
-            continue;
+    for (uint32_t j = 0; j < cfg->n_cal; j++)
+        col[j] = (obs_col){.sensor = -1};
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        const int c[3] = {s->bias_col, s->drift_col, s->gain_col};
+        static const char *const kind[3] = {"bias", "drift", "gain"};
+        const double sigma[3] = {s->bias_sigma, s->drift_sigma, s->gain_sigma};
+        for (int a = 0; a < 3; a++) {
+            if (c[a] < 0)
+                continue;
+            obs_col *o = &col[c[a]];
+            *o = (obs_col){.sensor = (int)i, .kind = kind[a], .sigma = sigma[a]};
+            if (a == 0)
+                snprintf(o->unit, sizeof o->unit, "%s", s->unit);
+            else if (a == 1)
+                snprintf(o->unit, sizeof o->unit, "%s/s", s->unit);
         }
-        if (p != r)
-            for (size_t j = 0; j < cols; j++) {
-                double t = M[r * cols + j];
-                M[r * cols + j] = M[p * cols + j];
-                M[p * cols + j] = t;
-            }
-        for (size_t i = r + 1; i < rows; i++) {
-            double f = M[i * cols + c] / M[r * cols + c];
-            if (f == 0)
-                continue;   /* most rows are sparse: skip them cheaply */
-            for (size_t j = c; j < cols; j++)
-                M[i * cols + j] -= f * M[r * cols + j];
-            M[i * cols + c] = 0;
-        }
-        piv[r++] = c;
     }
-    return r;
 }
 
-/* Is e_col in the row space of the echelon rows?  Same answer as
- * rank([O; e_col]) == rank(O), without a new elimination per column:
- * reduce e_col by the pivot rows in order; what remains is zero iff it
- * was a combination of them. */
-static int in_row_space(const double *M, size_t rank, size_t cols, const size_t *piv, size_t col,
-                        double *v)
+static int col_name(const fkfd_config *cfg, const obs_col *c, uint32_t j, char *buf, size_t size)
 {
-    memset(v, 0, cols * sizeof *v);
-    v[col] = 1;
-    for (size_t r = 0; r < rank; r++) {
-        double f = v[piv[r]] / M[r * cols + piv[r]];
-        if (f == 0)
-            continue;
-        for (size_t j = piv[r]; j < cols; j++)
-            v[j] -= f * M[r * cols + j];
-        v[piv[r]] = 0;
-    }
-    double mx = 0;
-    for (size_t j = 0; j < cols; j++)
-        mx = fmax(mx, fabs(v[j]));
-    return mx <= 1e3 * OBS_TOL;
+    if (c->sensor < 0)
+        return snprintf(buf, size, "calibration term %u", j);
+    return snprintf(buf, size, "%s.%s", cfg->sensors[c->sensor].name, c->kind);
 }
+
+/* ---- small dense algebra ------------------------------------------------- */
+
+/* Add one row (p entries, destroyed) to the upper triangular R (p x p) by
+ * Givens rotations: R'R grows by row row'. */
+static void givens_add(double *R, size_t p, double *row)
+{
+    for (size_t k = 0; k < p; k++) {
+        if (row[k] == 0)
+            continue;
+        double *rk = R + k * p;
+        const double r = hypot(rk[k], row[k]), c = rk[k] / r, s = row[k] / r;
+        rk[k] = r;
+        row[k] = 0;
+        for (size_t j = k + 1; j < p; j++) {
+            const double x = rk[j], y = row[j];
+            rk[j] = c * x + s * y;
+            row[j] = c * y - s * x;
+        }
+    }
+}
+
+/* One-sided Jacobi: rotate the columns of G (r x c, row-major) until they
+ * are orthogonal, the same rotations applied to V (c x c, starts as I).
+ * Then G V0 = U diag(sigma), sigma_j the norm of column j of G. */
+static void jacobi(double *G, size_t r, size_t c, double *V)
+{
+    for (size_t i = 0; i < c * c; i++)
+        V[i] = i % (c + 1) == 0;
+    for (int sweep = 0; sweep < 60; sweep++) {
+        int rotated = 0;
+        for (size_t p = 0; p + 1 < c; p++)
+            for (size_t q = p + 1; q < c; q++) {
+                double a = 0, b = 0, g = 0;
+                for (size_t i = 0; i < r; i++) {
+                    a += G[i * c + p] * G[i * c + p];
+                    b += G[i * c + q] * G[i * c + q];
+                    g += G[i * c + p] * G[i * c + q];
+                }
+                if (g == 0 || fabs(g) <= 1e-15 * sqrt(a * b))
+                    continue;
+                rotated = 1;
+                const double zeta = (b - a) / (2 * g);
+                const double t = (zeta >= 0 ? 1 : -1) / (fabs(zeta) + sqrt(1 + zeta * zeta));
+                const double cs = 1 / sqrt(1 + t * t), sn = cs * t;
+                for (size_t i = 0; i < r; i++) {
+                    const double x = G[i * c + p], y = G[i * c + q];
+                    G[i * c + p] = cs * x - sn * y;
+                    G[i * c + q] = sn * x + cs * y;
+                }
+                for (size_t i = 0; i < c; i++) {
+                    const double x = V[i * c + p], y = V[i * c + q];
+                    V[i * c + p] = cs * x - sn * y;
+                    V[i * c + q] = sn * x + cs * y;
+                }
+            }
+        if (!rotated)
+            break;
+    }
+}
+
+static double col_norm(const double *G, size_t r, size_t c, size_t j)
+{
+    double s = 0;
+    for (size_t i = 0; i < r; i++)
+        s += G[i * c + j] * G[i * c + j];
+    return sqrt(s);
+}
+
+/* x = R^-1 y for the leading r x r upper triangle of R (row stride ld) */
+static void back_solve(const double *R, size_t ld, size_t r, double *x)
+{
+    for (size_t i = r; i-- > 0;) {
+        double v = x[i];
+        for (size_t j = i + 1; j < r; j++)
+            v -= R[i * ld + j] * x[j];
+        x[i] = v / R[i * ld + i];
+    }
+}
+
+/* ---- the samples -------------------------------------------------------- */
+
+typedef struct obs {
+    const fkfd_config *cfg;
+    cfg_ctx *ctx;
+    size_t n, m, k, J;
+    double *P;        /* OBS_MAX_BITS powers A^(2^b), each n x n, scaled by 2^-Pe[b] */
+    int Pe[OBS_MAX_BITS];
+    int bits;
+    double *f;        /* k x J x TERMS_MAX: F entries of each sample */
+    uint32_t *tcol;   /* k x TERMS_MAX: the terms' columns */
+    uint32_t *nterm;  /* k */
+    obs_col *col;     /* m */
+    double *scale;    /* m: a column's norm in its group's F */
+    double *RS, *RH;  /* n x n */
+    double *work;     /* 3 (OBS_MAX_GROUP + n)^2 */
+    double *W;        /* d x m: null directions to say (keep()) */
+    size_t d, cap;
+    int oom, undetermined;
+} obs;
+
+static double ratio_of(const obs *o, const cfg_sensor *s)
+{
+    double r = s->sample_period / o->cfg->block_period;
+    const double most = (double)((1u << OBS_MAX_BITS) - 1) / (double)o->J;
+    return r > 1 ? fmin(r, most) : 1;
+}
+
+/* the block (1, 2, ...) of a sensor's sample j (0, 1, ...) */
+static uint64_t sample_block(double ratio, size_t j)
+{
+    return ratio == 1 ? j + 1 : (uint64_t)ceil((double)(j + 1) * ratio - 1e-9);
+}
+
+/* v <- v A^g (row = 1) or A^g v (row = 0), v scaled by 2^-e, renormalised */
+static void advance(const obs *o, double *v, int *e, uint64_t g, int row, double *tmp)
+{
+    const size_t n = o->n;
+    for (int b = 0; g; b++, g >>= 1) {
+        if (!(g & 1))
+            continue;
+        const double *M = o->P + (size_t)b * n * n;
+        for (size_t i = 0; i < n; i++) {
+            double s = 0;
+            for (size_t j = 0; j < n; j++)
+                s += row ? v[j] * M[j * n + i] : M[i * n + j] * v[j];
+            tmp[i] = s;
+        }
+        double mx = 0;
+        for (size_t i = 0; i < n; i++)
+            mx = fmax(mx, fabs(tmp[i]));
+        int x = 0;
+        if (mx > 0)
+            frexp(mx, &x);
+        for (size_t i = 0; i < n; i++)
+            v[i] = ldexp(tmp[i], -x);
+        *e += o->Pe[b] + x;
+    }
+}
+
+static void make_powers(obs *o, uint64_t span)
+{
+    const size_t n = o->n, nn = n * n;
+    o->bits = 1;
+    while (o->bits < OBS_MAX_BITS && (span >> o->bits))
+        o->bits++;
+    memcpy(o->P, o->cfg->A, nn * sizeof *o->P);
+    o->Pe[0] = 0;
+    for (int b = 1; b < o->bits; b++) {
+        const double *Q = o->P + (size_t)(b - 1) * nn;
+        double *M = o->P + (size_t)b * nn, mx = 0;
+        for (size_t i = 0; i < n; i++)
+            for (size_t j = 0; j < n; j++) {
+                double s = 0;
+                for (size_t l = 0; l < n; l++)
+                    s += Q[i * n + l] * Q[l * n + j];
+                M[i * n + j] = s;
+                mx = fmax(mx, fabs(s));
+            }
+        int x = 0;
+        if (mx > 0)
+            frexp(mx, &x);
+        for (size_t i = 0; i < nn; i++)
+            M[i] = ldexp(M[i], -x);
+        o->Pe[b] = 2 * o->Pe[b - 1] + x;
+    }
+}
+
+/* fixed seed: the same configuration, the same answer */
+static double uniform(uint64_t *x)
+{
+    *x ^= *x << 13;
+    *x ^= *x >> 7;
+    *x ^= *x << 17;
+    return (double)(*x >> 11) / 9007199254740992.0 * 2 - 1;
+}
+
+/* Every sample's F entries, along one nominal trajectory of the states
+ * (blocks in order, each sensor's samples where they fall). */
+static int sample_terms(obs *o)
+{
+    const fkfd_config *cfg = o->cfg;
+    const size_t n = o->n, J = o->J;
+    double st[CFG_MAX_STATES], tmp[CFG_MAX_STATES];
+    uint64_t rng = 0x9e3779b97f4a7c15u, now = 1;
+    int e = 0;
+    for (size_t i = 0; i < n; i++)
+        st[i] = cfg->states[i].initial;
+    {
+        double mx = 0;
+        for (size_t i = 0; i < n; i++)
+            mx = fmax(mx, fabs(st[i]));
+        if (mx > 0) {
+            frexp(mx, &e);
+            for (size_t i = 0; i < n; i++)
+                st[i] = ldexp(st[i], -e);
+        }
+    }
+    size_t *next = calloc(o->k, sizeof *next);
+    if (!next)
+        return -1;
+    for (;;) {
+        uint64_t t = UINT64_MAX;
+        for (size_t i = 0; i < o->k; i++)
+            if (next[i] < J) {
+                const uint64_t b = sample_block(ratio_of(o, &cfg->sensors[i]), next[i]);
+                t = b < t ? b : t;
+            }
+        if (t == UINT64_MAX)
+            break;
+        if (t > now) {
+            const uint64_t g = t - now;
+            advance(o, st, &e, g, 0, tmp);
+            for (size_t i = 0; i < n; i++)
+                st[i] += ldexp(cfg->states[i].process_noise *
+                                   sqrt(cfg->block_period * (double)g) * uniform(&rng),
+                               -e);
+            now = t;
+        }
+        double x[CFG_MAX_STATES];
+        const int ee = e > 900 ? 900 : e < -900 ? -900 : e;
+        for (size_t i = 0; i < n; i++)
+            x[i] = ldexp(st[i], ee);
+        for (size_t i = 0; i < o->k; i++) {
+            const cfg_sensor *s = &cfg->sensors[i];
+            if (next[i] >= J || sample_block(ratio_of(o, s), next[i]) != t)
+                continue;
+            fkf_term term[TERMS_MAX];
+            double *f = o->f + (i * J + next[i]) * TERMS_MAX;
+            o->nterm[i] = terms_at(s, (double)t * cfg->block_period, x, (uint32_t)n, term, f);
+            for (uint32_t a = 0; a < o->nterm[i]; a++)
+                o->tcol[i * TERMS_MAX + a] = term[a].col;
+            next[i]++;
+        }
+    }
+    free(next);
+    return 0;
+}
+
+static void say_directions(obs *o, double *W, size_t d);
+
+/* Room for one more null direction (o->m entries, zeroed) among those
+ * said together at the end, so that directions sharing terms are said as
+ * one set; beyond OBS_MAX_KEPT entries the ones kept are said first. */
+static double *keep(obs *o)
+{
+    if ((o->d + 1) * o->m > OBS_MAX_KEPT && o->d) {
+        say_directions(o, o->W, o->d);
+        o->d = 0;
+    }
+    if (o->d == o->cap) {
+        const size_t cap = o->cap ? 2 * o->cap : 8;
+        double *W = realloc(o->W, cap * o->m * sizeof *W);
+        if (!W) {
+            o->oom = 1;
+            return NULL;
+        }
+        o->W = W;
+        o->cap = cap;
+    }
+    double *w = o->W + o->d++ * o->m;
+    memset(w, 0, o->m * sizeof *w);
+    return w;
+}
+
+/* ---- groups --------------------------------------------------------------- */
+
+static uint32_t root(uint32_t *up, uint32_t j)
+{
+    while (up[j] != j)
+        j = up[j] = up[up[j]];
+    return j;
+}
+
+typedef struct obs_group {
+    uint32_t m, rank;
+    uint32_t *cols;    /* m: the group's columns, in pivot order */
+    double *top;       /* rank x (m + n): R11 | R12, F columns unit norm */
+} obs_group;
+
+/* A group's rows into its square R; its F pivoted out; what is left of H
+ * into RS, all of H into RH; the group's own null vectors warned about. */
+static void group_reduce(obs *o, obs_group *g, const uint32_t *sensors, size_t n_sensors,
+                         const int32_t *local)
+{
+    const size_t n = o->n, m = g->m, p = m + n, J = o->J;
+    double *R = o->work, *row = R + p * p, *v = row + p, *tmp = v + n;
+    memset(R, 0, p * p * sizeof *R);
+    for (size_t a = 0; a < n_sensors; a++) {
+        const uint32_t i = sensors[a];
+        const cfg_sensor *s = &o->cfg->sensors[i];
+        const double ratio = ratio_of(o, s);
+        uint64_t now = 1;
+        int e = 0;
+        memcpy(v, s->h, n * sizeof *v);
+        for (size_t j = 0; j < J; j++) {
+            const uint64_t t = sample_block(ratio, j);
+            advance(o, v, &e, t - now, 1, tmp);
+            now = t;
+            memset(row, 0, p * sizeof *row);
+            const int ee = e < -OBS_MAX_EXP ? -OBS_MAX_EXP : e;
+            const double *f = o->f + ((size_t)i * J + j) * TERMS_MAX;
+            for (uint32_t b = 0; b < o->nterm[i]; b++)
+                row[local[o->tcol[i * TERMS_MAX + b]]] += ldexp(f[b], -ee);
+            for (size_t l = 0; l < n; l++)
+                row[m + l] = ldexp(v[l], e - ee);
+            givens_add(R, p, row);
+        }
+    }
+    /* F columns to unit norm, then pivot them out (Householder) */
+    for (size_t j = 0; j < m; j++) {
+        const double nr = col_norm(R, p, p, j);
+        o->scale[g->cols[j]] = nr;
+        for (size_t i = 0; i < p; i++)
+            R[i * p + j] = nr > 0 ? R[i * p + j] / nr : 0;
+    }
+    size_t r = 0;
+    for (; r < m; r++) {
+        size_t best = r;
+        double bn = -1;
+        for (size_t j = r; j < m; j++) {
+            double s = 0;
+            for (size_t i = r; i < p; i++)
+                s += R[i * p + j] * R[i * p + j];
+            if (s > bn) {
+                bn = s;
+                best = j;
+            }
+        }
+        if (sqrt(bn) <= OBS_TOL)
+            break;
+        if (best != r) {
+            for (size_t i = 0; i < p; i++) {
+                const double x = R[i * p + r];
+                R[i * p + r] = R[i * p + best];
+                R[i * p + best] = x;
+            }
+            const uint32_t c = g->cols[r];
+            g->cols[r] = g->cols[best];
+            g->cols[best] = c;
+        }
+        /* Householder on rows r.. of column r, applied to columns r.. */
+        double alpha = sqrt(bn), x0 = R[r * p + r];
+        if (x0 > 0)
+            alpha = -alpha;
+        double *u = row; /* p entries: rows r..p-1 */
+        for (size_t i = r; i < p; i++)
+            u[i] = R[i * p + r];
+        u[r] -= alpha;
+        double un = 0;
+        for (size_t i = r; i < p; i++)
+            un += u[i] * u[i];
+        if (un > 0)
+            for (size_t j = r; j < p; j++) {
+                double d = 0;
+                for (size_t i = r; i < p; i++)
+                    d += u[i] * R[i * p + j];
+                d = 2 * d / un;
+                for (size_t i = r; i < p; i++)
+                    R[i * p + j] -= d * u[i];
+            }
+        R[r * p + r] = alpha;
+        for (size_t i = r + 1; i < p; i++)
+            R[i * p + r] = 0;
+    }
+    g->rank = (uint32_t)r;
+    for (size_t i = r; i < p; i++) {
+        memcpy(row, R + i * p + m, n * sizeof *row);
+        givens_add(o->RS, n, row);
+    }
+    memcpy(g->top, R, r * p * sizeof *R);
+    /* the group's own null vectors: column q against the pivoted ones */
+    if (r == m)
+        return;
+    for (size_t q = r; q < m; q++) {
+        double *c = tmp + n; /* m entries, in the group's pivot order */
+        memset(c, 0, m * sizeof *c);
+        for (size_t i = 0; i < r; i++)
+            c[i] = -R[i * p + q];
+        back_solve(R, p, r, c);
+        c[q] = 1;
+        double *w = keep(o);
+        if (!w)
+            return;
+        for (size_t j = 0; j < m; j++)
+            w[g->cols[j]] = c[j];
+    }
+}
+
+/* ---- saying it ------------------------------------------------------------ */
+
+/* One null direction w (o->m entries, in unit-norm columns): in words,
+ * weights in the terms' own units.  linked > 0: one of that many
+ * directions that share terms; then what can be determined is more than
+ * a sentence about one of them says, so it only names the combination. */
+static void say_direction(obs *o, const double *w, size_t linked)
+{
+    const fkfd_config *cfg = o->cfg;
+    double mx = 0;
+    for (size_t j = 0; j < o->m; j++)
+        mx = fmax(mx, fabs(w[j]));
+    if (mx == 0)
+        return;
+    uint32_t idx[8];
+    double wt[8];
+    size_t nz = 0, all = 0;
+    for (size_t j = 0; j < o->m; j++) {
+        if (fabs(w[j]) <= 1e-7 * mx)
+            continue;
+        if (nz < 8) {
+            idx[nz] = (uint32_t)j;
+            wt[nz] = o->scale[j] > 0 ? w[j] / o->scale[j] : w[j];
+            nz++;
+        }
+        all++;
+    }
+    o->undetermined++;
+    const obs_col *first = &o->col[idx[0]];
+    const char *file = first->sensor >= 0
+                           ? cfg_file_of(o->ctx, o->ctx->sensor_group[first->sensor])
+                           : o->ctx->file;
+    const int line = first->sensor >= 0 ? cfg->sensors[first->sensor].line : 0;
+    char text[CFG_ERROR_MAX / 2], name[96];
+    size_t at = 0;
+    col_name(cfg, first, idx[0], name, sizeof name);
+    if (all == 1 && !linked) {
+        char sg[32] = "";
+        if (first->sensor >= 0)
+            snprintf(sg, sizeof sg, " %g%s%s", first->sigma, first->unit[0] ? " " : "",
+                     first->unit);
+        cfg_warn(o->ctx, file, line, "sensors", "%s cannot be determined: it stays at its prior%s%s",
+                 name, first->sensor >= 0 ? " sigma" : "", sg);
+        return;
+    }
+    int equal = all == nz && !linked, opposite = all == 2 && !linked;
+    for (size_t a = 1; a < nz; a++) {
+        equal &= fabs(wt[a] - wt[0]) <= 1e-6 * fabs(wt[0]);
+        opposite &= fabs(wt[a] + wt[0]) <= 1e-6 * fabs(wt[0]);
+    }
+    if (equal || opposite) {
+        for (size_t a = 0; a < nz; a++) {
+            col_name(cfg, &o->col[idx[a]], idx[a], name, sizeof name);
+            at += (size_t)snprintf(text + at, sizeof text - at, "%s%s",
+                                   a == 0 ? "" : a + 1 == nz ? " and " : ", ", name);
+            if (at >= sizeof text)
+                break;
+        }
+        if (equal)
+            cfg_warn(o->ctx, file, line, "sensors",
+                     "%s: only their difference%s can be determined; their common offset stays "
+                     "at its prior",
+                     text, nz > 2 ? "s" : "");
+        else
+            cfg_warn(o->ctx, file, line, "sensors",
+                     "%s: only their sum can be determined; their difference stays at its prior",
+                     text);
+        return;
+    }
+    for (size_t a = 0; a < nz && at < sizeof text; a++) {
+        const double x = wt[a] / wt[0];
+        col_name(cfg, &o->col[idx[a]], idx[a], name, sizeof name);
+        if (a == 0)
+            at += (size_t)snprintf(text + at, sizeof text - at, "%s", name);
+        else if (fabs(fabs(x) - 1) <= 1e-9)
+            at += (size_t)snprintf(text + at, sizeof text - at, " %c %s", x < 0 ? '-' : '+', name);
+        else
+            at += (size_t)snprintf(text + at, sizeof text - at, " %c %.6g %s", x < 0 ? '-' : '+',
+                                   fabs(x), name);
+    }
+    if (all > nz && at < sizeof text)
+        snprintf(text + at, sizeof text - at, " + ... (%zu terms)", all);
+    char also[64] = "";
+    if (linked)
+        snprintf(also, sizeof also, " (one of %zu that share terms)", linked);
+    cfg_warn(o->ctx, file, line, "sensors",
+             "%s: this combination cannot be determined; it stays at its prior%s", text, also);
+}
+
+/* The directions of W (d x m, rows), in reduced row echelon form (columns
+ * in configuration order, so that a direction starts at its first term),
+ * said one by one, each saying whether it shares terms with others. */
+static void say_directions(obs *o, double *W, size_t d)
+{
+    const size_t m = o->m;
+    for (size_t r = 0; r < d; r++) {
+        double mx = 0;
+        for (size_t j = 0; j < m; j++)
+            mx = fmax(mx, fabs(W[r * m + j]));
+        for (size_t j = 0; j < m; j++)
+            W[r * m + j] = mx > 0 ? W[r * m + j] / mx : 0;
+    }
+    size_t r = 0;
+    for (size_t j = 0; j < m && r < d; j++) {
+        size_t p = r;
+        for (size_t i = r + 1; i < d; i++)
+            if (fabs(W[i * m + j]) > fabs(W[p * m + j]))
+                p = i;
+        if (fabs(W[p * m + j]) <= 1e-7)
+            continue;
+        for (size_t l = 0; l < m; l++) {
+            const double x = W[r * m + l];
+            W[r * m + l] = W[p * m + l];
+            W[p * m + l] = x;
+        }
+        const double piv = W[r * m + j];
+        for (size_t l = 0; l < m; l++)
+            W[r * m + l] /= piv;
+        for (size_t i = 0; i < d; i++) {
+            const double f = W[i * m + j];
+            if (i == r || f == 0)
+                continue;
+            for (size_t l = 0; l < m; l++)
+                W[i * m + l] -= f * W[r * m + l];
+        }
+        r++;
+    }
+    d = r;
+    for (size_t i = 0; i < d * m; i++)
+        if (fabs(W[i]) <= 1e-7)
+            W[i] = 0;
+    /* clusters: directions linked by a shared term (union-find on rows) */
+    size_t *up = malloc((d ? d : 1) * sizeof *up);
+    double *C = malloc((d ? d : 1) * m * sizeof *C);
+    if (!up || !C) {
+        free(up);
+        free(C);
+        return;
+    }
+    for (size_t i = 0; i < d; i++)
+        up[i] = i;
+    for (size_t j = 0; j < m; j++) {
+        size_t first = d;
+        for (size_t i = 0; i < d; i++) {
+            if (W[i * m + j] == 0)
+                continue;
+            if (first == d) {
+                first = i;
+                continue;
+            }
+            size_t a = first, b = i;
+            while (up[a] != a)
+                a = up[a];
+            while (up[b] != b)
+                b = up[b];
+            up[b] = a;
+        }
+    }
+    for (size_t i = 0; i < d; i++) {
+        size_t a = i;
+        while (up[a] != a)
+            a = up[a];
+        if (a != i)
+            continue;
+        size_t c = 0;
+        for (size_t l = 0; l < d; l++) {
+            size_t b = l;
+            while (up[b] != b)
+                b = up[b];
+            if (b == i)
+                memcpy(C + c++ * m, W + l * m, m * sizeof *C);
+        }
+        for (size_t l = 0; l < c; l++)
+            say_direction(o, C + l * m, c > 1 ? c : 0);
+    }
+    free(up);
+    free(C);
+}
+
+/* ---- the check ------------------------------------------------------------ */
 
 static void warn_unmeasured_states(cfg_ctx *ctx)
 {
@@ -114,62 +702,201 @@ static void warn_unmeasured_states(cfg_ctx *ctx)
     }
 }
 
+/* The states every group's terms can absorb, and the c each needs. */
+static void cross_directions(obs *o, obs_group *grp, size_t n_groups)
+{
+    const size_t n = o->n;
+    double *RH = o->RH, *G = o->work, *V = G + n * n, *M = V + n * n, sig[CFG_MAX_STATES];
+    /* the states seen at all, in unit-norm columns */
+    double dn[CFG_MAX_STATES];
+    for (size_t j = 0; j < n; j++) {
+        dn[j] = col_norm(RH, n, n, j);
+        for (size_t i = 0; i < n; i++)
+            G[i * n + j] = dn[j] > 0 ? RH[i * n + j] / dn[j] : 0;
+    }
+    jacobi(G, n, n, V);
+    double smax = 0;
+    for (size_t j = 0; j < n; j++)
+        smax = fmax(smax, sig[j] = col_norm(G, n, n, j));
+    /* M (n x r): z -> s, the seen states with unit information */
+    size_t r = 0;
+    for (size_t j = 0; j < n; j++) {
+        if (!(sig[j] > OBS_TOL * smax))
+            continue;
+        for (size_t i = 0; i < n; i++)
+            M[i * n + r] = dn[i] > 0 ? V[i * n + j] / sig[j] / dn[i] : 0;
+        r++;
+    }
+    if (r == 0)
+        return;
+    /* G = RS M: singular values in [0, 1], the share of a seen state
+     * change that no group's terms can absorb */
+    for (size_t i = 0; i < n; i++)
+        for (size_t j = 0; j < r; j++) {
+            double s = 0;
+            for (size_t l = 0; l < n; l++)
+                s += o->RS[i * n + l] * M[l * n + j];
+            G[i * r + j] = s;
+        }
+    jacobi(G, n, r, V);
+    for (size_t j = 0; j < r; j++) {
+        if (col_norm(G, n, r, j) > OBS_TOL)
+            continue;
+        double s[CFG_MAX_STATES];
+        for (size_t i = 0; i < n; i++) {
+            s[i] = 0;
+            for (size_t l = 0; l < r; l++)
+                s[i] += M[i * n + l] * V[l * r + j];
+        }
+        double *w = keep(o);
+        if (!w)
+            return;
+        for (size_t gi = 0; gi < n_groups; gi++) {
+            const obs_group *g = &grp[gi];
+            const size_t p = g->m + n;
+            double x[OBS_MAX_GROUP];
+            for (size_t i = 0; i < g->rank; i++) {
+                double v = 0;
+                for (size_t l = 0; l < n; l++)
+                    v += g->top[i * p + g->m + l] * s[l];
+                x[i] = -v;
+            }
+            back_solve(g->top, p, g->rank, x);
+            for (size_t i = 0; i < g->rank; i++)
+                w[g->cols[i]] = x[i];
+        }
+    }
+}
+
 void cfg_check_observability(cfg_ctx *ctx)
 {
-    const fkfd_config *cfg = ctx->cfg;
-    static const double gain_at[3] = {1, 3, 2};
-    size_t n = cfg->n_states, cols = 3 * n + cfg->n_cal, rows = 3 * (size_t)cfg->n_sensors;
-
+    fkfd_config *cfg = ctx->cfg;
+    obs o = {.cfg = cfg, .ctx = ctx, .n = cfg->n_states, .m = cfg->n_cal, .k = cfg->n_sensors};
+    o.J = o.n + OBS_EXTRA;
+    cfg->obs_undetermined = -1;
     warn_unmeasured_states(ctx);
-    if (cfg->n_cal == 0)
-        return;
-    if (cols > OBS_MAX_UNKNOWNS) {
-        cfg_warn(ctx, ctx->file, 0, "sensors",
-                 "calibration terms not checked for observability: 3 x %zu states + %u terms "
-                 "= %zu unknowns (the check stops at %d)",
-                 n, cfg->n_cal, cols, OBS_MAX_UNKNOWNS);
+    if (cfg->n_cal == 0) {
+        cfg->obs_undetermined = 0;
         return;
     }
-    double *M = calloc(rows * cols + cols, sizeof *M);
-    size_t *piv = calloc(cols, sizeof *piv);
-    if (!M || !piv) {
-        cfg_warn(ctx, ctx->file, 0, "sensors",
-                 "calibration terms not checked for observability: out of memory");
-        free(M);
-        free(piv);
-        return;
+    const size_t n = o.n, m = o.m, k = o.k, nn = n * n;
+    /* groups: sensors joined by a shared term */
+    uint32_t *up = malloc(m * sizeof *up), *gid = malloc(k * sizeof *gid),
+             *gof = malloc(m * sizeof *gof), *order = malloc(k * sizeof *order),
+             *gcols = malloc(m * sizeof *gcols);
+    int32_t *local = malloc(m * sizeof *local);
+    obs_group *grp = calloc(k, sizeof *grp);
+    o.P = malloc(OBS_MAX_BITS * nn * sizeof *o.P);
+    o.f = calloc(k * o.J * TERMS_MAX, sizeof *o.f);
+    o.tcol = calloc(k * TERMS_MAX, sizeof *o.tcol);
+    o.nterm = calloc(k, sizeof *o.nterm);
+    o.col = calloc(m, sizeof *o.col);
+    o.scale = calloc(m, sizeof *o.scale);
+    o.RS = calloc(2 * nn, sizeof *o.RS);
+    double *top = NULL;
+    const char *why = "out of memory";
+    if (!up || !gid || !gof || !order || !gcols || !local || !grp || !o.P || !o.f || !o.tcol ||
+        !o.nterm || !o.col || !o.scale || !o.RS)
+        goto skip;
+    o.RH = o.RS + nn;
+    describe_columns(cfg, o.col);
+    uint64_t span = 1;
+    for (size_t i = 0; i < k; i++) {
+        const uint64_t last = sample_block(ratio_of(&o, &cfg->sensors[i]), o.J - 1);
+        span = last > span ? last : span;
     }
-    /* Three blocks, each with its own states; calibration shared.  Drift
-     * enters with t and gain with a value that is not affine in t, so
-     * that with data each term is separable from the others. */
-    for (size_t t = 0; t < 3; t++)
-        for (size_t i = 0; i < cfg->n_sensors; i++) {
-            const cfg_sensor *s = &cfg->sensors[i];
-            double *row = M + (t * cfg->n_sensors + i) * cols;
-            fkf_term term[TERMS_MAX];
-            const uint32_t nt = terms_of(s, (double)(t + 1), term);
-            for (size_t k = 0; k < n; k++)
-                row[t * n + k] = s->h[k];
-            for (uint32_t j = 0; j < nt; j++)
-                row[3 * n + term[j].col] = terms_coef(&term[j], gain_at[t]);
+    make_powers(&o, span);
+    if (sample_terms(&o))
+        goto skip;
+    for (uint32_t j = 0; j < m; j++)
+        up[j] = j;
+    for (size_t i = 0; i < k; i++)
+        for (uint32_t a = 1; a < o.nterm[i]; a++)
+            up[root(up, o.tcol[i * TERMS_MAX + a])] = root(up, o.tcol[i * TERMS_MAX]);
+    /* group ids: one per root column, one per sensor without terms */
+    size_t n_groups = 0;
+    for (uint32_t j = 0; j < m; j++)
+        gof[j] = UINT32_MAX;
+    for (size_t i = 0; i < k; i++) {
+        if (o.nterm[i] == 0) {
+            gid[i] = (uint32_t)n_groups++;
+            continue;
         }
-    size_t rank = echelon(M, rows, cols, piv);
-    double *v = M + rows * cols;
-    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
-        const cfg_sensor *s = &cfg->sensors[i];
-        const int col[3] = {s->bias_col, s->drift_col, s->gain_col};
-        static const char *const term[3] = {"bias", "drift", "gain"};
-        for (int j = 0; j < 3; j++) {
-            if (col[j] < 0 || in_row_space(M, rank, cols, piv, 3 * n + (size_t)col[j], v))
-                continue;
-            char key[96];
-            snprintf(key, sizeof key, "sensors.%s.%s", s->name, term[j]);
-            /* the sensor's group knows its file (@include) */
-            cfg_warn(ctx, cfg_file_of(ctx, ctx->sensor_group[i]), s->line, key,
-                     "cannot be determined from the data (no redundant sensor or reference on "
-                     "its states); its prior sigma stays");
+        const uint32_t r = root(up, o.tcol[i * TERMS_MAX]);
+        if (gof[r] == UINT32_MAX)
+            gof[r] = (uint32_t)n_groups++;
+        gid[i] = gof[r];
+    }
+    /* a group's columns, contiguous in gcols, ascending within it */
+    size_t at = 0, biggest = 0, need = 0;
+    for (size_t gi = 0; gi < n_groups; gi++) {
+        grp[gi].cols = gcols + at;
+        for (uint32_t j = 0; j < m; j++)
+            if (gof[root(up, j)] == gi) {
+                local[j] = (int32_t)grp[gi].m;
+                gcols[at++] = j;
+                grp[gi].m++;
+            }
+        biggest = grp[gi].m > biggest ? grp[gi].m : biggest;
+        need += grp[gi].m * (grp[gi].m + n);
+    }
+    if (biggest > OBS_MAX_GROUP) {
+        static char msg[128];
+        snprintf(msg, sizeof msg, "%zu terms are shared by one group of sensors (the check stops "
+                 "at %d)", biggest, OBS_MAX_GROUP);
+        why = msg;
+        goto skip;
+    }
+    top = malloc((need ? need : 1) * sizeof *top);
+    o.work = malloc((3 * (biggest + n) * (biggest + n) + 4 * (biggest + n) + m + 3 * nn) *
+                    sizeof *o.work);
+    if (!top || !o.work)
+        goto skip;
+    at = 0;
+    for (size_t gi = 0; gi < n_groups; gi++) {
+        grp[gi].top = top + at;
+        at += grp[gi].m * (grp[gi].m + n);
+        size_t c = 0;
+        for (size_t i = 0; i < k; i++)
+            if (gid[i] == gi)
+                order[c++] = (uint32_t)i;
+        group_reduce(&o, &grp[gi], order, c, local);
+    }
+    /* RH: what RS holds plus the part of H the terms took (the top rows) */
+    memcpy(o.RH, o.RS, nn * sizeof *o.RH);
+    for (size_t gi = 0; gi < n_groups; gi++) {
+        const size_t p = grp[gi].m + n;
+        for (size_t i = 0; i < grp[gi].rank; i++) {
+            double row[CFG_MAX_STATES];
+            memcpy(row, grp[gi].top + i * p + grp[gi].m, n * sizeof *row);
+            givens_add(o.RH, n, row);
         }
     }
-    free(M);
-    free(piv);
+    cross_directions(&o, grp, n_groups);
+    if (o.oom)
+        goto skip;
+    say_directions(&o, o.W, o.d);
+    cfg->obs_undetermined = o.undetermined;
+    goto done;
+skip:
+    cfg_warn(ctx, ctx->file, 0, "sensors", "calibration terms not checked for observability: %s",
+             why);
+done:
+    free(up);
+    free(gid);
+    free(gof);
+    free(order);
+    free(gcols);
+    free(local);
+    free(grp);
+    free(o.P);
+    free(o.f);
+    free(o.tcol);
+    free(o.nterm);
+    free(o.col);
+    free(o.scale);
+    free(o.RS);
+    free(top);
+    free(o.work);
+    free(o.W);
 }

@@ -18,6 +18,18 @@ double terms_coef(const fkf_term *term, double hs)
     return term->kind == FKF_TERM_GAIN ? term->coef * hs : term->coef;
 }
 
+uint32_t terms_at(const cfg_sensor *s, double t, const double *state, uint32_t n,
+                  fkf_term term[TERMS_MAX], double f[TERMS_MAX])
+{
+    double hs = 0;
+    for (uint32_t k = 0; k < n; k++)
+        hs += s->h[k] * state[k];
+    const uint32_t nt = terms_of(s, t, term);
+    for (uint32_t a = 0; a < nt; a++)
+        f[a] = terms_coef(&term[a], hs);
+    return nt;
+}
+
 void terms_apply(const cfg_sensor *s, double t, double hs, const double *c, const double *cov,
                  uint32_t m, double *Fc, double *FSF)
 {

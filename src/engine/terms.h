@@ -26,6 +26,13 @@ uint32_t terms_of(const cfg_sensor *s, double t, fkf_term out[TERMS_MAX]);
 /* A term's F entry for the state combination's value hs = h s. */
 double terms_coef(const fkf_term *term, double hs);
 
+/* The F entries of sensor s's terms at drift time t when the states are
+ * `state` (n entries): what a row of the design would carry there (the
+ * observability check evaluates a linearised kind at a nominal state).
+ * Returns how many terms, their columns in term[]. */
+uint32_t terms_at(const cfg_sensor *s, double t, const double *state, uint32_t n,
+                  fkf_term term[TERMS_MAX], double f[TERMS_MAX]);
+
 /* F c and F Cov(c) F' of sensor s at drift time t and value hs, from c
  * and its covariance cov (m x m, row-major).  hs = 0 gives the offset
  * now: bias + drift t, without the gain's share. */
