@@ -42,8 +42,9 @@ def check(tmp_path, text):
     r = subprocess.run([pr.need(pr.FKFD), "-c", str(path), "--check"], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    warnings = [line.split(": sensors: ", 1)[1] for line in r.stdout.splitlines()
-                if line.startswith("warning: ") and ": sensors: " in line]
+    # every warning about what can be determined, without "FILE:LINE: KEY: "
+    warnings = [re.sub(r"^warning: [^:]+:\d+: [^:]+: ", "", line) for line in r.stdout.splitlines()
+                if line.startswith("warning: ") and "determined" in line]
     return warnings, r.stdout
 
 
