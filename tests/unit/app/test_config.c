@@ -1079,8 +1079,9 @@ static void test_warn_unobservable_bias(void)
                    ");\n"));
     CHECK(cfg->n_warnings == 1);
     CHECK(strcmp(cfg->warnings[0],
-                 "t.conf:6: sensors.FT1.bias: cannot be determined from the data (no redundant "
-                 "sensor or reference on its states); its prior sigma stays") == 0);
+                 "t.conf:6: sensors: FT1.bias cannot be determined: it stays at its prior sigma "
+                 "1") == 0);
+    CHECK(cfg->obs_undetermined == 1);
 }
 
 static void test_warn_relative_only(void)
@@ -1094,11 +1095,30 @@ static void test_warn_relative_only(void)
                    "  { name = \"B\"; link = \"l\"; address = 2; sigma = 1;\n"
                    "    measures = { x = 1; }; bias = 1; drift = 0.1; }\n"
                    ");\n"));
-    CHECK(cfg->n_warnings == 2);
-    CHECK(has_warning("t.conf:4: sensors.A.bias: cannot be determined"));
-    CHECK(has_warning("t.conf:6: sensors.B.bias: cannot be determined"));
     /* the drift difference is seen: A has none, so B's drift is absolute */
-    CHECK(!has_warning("sensors.B.drift"));
+    CHECK(cfg->n_warnings == 1);
+    CHECK(strcmp(cfg->warnings[0],
+                 "t.conf:4: sensors: A.bias and B.bias: only their difference can be "
+                 "determined; their common offset stays at its prior") == 0);
+    CHECK(!has_warning("B.drift"));
+}
+
+static void test_warn_none_through_dynamics(void)
+{
+    /* y follows x (a first-order lag), x is referenced: Y's bias is
+     * determined through the dynamics (the check without them warned) */
+    EXPECT_OK(load("states = ( { name = \"x\"; }, { name = \"y\"; } );\n"
+                   "dynamics = [1.0, 0.0, 0.1, 0.9];\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = (\n"
+                   "  { name = \"X\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "    measures = { x = 1; }; reference = true; },\n"
+                   "  { name = \"Y\"; link = \"l\"; address = 2; sigma = 1;\n"
+                   "    measures = { y = 1; }; bias = 1; }\n"
+                   ");\n"));
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        printf("    warning: %s\n", cfg->warnings[i]);
+    CHECK(cfg->n_warnings == 0 && cfg->obs_undetermined == 0);
 }
 
 static void test_warn_none_when_observable(void)
@@ -1161,32 +1181,23 @@ static char *many_sensors(int n, int n_states, int with_ref)
 
 static void test_warn_limits(void)
 {
-    /* 3 * 1 + 597 = 600 unknowns: still checked, and all observable */
-    char *text = many_sensors(597, 1, 1);
+    /* 1000 sensors with a reference: checked (a group per sensor), all
+     * observable */
+    char *text = many_sensors(1000, 1, 1);
     CHECK(text);
     int rc = load(text);
     free(text);
     EXPECT_OK(rc);
-    CHECK(cfg->n_cal == 597 && cfg->n_warnings == 0);
-    /* 603 unknowns: skipped, with a warning saying so */
-    text = many_sensors(600, 1, 1);
-    CHECK(text);
-    rc = load(text);
-    free(text);
-    EXPECT_OK(rc);
-    CHECK(cfg->n_warnings == 1);
-    CHECK(strcmp(cfg->warnings[0],
-                 "t.conf: sensors: calibration terms not checked for observability: 3 x 1 states "
-                 "+ 600 terms = 603 unknowns (the check stops at 600)") == 0);
+    CHECK(cfg->n_cal == 1000 && cfg->n_warnings == 0 && cfg->obs_undetermined == 0);
     /* 20 unobservable biases: 15 shown, the last slot counts the rest */
     text = many_sensors(20, 20, 0);
     CHECK(text);
     rc = load(text);
     free(text);
     EXPECT_OK(rc);
-    CHECK(cfg->n_warnings == 16);
-    CHECK(strstr(cfg->warnings[0], "sensors.S0.bias: cannot be determined"));
-    CHECK(strstr(cfg->warnings[14], "sensors.S14.bias: cannot be determined"));
+    CHECK(cfg->n_warnings == 16 && cfg->obs_undetermined == 20);
+    CHECK(strstr(cfg->warnings[0], "sensors: S0.bias cannot be determined"));
+    CHECK(strstr(cfg->warnings[14], "sensors: S14.bias cannot be determined"));
     CHECK(strcmp(cfg->warnings[15], "t.conf: 5 more warnings not shown") == 0);
 }
 
@@ -1385,6 +1396,7 @@ int main(void)
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);
     UNIT_RUN(test_warn_none_when_observable);
+    UNIT_RUN(test_warn_none_through_dynamics);
     UNIT_RUN(test_warn_unmeasured_state);
     UNIT_RUN(test_warn_limits);
     UNIT_RUN(test_print_keys_matches_fkfd_conf);
