@@ -87,6 +87,35 @@ static void print_step(const fkfd_config *cfg, const step_verdict *v)
                fkf_strerror(st->failed));
 }
 
+/* What the observability check found (its warnings name each
+ * combination): the count, and the references the plant has, since a
+ * reference on the states of a combination is what determines it. */
+static void print_observability(const fkfd_config *cfg)
+{
+    if (cfg->n_cal == 0) {
+        printf("observability: no calibration terms (references only)\n");
+        return;
+    }
+    if (cfg->obs_undetermined < 0) {
+        printf("observability: not checked (see the warning)\n");
+        return;
+    }
+    if (cfg->obs_undetermined == 0) {
+        printf("observability: every calibration term can be determined from the data\n");
+        return;
+    }
+    printf("observability: %d combination%s of calibration terms cannot be determined (named "
+           "in the warnings); references (reference = true): ",
+           cfg->obs_undetermined, cfg->obs_undetermined > 1 ? "s" : "");
+    const char *sep = "";
+    for (uint32_t i = 0; i < cfg->n_sensors; i++)
+        if (cfg->sensors[i].reference) {
+            printf("%s%s", sep, cfg->sensors[i].name);
+            sep = ", ";
+        }
+    printf("%s\n", *sep ? "" : "none");
+}
+
 /* A limit exceeded: an error, or with its flag a warning. */
 static void report_limit(const char *what, int allowed, const char *flag)
 {
@@ -172,6 +201,7 @@ int check_print(const fkfd_config *cfg, int allow_large, int allow_slow)
                lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
     for (uint32_t i = 0; i < cfg->n_warnings; i++)
         printf("warning: %s\n", cfg->warnings[i]);
+    print_observability(cfg);
     footprint_print(stdout, &fp);
     print_step(cfg, &step);
     regmap_free(&map);

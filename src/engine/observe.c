@@ -61,6 +61,8 @@
 /* A row whose states shrank by more than 2^-OBS_MAX_EXP against its terms
  * (a stable A over a long span) keeps them at that ratio. */
 #define OBS_MAX_EXP 600
+/* gaps between samples whose power of A is kept */
+#define OBS_GAPS 8
 /* entries of the null directions said together (32 MB) */
 #define OBS_MAX_KEPT ((size_t)1 << 22)
 
@@ -205,6 +207,10 @@ typedef struct obs {
     double *P;        /* OBS_MAX_BITS powers A^(2^b), each n x n, scaled by 2^-Pe[b] */
     int Pe[OBS_MAX_BITS];
     int bits;
+    double *gaps;     /* OBS_GAPS powers A^gap[i], scaled by 2^-gap_e[i] */
+    uint64_t gap[OBS_GAPS];
+    int gap_e[OBS_GAPS], n_gaps;
+    double gap_tmp[2 * CFG_MAX_STATES];
     double *f;        /* k x J x TERMS_MAX: F entries of each sample */
     uint32_t *tcol;   /* k x TERMS_MAX: the terms' columns */
     uint32_t *nterm;  /* k */
@@ -230,29 +236,88 @@ static uint64_t sample_block(double ratio, size_t j)
     return ratio == 1 ? j + 1 : (uint64_t)ceil((double)(j + 1) * ratio - 1e-9);
 }
 
+/* out <- v M (row = 1) or M v (row = 0), renormalised: returns the
+ * exponent taken out */
+static int mul(size_t n, const double *M, const double *v, int row, double *out)
+{
+    double mx = 0;
+    for (size_t i = 0; i < n; i++) {
+        double s = 0;
+        for (size_t j = 0; j < n; j++)
+            s += row ? v[j] * M[j * n + i] : M[i * n + j] * v[j];
+        out[i] = s;
+        mx = fmax(mx, fabs(s));
+    }
+    int x = 0;
+    if (mx > 0)
+        frexp(mx, &x);
+    for (size_t i = 0; i < n; i++)
+        out[i] = ldexp(out[i], -x);
+    return x;
+}
+
+/* A^g, scaled by 2^-*e: one of the gaps kept, or made from the powers and
+ * kept while there is room (sensors polled alike share their gaps);
+ * NULL if there is none */
+static const double *gap_power(obs *o, uint64_t g, int *e)
+{
+    const size_t n = o->n, nn = n * n;
+    for (int i = 0; i < o->n_gaps; i++)
+        if (o->gap[i] == g) {
+            *e = o->gap_e[i];
+            return o->gaps + (size_t)i * nn;
+        }
+    if (o->n_gaps == OBS_GAPS)
+        return NULL;
+    double *M = o->gaps + (size_t)o->n_gaps * nn, *col = o->gap_tmp, *out = col + n;
+    int ex = 0, first = 1;
+    for (int b = 0; g >> b; b++) {
+        if (!((g >> b) & 1))
+            continue;
+        const double *P = o->P + (size_t)b * nn;
+        if (first) {
+            memcpy(M, P, nn * sizeof *M);
+            ex = o->Pe[b];
+            first = 0;
+            continue;
+        }
+        /* M <- P M column by column; one exponent for all: the largest */
+        int top = INT32_MIN, xs[CFG_MAX_STATES];
+        for (size_t j = 0; j < n; j++) {
+            for (size_t i = 0; i < n; i++)
+                col[i] = M[i * n + j];
+            xs[j] = mul(n, P, col, 0, out);
+            for (size_t i = 0; i < n; i++)
+                M[i * n + j] = out[i];
+            top = xs[j] > top ? xs[j] : top;
+        }
+        for (size_t j = 0; j < n; j++)
+            for (size_t i = 0; i < n; i++)
+                M[i * n + j] = ldexp(M[i * n + j], xs[j] - top);
+        ex += o->Pe[b] + top;
+    }
+    o->gap[o->n_gaps] = g;
+    o->gap_e[o->n_gaps] = ex;
+    *e = ex;
+    return o->gaps + (size_t)o->n_gaps++ * nn;
+}
+
 /* v <- v A^g (row = 1) or A^g v (row = 0), v scaled by 2^-e, renormalised */
-static void advance(const obs *o, double *v, int *e, uint64_t g, int row, double *tmp)
+static void advance(obs *o, double *v, int *e, uint64_t g, int row, double *tmp)
 {
     const size_t n = o->n;
+    int ge;
+    const double *G = g > 1 ? gap_power(o, g, &ge) : NULL;
+    if (G) {
+        *e += ge + mul(n, G, v, row, tmp);
+        memcpy(v, tmp, n * sizeof *v);
+        return;
+    }
     for (int b = 0; g; b++, g >>= 1) {
         if (!(g & 1))
             continue;
-        const double *M = o->P + (size_t)b * n * n;
-        for (size_t i = 0; i < n; i++) {
-            double s = 0;
-            for (size_t j = 0; j < n; j++)
-                s += row ? v[j] * M[j * n + i] : M[i * n + j] * v[j];
-            tmp[i] = s;
-        }
-        double mx = 0;
-        for (size_t i = 0; i < n; i++)
-            mx = fmax(mx, fabs(tmp[i]));
-        int x = 0;
-        if (mx > 0)
-            frexp(mx, &x);
-        for (size_t i = 0; i < n; i++)
-            v[i] = ldexp(tmp[i], -x);
-        *e += o->Pe[b] + x;
+        *e += o->Pe[b] + mul(n, o->P + (size_t)b * n * n, v, row, tmp);
+        memcpy(v, tmp, n * sizeof *v);
     }
 }
 
@@ -519,17 +584,22 @@ static void say_direction(obs *o, const double *w, size_t linked)
         mx = fmax(mx, fabs(w[j]));
     if (mx == 0)
         return;
+    /* the first 8 terms are named; equal / opposite weights are judged
+     * on all of them */
     uint32_t idx[8];
     double wt[8];
     size_t nz = 0, all = 0;
+    int same = 1, flip = 1;
     for (size_t j = 0; j < o->m; j++) {
         if (fabs(w[j]) <= 1e-7 * mx)
             continue;
+        const double x = o->scale[j] > 0 ? w[j] / o->scale[j] : w[j];
         if (nz < 8) {
             idx[nz] = (uint32_t)j;
-            wt[nz] = o->scale[j] > 0 ? w[j] / o->scale[j] : w[j];
-            nz++;
+            wt[nz++] = x;
         }
+        same &= fabs(x - wt[0]) <= 1e-6 * fabs(wt[0]);
+        flip &= all == 0 || fabs(x + wt[0]) <= 1e-6 * fabs(wt[0]);
         all++;
     }
     o->undetermined++;
@@ -550,24 +620,22 @@ static void say_direction(obs *o, const double *w, size_t linked)
                  name, first->sensor >= 0 ? " sigma" : "", sg);
         return;
     }
-    int equal = all == nz && !linked, opposite = all == 2 && !linked;
-    for (size_t a = 1; a < nz; a++) {
-        equal &= fabs(wt[a] - wt[0]) <= 1e-6 * fabs(wt[0]);
-        opposite &= fabs(wt[a] + wt[0]) <= 1e-6 * fabs(wt[0]);
-    }
+    const int equal = same && !linked, opposite = flip && all == 2 && !linked;
     if (equal || opposite) {
         for (size_t a = 0; a < nz; a++) {
             col_name(cfg, &o->col[idx[a]], idx[a], name, sizeof name);
             at += (size_t)snprintf(text + at, sizeof text - at, "%s%s",
-                                   a == 0 ? "" : a + 1 == nz ? " and " : ", ", name);
+                                   a == 0 ? "" : a + 1 == all ? " and " : ", ", name);
             if (at >= sizeof text)
                 break;
         }
+        if (all > nz && at < sizeof text)
+            snprintf(text + at, sizeof text - at, ", ... (%zu terms)", all);
         if (equal)
             cfg_warn(o->ctx, file, line, "sensors",
                      "%s: only their difference%s can be determined; their common offset stays "
                      "at its prior",
-                     text, nz > 2 ? "s" : "");
+                     text, all > 2 ? "s" : "");
         else
             cfg_warn(o->ctx, file, line, "sensors",
                      "%s: only their sum can be determined; their difference stays at its prior",
@@ -786,7 +854,7 @@ void cfg_check_observability(cfg_ctx *ctx)
              *gcols = malloc(m * sizeof *gcols);
     int32_t *local = malloc(m * sizeof *local);
     obs_group *grp = calloc(k, sizeof *grp);
-    o.P = malloc(OBS_MAX_BITS * nn * sizeof *o.P);
+    o.P = malloc((OBS_MAX_BITS + OBS_GAPS) * nn * sizeof *o.P);
     o.f = calloc(k * o.J * TERMS_MAX, sizeof *o.f);
     o.tcol = calloc(k * TERMS_MAX, sizeof *o.tcol);
     o.nterm = calloc(k, sizeof *o.nterm);
@@ -799,6 +867,7 @@ void cfg_check_observability(cfg_ctx *ctx)
         !o.nterm || !o.col || !o.scale || !o.RS)
         goto skip;
     o.RH = o.RS + nn;
+    o.gaps = o.P + OBS_MAX_BITS * nn;
     describe_columns(cfg, o.col);
     uint64_t span = 1;
     for (size_t i = 0; i < k; i++) {

@@ -159,6 +159,20 @@ def run_case(tmp_path, states, sensors, A=None, poll=BLOCK):
     warnings, out = check(tmp_path, conf_text(states, sensors, A, poll))
     got = named(warnings, columns(sensors))
     assert_same_span(got, reference_null(states, sensors, A))
+    # the summary counts what the warnings name (16 slots at most)
+    summary = [ln for ln in out.splitlines() if ln.startswith("observability: ")]
+    assert len(summary) == 1, out
+    if not columns(sensors):
+        assert summary[0] == "observability: no calibration terms (references only)", out
+    elif not got.shape[0]:
+        assert summary[0] == "observability: every calibration term can be determined from the " \
+                             "data", out
+    else:
+        refs = ", ".join(s[0] for s in sensors if s[2] == "ref") or "none"
+        assert summary[0] == ("observability: %d combination%s of calibration terms cannot be "
+                              "determined (named in the warnings); references (reference = "
+                              "true): %s" % (got.shape[0], "s" if got.shape[0] > 1 else "",
+                                             refs)), out
     return warnings
 
 
