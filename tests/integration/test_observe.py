@@ -322,3 +322,61 @@ def test_random_plants_match_the_reference(tmp_path):
         except AssertionError:
             print("seed %d case %d: %r %r %r" % (seed, case, states, sensors, A.tolist()))
             raise
+
+
+def replay_final(tmp_path, states, sensors, A, truth_bias, blocks=600, seed=3):
+    """The real filter on simulated samples (fixed seed): the last row of
+    the replay's output (sd of every bias)."""
+    import csv
+    conf = tmp_path / "r.conf"
+    conf.write_text(conf_text(states, sensors, A))
+    names = [s[0] for s in states]
+    A = np.eye(len(states)) if A is None else np.asarray(A, float)
+    rng = np.random.default_rng(seed)
+    x = np.array([s[1] for s in states], float)
+    lines = ["time,sensor,value"]
+    for k in range(blocks):
+        # a process that moves (a slow sine on the first state) plus its noise
+        x = A @ x + 0.01 * np.sqrt(BLOCK) * rng.standard_normal(len(x))
+        x[0] += 0.05 * np.sin(k / 20.0)
+        for name, hd, _ in sensors:
+            h = np.array([hd.get(n, 0.0) for n in names])
+            lines.append("%.3f,%s,%.9f" % (BLOCK * k + BLOCK / 2, name,
+                                          h @ x + truth_bias.get(name, 0.0)
+                                          + rng.standard_normal()))
+    src = tmp_path / "r.csv"
+    src.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "r.out.csv"
+    r = subprocess.run([pr.need(pr.FKFD), "-c", str(conf), "--replay", str(src), "--output",
+                        str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == blocks, len(rows)
+    return rows[-1]
+
+
+def test_the_filter_agrees(tmp_path):
+    """What the check says, against the real filter over 600 blocks (60 s,
+    one window): a term it does not name has its sd fall far below the
+    prior 0.5; a named common offset keeps each bias at its share of the
+    prior (0.5 / sqrt 2 once the difference is known)."""
+    # the issue's false warning: determined through the dynamics
+    A = [[1.0, 0.0], [0.1, 0.9]]
+    states = [("x1", 20.0, 0.01), ("x2", 20.0, 0.01)]
+    sensors = [("TR", {"x1": 1.0}, "ref"), ("TT2", {"x2": 1.0}, BIAS)]
+    assert check(tmp_path, conf_text(states, sensors, A))[0] == []
+    last = replay_final(tmp_path, states, sensors, A, {"TT2": 0.3})
+    assert float(last["TT2.bias.sd"]) < 0.1, last
+    # two sensors, no reference: their common offset is never determined
+    sensors = [("TT1", {"x": 1.0}, BIAS), ("TT2", {"x": 1.0}, BIAS)]
+    assert len(check(tmp_path, conf_text(X, sensors))[0]) == 1
+    last = replay_final(tmp_path, X, sensors, None, {"TT1": 0.3, "TT2": -0.2})
+    for s in ("TT1", "TT2"):
+        assert float(last[s + ".bias.sd"]) > 0.5 / np.sqrt(2) * 0.99, last
+    # the same with a reference: both determined
+    sensors.append(("TR", {"x": 1.0}, "ref"))
+    assert check(tmp_path, conf_text(X, sensors))[0] == []
+    last = replay_final(tmp_path, X, sensors, None, {"TT1": 0.3, "TT2": -0.2})
+    for s in ("TT1", "TT2"):
+        assert float(last[s + ".bias.sd"]) < 0.1, last
