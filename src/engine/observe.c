@@ -500,17 +500,17 @@ static void group_reduce(obs *o, obs_group *g, const uint32_t *sensors, size_t n
     size_t r = 0;
     for (; r < m; r++) {
         size_t best = r;
-        double bn = -1;
+        double bn = 0;
         for (size_t j = r; j < m; j++) {
             double s = 0;
             for (size_t i = r; i < p; i++)
                 s += R[i * p + j] * R[i * p + j];
-            if (s > bn) {
+            if (j == r || s > bn) {
                 bn = s;
                 best = j;
             }
         }
-        if (sqrt(bn) <= OBS_TOL)
+        if (bn <= OBS_TOL * OBS_TOL)
             break;
         if (best != r) {
             for (size_t i = 0; i < p; i++) {
@@ -602,6 +602,8 @@ static void say_direction(obs *o, const double *w, size_t linked)
         flip &= all == 0 || fabs(x + wt[0]) <= 1e-6 * fabs(wt[0]);
         all++;
     }
+    if (all == 0)
+        return;
     o->undetermined++;
     const obs_col *first = &o->col[idx[0]];
     const char *file = first->sensor >= 0
