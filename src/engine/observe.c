@@ -80,43 +80,43 @@ void cfg_assign_columns(fkfd_config *cfg)
 
 /* ---- what a column is ---------------------------------------------------- */
 
-/* A column's name ("TT1.bias"), prior sigma and unit, its sensor (-1 if
- * no sensor owns it: a kind this table does not know yet gets a neutral
- * name, and is checked all the same). */
+/* A column as the warnings name it ("TT1.bias"), where it is configured
+ * and its prior sigma and unit.  A kind of term this table does not know
+ * yet is "calibration term N", without a sigma: checked all the same. */
 typedef struct obs_col {
-    int sensor;
-    const char *kind;
-    double sigma;
+    char name[CFG_NAME_MAX + 8];
+    const char *file;
+    int line;
+    double sigma;              /* 0: not known */
     char unit[CFG_UNIT_MAX + 2];
 } obs_col;
 
-static void describe_columns(const fkfd_config *cfg, obs_col *col)
+static void describe_columns(const cfg_ctx *ctx, obs_col *col)
 {
-    for (uint32_t j = 0; j < cfg->n_cal; j++)
-        col[j] = (obs_col){.sensor = -1};
+    const fkfd_config *cfg = ctx->cfg;
+    for (uint32_t j = 0; j < cfg->n_cal; j++) {
+        col[j] = (obs_col){.file = ctx->file};
+        snprintf(col[j].name, sizeof col[j].name, "calibration term %u", j);
+    }
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
         const int c[3] = {s->bias_col, s->drift_col, s->gain_col};
         static const char *const kind[3] = {"bias", "drift", "gain"};
+        static const char *const per[3] = {"", "/s", ""};
         const double sigma[3] = {s->bias_sigma, s->drift_sigma, s->gain_sigma};
         for (int a = 0; a < 3; a++) {
             if (c[a] < 0)
                 continue;
             obs_col *o = &col[c[a]];
-            *o = (obs_col){.sensor = (int)i, .kind = kind[a], .sigma = sigma[a]};
-            if (a == 0)
-                snprintf(o->unit, sizeof o->unit, "%s", s->unit);
-            else if (a == 1)
-                snprintf(o->unit, sizeof o->unit, "%s/s", s->unit);
+            snprintf(o->name, sizeof o->name, "%s.%s", s->name, kind[a]);
+            /* the sensor's group knows its file (@include) */
+            o->file = cfg_file_of(ctx, ctx->sensor_group[i]);
+            o->line = s->line;
+            o->sigma = sigma[a];
+            if (a != 2)
+                snprintf(o->unit, sizeof o->unit, "%s%s", s->unit, per[a]);
         }
     }
-}
-
-static int col_name(const fkfd_config *cfg, const obs_col *c, uint32_t j, char *buf, size_t size)
-{
-    if (c->sensor < 0)
-        return snprintf(buf, size, "calibration term %u", j);
-    return snprintf(buf, size, "%s.%s", cfg->sensors[c->sensor].name, c->kind);
 }
 
 /* ---- small dense algebra ------------------------------------------------- */
@@ -578,7 +578,6 @@ static void group_reduce(obs *o, obs_group *g, const uint32_t *sensors, size_t n
  * a sentence about one of them says, so it only names the combination. */
 static void say_direction(obs *o, const double *w, size_t linked)
 {
-    const fkfd_config *cfg = o->cfg;
     double mx = 0;
     for (size_t j = 0; j < o->m; j++)
         mx = fmax(mx, fabs(w[j]));
@@ -606,28 +605,25 @@ static void say_direction(obs *o, const double *w, size_t linked)
         return;
     o->undetermined++;
     const obs_col *first = &o->col[idx[0]];
-    const char *file = first->sensor >= 0
-                           ? cfg_file_of(o->ctx, o->ctx->sensor_group[first->sensor])
-                           : o->ctx->file;
-    const int line = first->sensor >= 0 ? cfg->sensors[first->sensor].line : 0;
-    char text[CFG_ERROR_MAX / 2], name[96];
+    const char *file = first->file;
+    const int line = first->line;
+    char text[CFG_ERROR_MAX / 2];
     size_t at = 0;
-    col_name(cfg, first, idx[0], name, sizeof name);
     if (all == 1 && !linked) {
-        char sg[32] = "";
-        if (first->sensor >= 0)
-            snprintf(sg, sizeof sg, " %g%s%s", first->sigma, first->unit[0] ? " " : "",
+        char sg[48] = "";
+        if (first->sigma > 0)
+            snprintf(sg, sizeof sg, " sigma %g%s%s", first->sigma, first->unit[0] ? " " : "",
                      first->unit);
-        cfg_warn(o->ctx, file, line, "sensors", "%s cannot be determined: it stays at its prior%s%s",
-                 name, first->sensor >= 0 ? " sigma" : "", sg);
+        cfg_warn(o->ctx, file, line, "sensors", "%s cannot be determined: it stays at its prior%s",
+                 first->name, sg);
         return;
     }
     const int equal = same && !linked, opposite = flip && all == 2 && !linked;
     if (equal || opposite) {
         for (size_t a = 0; a < nz; a++) {
-            col_name(cfg, &o->col[idx[a]], idx[a], name, sizeof name);
             at += (size_t)snprintf(text + at, sizeof text - at, "%s%s",
-                                   a == 0 ? "" : a + 1 == all ? " and " : ", ", name);
+                                   a == 0 ? "" : a + 1 == all ? " and " : ", ",
+                                   o->col[idx[a]].name);
             if (at >= sizeof text)
                 break;
         }
@@ -646,7 +642,7 @@ static void say_direction(obs *o, const double *w, size_t linked)
     }
     for (size_t a = 0; a < nz && at < sizeof text; a++) {
         const double x = wt[a] / wt[0];
-        col_name(cfg, &o->col[idx[a]], idx[a], name, sizeof name);
+        const char *name = o->col[idx[a]].name;
         if (a == 0)
             at += (size_t)snprintf(text + at, sizeof text - at, "%s", name);
         else if (fabs(fabs(x) - 1) <= 1e-9)
@@ -870,7 +866,7 @@ void cfg_check_observability(cfg_ctx *ctx)
         goto skip;
     o.RH = o.RS + nn;
     o.gaps = o.P + OBS_MAX_BITS * nn;
-    describe_columns(cfg, o.col);
+    describe_columns(ctx, o.col);
     uint64_t span = 1;
     for (size_t i = 0; i < k; i++) {
         const uint64_t last = sample_block(ratio_of(&o, &cfg->sensors[i]), o.J - 1);
