@@ -46,8 +46,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Far above rounding (the matrices here are at most 67 wide), far below a
- * real ratio between coefficients of a plant model. */
+/* Far above rounding (the matrices here are at most a group's terms + n
+ * wide: 67 without shared terms), far below a real ratio between
+ * coefficients of a plant model. */
 #define OBS_TOL 1e-8
 /* samples of each sensor beyond n (see above: n + 3 suffice) */
 #define OBS_EXTRA 4
