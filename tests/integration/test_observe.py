@@ -317,10 +317,13 @@ def test_random_plants_match_the_reference(tmp_path):
         states, sensors, A = random_plant(rng)
         if len(states) == 1 and all(s[2] == 0.0 for s in states):
             states = [(states[0][0], states[0][1], 0.01)]
+        # every block, or slower than the block (a sample every 2.5 or 7 blocks)
+        poll = float(rng.choice([BLOCK, 0.25, 0.7]))
         try:
-            run_case(tmp_path, states, sensors, A)
+            run_case(tmp_path, states, sensors, A, poll)
         except AssertionError:
-            print("seed %d case %d: %r %r %r" % (seed, case, states, sensors, A.tolist()))
+            print("seed %d case %d: %r %r %r poll %g" % (seed, case, states, sensors,
+                                                         A.tolist(), poll))
             raise
 
 
