@@ -79,7 +79,10 @@ static void copy_model_scalars(fkf_filter *f, const fkf_model *m)
     f->reweight_min = m->reweight_min;
     f->reweight_max = m->reweight_max;
     f->min_redundancy = m->min_redundancy;
-    /* What a checkpoint depends on: the layout and the meaning of the sums. */
+    /* What a checkpoint depends on: the layout and the meaning of the sums.
+     * Not c_walk: like Q it may be retuned between runs (PersistHead.walked
+     * says what the stored information is, and either kind continues
+     * exactly under any c_walk). */
     uint64_t h = 1469598103934665603ULL;
     const uint32_t dims[] = {f->n, f->m, f->k, f->max_rows, f->max_terms, uint32_t(f->dynamics),
                              f->window};
@@ -191,6 +194,18 @@ int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary)
             *summary = f->head->summary;
         return err;
     })
+}
+
+int fkf_reopen(fkf *f, uint32_t col, double variance)
+{
+    if (!f || f->window || col >= f->m || !(variance > 0) ||
+        !(variance <= FKF_MAX_MAGNITUDE * FKF_MAX_MAGNITUDE))
+        return FKF_EINVAL;
+    const double v = f->reopen[col] + variance;
+    if (!(v <= FKF_MAX_MAGNITUDE * FKF_MAX_MAGNITUDE))
+        return FKF_EINVAL;
+    f->reopen[col] = v;
+    return FKF_OK;
 }
 
 int fkf_forecast(fkf *f, uint64_t blocks)

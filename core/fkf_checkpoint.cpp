@@ -110,8 +110,19 @@ int fkf_restore(fkf *f, const void *buf, size_t size)
     /* Check what the filter would read before taking it. */
     const PersistHead *h = reinterpret_cast<const PersistHead *>(p + sizeof hdr);
     if ((f->window && (h->ring_head >= f->window || h->fresh_count >= f->window)) ||
-        h->last_rows > f->max_rows)
+        h->last_rows > f->max_rows || h->walked > 1 || (f->window && h->walked))
         return FKF_EFORMAT;
+    if (f->reopen) {
+        /* pending reopens: variances (the buffer need not be aligned) */
+        const unsigned char *rv =
+            p + sizeof hdr + (reinterpret_cast<const unsigned char *>(f->reopen) - f->persist);
+        for (uint32_t j = 0; j < f->m; j++) {
+            double v;
+            std::memcpy(&v, rv + j * sizeof v, sizeof v);
+            if (!(v >= 0) || !(v <= FKF_MAX_MAGNITUDE * FKF_MAX_MAGNITUDE))
+                return FKF_EFORMAT;
+        }
+    }
     std::memcpy(f->persist, p + sizeof hdr, f->persist_size);
     return FKF_OK;
 }

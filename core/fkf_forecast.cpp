@@ -50,7 +50,12 @@ int forecast_gap(fkf_filter *f, uint64_t blocks)
     NoMallocScope guard;
     if (blocks > FKF_MAX_FORECAST_BLOCKS)
         return FKF_EINVAL;
-    if (blocks == 0 || f->dynamics != FKF_DYNAMIC)
+    if (blocks == 0)
+        return FKF_OK;
+    /* walking terms walked through the gap: one collapse of g Qc (plus
+     * pending reopens) is g empty blocks' worth, no data came between */
+    const uint32_t walking = walk_noise(f, double(blocks));
+    if (!walking && f->dynamics != FKF_DYNAMIC)
         return FKF_OK;
 
     const uint32_t n = f->n, m = f->m;
@@ -62,12 +67,18 @@ int forecast_gap(fkf_filter *f, uint64_t blocks)
     MatMap Cn(f->Cn, n, n), Dn(f->Dn, n, m), Dt(f->U, n, m);
     VecMap xn(f->xn, n), xt(f->f, n);
 
+    if (walking) {
+        int err = walk_collapse(f, walking, true);
+        if (err)
+            return err;
+    } else {
+        xn = VecMap(f->x, n);
+        Cn = MatMap(f->C, n, n);
+        Dn = MatMap(f->D, n, m);
+    }
     Ak = MatMap(f->A, n, n);
     Qk = MatMap(f->Q, n, n);
-    xn = VecMap(f->x, n);
-    Cn = MatMap(f->C, n, n);
-    Dn = MatMap(f->D, n, m);
-    for (uint64_t g = blocks;;) {
+    for (uint64_t g = f->dynamics == FKF_DYNAMIC ? blocks : 0; g;) {
         if (g & 1) {
             /* 2^j more blocks: x <- A_k x, D <- A_k D, C <- A_k C A_k' + Q_k */
             xt.noalias() = Ak * xn;
@@ -95,18 +106,25 @@ int forecast_gap(fkf_filter *f, uint64_t blocks)
         return FKF_ENUMERIC;
     /* The next step's forecast needs a positive definite covariance, as
      * every empty step of the gap would have. */
-    T = Cn;
-    Eigen::Ref<Eigen::MatrixXd> Tref(T);
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(Tref);
-    if (llt.info() != Eigen::Success)
-        return FKF_ENOTPD;
+    if (f->dynamics == FKF_DYNAMIC) {
+        T = Cn;
+        Eigen::Ref<Eigen::MatrixXd> Tref(T);
+        Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(Tref);
+        if (llt.info() != Eigen::Success)
+            return FKF_ENOTPD;
+    }
 
-    /* the corrected state with the calibration as it is */
+    /* the corrected state with the calibration as it is (walked: its
+     * covariance Pi = S + g Qc, whose factor walk_collapse left in Gp) */
+    MatMap Sn(f->Sn, m, m);
     VecMap(f->cn, m) = VecMap(f->c, m);
-    MatMap(f->Sn, m, m) = MatMap(f->S, m, m);
+    Sn = MatMap(f->S, m, m);
+    for (uint32_t q = 0; q < walking; q++)
+        Sn(f->walk_col[q], f->walk_col[q]) += f->qc[f->walk_col[q]];
     corrected_state(f);
     if (!finite_all(f->sn, n) || !finite_all(f->covn, size_t(n) * n) ||
-        !finite_all(f->DSn, size_t(n) * m))
+        !finite_all(f->DSn, size_t(n) * m) || !finite_all(f->Sn, size_t(m) * m) ||
+        (walking && !finite_all(f->Gp, size_t(m) * (m + 1))))
         return FKF_ENUMERIC;
 
     std::memcpy(f->x, f->xn, n * sizeof(double));
@@ -115,6 +133,16 @@ int forecast_gap(fkf_filter *f, uint64_t blocks)
     std::memcpy(f->DS, f->DSn, size_t(n) * m * sizeof(double));
     std::memcpy(f->s, f->sn, n * sizeof(double));
     std::memcpy(f->cov_s, f->covn, size_t(n) * n * sizeof(double));
+    if (walking) {
+        /* the gap's collapsed prior is the information from now on */
+        std::memcpy(f->S, f->Sn, size_t(m) * m * sizeof(double));
+        if (!f->head->walked)
+            *f->sum.yy = f->head->summary.chi2_window;
+        MatMap(f->sum.N, m, m) = MatMap(f->Gp, m, m);
+        VecMap(f->zD, m) = VecMap(f->Gp + size_t(m) * m, m);
+        VecMap(f->reopen, m).setZero();
+        f->head->walked = 1;
+    }
     return FKF_OK;
 }
 

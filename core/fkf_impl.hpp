@@ -30,7 +30,10 @@ struct PersistHead {
     fkf_summary summary;
     fkf_counters counters;
     uint32_t last_rows;      /* rows of the last block (row results) */
-    uint32_t pad;
+    uint32_t walked;         /* 1 once a walk collapse was applied: from
+                                then on sum.N / zD hold the whole square-
+                                root information of c, prior included,
+                                and sum.yy the running chi2_window */
 };
 
 struct SensorState {
@@ -79,6 +82,7 @@ struct fkf_filter {
 
     /* model matrices */
     double *A, *Q, *x0, *P0, *c0, *pc0inv;   /* pc0inv: m, diagonal */
+    double *c_walk;              /* m, forgetting only (else nullptr) */
 
     /* persistent range */
     unsigned char *persist;
@@ -97,6 +101,8 @@ struct fkf_filter {
     double *ring_b, *ring_yy, *ring_rows, *ring_sv2, *ring_sr;
     SensorState *sensors;
     fkf_row_result *row_results; /* max_rows */
+    double *reopen;              /* m, forgetting only: pending fkf_reopen
+                                    variances for the next block */
 
     /* scratch */
     double *M;                   /* (max_rows + n) x (n + m + 1): [X | G | Y] */
@@ -120,6 +126,12 @@ struct fkf_filter {
     double *blk_sv2, *blk_sr;    /* k: this block's sensor statistics */
     double blk_yy, blk_rows;     /* this block's reduced objective and rows */
     uint32_t *blk_flags;         /* k: had rows / used / rejected */
+    /* random-walk terms (forgetting only; fkf_walk.cpp) */
+    double *qc;                  /* m: walk variance of this block per term */
+    uint32_t *walk_col;          /* m: the terms with qc > 0 */
+    bool step_walk;              /* this step runs on the whole information */
+    bool step_collapsed;         /* ... and Gp holds its collapsed prior */
+    double chi2_base;            /* chi2_window before this block */
 };
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC
@@ -172,6 +184,10 @@ void window_commit(fkf_filter *f);
 void tri_update(double *T, uint32_t m, double *G, size_t ldg, uint32_t rows, bool staircase,
                 double *work);
 double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy);
+
+/* fkf_walk.cpp */
+uint32_t walk_noise(fkf_filter *f, double scale);
+int walk_collapse(fkf_filter *f, uint32_t walking, bool states);
 
 /* fkf_step.cpp */
 int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows);

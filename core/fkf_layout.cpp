@@ -67,6 +67,18 @@ int model_check(const fkf_model *m)
             return FKF_EINVAL;
     if (m->c0 && !finite_all(m->c0, mc))
         return FKF_EINVAL;
+    if (m->c_walk) {
+        /* a variance per block: beyond FKF_MAX_MAGNITUDE^2 it is no
+         * calibration any more, and products of it would overflow */
+        for (size_t i = 0; i < mc; i++)
+            if (!(m->c_walk[i] >= 0) || !(m->c_walk[i] <= FKF_MAX_MAGNITUDE * FKF_MAX_MAGNITUDE))
+                return FKF_EINVAL;
+        /* a moving window sums the information of its blocks about one
+         * constant c: a walking term has no such sum */
+        for (size_t i = 0; i < mc; i++)
+            if (m->window && m->c_walk[i] > 0)
+                return FKF_EINVAL;
+    }
     if (m->dynamics == FKF_DYNAMIC) {
         if (!m->Q || !m->P0)
             return FKF_EINVAL;
@@ -101,6 +113,7 @@ void layout(fkf_filter *f, Arena &a)
     f->P0 = a.take<double>(n * n);
     f->c0 = a.take<double>(m);
     f->pc0inv = a.take<double>(m);
+    f->c_walk = W ? nullptr : a.take<double>(m);
 
     /* persistent range: keep it contiguous */
     size_t begin = (a.used() + 63) & ~size_t(63);
@@ -130,6 +143,7 @@ void layout(fkf_filter *f, Arena &a)
     }
     f->sensors = a.take<SensorState>(k);
     f->row_results = a.take<fkf_row_result>(R);
+    f->reopen = W ? nullptr : a.take<double>(m);
     f->persist_size = ((a.used() + 63) & ~size_t(63)) - begin;
 
     f->M = a.take<double>(p * (n + m + 1));
@@ -175,6 +189,8 @@ void layout(fkf_filter *f, Arena &a)
     f->blk_sv2 = a.take<double>(k);
     f->blk_sr = a.take<double>(k);
     f->blk_flags = a.take<uint32_t>(k);
+    f->qc = W ? nullptr : a.take<double>(m);
+    f->walk_col = W ? nullptr : a.take<uint32_t>(m);
 }
 
 /* Row-major (API) to column-major (internal) copy of an n x n matrix. */
@@ -206,6 +222,8 @@ void reset_state(fkf_filter *f, const fkf_model *model)
     for (uint32_t j = 0; j < m; j++) {
         f->c0[j] = model->c0 ? model->c0[j] : 0.0;
         f->pc0inv[j] = 1.0 / (model->c_sigma[j] * model->c_sigma[j]);
+        if (f->c_walk)
+            f->c_walk[j] = model->c_walk ? model->c_walk[j] : 0.0;
     }
     /* Before the first block: the prior. */
     VecMap(f->x, n) = VecMap(f->x0, n);

@@ -88,7 +88,8 @@ static uint32_t screen_row(const fkf_row &r, uint32_t n)
 }
 
 /* Forecast of the bias-free state: f = A x, U = A D, P- = A C A' + Q,
- * and the whitened forecast rows L^-1 [I | U | f]. */
+ * and the whitened forecast rows L^-1 [I | U | f].  x, C, D are the
+ * persistent ones, or after a walk collapse its xn, Cn, Dn. */
 static int forecast(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
@@ -97,10 +98,11 @@ static int forecast(fkf_filter *f)
     MatMap U(f->U, n, m), Pm(f->Pm, n, n), L(f->Lf, n, n);
     MatMap Gf(f->Gf, n, m), Rinv(f->Rinv, n, n);
     VecMap Yf(f->Yf, n), sfc(f->s_fc, n);
+    const bool col = f->step_collapsed;
 
-    fx.noalias() = A * VecMap(f->x, n);
-    U.noalias() = A * MatMap(f->D, n, m);
-    Rinv.noalias() = A * MatMap(f->C, n, n); /* Rinv as scratch for A C */
+    fx.noalias() = A * VecMap(col ? f->xn : f->x, n);
+    U.noalias() = A * MatMap(col ? f->Dn : f->D, n, m);
+    Rinv.noalias() = A * MatMap(col ? f->Cn : f->C, n, n); /* Rinv as scratch for A C */
     Pm.noalias() = Rinv * A.transpose();
     Pm += MatMap(f->Q, n, n);
     for (uint32_t j = 0; j < n; j++)
@@ -169,26 +171,38 @@ static double row_FSF(const fkf_filter *f, uint32_t i, const MatMap &S)
 
 /* Forgetting: [R | z] <- qr([sqrt(lambda) [R_D | z_D]; [G~ | y~]]) into Tn,
  * then the prior rows merged into a copy (Tt) for the solve:
- * c = R^-1 z, S = R^-1 R^-T. */
-static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p)
+ * c = R^-1 z, S = R^-1 R^-T.  Once terms walk (step_walk), [R_D | z_D]
+ * is the whole information, prior included (or this block's collapsed
+ * prior in Gp), so nothing is merged; the update's residual column is
+ * then the block's innovation chi-square, returned in *nis. */
+static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
 {
     const uint32_t n = f->n, m = f->m;
     MatMap Tn(f->Tn, m, m + 1), Tt(f->Tt, m, m + 1), Gp(f->Gp, m, m + 1);
     MatMap Sn(f->Sn, m, m), info(f->info, m, m);
     VecMap cn(f->cn, m);
     const double sl = std::sqrt(f->forgetting);
-    Tn.leftCols(m) = sl * MatMap(f->sum.N, m, m);
-    Tn.col(m) = sl * VecMap(f->zD, m);
-    if (p > n)
-        tri_update(f->Tn, m, &M(n, n), p, p - n, false, f->work);
-    Tt = Tn;
-    Gp.setZero();
-    for (uint32_t j = 0; j < m; j++) {
-        const double d = std::sqrt(f->pc0inv[j]);
-        Gp(j, j) = d;
-        Gp(j, m) = d * f->c0[j];
+    if (f->step_collapsed) {
+        Tn = sl * Gp;
+    } else {
+        Tn.leftCols(m) = sl * MatMap(f->sum.N, m, m);
+        Tn.col(m) = sl * VecMap(f->zD, m);
     }
-    tri_update(f->Tt, m, f->Gp, m, m, true, f->work);
+    *nis = 0;
+    if (p > n) {
+        tri_update(f->Tn, m, &M(n, n), p, p - n, false, f->work);
+        *nis = M.col(n + m).segment(n, p - n).squaredNorm();
+    }
+    Tt = Tn;
+    if (!f->step_walk) {
+        Gp.setZero();
+        for (uint32_t j = 0; j < m; j++) {
+            const double d = std::sqrt(f->pc0inv[j]);
+            Gp(j, j) = d;
+            Gp(j, m) = d * f->c0[j];
+        }
+        tri_update(f->Tt, m, f->Gp, m, m, true, f->work);
+    }
     const auto R = Tt.leftCols(m).triangularView<Upper>();
     for (uint32_t j = 0; j < m; j++)
         if (!(Tt(j, j) != 0) || !std::isfinite(Tt(j, j)))
@@ -324,18 +338,27 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
         Sn.setIdentity();
         llt.solveInPlace(Sn);
     } else {
-        int err = solve_sqrt(f, M, p);
+        double nis;
+        int err = solve_sqrt(f, M, p, &nis);
         if (err)
             return err;
+        if (f->step_walk)
+            yy_total = f->forgetting * f->chi2_base + nis;
     }
     for (uint32_t j = 0; j < m; j++)
         for (uint32_t i = j + 1; i < m; i++)
             Sn(i, j) = Sn(j, i) = 0.5 * (Sn(i, j) + Sn(j, i));
+    out.dof_window = rows_total;
+    if (f->step_walk) {
+        /* the running minimum of the objective: a collapse moves no
+         * minimum, a block adds its innovation chi-square */
+        out.chi2_window = yy_total;
+        return FKF_OK;
+    }
     double prior = 0;
     for (uint32_t j = 0; j < m; j++)
         prior += f->pc0inv[j] * f->c0[j] * f->c0[j];
     out.chi2_window = std::fmax(0.0, yy_total + prior - cn.dot(rhs));
-    out.dof_window = rows_total;
     return FKF_OK;
 }
 
@@ -568,6 +591,13 @@ static void commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, const Bl
     }
 
     window_commit(f);
+    if (f->step_walk) {
+        /* from now on sum.N / zD (set by window_commit) are the whole
+         * information and sum.yy the running chi2_window */
+        *f->sum.yy = br.chi2_window;
+        h.walked = 1;
+        VecMap(f->reopen, m).setZero();
+    }
 
     std::memcpy(f->x, f->xn, n * sizeof(double));
     std::memcpy(f->C, f->Cn, n * n * sizeof(double));
@@ -685,6 +715,20 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
         f->row_tmp[i] = fkf_row_result{};
         f->row_tmp[i].mdb = -1;
     }
+
+    /* random-walk terms and reopens: collapse their noise into x, C, D
+     * and this block's prior for c (fkf_walk.cpp) */
+    f->step_walk = f->head->walked != 0;
+    f->step_collapsed = false;
+    const uint32_t walking = walk_noise(f, 1.0);
+    if (walking) {
+        err = walk_collapse(f, walking, f->dynamics == FKF_DYNAMIC);
+        if (err)
+            return err;
+        f->step_walk = f->step_collapsed = true;
+    }
+    if (f->step_walk)
+        f->chi2_base = f->head->walked ? *f->sum.yy : f->head->summary.chi2_window;
 
     if (f->dynamics == FKF_DYNAMIC) {
         err = forecast(f);

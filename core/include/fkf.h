@@ -67,6 +67,15 @@ typedef struct fkf_model {
                                  (information sums: accuracy ~ cond * eps) */
     double forgetting;        /* used when window == 0: 0 < lambda <= 1
                                  (square-root information, QR updates) */
+    const double *c_walk;     /* m: variance added to each calibration term
+                                 at the start of every block, the first
+                                 included (q_j^2 T: a random walk); NULL =
+                                 all 0 (constant).  Each >= 0 and finite.
+                                 Needs window == 0: a moving window sums
+                                 the information of its blocks about one
+                                 constant c, which a walking term is not
+                                 (window > 0 with any c_walk > 0:
+                                 FKF_EINVAL).  See "Random-walk terms". */
     double snoop_threshold;   /* |w| above this rejects a row (default 3.29); 0: off */
     uint32_t snoop_max_iter;  /* most rows rejected per block (default 5) */
     uint32_t fault_blocks;    /* rejected in this many consecutive blocks: faulty (default 10) */
@@ -136,9 +145,15 @@ typedef struct fkf_summary {
     double chi2;               /* block: sum of squared whitened residuals of
                                   all its rows, measurement and forecast */
     double redundancy;         /* block: trace of Qvv = rows - trace(S N) */
-    double chi2_window;        /* window: objective at c, prior term included */
+    double chi2_window;        /* window: objective at c, prior term included
+                                  (with forgetting: lambda-weighted); once
+                                  a term has walked (random-walk terms), the
+                                  lambda-weighted sum of the blocks'
+                                  innovation chi-squares, which the walk
+                                  collapses do not change */
     double dof_window;         /* window: measurement rows in the window
-                                  (empty blocks take a slot too) */
+                                  (empty blocks take a slot too; with
+                                  forgetting: lambda-weighted) */
 } fkf_summary;
 
 /* Per input row of the last block, in input order. */
@@ -193,11 +208,33 @@ void fkf_destroy(fkf *f);
 /* Apply one block (rows may be 0).  On error the filter is unchanged. */
 int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary);
 
+/* Random-walk terms (model.c_walk, fkf_reopen; core/fkf-math.md).
+ *
+ * A walking term's process noise is applied at the start of a block, as
+ * an augmented-state Kalman filter on [s; c] does in its prediction:
+ * with Qc = diag(c_walk + pending reopens), Pi = S + Qc, K = Qc Pi^-1,
+ *   x <- x - D K c,  C <- C + D (Qc Pi^-1 S) D',  D <- D (I - K),
+ * and the block's prior for c is N(c, Pi) (its square-root information
+ * replaces prior plus past data), then the block is added as always.
+ * From the first such block on, the forgetting factor scales that whole
+ * information (the prior included: fading memory, P <- P / lambda); with
+ * lambda = 1 the results equal the augmented filter to rounding.  With
+ * every c_walk 0 and nothing reopened the filter runs exactly as without.
+ *
+ * fkf_reopen adds `variance` (> 0, finite) to term `col`'s variance once,
+ * before the next fkf_step (or fkf_forecast): an impulse of process noise
+ * on that one term, e.g. for a bias believed to have stepped.  Reopens
+ * before the same step add up; pending ones are in the checkpoint and are
+ * kept when that step fails.  f NULL, col >= m, a bad variance, or a
+ * filter with a moving window (whose sums assume a constant c):
+ * FKF_EINVAL. */
+int fkf_reopen(fkf *f, uint32_t col, double variance);
+
 /* Advance the states over `blocks` blocks without data (fkfd was down):
  * exactly what that many empty fkf_step calls would do to the states
  * (x, C, D; s = x - D c and Cov(s)), without touching the calibration's
  * information, window or counters of blocks estimated.  A static model
- * (FKF_STATIC) has nothing to forecast.  O(n^3 log(blocks)).
+ * (FKF_STATIC) has no states to forecast.  O(n^3 log(blocks)).
  *
  * A gap is not a block of the window: an empty fkf_step takes a slot of a
  * moving window (the oldest block's information leaves it) or forgets
@@ -208,8 +245,13 @@ int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary)
  * taken after it carries the forecast states).  So only the states'
  * uncertainty grows over the gap, with the process noise:
  *   x <- A^g x,  D <- A^g D,  C <- A^g C A^g' + sum_{i<g} A^i Q A^i'.
+ * Except for random-walk terms: they walked during the gap, so first the
+ * walk collapse above is applied once with g c_walk (plus any pending
+ * reopen), exact since no data came in between; Cov(c) grows by it
+ * (also for a static model), c stays.
  *
- * blocks = 0 (or a static model): FKF_OK, nothing changes.  f NULL, or
+ * blocks = 0 (or a static model without walking terms): FKF_OK, nothing
+ * changes.  f NULL, or
  * blocks above FKF_MAX_FORECAST_BLOCKS (2^40: 3500 years of 100 ms blocks,
  * 3.5 years of 100 us ones; more is a wrong clock, not downtime; any
  * model): FKF_EINVAL.  A state that would not be finite (an unstable A

@@ -12,15 +12,18 @@
  *                               forgetting snoop_threshold snoop_max_iter
  *                               fault_blocks reweight reweight_min
  *                               reweight_max min_redundancy arena (0/1),
- *                               A Q P0 (N*N values), x0 (N), c0 c_sigma (M)
+ *                               A Q P0 (N*N values), x0 (N), c0 c_sigma
+ *                               c_walk (M)
  *   end                         creates the filter
  *   block R                     one fkf_step with R rows, each:
  *   row SENSOR VALUE SIGMA h_1..h_N NTERMS (COL KIND COEF)*NTERMS
  *   forecast G                  fkf_forecast over G blocks (a downtime gap)
+ *   reopen COL VAR              fkf_reopen(COL, VAR) before the next block
  *
  * Output: "run I check RC memsize BYTES create RC", then per block
  * "block T" ... "end" (see print_block), per forecast "forecast G",
- * "rc RC", the same getters, "end".  Doubles are printed with %.17g.
+ * "rc RC", the same getters, "end"; per reopen "reopen COL RC".  Doubles
+ * are printed with %.17g.
  */
 #include "fkf.h"
 
@@ -157,7 +160,7 @@ int main(int argc, char **argv)
 
     fkf *f = NULL;
     void *arena = NULL;
-    double *arr[6] = {0}; /* A Q P0 x0 c0 c_sigma */
+    double *arr[7] = {0}; /* A Q P0 x0 c0 c_sigma c_walk */
     size_t n = 0, m = 0, k = 0;
     int have_model = 0;
     unsigned long run = 0, blk = 0;
@@ -169,7 +172,7 @@ int main(int argc, char **argv)
             f = NULL;
             free(arena);
             arena = NULL;
-            for (int i = 0; i < 6; i++) {
+            for (int i = 0; i < 7; i++) {
                 free(arr[i]);
                 arr[i] = NULL;
             }
@@ -204,6 +207,7 @@ int main(int argc, char **argv)
                 else if (!strcmp(tok, "x0")) mod.x0 = arr[3] = rd_vec(n);
                 else if (!strcmp(tok, "c0")) mod.c0 = arr[4] = rd_vec(m);
                 else if (!strcmp(tok, "c_sigma")) mod.c_sigma = arr[5] = rd_vec(m);
+                else if (!strcmp(tok, "c_walk")) mod.c_walk = arr[6] = rd_vec(m);
                 else die(tok);
             }
             int check = fkf_model_check(&mod);
@@ -277,13 +281,19 @@ int main(int argc, char **argv)
                 printf("rc %d\n", fkf_forecast(f, (uint64_t)g));
                 print_block(f, n, m, k);
             }
+        } else if (strcmp(tok, "reopen") == 0) {
+            if (!have_model)
+                die("reopen before model");
+            unsigned long col = rd_u();
+            double var = rd_d();
+            printf("reopen %lu %d\n", col, f ? fkf_reopen(f, (uint32_t)col, var) : 1);
         } else {
             die(tok);
         }
     }
     fkf_destroy(f);
     free(arena);
-    for (int i = 0; i < 6; i++)
+    for (int i = 0; i < 7; i++)
         free(arr[i]);
     if (in != stdin)
         fclose(in);

@@ -65,9 +65,15 @@ def forecast(blocks):
     return {"forecast": int(blocks)}
 
 
+def reopen(col, variance):
+    """An item of a run's block list: fkf_reopen(col, variance) before the
+    next block (its rc is in the run's 'reopens')."""
+    return {"reopen": (int(col), float(variance))}
+
+
 def problem_text(runs):
     """runs: list of (model, blocks); blocks: list of lists of rows (or of
-    forecast(g) items)."""
+    forecast(g) or reopen(col, var) items)."""
     out = []
     for mod, blocks in runs:
         out.append("model %d %d %d" % (mod["n"], mod["m"], mod["k"]))
@@ -80,6 +86,9 @@ def problem_text(runs):
                 out.append(key + " " + " ".join(_f(v) for v in np.asarray(val, float).ravel()))
         out.append("end")
         for rows in blocks:
+            if isinstance(rows, dict) and "reopen" in rows:
+                out.append("reopen %d %s" % (rows["reopen"][0], _f(rows["reopen"][1])))
+                continue
             if isinstance(rows, dict):
                 out.append("forecast %d" % rows["forecast"])
                 continue
@@ -115,11 +124,13 @@ def _parse(text, dims):
         if key == "run":
             n, m = next(dims_iter)
             cur = {"check": int(p[3]), "memsize": int(p[5]), "create": int(p[7]),
-                   "blocks": []}
+                   "blocks": [], "reopens": []}
             runs.append(cur)
         elif key == "block":
             blk = {"index": int(p[1]), "rows": [], "sensors": []}
             cur["blocks"].append(blk)
+        elif key == "reopen":
+            cur["reopens"].append(int(p[2]))
         elif key == "forecast":
             blk = {"forecast": int(p[1]), "rows": [], "sensors": []}
             cur["blocks"].append(blk)
@@ -200,9 +211,23 @@ def _model_mats(mod):
     return A, Q, x0, P0, c0, np.diag(cs ** 2)
 
 
-def augmented_kf(mod, blocks):
+def _walk_var(mod, t, impulses):
+    """Variance the calibration terms walk by at the start of block t
+    (0-based): the model's c_walk plus any impulse {col: var} at t."""
+    q = np.asarray(mod.get("c_walk", np.zeros(mod["m"])), float).reshape(mod["m"]).copy()
+    for col, var in (impulses or {}).get(t, {}).items():
+        q[col] += var
+    return q
+
+
+def augmented_kf(mod, blocks, impulses=None):
     """Augmented-state Kalman filter on [s; c], Joseph-form update.
-    Returns per block (s, cov_s, c, cov_c, cov_sc) after the block."""
+    The calibration states are random walks: process noise
+    diag(c_walk) (model key, default 0) plus impulses[t] ({col: variance},
+    optional) in the prediction of block t (0-based), the first block's
+    included.  FKF_TERM_GAIN terms are linearised at the predicted s.
+    Returns per block (s, cov_s, c, cov_c, cov_sc, and nis, the block's
+    normalised innovation squared) after the block."""
     n, m = mod["n"], mod["m"]
     A, Q, x0, P0, c0, Pc0 = _model_mats(mod)
     xa = np.concatenate([x0, c0])
@@ -211,26 +236,102 @@ def augmented_kf(mod, blocks):
     Pa[n:, n:] = Pc0
     Phi = np.eye(n + m)
     Phi[:n, :n] = A
-    Qa = np.zeros((n + m, n + m))
-    Qa[:n, :n] = Q
     out = []
-    for rows in blocks:
+    for t, rows in enumerate(blocks):
+        Qa = np.zeros((n + m, n + m))
+        Qa[:n, :n] = Q
+        Qa[n:, n:] = np.diag(_walk_var(mod, t, impulses))
         xa = Phi @ xa
         Pa = Phi @ Pa @ Phi.T + Qa
+        nis = 0.0
         if rows:
-            H, F, z, sig = block_arrays(rows, n, m)
+            lin = [dict(r, terms=[(col, LINEAR, cf * float(r["h"] @ xa[:n]) if kind == GAIN else cf)
+                                  for col, kind, cf in r["terms"]]) for r in rows]
+            H, F, z, sig = block_arrays(lin, n, m)
             Ha = np.hstack([H, F])
             R = np.diag(sig ** 2)
             Sg = Ha @ Pa @ Ha.T + R
             K = np.linalg.solve(Sg, Ha @ Pa).T
-            xa = xa + K @ (z - Ha @ xa)
+            inno = z - Ha @ xa
+            nis = float(inno @ np.linalg.solve(Sg, inno))
+            xa = xa + K @ inno
             IKH = np.eye(n + m) - K @ Ha
             Pa = IKH @ Pa @ IKH.T + K @ R @ K.T
         Pa = 0.5 * (Pa + Pa.T)
         out.append({"s": xa[:n].copy(), "cov_s": Pa[:n, :n].copy(),
                     "c": xa[n:].copy(), "cov_c": Pa[n:, n:].copy(),
-                    "cov_sc": Pa[:n, n:].copy()})
+                    "cov_sc": Pa[:n, n:].copy(), "nis": nis})
     return out
+
+
+def walk_dense(mod, blocks, impulses=None):
+    """Dense batch least squares (a smoother) over every block's states and
+    every value the calibration terms took: a term gets a new unknown at
+    each block where it walks (c_walk plus impulses, as augmented_kf), tied
+    to the previous one by a row (c_new - c_old) / sqrt(var) ~ N(0, 1), and
+    keeps the old one where its variance is 0.  Dynamic: prior row on s_0
+    and process rows; static: each block's states are free.  Solved by QR;
+    at the last block the batch marginal is the filter's: returns s_T,
+    Cov(s_T), c_T, Cov(c_T), Cov(s_T, c_T).  (LINEAR terms only.)"""
+    n, m = mod["n"], mod["m"]
+    static = mod.get("dynamics", DYNAMIC) == STATIC
+    A, Q, x0, P0, c0, Pc0 = _model_mats(mod)
+    T = len(blocks)
+    # unknowns: [s_0 (dynamic only)] s_1..s_T, then calibration unknowns
+    ns = (T if static else T + 1) * n
+    sidx = (lambda t: slice((t - 1) * n, t * n)) if static else (lambda t: slice(t * n, (t + 1) * n))
+    cur = list(range(ns, ns + m))          # column of each term's current value
+    ncol = ns + m
+    walk_rows = []                         # (old col, new col, var)
+    cols_at = []
+    for t in range(T):
+        q = _walk_var(mod, t, impulses)
+        for j in range(m):
+            if q[j] > 0:
+                walk_rows.append((cur[j], ncol, q[j]))
+                cur[j] = ncol
+                ncol += 1
+        cols_at.append(list(cur))
+    rows, y = [], []
+
+    def add(a, b):
+        rows.append(a)
+        y.append(b)
+    if not static:
+        Li = np.linalg.inv(np.linalg.cholesky(P0))
+        a = np.zeros((n, ncol))
+        a[:, sidx(0)] = Li
+        add(a, Li @ x0)
+        Lq = np.linalg.inv(np.linalg.cholesky(Q))
+    cs = np.sqrt(np.diag(Pc0))
+    a = np.zeros((m, ncol))
+    a[np.arange(m), ns + np.arange(m)] = 1.0 / cs
+    add(a, c0 / cs)
+    for old, new, var in walk_rows:
+        a = np.zeros((1, ncol))
+        a[0, new], a[0, old] = 1.0 / np.sqrt(var), -1.0 / np.sqrt(var)
+        add(a, np.zeros(1))
+    for t, bl in enumerate(blocks, start=1):
+        if not static:
+            a = np.zeros((n, ncol))
+            a[:, sidx(t)] = Lq
+            a[:, sidx(t - 1)] = -Lq @ A
+            add(a, np.zeros(n))
+        if bl:
+            H, F, z, sig = block_arrays(bl, n, m)
+            a = np.zeros((len(bl), ncol))
+            a[:, sidx(t)] = H / sig[:, None]
+            for j in range(m):
+                a[:, cols_at[t - 1][j]] += F[:, j] / sig
+            add(a, z / sig)
+    Qm, R = np.linalg.qr(np.vstack(rows))
+    th = np.linalg.solve(R, Qm.T @ np.concatenate(y))
+    Ri = np.linalg.solve(R, np.eye(ncol))
+    cov = Ri @ Ri.T
+    si = np.arange(ncol)[sidx(T)]
+    ci = np.array(cols_at[-1])
+    return {"s": th[si], "cov_s": cov[np.ix_(si, si)], "c": th[ci],
+            "cov_c": cov[np.ix_(ci, ci)], "cov_sc": cov[np.ix_(si, ci)]}
 
 
 def bias_free(mod, blocks):

@@ -71,7 +71,8 @@ static void test_interposition_works(void)
     CHECK(allocations == 1);
 }
 
-static long steps_allocations(scenario *sc, int blocks, int spike, int empty_blocks)
+/* reopen: also an fkf_reopen every few blocks (counted too). */
+static long steps_allocations(scenario *sc, int blocks, int spike, int empty_blocks, int reopen)
 {
     fkf *f = NULL;
     if (fkf_create(&sc->model, NULL, 0, &f) != FKF_OK)
@@ -85,6 +86,8 @@ static long steps_allocations(scenario *sc, int blocks, int spike, int empty_blo
             sc->rows[2].value = NAN;
         counting = 1;
         allocations = 0;
+        if (reopen && b % 5 == 2 && fkf_reopen(f, (uint32_t)b % sc->model.n_cal, 0.1) != FKF_OK)
+            total += 1000000;
         int err = fkf_step(f, sc->rows, empty_blocks && b % 13 == 12 ? 0 : r, NULL);
         counting = 0;
         total += allocations;
@@ -109,7 +112,7 @@ static void test_dynamic_window_no_allocation(void)
 {
     scenario sc;
     scenario_init(&sc, 21, 4, 16, 9);
-    CHECK(steps_allocations(&sc, 40, 1, 1) == 0);
+    CHECK(steps_allocations(&sc, 40, 1, 1, 0) == 0);
 }
 
 static void test_forgetting_no_allocation(void)
@@ -118,7 +121,22 @@ static void test_forgetting_no_allocation(void)
     scenario_init(&sc, 22, 3, 12, 0);
     sc.model.forgetting = 0.98;
     sc.model.reweight = 1;
-    CHECK(steps_allocations(&sc, 40, 1, 1) == 0);
+    CHECK(steps_allocations(&sc, 40, 1, 1, 0) == 0);
+}
+
+/* Random-walk terms: the collapse at every block, reopens, gaps. */
+static void test_walk_no_allocation(void)
+{
+    scenario sc;
+    scenario_init(&sc, 24, 3, 12, 0);
+    double walk[SC_MAX_SENSORS] = {0};
+    walk[1] = 1e-4;
+    walk[5] = 1e-3;
+    sc.model.c_walk = walk;
+    sc.model.forgetting = 0.995;
+    CHECK(steps_allocations(&sc, 40, 1, 1, 1) == 0);
+    sc.model.dynamics = FKF_STATIC;
+    CHECK(steps_allocations(&sc, 20, 1, 0, 1) == 0);
 }
 
 static void test_static_no_allocation(void)
@@ -126,7 +144,7 @@ static void test_static_no_allocation(void)
     scenario sc;
     scenario_init(&sc, 23, 2, 10, 20);
     sc.model.dynamics = FKF_STATIC;
-    CHECK(steps_allocations(&sc, 40, 1, 0) == 0);
+    CHECK(steps_allocations(&sc, 40, 1, 0, 0) == 0);
 }
 
 /* Large enough that Eigen switches to its blocked level-3 kernels. */
@@ -185,6 +203,7 @@ int main(void)
     UNIT_RUN(test_dynamic_window_no_allocation);
     UNIT_RUN(test_forgetting_no_allocation);
     UNIT_RUN(test_static_no_allocation);
+    UNIT_RUN(test_walk_no_allocation);
     UNIT_RUN(test_large_model_no_allocation);
     return unit_summary("test_alloc_step");
 }
