@@ -275,3 +275,94 @@ def test_walk_with_forgetting(fkf_run):
     mod["forgetting"] = 0.95
     out = fkf_run([(mod, blocks)], "fading")[0]["blocks"]
     check_against(out, fading_kf(mod, blocks, 0.95), "fading")
+
+
+# --------------------------------------------------------------------------
+# consistency by Monte Carlo, and the motivating comparison (issue 11)
+
+# Fixed seed.  A 95 % band check fails for 5 % of the seeds even with an
+# exact filter: seed 1101 gives a states NEES of 0.537 at block 200, and
+# the numpy augmented KF on the same draws gives the same 0.537 (its mean
+# over all 200 blocks is 0.99): an unlucky draw, not the core.
+MC_RUNS, MC_T, MC_SEED = 60, 200, 7
+WANDER = 2e-3   # walk variance per block of the wandering bias (q^2 T)
+
+
+def wander_plant(rng, T=MC_T):
+    """One random-walk state measured by a reference sensor (no bias) and
+    three biased ones: bias 0 wanders (a true random walk of WANDER per
+    block), biases 1 and 2 are constant.  The truth is drawn from the
+    model's priors; the walk starts at the first block, as in the core."""
+    mod = fr.model(1, 3, 4, max_rows=4, Q=[[0.01]], P0=[[1.0]], c_sigma=[0.5, 0.5, 0.5],
+                   snoop_threshold=0.0, window=0, forgetting=1.0, c_walk=[WANDER, 0.0, 0.0])
+    sig = [0.1, 0.1, 0.1, 0.1]
+    s = rng.normal(0.0, 1.0, 1)
+    c = rng.normal(0.0, 0.5, 3)
+    blocks, s_true, c_true = [], [], []
+    for _ in range(T):
+        s = s + rng.normal(0.0, 0.1, 1)
+        c = c + np.array([rng.normal(0.0, np.sqrt(WANDER)), 0.0, 0.0])
+        rows = [fr.row(0, s[0] + sig[0] * rng.standard_normal(), sig[0], [1.0])]
+        for k in range(1, 4):
+            rows.append(fr.row(k, s[0] + c[k - 1] + sig[k] * rng.standard_normal(), sig[k], [1.0],
+                               [(k - 1, fr.LINEAR, 1.0)]))
+        blocks.append(rows)
+        s_true.append(s.copy())
+        c_true.append(c.copy())
+    return mod, blocks, np.array(s_true), np.array(c_true)
+
+
+def nees(e, P):
+    return float(e @ np.linalg.solve(np.atleast_2d(P), e))
+
+
+def test_walk_nees_and_memory_comparison(fkf_run):
+    """Walk configured at the true intensity: mean NEES of the states and of
+    the calibration over the runs in the 95 % chi-square band at the end
+    (99.9 % at intermediate blocks).  Then the same draws with a moving
+    window short enough to follow the wandering bias and no walk: the
+    constant biases get worse and the wandering bias's sd is far too small
+    (its NEES outside the band) - the walk model is the consistent one."""
+    from scipy.stats import chi2
+    rng = np.random.default_rng(MC_SEED)
+    draws = [wander_plant(rng) for _ in range(MC_RUNS)]
+    W = 20
+    window_mod = dict(draws[0][0], window=W)
+    del window_mod["c_walk"]
+    out = fkf_run([(mod, blocks) for mod, blocks, _, _ in draws], "mc_walk")
+    win = fkf_run([(window_mod, blocks) for _, blocks, _, _ in draws], "mc_window")
+
+    def band(dof, conf):
+        return chi2.ppf([(1 - conf) / 2, (1 + conf) / 2], MC_RUNS * dof) / MC_RUNS
+
+    for t, conf in ((MC_T - 1, 0.95), (49, 0.999), (119, 0.999)):
+        ns = np.mean([nees(st[t] - r["blocks"][t]["s"], r["blocks"][t]["cov_s"])
+                      for r, (_, _, st, _) in zip(out, draws)])
+        nc = np.mean([nees(ct[t] - r["blocks"][t]["c"], r["blocks"][t]["cov_c"])
+                      for r, (_, _, _, ct) in zip(out, draws)])
+        for label, val, dof in (("states", ns, 1), ("calibration", nc, 3)):
+            lo, hi = band(dof, conf)
+            assert lo <= val <= hi, ("walk model: mean NEES of %s at block %d = %.3f outside the "
+                                     "%g band [%.3f, %.3f] (%d runs, seed %d)"
+                                     % (label, t + 1, val, conf, lo, hi, MC_RUNS, MC_SEED))
+    t = MC_T - 1
+
+    def summary(res):
+        const = np.sqrt(np.mean([(ct[t, 1:] - r["blocks"][t]["c"][1:]) ** 2
+                                 for r, (_, _, _, ct) in zip(res, draws)]))
+        wander = np.mean([(ct[t, 0] - r["blocks"][t]["c"][0]) ** 2 / r["blocks"][t]["cov_c"][0, 0]
+                          for r, (_, _, _, ct) in zip(res, draws)])
+        wrms = np.sqrt(np.mean([(ct[t, 0] - r["blocks"][t]["c"][0]) ** 2
+                                for r, (_, _, _, ct) in zip(res, draws)]))
+        return const, wander, wrms
+    wc, wn, wr = summary(out)
+    oc, on, orr = summary(win)
+    print("\nissue 11 comparison (%d runs, %d blocks, seed %d):" % (MC_RUNS, MC_T, MC_SEED))
+    print("  walk per term : constant biases RMS %.4f; wandering bias RMS %.4f, NEES %.2f"
+          % (wc, wr, wn))
+    print("  window %3d    : constant biases RMS %.4f; wandering bias RMS %.4f, NEES %.2f"
+          % (W, oc, orr, on))
+    lo, hi = band(1, 0.95)
+    assert lo <= wn <= hi, "walk model: wandering bias NEES %.2f outside [%.2f, %.2f]" % (wn, lo, hi)
+    assert on > hi, "window model: wandering bias NEES %.2f inside the band?" % on
+    assert wc < oc, "constant biases: walk model RMS %.4f not below window model %.4f" % (wc, oc)
