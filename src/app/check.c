@@ -17,6 +17,7 @@
 #include "persist.h"
 #include "steptime.h"
 
+#include <math.h>
 #include <stdio.h>
 
 static void print_terms(const cfg_sensor *s)
@@ -36,6 +37,31 @@ static void print_terms(const cfg_sensor *s)
     }
     if (s->gain_col >= 0)
         printf("%sgain (prior sd %g)", sep, s->gain_sigma);
+}
+
+/* Each random-walk term with what its intensity means: the term's sd
+ * grows by walk * sqrt(t) (variance walk^2 t) from what the data say. */
+static void print_walks(const fkfd_config *cfg)
+{
+    int any = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        const char *const name[3] = {"bias", "drift", "gain"};
+        const double w[3] = {s->bias_walk, s->drift_walk, s->gain_walk};
+        const char *const per[3] = {"", "/s", " (fraction)"};
+        for (int j = 0; j < 3; j++) {
+            if (w[j] == 0)
+                continue;
+            if (!any)
+                printf("random-walk terms (sd grows by walk * sqrt(t) without data):\n");
+            any = 1;
+            printf("  %s.%s walks %g%s%s%s per sqrt(s): sd +%.3g per block, +%.3g per hour, "
+                   "+%.3g per day, +%.3g per year\n",
+                   s->name, name[j], w[j], s->unit[0] ? " " : "", s->unit, per[j],
+                   w[j] * sqrt(cfg->block_period),
+                   w[j] * sqrt(3600.0), w[j] * sqrt(86400.0), w[j] * sqrt(31557600.0));
+        }
+    }
 }
 
 /* The step's time, when the footprint is within the budget (it makes
@@ -121,6 +147,7 @@ static void print_plant(const fkfd_config *cfg)
         print_terms(s);
         printf("\n");
     }
+    print_walks(cfg);
     printf("blocks: %g s, grace %g s, up to %u samples per block\n", cfg->block_period, cfg->grace,
            est_block_capacity(cfg));
     if (cfg->window)

@@ -66,6 +66,9 @@ typedef struct cfg_sensor {
     double bias_sigma;         /* prior sd; 0: no bias term */
     double drift_sigma;        /* prior sd of the drift rate (unit/s); 0: none */
     double gain_sigma;         /* prior sd of the span error; 0: none */
+    /* random walk of each term, its unit per sqrt(s) (drift: unit/s per
+     * sqrt(s)); 0: constant.  Variance per block: walk^2 * block_period */
+    double bias_walk, drift_walk, gain_walk;
     double range_min, range_max;
     double stale_after;        /* s without a sample: stale */
     double sample_period;      /* s between its samples, as its bus delivers them */

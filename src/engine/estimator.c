@@ -53,7 +53,7 @@ uint32_t est_block_capacity(const fkfd_config *cfg)
 
 typedef struct model_arrays {
     uint32_t n, m;
-    double *A, *Q, *P0, *x0, *cs; /* n x n three times, n, m */
+    double *A, *Q, *P0, *x0, *cs, *cw; /* n x n three times, n, m, m */
 } model_arrays;
 
 static void model_layout(arena *a, void *ctx)
@@ -65,6 +65,7 @@ static void model_layout(arena *a, void *ctx)
     ma->P0 = arena_array(a, double, nn);
     ma->x0 = arena_array(a, double, ma->n);
     ma->cs = arena_array(a, double, ma->m);
+    ma->cw = arena_array(a, double, ma->m);
 }
 
 /* The core model for cfg (priors from start where it has them); its
@@ -76,7 +77,7 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
     double *buf = arena_alloc(model_layout, &ma, NULL);
     if (!buf)
         return NULL;
-    double *A = ma.A, *Q = ma.Q, *P0 = ma.P0, *x0 = ma.x0, *cs = ma.cs;
+    double *A = ma.A, *Q = ma.Q, *P0 = ma.P0, *x0 = ma.x0, *cs = ma.cs, *cw = ma.cw;
     memcpy(A, cfg->A, sizeof(double) * n * n);
     for (uint32_t i = 0; i < n; i++) {
         const cfg_state *st = &cfg->states[i];
@@ -84,8 +85,10 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
         P0[i * n + i] = st->initial_sigma * st->initial_sigma;
         x0[i] = st->initial;
     }
-    for (uint32_t j = 0; j < m; j++)
+    for (uint32_t j = 0; j < m; j++) {
         cs[j] = 1.0; /* a column no sensor uses (a plant of references only) */
+        cw[j] = 0.0;
+    }
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
         if (s->bias_col >= 0)
@@ -94,6 +97,15 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
             cs[s->drift_col] = s->drift_sigma;
         if (s->gain_col >= 0)
             cs[s->gain_col] = s->gain_sigma;
+        /* random walks: variance q^2 T per block (a walk without its
+         * term is a config error, plant.c) */
+        const double T = cfg->block_period;
+        if (s->bias_col >= 0)
+            cw[s->bias_col] = s->bias_walk * s->bias_walk * T;
+        if (s->drift_col >= 0)
+            cw[s->drift_col] = s->drift_walk * s->drift_walk * T;
+        if (s->gain_col >= 0)
+            cw[s->gain_col] = s->gain_walk * s->gain_walk * T;
     }
     fkf_model_init(model);
     model->n_states = n;
@@ -107,6 +119,7 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
     model->P0 = P0;
     model->x0 = x0;
     model->c_sigma = cs;
+    model->c_walk = cw;
     if (start && start->c0 && start->c_sigma) {
         model->c0 = start->c0;
         model->c_sigma = start->c_sigma;

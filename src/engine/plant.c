@@ -304,8 +304,29 @@ static int check_terms(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *
                        const char *path, const cfg_sensor *s)
 {
     static const char *const terms[] = {"bias", "drift", "gain"};
+    static const char *const walks[] = {"bias_walk", "drift_walk", "gain_walk"};
     const double v[] = {s->bias_sigma, s->drift_sigma, s->gain_sigma};
+    const double w[] = {s->bias_walk, s->drift_walk, s->gain_walk};
     char key[128], got[32];
+    /* a walk needs its term, and a memory that does not assume the
+     * calibration constant (the core refuses a window with walks) */
+    for (int j = 0; j < 3; j++) {
+        if (w[j] == 0)
+            continue;
+        snprintf(key, sizeof key, "%s.%s", path, walks[j]);
+        if (v[j] == 0)
+            return cfg_fail(ctx, cfg_seen_key(seen, walks[j]), key,
+                            "walks a %s term the sensor does not have: set %s (its prior sd) "
+                            "too, or remove %s",
+                            terms[j], terms[j], walks[j]);
+        if (ctx->cfg->window)
+            return cfg_fail(ctx, cfg_seen_key(seen, walks[j]), key,
+                            "random-walk terms need calibration.window = 0 (a moving window "
+                            "of %u blocks assumes every term constant): set calibration.window "
+                            "= 0 and calibration.forgetting = 1 (or < 1 for extra fading "
+                            "memory)",
+                            (unsigned)ctx->cfg->window);
+    }
     if (s->reference) {
         for (int j = 0; j < 3; j++)
             if (v[j] != 0) {

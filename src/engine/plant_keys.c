@@ -88,6 +88,21 @@ static const cfg_key sensor_keys[] = {
     KEY_FLOAT("gain", 0, FKF_MIN_SIGMA, FKF_MAX_MAGNITUDE, CK_OFF_OR_MIN,
               CK_AT(cfg_sensor, gain_sigma),
               "prior sd of the span error, a fraction (0.01 = 1 %); 0: no gain term", .order = 160),
+    /* random walks: a variance q^2 T per block, within the core's bound
+     * (FKF_MAX_MAGNITUDE^2) for any block_period up to an hour */
+    KEY_FLOAT("bias_walk", 0, 0, 1e10, 0, CK_AT(cfg_sensor, bias_walk),
+              "random walk of the bias, engineering units per sqrt(s): its variance grows by "
+              "bias_walk^2 * block_period per block; 0: constant (needs bias and "
+              "calibration.window = 0)",
+              .order = 165),
+    KEY_FLOAT("drift_walk", 0, 0, 1e10, 0, CK_AT(cfg_sensor, drift_walk),
+              "random walk of the drift rate, engineering units per second per sqrt(s); 0: "
+              "constant (needs drift and calibration.window = 0)",
+              .order = 166),
+    KEY_FLOAT("gain_walk", 0, 0, 1e10, 0, CK_AT(cfg_sensor, gain_walk),
+              "random walk of the span error, a fraction per sqrt(s); 0: constant (needs gain "
+              "and calibration.window = 0)",
+              .order = 167),
     KEY_NEST("range", CK_ARRAY, 0, NULL, "values outside are discarded as implausible",
              .def_text = "[-1e30, 1e30]", .range_text = "[min, max], min < max", .order = 170),
     /* the default is 3 sample periods of the sensor's bus (plant.c); the

@@ -702,6 +702,32 @@ static void test_err_calibration_terms(void)
                "sigmas, or reference = true");
 }
 
+/* Random-walk terms: a walk needs its term and calibration.window = 0;
+ * the error names the walk key's line and says what to set. */
+static void test_walk_terms(void)
+{
+    EXPECT_ERR(BASE(.top = "calibration = { window = 0; };",
+                    .s3 = S3(LT103 "bias = 0.1; drift_walk = 1e-7;")),
+               "t.conf:16: sensors.LT103.drift_walk: walks a drift term the sensor does not "
+               "have: set drift (its prior sd) too, or remove drift_walk");
+    EXPECT_ERR(BASE(.s2 = "gain_walk = 1e-6;"),
+               "t.conf:15: sensors.FT102.gain_walk: walks a gain term the sensor does not "
+               "have: set gain (its prior sd) too, or remove gain_walk");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 0.1; bias_walk = 1e-5;")),
+               "t.conf:16: sensors.LT103.bias_walk: random-walk terms need calibration.window "
+               "= 0 (a moving window of 600 blocks assumes every term constant): set "
+               "calibration.window = 0 and calibration.forgetting = 1 (or < 1 for extra fading "
+               "memory)");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 0.1; bias_walk = -1e-5;")),
+               "t.conf:16: sensors.LT103.bias_walk: out of range [0, 1e+10] (got -1e-05)");
+    EXPECT_OK(BASE(.s3 = S3(LT103 "bias = 0.1; bias_walk = 0.0; drift_walk = 0;")));
+    EXPECT_OK(BASE(.top = "calibration = { window = 0; forgetting = 1.0; };",
+                   .s3 = S3(LT103 "bias = 0.1; drift = 1e-6; bias_walk = 2e-5; "
+                                  "drift_walk = 3e-9;")));
+    const cfg_sensor *s = sensor("LT103");
+    CHECK(s && s->bias_walk == 2e-5 && s->drift_walk == 3e-9 && s->gain_walk == 0);
+}
+
 static void test_err_overlap(void)
 {
     EXPECT_ERR(BASE(.s3 = S3("link = \"plc1\"; address = 1; sigma = 1; "
@@ -1367,6 +1393,7 @@ int main(void)
     UNIT_RUN(test_err_duplicates);
     UNIT_RUN(test_err_references);
     UNIT_RUN(test_err_calibration_terms);
+    UNIT_RUN(test_walk_terms);
     UNIT_RUN(test_err_overlap);
     UNIT_RUN(test_err_lists_and_arrays);
     UNIT_RUN(test_err_syntax_and_files);
