@@ -147,8 +147,10 @@ static void test_static_no_allocation(void)
     CHECK(steps_allocations(&sc, 40, 1, 0, 0) == 0);
 }
 
-/* Large enough that Eigen switches to its blocked level-3 kernels. */
-static void test_large_model_no_allocation(void)
+/* Large enough that Eigen switches to its blocked level-3 kernels;
+ * walk: forgetting with a few random-walk terms (the collapse's LLT and
+ * triangular solves of m x m). */
+static void large_model(int walk)
 {
     enum { N = 8, K = 200 };
     static double A[N * N], Q[N * N], P0[N * N], cs[K], H[K][N];
@@ -175,6 +177,13 @@ static void test_large_model_no_allocation(void)
     m.P0 = P0;
     m.c_sigma = cs;
     m.window = 4;
+    static double cw[K];
+    if (walk) {
+        for (int s = 0; s < K; s++)
+            cw[s] = s % 50 == 7 ? 1e-4 : 0.0;
+        m.window = 0;
+        m.c_walk = cw;
+    }
     fkf *f = NULL;
     CHECK(fkf_create(&m, NULL, 0, &f) == FKF_OK);
     long total = 0;
@@ -193,8 +202,26 @@ static void test_large_model_no_allocation(void)
     counting = 0;
     total += allocations;
     CHECK(err == FKF_OK);
+    if (walk) {
+        counting = 1;
+        allocations = 0;
+        err = fkf_reopen(f, 3, 0.5);
+        counting = 0;
+        total += allocations;
+        CHECK(err == FKF_OK);
+    }
     fkf_destroy(f);
     CHECK(total == 0);
+}
+
+static void test_large_model_no_allocation(void)
+{
+    large_model(0);
+}
+
+static void test_large_walk_model_no_allocation(void)
+{
+    large_model(1);
 }
 
 int main(void)
@@ -205,5 +232,6 @@ int main(void)
     UNIT_RUN(test_static_no_allocation);
     UNIT_RUN(test_walk_no_allocation);
     UNIT_RUN(test_large_model_no_allocation);
+    UNIT_RUN(test_large_walk_model_no_allocation);
     return unit_summary("test_alloc_step");
 }

@@ -223,6 +223,52 @@ static void test_walk_steps_and_gaps(void)
     fkf_destroy(a);
 }
 
+/* The same with m = 200 (Eigen's blocked LLT and triangular solves in
+ * the collapse): under san, EIGEN_RUNTIME_NO_MALLOC aborts on a heap
+ * allocation. */
+static void test_large_walk_model(void)
+{
+    enum { N = 4, K = 200 };
+    static double A[N * N], Q[N * N], P0[N * N], cs[K], cw[K], H[K][N];
+    static fkf_term term[K];
+    static fkf_row rows[K];
+    for (int i = 0; i < N; i++) {
+        A[i * N + i] = 1;
+        Q[i * N + i] = 0.01;
+        P0[i * N + i] = 10;
+    }
+    for (int s = 0; s < K; s++) {
+        cs[s] = 1;
+        cw[s] = s % 40 == 9 ? 1e-4 : 0.0;
+        H[s][s % N] = 1;
+        term[s] = (fkf_term){.col = (uint32_t)s, .kind = FKF_TERM_LINEAR, .coef = 1};
+        rows[s] = (fkf_row){.sensor = (uint32_t)s, .sigma = 0.1, .h = H[s], .n_terms = s ? 1 : 0,
+                            .terms = &term[s]};
+    }
+    fkf_model m;
+    fkf_model_init(&m);
+    m.n_states = N;
+    m.n_cal = m.n_sensors = m.max_rows = K;
+    m.A = A;
+    m.Q = Q;
+    m.P0 = P0;
+    m.c_sigma = cs;
+    m.c_walk = cw;
+    fkf *f = NULL;
+    CHECK(fkf_create(&m, NULL, 0, &f) == FKF_OK);
+    int ok = 1;
+    for (int b = 0; b < 4 && ok; b++) {
+        for (int s = 0; s < K; s++)
+            rows[s].value = 0.01 * ((s * 7919 + b * 104729) % 17);
+        ok = fkf_step(f, rows, K, NULL) == FKF_OK;
+    }
+    ok = ok && fkf_forecast(f, 1000) == FKF_OK;
+    double sd[K];
+    ok = ok && fkf_get_cal_sd(f, sd) == FKF_OK && isfinite(sd[9]) && sd[9] > 0;
+    fkf_destroy(f);
+    CHECK(ok);
+}
+
 int main(void)
 {
     UNIT_RUN(test_pending_reopen_in_checkpoint);
@@ -230,5 +276,6 @@ int main(void)
     UNIT_RUN(test_reopen_refused);
     UNIT_RUN(test_failed_step_keeps_reopen);
     UNIT_RUN(test_walk_steps_and_gaps);
+    UNIT_RUN(test_large_walk_model);
     return unit_summary("test_walk");
 }
