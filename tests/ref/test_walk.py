@@ -366,3 +366,20 @@ def test_walk_nees_and_memory_comparison(fkf_run):
     assert lo <= wn <= hi, "walk model: wandering bias NEES %.2f outside [%.2f, %.2f]" % (wn, lo, hi)
     assert on > hi, "window model: wandering bias NEES %.2f inside the band?" % on
     assert wc < oc, "constant biases: walk model RMS %.4f not below window model %.4f" % (wc, oc)
+
+
+def test_walk_with_snooping(fkf_run):
+    """Data snooping re-solves a walking block (the collapsed prior is used
+    again for each solve): a gross error is rejected and the block equals
+    the augmented KF without that row."""
+    mod, blocks = walk_problem(70, WALKS["mixed"], T=20)
+    mod["snoop_threshold"] = 3.29
+    t_bad = 10
+    j_bad = next(j for j, r in enumerate(blocks[t_bad]) if r["terms"])
+    blocks[t_bad][j_bad] = dict(blocks[t_bad][j_bad], value=blocks[t_bad][j_bad]["value"] + 50.0)
+    out = fkf_run([(mod, blocks)], "snoop")[0]["blocks"]
+    assert out[t_bad]["rows"][j_bad, fr.ROW_COL["reason"]] == fr.ROW_OUTLIER
+    assert out[t_bad]["summary"]["rows_rejected"] == 1
+    clean = [b if t != t_bad else [r for j, r in enumerate(b) if j != j_bad]
+             for t, b in enumerate(blocks)]
+    check_against(out, fr.augmented_kf(mod, clean), "snooped")
