@@ -111,3 +111,24 @@ def test_wandering_bias_tracked_with_honest_sd(tmp_path):
                                         "(seed %d)" % (name, sd_walk, sd_win, SEED))
     # the window cannot be honest about the wandering bias
     assert np.sqrt(np.mean(zw ** 2)) > 1.5
+
+
+def test_check_prints_walking_terms(tmp_path):
+    """--check names each walking term with its intensity and the sd it
+    adds per block, hour, day and year (0.002 * sqrt(3600) = 0.12)."""
+    conf = tmp_path / "walk.conf"
+    conf.write_text(CONF.format(calibration="window = 0; forgetting = 1.0;",
+                                walk="bias_walk = 0.002;", sigma=SIGMA))
+    r = subprocess.run([pr.need(pr.FKFD), "-c", str(conf), "--check"], capture_output=True,
+                       text=True, timeout=TIMEOUT)
+    assert r.returncode == 0, r.stderr
+    assert ("  WAND.bias walks 0.002 per sqrt(s): sd +0.002 per block, +0.12 per hour, +0.588 "
+            "per day, +11.2 per year\n") in r.stdout, r.stdout
+    assert "C1.bias walks" not in r.stdout
+    # the same walk with the default moving window is refused where it is
+    conf.write_text(CONF.format(calibration="", walk="bias_walk = 0.002;", sigma=SIGMA))
+    r = subprocess.run([pr.need(pr.FKFD), "-c", str(conf), "--check"], capture_output=True,
+                       text=True, timeout=TIMEOUT)
+    assert r.returncode != 0
+    assert "%s:10: sensors.WAND.bias_walk: random-walk terms need calibration.window = 0" % conf \
+        in r.stderr, r.stderr
