@@ -169,12 +169,30 @@ static double row_FSF(const fkf_filter *f, uint32_t i, const MatMap &S)
     return s;
 }
 
+/* The prior's square-root information rows sqrt(w P_c0^-1) [I | c0]
+ * (diagonal: a staircase for tri_update) into G, m x (m + 1). */
+static void prior_rows(const fkf_filter *f, MatMap &G, double w)
+{
+    const uint32_t m = f->m;
+    G.setZero();
+    for (uint32_t j = 0; j < m; j++) {
+        const double d = std::sqrt(w * f->pc0inv[j]);
+        G(j, j) = d;
+        G(j, m) = d * f->c0[j];
+    }
+}
+
 /* Forgetting: [R | z] <- qr([sqrt(lambda) [R_D | z_D]; [G~ | y~]]) into Tn,
  * then the prior rows merged into a copy (Tt) for the solve:
  * c = R^-1 z, S = R^-1 R^-T.  Once terms walk (step_walk), [R_D | z_D]
  * is the whole information, prior included (or this block's collapsed
  * prior in Gp), so nothing is merged; the update's residual column is
- * then the block's innovation chi-square, returned in *nis. */
+ * then the block's innovation chi-square, returned in *nis.  There
+ * lambda < 1 forgets towards the prior (stabilised forgetting):
+ * I <- lambda I + (1 - lambda) P_c0^-1, which with constant terms is
+ * exactly the P_c0^-1 + sum lambda^k N of the constant filter, and keeps
+ * a direction no data reaches at its prior instead of letting its
+ * variance grow as lambda^-t. */
 static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
 {
     const uint32_t n = f->n, m = f->m;
@@ -188,6 +206,10 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
         Tn.leftCols(m) = sl * MatMap(f->sum.N, m, m);
         Tn.col(m) = sl * VecMap(f->zD, m);
     }
+    if (f->step_walk && f->forgetting < 1) {
+        prior_rows(f, Tt, 1 - f->forgetting); /* Tt as scratch */
+        tri_update(f->Tn, m, f->Tt, m, m, true, f->work);
+    }
     *nis = 0;
     if (p > n) {
         tri_update(f->Tn, m, &M(n, n), p, p - n, false, f->work);
@@ -195,12 +217,7 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
     }
     Tt = Tn;
     if (!f->step_walk) {
-        Gp.setZero();
-        for (uint32_t j = 0; j < m; j++) {
-            const double d = std::sqrt(f->pc0inv[j]);
-            Gp(j, j) = d;
-            Gp(j, m) = d * f->c0[j];
-        }
+        prior_rows(f, Gp, 1.0);
         tri_update(f->Tt, m, f->Gp, m, m, true, f->work);
     }
     const auto R = Tt.leftCols(m).triangularView<Upper>();

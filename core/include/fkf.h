@@ -216,10 +216,13 @@ int fkf_step(fkf *f, const fkf_row *rows, uint32_t n_rows, fkf_summary *summary)
  *   x <- x - D K c,  C <- C + D (Qc Pi^-1 S) D',  D <- D (I - K),
  * and the block's prior for c is N(c, Pi) (its square-root information
  * replaces prior plus past data), then the block is added as always.
- * From the first such block on, the forgetting factor scales that whole
- * information (the prior included: fading memory, P <- P / lambda); with
- * lambda = 1 the results equal the augmented filter to rounding.  With
- * every c_walk 0 and nothing reopened the filter runs exactly as without.
+ * From the first such block on, the forgetting factor forgets that whole
+ * information towards the prior (stabilised forgetting: information
+ * I <- lambda I + (1 - lambda) P_c0^-1, which for constant terms is the
+ * P_c0^-1 + sum lambda^k N of the filter without walks, and keeps a
+ * direction no data reaches at its prior); with lambda = 1 the results
+ * equal the augmented filter to rounding.  With every c_walk 0 and
+ * nothing reopened the filter runs exactly as without.
  *
  * fkf_reopen adds `variance` (> 0, finite) to term `col`'s variance once,
  * before the next fkf_step (or fkf_forecast): an impulse of process noise

@@ -232,10 +232,13 @@ def test_zero_walk_is_the_constant_filter(fkf_run, opt):
                 "block %d %s" % (t, key)
 
 
-def fading_kf(mod, blocks, lam):
-    """The documented walk mode with forgetting lambda < 1: the augmented
-    KF whose predicted calibration marginal is inflated by 1/lambda every
-    block, the states' conditional on c kept (s | c unchanged)."""
+def fading_kf(mod, blocks, lam, impulses=None):
+    """The documented walk mode with forgetting lambda < 1 (stabilised
+    forgetting): the augmented KF (walks and impulses as augmented_kf)
+    whose predicted calibration marginal N(c, P) becomes, every block, the
+    one with information lambda P^-1 + (1 - lambda) P_c0^-1 and information
+    mean lambda P^-1 c + (1 - lambda) P_c0^-1 c0 (it forgets towards the
+    prior), the states' conditional on c kept (s | c unchanged)."""
     n, m = mod["n"], mod["m"]
     A, Q, x0, P0, c0, Pc0 = fr._model_mats(mod)
     xa = np.concatenate([x0, c0])
@@ -243,16 +246,20 @@ def fading_kf(mod, blocks, lam):
     Pa[:n, :n], Pa[n:, n:] = P0, Pc0
     Phi = np.eye(n + m)
     Phi[:n, :n] = A
-    Qa = np.zeros((n + m, n + m))
-    Qa[:n, :n], Qa[n:, n:] = Q, np.diag(mod["c_walk"])
     out = []
-    for rows in blocks:
+    for t, rows in enumerate(blocks):
+        Qa = np.zeros((n + m, n + m))
+        Qa[:n, :n], Qa[n:, n:] = Q, np.diag(fr._walk_var(mod, t, impulses))
         xa = Phi @ xa
         Pa = Phi @ Pa @ Phi.T + Qa
         Pcc, Psc = Pa[n:, n:], Pa[:n, n:]
         D = -Psc @ np.linalg.inv(Pcc)
         Cc = Pa[:n, :n] - Psc @ np.linalg.solve(Pcc, Psc.T)
-        Pcc = Pcc / lam
+        Ic = lam * np.linalg.inv(Pcc) + (1 - lam) * np.linalg.inv(Pc0)
+        c_new = np.linalg.solve(Ic, lam * np.linalg.solve(Pcc, xa[n:])
+                                + (1 - lam) * np.linalg.solve(Pc0, c0))
+        xa = np.concatenate([xa[:n] - D @ (c_new - xa[n:]), c_new])
+        Pcc = np.linalg.inv(Ic)
         Pa = np.block([[Cc + D @ Pcc @ D.T, -D @ Pcc], [-Pcc @ D.T, Pcc]])
         if rows:
             H, F, z, sig = fr.block_arrays(rows, n, m)
@@ -269,12 +276,24 @@ def fading_kf(mod, blocks, lam):
 
 
 def test_walk_with_forgetting(fkf_run):
-    """lambda < 1 with walks: fading memory on the whole calibration
-    information, as documented in fkf.h."""
+    """lambda < 1 with walks: stabilised forgetting of the whole calibration
+    information, as documented in fkf.h.  With constant terms it is the
+    constant filter's forgetting (the prior is never forgotten): the same
+    reference equals fkfref.calibration there, so a reopen in a constant
+    filter with lambda < 1 continues that filter exactly."""
     mod, blocks = walk_problem(69, WALKS["mixed"], T=25)
     mod["forgetting"] = 0.95
     out = fkf_run([(mod, blocks)], "fading")[0]["blocks"]
     check_against(out, fading_kf(mod, blocks, 0.95), "fading")
+    cmod, cblocks = kal.make_problem(71, T=20, window=0, forgetting=0.9)
+    ref = fading_kf(cmod, cblocks, 0.9)
+    cal = fr.calibration(cmod, fr.bias_free(cmod, cblocks), forgetting=0.9)
+    for t in range(len(cblocks)):
+        fr.assert_close(ref[t]["cov_c"], cal[t]["S"], 1e-9, "reference check block %d" % t)
+        fr.assert_close(ref[t]["c"], cal[t]["c"], 1e-9, "reference check block %d" % t)
+    res = fkf_run([(cmod, cblocks[:5] + [fr.reopen(2, 0.4)] + cblocks[5:])], "fading_reopen")[0]
+    check_against(res["blocks"], fading_kf(cmod, cblocks, 0.9, {5: {2: 0.4}}),
+                  "fading after a reopen")
 
 
 # --------------------------------------------------------------------------

@@ -269,6 +269,42 @@ static void test_large_walk_model(void)
     CHECK(ok);
 }
 
+/* Forgetting (lambda < 1) with a walk on a plant where the common offset
+ * of two biased sensors (no reference) is never measured: that direction
+ * forgets towards its prior and stays there (sd about the prior's, 1),
+ * instead of its variance growing as lambda^-t (e^50 after 5000 blocks
+ * of lambda = 0.99). */
+static void test_unobservable_direction_stays_bounded(void)
+{
+    double Q = 0.01, P0 = 1.0, cs[2] = {1.0, 1.0}, cw[2] = {1e-4, 0.0}, h = 1.0;
+    fkf_term term[2] = {{.col = 0, .kind = FKF_TERM_LINEAR, .coef = 1},
+                        {.col = 1, .kind = FKF_TERM_LINEAR, .coef = 1}};
+    fkf_row rows[2] = {{.sensor = 0, .sigma = 0.1, .h = &h, .n_terms = 1, .terms = &term[0]},
+                       {.sensor = 1, .sigma = 0.1, .h = &h, .n_terms = 1, .terms = &term[1]}};
+    fkf_model m;
+    fkf_model_init(&m);
+    m.n_states = 1;
+    m.n_cal = m.n_sensors = m.max_rows = 2;
+    m.Q = &Q;
+    m.P0 = &P0;
+    m.c_sigma = cs;
+    m.c_walk = cw;
+    m.forgetting = 0.99;
+    fkf *f = NULL;
+    CHECK(fkf_create(&m, NULL, 0, &f) == FKF_OK);
+    int ok = 1;
+    for (int b = 0; b < 5000 && ok; b++) {
+        rows[0].value = 0.3 + 0.01 * (b % 7);
+        rows[1].value = -0.2 + 0.01 * (b % 5);
+        ok = fkf_step(f, rows, 2, NULL) == FKF_OK;
+    }
+    double sd[2] = {0, 0};
+    ok = ok && fkf_get_cal_sd(f, sd) == FKF_OK;
+    fkf_destroy(f);
+    CHECK(ok);
+    CHECK(sd[0] > 0.5 && sd[0] < 2 && sd[1] > 0.5 && sd[1] < 2);
+}
+
 int main(void)
 {
     UNIT_RUN(test_pending_reopen_in_checkpoint);
@@ -277,5 +313,6 @@ int main(void)
     UNIT_RUN(test_failed_step_keeps_reopen);
     UNIT_RUN(test_walk_steps_and_gaps);
     UNIT_RUN(test_large_walk_model);
+    UNIT_RUN(test_unobservable_direction_stays_bounded);
     return unit_summary("test_walk");
 }
