@@ -20,6 +20,10 @@ static const cfg_link_type link_types[] = {
 
 /* .order: the place in links[] / sensors[] among the engine's and the
  * other buses' keys (plant_keys.c) */
+/* A correction of a sample's stamp beyond this is a wrong unit (ms for
+ * s), not a device: no device answers a poll seconds after sampling. */
+#define MB_MAX_LATENCY 10.0
+
 static const cfg_key link_keys[] = {
     KEY_STRING("host", "127.0.0.1", CK_NONEMPTY, CK_AT(mb_link_cfg, host),
                "tcp only: address of the Modbus TCP server", .only = "tcp", .order = 30),
@@ -45,6 +49,10 @@ static const cfg_key link_keys[] = {
                 .order = 140),
     KEY_DERIVED("timeout", CK_FLOAT, "0.5*poll_period", 0.001, 60, 0, CK_AT(mb_link_cfg, timeout),
                 "response timeout, seconds (the default is at most 60)", .order = 150),
+    KEY_FLOAT("latency", 0, -MB_MAX_LATENCY, MB_MAX_LATENCY, 0, CK_AT(mb_link_cfg, latency),
+              "seconds subtracted from a sample's time stamp (the middle of its request-reply "
+              "exchange): > 0 for a device that samples before the middle, < 0 after",
+              .order = 155),
     KEY_INT("max_gap", 8, 0, 124, 0, CK_AT(mb_link_cfg, max_gap),
             "unused registers one coalesced read may span between sensors", .order = 170),
 };
@@ -171,6 +179,7 @@ static void describe_link(FILE *f, const cfg_link *l)
     else
         fprintf(f, "rtu %s %u %u%c%u", c->device, c->baud, c->data_bits, c->parity, c->stop_bits);
     fprintf(f, ", unit %u, poll %g s, timeout %g s", c->unit_id, c->poll_period, c->timeout);
+    if (c->latency != 0) fprintf(f, ", latency %+g s", c->latency);
 }
 
 static void describe_sensor(FILE *f, const cfg_sensor *s, const cfg_link *l)

@@ -27,6 +27,7 @@ typedef struct mb_link_cfg {
     uint8_t unit_id;
     double poll_period;        /* s */
     double timeout;            /* s, response timeout */
+    double latency;            /* s, subtracted from a sample's stamp */
     uint32_t max_gap;          /* registers a coalesced read may skip */
 } mb_link_cfg;
 

@@ -4,14 +4,15 @@
  *
  * Every poll_period, on an absolute CLOCK_MONOTONIC schedule, it issues
  * the link's planned reads and turns each good reply into one sample per
- * sensor, timestamped when the reply came in.  Errors are counted and
- * never stop the thread.  A late reply, or a request's own reply behind
- * a stale one, must not be read as the answer to the next request (the
- * link would stay one reply behind for good): on TCP a reply that came
- * after a timeout is thrown away before the next request, and after a bad
- * reply (a stale one's transaction id) the link waits, one response
- * timeout at most, for the request's own reply and throws it away
- * (mbfd_drain); a serial line, with no transaction id, waits so after a
+ * sensor, timestamped at the middle of its request-reply exchange (less
+ * the link's latency; sample_time), whose times it counts.  Errors are
+ * counted and never stop the thread.  A late reply, or a request's own
+ * reply behind a stale one, must not be read as the answer to the next
+ * request (the link would stay one reply behind for good): on TCP a reply
+ * that came after a timeout is thrown away before the next request, and
+ * after a bad reply (a stale one's transaction id) the link waits, one
+ * response timeout at most, for the request's own reply and throws it
+ * away (mbfd_drain); a serial line, with no transaction id, waits so after a
  * timeout too.  Exception replies are a live device saying no; anything
  * else drops the connection and reconnects with exponential backoff,
  * which only a reply resets (a plant that accepts connections and never
@@ -53,6 +54,7 @@ struct mb_link {
     const char *host;       /* the configuration's: it outlives us */
     uint16_t port;
     int64_t timeout_ns, byte_timeout_ns; /* libmodbus's, and a drain's */
+    int64_t latency_ns;     /* subtracted from a sample's stamp (sample_time) */
     const mb_request *timed_out; /* TCP: its reply may still come (poll_once) */
     int64_t timed_out_ns;        /* when it was sent */
     int ever_connected;     /* the first connect is not a reconnect */
@@ -117,10 +119,11 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
         return NULL;
     }
     if (!(c->poll_period > 0) || !(c->timeout > 0) || c->poll_period > 86400 ||
-        c->timeout > 3600) {
+        c->timeout > 3600 || !(c->latency >= -10 && c->latency <= 10)) {
         snprintf(err, err_size,
-                 "link %s: poll_period %g s must be in (0, 86400], timeout %g s in (0, 3600]",
-                 link->name, c->poll_period, c->timeout);
+                 "link %s: poll_period %g s must be in (0, 86400], timeout %g s in (0, 3600], "
+                 "latency %g s in [-10, 10]",
+                 link->name, c->poll_period, c->timeout, c->latency);
         return NULL;
     }
 
@@ -140,6 +143,7 @@ void *mb_init(const cfg_link *link, const cfg_sensor *const *sensors, uint32_t n
     l->port = c->port;
     l->type = (enum mb_link_type)link->bus_type;
     l->sink = sink;
+    l->latency_ns = (int64_t)(c->latency * NS_PER_S);
     l->period_ns = (int64_t)(c->poll_period * NS_PER_S);
     if (l->period_ns < 1000000) l->period_ns = 1000000;
     /* backoff starts at the poll period; a ceiling below it means "retry
@@ -260,6 +264,18 @@ static int link_up(struct mb_link *l, const atomic_int *stop)
     return 0;
 }
 
+/* When the values of an exchange from t_req (request about to be sent) to
+ * t_rep (reply read) were sampled: the device read them somewhere between,
+ * and with nothing known of where, the middle is off by at most half the
+ * exchange either way; the reply's own time would be late by all of the
+ * reply's way back and the device's time to answer (for a moving process,
+ * rate x that of bias against a bus that stamps on arrival, like CAN).
+ * The link's latency moves it for a device known to sample elsewhere. */
+static int64_t sample_time(const struct mb_link *l, int64_t t_req, int64_t t_rep)
+{
+    return t_req + (t_rep - t_req) / 2 - l->latency_ns;
+}
+
 static void deliver(struct mb_link *l, const mb_request *r, int64_t t_ns)
 {
     for (uint32_t k = 0; k < r->n_items; k++) {
@@ -344,9 +360,10 @@ static int poll_once(struct mb_link *l, const atomic_int *stop, int *any_reply, 
         int64_t t_ns = clock_mono_ns(), t_late = 0;
         if (rc == r->count) {
             link_count(&l->ctr.responses, 1);
+            link_count_exchange(&l->ctr, t_ns - t_req);
             *any_reply = 1;
             replied(l);
-            deliver(l, r, t_ns);
+            deliver(l, r, sample_time(l, t_req, t_ns));
             continue;
         }
         if (rc >= 0) e = EMBBADDATA; /* libmodbus checks the count; belt and braces */

@@ -15,5 +15,8 @@ void link_counters_get(const link_counters *c, link_stats *out)
     out->samples = atomic_load_explicit(&c->samples, memory_order_relaxed);
     out->dropped = atomic_load_explicit(&c->dropped, memory_order_relaxed);
     out->skipped = atomic_load_explicit(&c->skipped, memory_order_relaxed);
+    out->exchanges = atomic_load_explicit(&c->exchanges, memory_order_relaxed);
+    out->exchange_sum_ns = atomic_load_explicit(&c->exchange_sum_ns, memory_order_relaxed);
+    out->exchange_max_ns = atomic_load_explicit(&c->exchange_max_ns, memory_order_relaxed);
     out->connected = atomic_load_explicit(&c->connected, memory_order_relaxed);
 }

@@ -16,7 +16,7 @@
  * at zero what it has no events for. */
 typedef struct link_counters {
     _Atomic uint64_t requests, responses, timeouts, exceptions, bad_data, reconnects, samples,
-        dropped, skipped;
+        dropped, skipped, exchanges, exchange_sum_ns, exchange_max_ns;
     _Atomic uint32_t connected;
 } link_counters;
 
@@ -25,6 +25,17 @@ typedef struct link_counters {
 static inline void link_count(_Atomic uint64_t *c, uint64_t n)
 {
     atomic_fetch_add_explicit(c, n, memory_order_relaxed);
+}
+
+/* Driver thread: one exchange of ns nanoseconds (exchanges, its sum and
+ * its largest).  The maximum only its own thread raises: a plain store. */
+static inline void link_count_exchange(link_counters *c, int64_t ns)
+{
+    uint64_t d = ns > 0 ? (uint64_t)ns : 0;
+    link_count(&c->exchanges, 1);
+    link_count(&c->exchange_sum_ns, d);
+    if (d > atomic_load_explicit(&c->exchange_max_ns, memory_order_relaxed))
+        atomic_store_explicit(&c->exchange_max_ns, d, memory_order_relaxed);
 }
 
 /* Any thread: a copy of each counter (not one instant across them). */

@@ -22,6 +22,11 @@ typedef struct link_stats {
     uint64_t samples;       /* delivered to the sink */
     uint64_t dropped;       /* refused by the sink */
     uint64_t skipped;       /* poll cycles skipped: an earlier one overran */
+    /* request-reply exchanges that brought values (polled buses only):
+     * how many, and the sum and the largest of their times, request sent
+     * to reply read (a sample's stamp is the middle of its exchange) */
+    uint64_t exchanges;
+    uint64_t exchange_sum_ns, exchange_max_ns;
     uint32_t connected;     /* 1 while the link is up */
     uint32_t pad;
 } link_stats;

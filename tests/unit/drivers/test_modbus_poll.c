@@ -58,6 +58,10 @@ typedef struct tcp_server {
     int slow_ms;
     _Atomic int latency_ms; /* before every reply, as a real device takes */
     _Atomic int late_ms;    /* before the next reply only, instead */
+    /* the last request's arrival and the moment before its reply is
+     * written (CLOCK_MONOTONIC): the driver sent the request before the one
+     * and read the reply after the other */
+    _Atomic int64_t got_ns, sent_ns;
     pthread_t th;
     pthread_mutex_t lock; /* the mapping */
     modbus_mapping_t *map;
@@ -131,10 +135,12 @@ static void *tcp_server_main(void *p)
                 continue;
             }
             if (rc == 0 || mode == SRV_SILENT) continue;
+            atomic_store(&sv->got_ns, ds_mono_ns());
             if (mode == SRV_SLOW) ds_sleep_ms(sv->slow_ms);
             int late = atomic_exchange(&sv->late_ms, 0);
             ds_sleep_ms(late ? late : atomic_load(&sv->latency_ms));
             pthread_mutex_lock(&sv->lock);
+            atomic_store(&sv->sent_ns, ds_mono_ns());
             modbus_reply(ctx, q, rc, sv->map);
             pthread_mutex_unlock(&sv->lock);
         }
@@ -304,6 +310,7 @@ typedef struct plan_link {
     uint8_t unit;
     uint32_t baud;
     double period, timeout, reconnect_max;
+    double latency; /* written only if not 0 */
 } plan_link;
 
 typedef struct plan_sensor {
@@ -370,6 +377,7 @@ static fkfd_config *load_plant(void)
                    "    data_bits = 8; stop_bits = 1;", l->device, (unsigned)l->baud);
         else
             tp_put("type = \"tcp\"; host = \"127.0.0.1\"; port = %u;", (unsigned)l->port);
+        if (l->latency != 0) tp_put(" latency = %.17g;", l->latency);
         tp_put(" unit_id = %u;\n    poll_period = %.17g; timeout = %.17g; reconnect_max = %.17g;"
                " max_gap = 4; }%s\n",
                (unsigned)l->unit, l->period, l->timeout, l->reconnect_max,
@@ -473,6 +481,73 @@ static void test_samples_values_and_period(void)
     CHECK(d.final.samples == ds_sink.n);
     double span = (double)(last - first) / 1e9;
     CHECK(fabs(span - (double)(cycles - 1 + d.skipped) * 0.05) < 0.02);
+}
+
+/* A sample's stamp is the middle of its exchange, less the link's
+ * latency; the exchange is counted with its time.  The server answers one
+ * request (a poll period far longer than the test) after a known delay;
+ * the driver sent the request before the server had it and read the reply
+ * after the server sent it, so the stamp's exchange [t - x/2, t + x/2]
+ * (x: the exchange time the link counted) must enclose the server's
+ * [got, sent], whatever the machine's speed.  A stamp at the reply's
+ * arrival puts that window's start a half delay after the server had the
+ * request. */
+static void stamp_case(double latency)
+{
+    const int delay_ms = 120;
+    tcp_server sv;
+    CHECK(tcp_server_start(&sv) == 0);
+    fill_map(&sv);
+    atomic_store(&sv.latency_ms, delay_ms);
+    /* listening before the driver's first connect: the next one would
+     * come a poll period later */
+    int up = 0;
+    for (int i = 0; i < 300 && !up; i++) {
+        int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+        struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons(sv.port)};
+        a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+        up = fd >= 0 && connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+        if (fd >= 0) close(fd);
+        if (!up) ds_sleep_ms(10);
+    }
+    CHECK(up);
+    new_plant();
+    uint32_t link = add_link(sv.port, 100, 5, 100);
+    plant.l[link].latency = latency;
+    uint32_t s_f = add_sensor(link, 3, 100, MB_FLOAT32, WORD_ABCD, 1, 0);
+    fkfd_config *c = load_plant();
+    CHECK(c);
+    ds_reset(0);
+
+    drv_thread d;
+    CHECK(drv_start(&d, c, link) == 0);
+    WAIT_FOR(sink_count(s_f) >= 1, 5000);
+    link_stats k = counters(&d);
+    drv_stop(&d);
+    int64_t got = atomic_load(&sv.got_ns), sent = atomic_load(&sv.sent_ns);
+    tcp_server_stop(&sv);
+
+    CHECK(sink_count(s_f) == 1);
+    CHECK(k.exchanges == 1 && k.responses == 1);
+    if (sink_count(s_f) != 1) return;
+    CHECK(k.exchange_sum_ns == k.exchange_max_ns);
+    int64_t x = (int64_t)k.exchange_sum_ns;
+    CHECK(x >= (int64_t)delay_ms * 1000000 && sent - got >= (int64_t)delay_ms * 1000000);
+    int64_t t = ds_sink.s[0].t_ns + (int64_t)(latency * 1e9); /* the latency taken off */
+    /* 1 ns: x / 2 rounded down */
+    if (!(t - x / 2 <= got && t + x / 2 + 1 >= sent))
+        printf("    latency %g s: stamp %+.3f ms, exchange %.3f ms from the server's "
+               "request arrival (%.3f ms to its reply)\n",
+               latency, (double)(t - got) / 1e6, (double)x / 1e6, (double)(sent - got) / 1e6);
+    CHECK(t - x / 2 <= got);
+    CHECK(t + x / 2 + 1 >= sent);
+}
+
+static void test_stamp_middle_of_exchange(void)
+{
+    stamp_case(0);
+    stamp_case(0.04);
+    stamp_case(-0.25);
 }
 
 static void test_silent_server_times_out(void)
@@ -758,6 +833,11 @@ static void test_init_refuses_bad_links(void)
     mb_link_edit(&c->links[link])->poll_period = 0;
     CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
     CHECK(strstr(err, "poll_period") != NULL);
+    mb_link_edit(&c->links[link])->poll_period = 0.1;
+    mb_link_edit(&c->links[link])->latency = 11; /* the parse refuses it too */
+    CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
+    CHECK(strstr(err, "latency 11 s") != NULL);
+    mb_link_edit(&c->links[link])->latency = 0;
     mb_link_edit(&c->links[link])->poll_period = 0.1;
     mb_sensor_edit(&c->sensors[only])->function = 5;
     CHECK(tp_link_init(c, link, s, err, sizeof err) == NULL);
@@ -1185,6 +1265,7 @@ static void test_descriptors_past_fd_setsize(void)
 int main(void)
 {
     UNIT_RUN(test_samples_values_and_period);
+    UNIT_RUN(test_stamp_middle_of_exchange);
     UNIT_RUN(test_silent_server_times_out);
     UNIT_RUN(test_server_gone_and_back);
     UNIT_RUN(test_exception_counted);
