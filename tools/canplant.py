@@ -156,7 +156,8 @@ class Plant:
         for name, st in desc.get("states", {}).items():
             self.states[name] = dict(mean=st.get("mean", 0.0), amplitude=st.get("amplitude", 0.0),
                                      period=st.get("period", 60.0), walk_sd=st.get("walk", 0.0),
-                                     walk=0.0, value=st.get("mean", 0.0))
+                                     rate=st.get("rate", 0.0), walk=0.0,
+                                     value=st.get("mean", 0.0))
         self.sensors = desc["sensors"]
         for s in self.sensors:
             for st in s.get("measures", {}):
@@ -172,7 +173,8 @@ class Plant:
             for st in self.states.values():
                 st["walk"] += st["walk_sd"] * math.sqrt(TICK) * self.rng.gauss(0.0, 1.0)
         for st in self.states.values():
-            st["value"] = (st["mean"] + st["amplitude"] * math.sin(2 * math.pi * t / st["period"])
+            st["value"] = (st["mean"] + st["rate"] * t
+                           + st["amplitude"] * math.sin(2 * math.pi * t / st["period"])
                            + st["walk"])
         self.now = t
 

@@ -5,6 +5,7 @@
  *   plantsim -c FKFD.conf -p PLANT.conf [--seed N] [--truth FILE]
  *            [--duration SECONDS] [--rtu-device LINK=PATH]...
  *            [--fault NAME:MODE:START:END[:ARG[:PROB]]]...
+ *            [--path-delay LINK=SECONDS]...
  *
  * FKFD.conf gives the links and sensors (where each value sits and how it
  * is scaled); PLANT.conf the truth (format: conf/demo-plant.conf).  A tick
@@ -15,7 +16,10 @@
  * points the link's device path at it.  --fault adds a fault window (the
  * plant file's `faults` and `failure`, conf/demo-plant.conf): a link
  * that stops answering, answers exceptions, garbage or slowly, or a
- * sensor stuck, NaN, at a value or spiking.  Logs go to stderr; SIGTERM,
+ * sensor stuck, NaN, at a value or spiking.  --path-delay puts a
+ * transport delay on a link (a gateway): each request reaches the device
+ * SECONDS/2 after it came, the device reads its registers then, the reply
+ * takes SECONDS/2 more (plant_serve.c, delayed_reply).  Logs go to stderr; SIGTERM,
  * SIGINT or the end of --duration stop it cleanly (exit 0).
  *
  * This folder is the program: main.c (options, start-up, shutdown), the
@@ -39,7 +43,8 @@ static void usage(void)
 {
     fprintf(stderr, "usage: plantsim -c FKFD.conf -p PLANT.conf [--seed N] [--truth FILE] "
                     "[--duration SECONDS] [--rtu-device LINK=PATH]... "
-                    "[--fault NAME:MODE:START:END[:ARG[:PROB]]]...\n"
+                    "[--fault NAME:MODE:START:END[:ARG[:PROB]]]... "
+                    "[--path-delay LINK=SECONDS]...\n"
                     "  link modes: stop, exception[:CODE], garbage, slow[:DELAY]\n"
                     "  sensor modes: stuck, nan, value:VALUE, spike:SIZE[:PROB]\n");
 }
@@ -58,6 +63,20 @@ static int rtu_device_arg(plant *p, const char *arg)
     return 0;
 }
 
+/* --path-delay LINK=SECONDS, SECONDS in (0, 10] */
+static int path_delay_arg(plant *p, const char *arg)
+{
+    const char *eq = strchr(arg, '=');
+    char name[CFG_NAME_MAX], *end;
+    if (!eq || eq == arg || (size_t)(eq - arg) >= sizeof name || !eq[1]) return -1;
+    snprintf(name, sizeof name, "%.*s", (int)(eq - arg), arg);
+    int k = config_link_index(p->cfg, name);
+    double d = strtod(eq + 1, &end);
+    if (k < 0 || *end || !(d > 0 && d <= 10)) return -1;
+    p->links[k].path_delay = d;
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     static const struct option opts[] = {{"config", required_argument, 0, 'c'},
@@ -67,16 +86,17 @@ int main(int argc, char **argv)
                                          {"duration", required_argument, 0, 'd'},
                                          {"rtu-device", required_argument, 0, 'r'},
                                          {"fault", required_argument, 0, 'f'},
+                                         {"path-delay", required_argument, 0, 'D'},
                                          {"help", no_argument, 0, 'h'},
                                          {0, 0, 0, 0}};
     const char *conf = NULL, *plant_file = NULL, *truth = NULL;
-    const char *rtu_args[CFG_MAX_LINKS], *fault_args[64];
-    int n_rtu = 0, n_fault = 0, have_seed = 0, o;
+    const char *rtu_args[CFG_MAX_LINKS], *fault_args[64], *delay_args[CFG_MAX_LINKS];
+    int n_rtu = 0, n_fault = 0, n_delay = 0, have_seed = 0, o;
     uint64_t seed = 0;
     double duration = 0;
     char *end;
 
-    while ((o = getopt_long(argc, argv, "c:p:s:t:d:r:f:h", opts, NULL)) != -1) {
+    while ((o = getopt_long(argc, argv, "c:p:s:t:d:r:f:D:h", opts, NULL)) != -1) {
         switch (o) {
         case 'c': conf = optarg; break;
         case 'p': plant_file = optarg; break;
@@ -107,6 +127,10 @@ int main(int argc, char **argv)
                 return 2;
             }
             fault_args[n_fault++] = optarg;
+            break;
+        case 'D':
+            if (n_delay == CFG_MAX_LINKS) return 2;
+            delay_args[n_delay++] = optarg;
             break;
         case 'h': usage(); return 0;
         default: usage(); return 2;
@@ -146,6 +170,13 @@ int main(int argc, char **argv)
     for (int i = 0; i < n_rtu; i++) {
         if (rtu_device_arg(&p, rtu_args[i]) < 0) {
             fprintf(stderr, "plantsim: --rtu-device %s: want RTU_LINK=PATH\n", rtu_args[i]);
+            return 2;
+        }
+    }
+    for (int i = 0; i < n_delay; i++) {
+        if (path_delay_arg(&p, delay_args[i]) < 0) {
+            fprintf(stderr, "plantsim: --path-delay %s: want LINK=SECONDS, a link of the "
+                            "configuration and 0 < SECONDS <= 10\n", delay_args[i]);
             return 2;
         }
     }

@@ -46,9 +46,10 @@ typedef struct plant_fault {
     double arg;        /* exception code, or delay (s) */
 } plant_fault;
 
-/* mean + amplitude sin(2 pi t / period) + a random walk */
+/* mean + rate t + amplitude sin(2 pi t / period) + a random walk */
 typedef struct plant_state {
     double mean, amplitude, period, walk_sd; /* walk_sd: per sqrt(s) */
+    double rate;                             /* a ramp, per s */
     double walk, value;
 } plant_state;
 
@@ -75,6 +76,7 @@ typedef struct plant_link {
     unsigned n_faults;
     unsigned garbage_kind;                /* the next malformed reply's kind */
     char rtu_device[CFG_PATH_MAX];        /* our end of a pty pair; "" = make one */
+    double path_delay;                    /* s, --path-delay: half each way */
     pthread_mutex_t lock;                 /* the maps: ticks write, replies read */
     modbus_mapping_t *map[256];           /* per unit id; NULL: not answered */
     /* TCP: the listener; RTU: our end of the line */

@@ -88,7 +88,7 @@ static const char *pc_name(pc_ctx *c, const config_setting_t *e, const char *lis
 
 static int pc_states(pc_ctx *c, plant *p, const config_setting_t *list)
 {
-    static const char *const keys[] = {"name", "mean", "amplitude", "period", "walk", NULL};
+    static const char *const keys[] = {"name", "mean", "amplitude", "period", "walk", "rate", NULL};
     uint8_t seen[CFG_MAX_STATES] = {0};
     for (int i = 0; i < config_setting_length(list); i++) {
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
@@ -101,7 +101,8 @@ static int pc_states(pc_ctx *c, plant *p, const config_setting_t *list)
         if (pc_known(c, e, n, keys) < 0 || pc_num(c, e, n, "mean", -1e12, 1e12, &s->mean) < 0 ||
             pc_num(c, e, n, "amplitude", -1e12, 1e12, &s->amplitude) < 0 ||
             pc_num(c, e, n, "period", 0.01, 1e9, &s->period) < 0 ||
-            pc_num(c, e, n, "walk", 0, 1e12, &s->walk_sd) < 0)
+            pc_num(c, e, n, "walk", 0, 1e12, &s->walk_sd) < 0 ||
+            pc_num(c, e, n, "rate", -1e12, 1e12, &s->rate) < 0)
             return -1;
     }
     return 0;

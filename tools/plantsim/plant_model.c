@@ -1,7 +1,7 @@
 /*
  * plant_model.c - the truth, one 10 ms tick at a time.
  *
- *   state_j(t)  = mean + amplitude sin(2 pi t / period) + walk_j(t)
+ *   state_j(t)  = mean + rate t + amplitude sin(2 pi t / period) + walk_j(t)
  *   true_i(t)   = (1 + gain) h_i' state(t) + bias + drift t
  *   reading_i   = true_i + noise sd N(0,1) [+ or - spike_size, with
  *                 probability spike_prob] ; the failure value while failing
@@ -94,7 +94,8 @@ void plant_step(plant *p)
         plant_state *s = &p->states[j];
         double n = normal(p);
         if (p->tick > 0) s->walk += s->walk_sd * sqrt(PLANT_DT) * n;
-        s->value = s->mean + s->amplitude * sin(2.0 * M_PI * t / s->period) + s->walk;
+        s->value = s->mean + s->rate * t + s->amplitude * sin(2.0 * M_PI * t / s->period) +
+                   s->walk;
     }
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *c = &cfg->sensors[i];

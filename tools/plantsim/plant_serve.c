@@ -219,6 +219,31 @@ static void slow_wait(plant *p, double s)
         nap_ms(ms < 10 ? ms : 10);
 }
 
+/* A link with a transport delay (--path-delay D: a gateway, a radio
+ * link): the request reaches the device D/2 after it came, the device
+ * reads its registers then, and the reply takes D/2 more.  So the values
+ * are those of the exchange's middle, as fkfd stamps them, and a stamp at
+ * the reply's arrival would be D/2 late.  The registers are copied at the
+ * middle and replied from the copy. */
+static void delayed_reply(plant *p, plant_link *l, modbus_t *ctx, const uint8_t *q, int len,
+                          modbus_mapping_t *m)
+{
+    slow_wait(p, l->path_delay / 2);
+    modbus_mapping_t view = *m;
+    size_t nh = (size_t)m->nb_registers, ni = (size_t)m->nb_input_registers;
+    uint16_t *regs = malloc((nh + ni + 1) * sizeof *regs); /* a test tool: a reply's worth */
+    if (!regs) return;
+    pthread_mutex_lock(&l->lock);
+    memcpy(regs, m->tab_registers, nh * sizeof *regs);
+    memcpy(regs + nh, m->tab_input_registers, ni * sizeof *regs);
+    pthread_mutex_unlock(&l->lock);
+    view.tab_registers = regs;
+    view.tab_input_registers = regs + nh;
+    slow_wait(p, l->path_delay / 2);
+    modbus_reply(ctx, q, len, &view);
+    free(regs);
+}
+
 /* One request: unit ids we do not have stay silent, like an absent
  * device; a link in a fault window answers as that fault does. */
 static void answer(plant *p, uint32_t link, modbus_t *ctx, const uint8_t *q, int len, int hdr)
@@ -237,6 +262,10 @@ static void answer(plant *p, uint32_t link, modbus_t *ctx, const uint8_t *q, int
     }
     if ((q[hdr] == 3 || q[hdr] == 4) && f == PLANT_LF_GARBAGE) {
         send_garbage(l, ctx, q, hdr);
+        return;
+    }
+    if (l->path_delay > 0 && (q[hdr] == 3 || q[hdr] == 4)) {
+        delayed_reply(p, l, ctx, q, len, m);
         return;
     }
     pthread_mutex_lock(&l->lock);
