@@ -243,6 +243,122 @@ def scenario_mixed(sc, seconds=16.0):
     sc.f["canplant_rc"] = cp.stop()
 
 
+# ---- b2. a ramp, Modbus replies delayed: the time stamps (issue 11, point 5) ----
+
+# The level rises at RAMP_RATE; plantsim's link a has a transport delay of
+# RAMP_DELAY (--path-delay: the device reads its registers half-way, the
+# reply takes the other half).  fkfd stamps a Modbus sample at the middle
+# of its exchange, the CAN driver at the kernel's receive time.  The
+# relative bias L1 - C1 must come out right within 3 sd; a stamp at the
+# reply's arrival is RAMP_DELAY / 2 late, rate x that of bias.  A second
+# fkfd, on the same plant, runs with latency = -RAMP_DELAY / 2, which
+# puts its stamps back at the reply's arrival: the bias it shows is what
+# the old stamping gave.  grace covers half an exchange (a sample is
+# stamped that long before it arrives).
+#
+# A sample is a row of its block, wherever in the block it was taken: a
+# sensor read at a fixed phase of the block would carry rate x that phase
+# as a bias of its own, stamps right or not.  So the poll period (0.23 s)
+# and the CAN period (0.093 s) are not multiples of the block (0.1 s):
+# every phase comes in turn, and only the stamps' error is left.
+# plantsim serves the last 10 ms tick, on average 5 ms before it is read:
+# that is a device sampling before the middle, which latency = 0.005 says
+# (the key's own use).  The level's process noise is large, so that the
+# ramp is followed block by block and not filtered (a lagging state
+# leaks into the biases, README).
+RAMP_RATE = 0.2      # m/s
+RAMP_DELAY = 0.1     # s, request and reply together
+RAMP_TICK_AGE = 0.005
+RAMP_SECONDS = 16.0
+RAMP_STATE = ('{ name = "level"; unit = "m"; initial = 2.0; initial_sigma = 1.0; '
+              'process_noise = 2.0; }')
+RAMP_MODBUS = [fkfdrun.SENSOR_L0, """{ name = "L1"; link = "a"; address = 2; sigma = 0.01;
+    measures = { level = 1.0; }; bias = 0.2; }"""]
+RAMP_SENSORS = RAMP_MODBUS + [
+    """{ name = "C1"; link = "bus0"; can_id = 0x181; extended = false; start_bit = 0; length = 16;
+    byte_order = "intel"; signed = false; scale = 0.001; offset = 0.0; period = 0.1;
+    sigma = 0.01; measures = { level = 1.0; }; bias = 0.2; }"""]
+RAMP_PLANT = fkfdrun.plant_text(
+    ['{ name = "level"; mean = 2.0; rate = %r; walk = 0.0; }' % RAMP_RATE],
+    ['{ name = "L1"; bias = 0.05; }'])
+RAMP_CAN = {
+    "states": {"level": {"mean": 2.0, "rate": RAMP_RATE, "walk": 0.0}},
+    "sensors": [
+        {"name": "C1", "can_id": 0x181, "dlc": 8, "start_bit": 0, "length": 16,
+         "byte_order": "intel", "signed": False, "scale": 0.001, "period": 0.093,
+         "measures": {"level": 1.0}, "bias": 0.08, "noise": 0.01}],
+}
+
+
+def ramp_link(port, latency):
+    return ('{ name = "a"; type = "tcp"; port = %d; poll_period = 0.23; timeout = 0.5;\n'
+            '     reconnect_max = 0.5; latency = %r; }' % (port, latency))
+
+
+def ramp_run(sc, name, conf, port, seconds):
+    """One fkfd on conf for `seconds`: its last block's biases."""
+    daemon = sc.stack.start(name, [pr.need(sc.stack.fkfd_bin), "-c", conf])
+    daemon.wait_up(lambda: pr.port_open(port), name, 15)
+    reader = fkfdrun.reader_for(sc.stack.fkfd_bin, conf, port)
+    fkfdrun.wait_blocks(reader, 1)
+    end = time.monotonic() + seconds
+    last = None
+    while time.monotonic() < end:
+        time.sleep(0.5)
+        last = reader.read_snapshot()
+    reader.close()
+    r = {"block": last["block"], "rc": daemon.stop()}
+    for s in ("L1", "C1"):
+        r[s] = (last["sensor.%s.bias" % s], last["sensor.%s.bias.sd" % s])
+    r["status"] = {s: last["sensor.%s.status" % s] for s in ("L0", "L1", "C1")}
+    r["late"] = last["samples.late"]
+    return r
+
+
+def scenario_ramp(sc):
+    pa, ps, pr2 = pr.free_ports(3)
+    more = ["grace = 0.09;"]
+    confs = {}
+    for name, latency, port in (("mid", RAMP_TICK_AGE, ps),
+                                ("reply", RAMP_TICK_AGE - RAMP_DELAY / 2, pr2)):
+        confs[name] = sc.write("ramp-%s.conf" % name, fkfdrun.config_text(
+            [RAMP_STATE], [ramp_link(pa, latency), CAN_LINK % "false"], RAMP_SENSORS,
+            port, more=more))
+    plant = sc.write("ramp-plant.conf", RAMP_PLANT)
+    can_json = sc.write("ramp-can.json", json.dumps(RAMP_CAN))
+    modbus_only = sc.write("ramp-modbus.conf", fkfdrun.config_text(
+        [RAMP_STATE], [ramp_link(pa, 0.0)], RAMP_MODBUS, ps, more=more))
+    sim = sc.stack.serve_plant(modbus_only, plant, (pa,), timeout=15,
+                               extra=["--path-delay", "a=%r" % RAMP_DELAY])
+    pr.wait_for(lambda: os.path.exists(sim.truth) and os.path.getsize(sim.truth) > 40,
+                "plantsim's truth", 10)
+    can_truth = os.path.join(sc.out, "can-truth.csv")
+    cp = sc.canplant(can_json, extra=["--seed", "3", "--truth", can_truth,
+                                      "--t0-from", sim.truth])
+    sc.f["rate"], sc.f["delay"] = RAMP_RATE, RAMP_DELAY
+    # one after the other: plantsim's link answers one request at a time
+    for name in ("mid", "reply"):
+        sc.f[name] = ramp_run(sc, "fkfd-" + name, confs[name],
+                              ps if name == "mid" else pr2, RAMP_SECONDS)
+    sc.f["canplant_rc"] = cp.stop()
+    truth = pr.read_truth(sim.truth)
+    truth.update(pr.read_truth(can_truth))
+    sc.f["true_bias"] = {s: truth["bias.%s" % s][-1][1] for s in ("L1", "C1")}
+    # how far the simulators' states differ at the same CLOCK_MONOTONIC (the
+    # truth files' mono column): a clock offset between them looks like a
+    # bias of C1 as well (rate x offset)
+    import csv
+    import numpy as np
+
+    def mono_rows(path):
+        with open(path) as f:
+            return np.array([(float(r["mono"]), float(r["value"])) for r in csv.DictReader(f)
+                             if r["name"] == "state.level"])
+    m, c = mono_rows(sim.truth), mono_rows(can_truth)
+    c = c[(c[:, 0] > m[0, 0]) & (c[:, 0] < m[-1, 0])]
+    sc.f["state_offset"] = float(np.mean(c[:, 1] - np.interp(c[:, 0], m[:, 0], m[:, 1])))
+
+
 # ---- c. interface down/up and deleted/re-created ----
 
 IFACE_SENSORS = [
@@ -565,6 +681,7 @@ SCENARIOS = {
     "canplant_frames": scenario_canplant_frames,
     "decode": scenario_decode,
     "mixed": scenario_mixed,
+    "ramp": scenario_ramp,
     "iface": scenario_iface,
     "burst": scenario_burst,
     "busoff": scenario_busoff,
