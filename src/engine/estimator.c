@@ -16,6 +16,7 @@ typedef struct sensor_track {
     double last_drift_t;     /* the drift term's time of that sample's row */
     int have_value;
     uint64_t samples, rejected_range;
+    double range_value;      /* the block's last out-of-range sample */
 } sensor_track;
 
 struct estimator {
@@ -310,6 +311,7 @@ static uint32_t build_rows(estimator *e, const asm_block *b, double t)
         tr->samples++;
         if (!isfinite(smp->value) || smp->value < s->range_min || smp->value > s->range_max) {
             tr->rejected_range++;
+            tr->range_value = smp->value;
             e->row_flags[smp->sensor] |= SENSOR_OUT_OF_RANGE;
             continue;
         }
@@ -405,6 +407,7 @@ static void failed_block(estimator *e, const asm_block *b, uint32_t r, double wa
         o->status = e->row_flags[i] | age_bits(e, i, t_end_ns, o->rows);
         o->samples = tr->samples;
         o->rejected_range = tr->rejected_range;
+        o->range_value = tr->range_value;
     }
 }
 
@@ -476,6 +479,7 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
         o->status = st | age_bits(e, i, t_end_ns, o->rows);
         o->samples = tr->samples;
         o->rejected_range = tr->rejected_range;
+        o->range_value = tr->range_value;
         o->rejected_outlier = e->sres[i].rows_rejected;
     }
     return 0;

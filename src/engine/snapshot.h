@@ -44,6 +44,8 @@ typedef struct snap_sensor {
     uint64_t samples;           /* totals since start */
     uint64_t rejected_range;
     uint64_t rejected_outlier;
+    double range_value;         /* with SENSOR_OUT_OF_RANGE: the last such
+                                   sample of the block (NaN if not finite) */
 } snap_sensor;
 
 /* A block's status beyond the core's (enum fkf_status, 0..3): the core

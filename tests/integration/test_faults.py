@@ -364,14 +364,35 @@ def test_sensor_fault_on_lcm(modbus, name, capsys):
     assert h1["global"][key] - h0["global"][key] >= 5
 
 
+NUM = r"-?(?:\d+(?:\.\d*)?(?:e[-+]?\d+)?|nan|inf)"
+U = r"(?: \S+)?"   # the sensor's unit, if it has one
+# (entering, leaving) of each fault, with its figures (src/outputs/journal)
+SENSOR_LINES = {
+    "stuck": (r"faulty \(rejected \d+ blocks in a row; w = %s, value %s%s\)" % (NUM, NUM, U),
+              r"used again after \d+ blocks? \(w = %s, value %s%s\)" % (NUM, NUM, U)),
+    "spike": (r"rejected \(w = %s, value %s%s\)" % (NUM, NUM, U),
+              r"used again after \d+ blocks? \(w = %s, value %s%s\)" % (NUM, NUM, U)),
+    "nan": (r"out of range \(value nan(: not finite|, plausible \[%s, %s\]%s)\)" % (NUM, NUM, U),
+            r"back in range after \d+ blocks? \(value %s%s\)" % (NUM, U)),
+    "range": (r"out of range \(value %s%s, plausible \[0, 10\]%s\)" % (NUM, U, U),
+              r"back in range after \d+ blocks? \(value %s%s\)" % (NUM, U)),
+}
+
+
 @pytest.mark.parametrize("name", SENSORS, ids=[fs.SENSOR_FAULTS[n] for n in SENSORS])
 def test_sensor_fault_in_journal(modbus, name):
-    """A line when the status changes, in words (src/outputs/journal)."""
+    """Issue 11, point 7: the fault's state entered and left, each in a
+    line naming the sensor with its figures (w, value, the plausible
+    range), said once (src/outputs/journal)."""
     lines = journal_lines(modbus, name)
-    words = {"stuck": "faulty", "spike": "rejected", "nan": "out of range",
-             "range": "out of range"}[fs.SENSOR_FAULTS[name]]
-    assert any("->" in ln and words in ln for ln in lines), \
-        "nothing in the journal about sensor %s being %s: %s" % (name, words, lines)
+    enter, leave = SENSOR_LINES[fs.SENSOR_FAULTS[name]]
+    entered = [ln for ln in lines if re.search(r"sensor %s: (.*; )?%s" % (name, enter), ln)]
+    left = [ln for ln in lines if re.search(r"sensor %s: (.*; )?%s" % (name, leave), ln)]
+    assert entered, "the journal does not say, with figures, that %s went %s: %s" % (
+        name, fs.SENSOR_FAULTS[name], lines)
+    assert left, "the journal does not say that %s came back: %s" % (name, lines)
+    if fs.SENSOR_FAULTS[name] != "spike":   # a spike is rejected now and then
+        assert len(entered) == 1, entered
 
 
 # ---- overload: the queue fills ----

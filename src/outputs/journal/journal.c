@@ -6,13 +6,22 @@
 #include "log.h"
 
 #include <inttypes.h>
+#include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
-/* The bits said; SENSOR_NO_DATA is not (journal.h). */
-#define WATCHED (SENSOR_STALE | SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_OUT_OF_RANGE)
+/* The states said, entering and leaving; SENSOR_NO_DATA is not
+ * (journal.h). */
+#define WATCHED (SENSOR_STALE | SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_OUT_OF_RANGE | \
+                 SENSOR_SUBSTITUTED)
+/* One-block events: said in the block they are set in. */
+#define EVENTS (SENSOR_READMITTED | SENSOR_STEP)
+/* Out of the estimate: rejected, or faulty (which is rejected for long). */
+#define OUT (SENSOR_REJECTED | SENSOR_FAULTY)
 /* Bits that mean trouble beyond one rejected row: said as a warning. */
-#define TROUBLE (SENSOR_STALE | SENSOR_FAULTY | SENSOR_OUT_OF_RANGE)
+#define TROUBLE (SENSOR_STALE | SENSOR_FAULTY | SENSOR_OUT_OF_RANGE | SENSOR_STEP)
 
 /* One sensor's, link's or the clock's lines: at most JW_BURST in a
  * window of JW_INTERVAL_S that opens with its first line; what comes
@@ -62,7 +71,10 @@ static void limit_said(limit *l)
 typedef struct jw_sensor {
     uint32_t status;    /* watched bits as last seen */
     uint32_t seen;      /* bits set in the changes not said */
-    uint32_t said;      /* trouble bits said in this window */
+    uint32_t said;      /* states entered and events said in this window */
+    /* when each state began: block index (stale: block time) */
+    int64_t out_since, range_since, subst_since;
+    double stale_since;
     limit lim;
 } jw_sensor;
 
@@ -118,6 +130,9 @@ const char *jw_status_words(uint32_t status, char *buf, size_t size)
         {SENSOR_REJECTED, "rejected as an outlier"},
         {SENSOR_FAULTY, "faulty (rejected block after block)"},
         {SENSOR_OUT_OF_RANGE, "out of range (implausible or not finite)"},
+        {SENSOR_SUBSTITUTED, "substituted (the estimate served)"},
+        {SENSOR_READMITTED, "re-admitted"},
+        {SENSOR_STEP, "step in its bias"},
     };
     size_t n = 0;
     buf[0] = '\0';
@@ -126,7 +141,7 @@ const char *jw_status_words(uint32_t status, char *buf, size_t size)
             int m = snprintf(buf + n, size - n, "%s%s", n ? ", " : "", bits[i].words);
             n += m > 0 ? (size_t)m : 0;
         }
-    if (!(status & WATCHED))
+    if (!(status & (WATCHED | EVENTS)))
         snprintf(buf, size, "ok");
     return buf;
 }
@@ -172,45 +187,159 @@ uint64_t jw_clock(jw *w, int64_t offset_ns, double t_s)
 
 /* ---- sensors ---- */
 
-static void sensor_block(jw *w, uint32_t j, uint32_t status, double t)
+/* A line being put together in a fixed buffer: clauses joined by "; ". */
+typedef struct line {
+    char text[768];
+    size_t n;
+} line;
+
+static void clause(line *l, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void clause(line *l, const char *fmt, ...)
+{
+    if (l->n + 3 >= sizeof l->text)
+        return;
+    if (l->n) {
+        memcpy(l->text + l->n, "; ", 3);
+        l->n += 2;
+    }
+    va_list ap;
+    va_start(ap, fmt);
+    int m = vsnprintf(l->text + l->n, sizeof l->text - l->n, fmt, ap);
+    va_end(ap);
+    if (m > 0)
+        l->n += (size_t)m < sizeof l->text - l->n ? (size_t)m : sizeof l->text - l->n - 1;
+}
+
+/* "81.2 degC", "nan" */
+static const char *quantity(double v, const cfg_sensor *c, char *buf, size_t size)
+{
+    int unit = c->unit[0] && isfinite(v);
+    snprintf(buf, size, "%.6g%s%s", v, unit ? " " : "", unit ? c->unit : "");
+    return buf;
+}
+
+/* "1 block", "12 blocks" */
+static const char *blocks(int64_t k, char *buf, size_t size)
+{
+    snprintf(buf, size, "%" PRId64 " block%s", k, k == 1 ? "" : "s");
+    return buf;
+}
+
+/* The plausible range, if one was configured (the default is all finite
+ * values). */
+static int has_range(const cfg_sensor *c)
+{
+    return c->range_min > -1e30 || c->range_max < 1e30;
+}
+
+/* What changed in one block, as clauses: the states entered, the states
+ * left, then the block's own events. */
+static void sensor_clauses(line *l, const cfg_sensor *c, const jw_sensor *s, uint32_t now,
+                           const snap_sensor *v, const fkfd_snapshot *snap, uint32_t fault_blocks)
+{
+    uint32_t on = now & ~s->status, off = s->status & ~now;
+    char val[64], sv[64], n[32];
+    quantity(v->raw, c, val, sizeof val);
+    if (on & SENSOR_STALE)
+        clause(l, "stale (no sample for %g s, last value %s)", c->stale_after, val);
+    if (on & SENSOR_OUT_OF_RANGE) {
+        quantity(v->range_value, c, sv, sizeof sv);
+        if (has_range(c) && isfinite(v->range_value))
+            clause(l, "out of range (value %s, plausible [%g, %g]%s%s)", sv, c->range_min,
+                   c->range_max, c->unit[0] ? " " : "", c->unit);
+        else
+            clause(l, "out of range (value %s: not finite)", sv);
+    }
+    if (on & SENSOR_FAULTY)
+        clause(l, "faulty (rejected %u blocks in a row; w = %.1f, value %s)", fault_blocks,
+               v->w, val);
+    else if (on & SENSOR_REJECTED)
+        clause(l, "rejected (w = %.1f, value %s)", v->w, val);
+    if (on & SENSOR_SUBSTITUTED)
+        clause(l, "substituted (served %s +- %.3g, the estimate from the other sensors)",
+               quantity(v->corrected, c, sv, sizeof sv), v->corrected_sd);
+
+    if (off & SENSOR_STALE)
+        clause(l, "samples again after %.1f s stale (value %s)", snap->time - s->stale_since,
+               val);
+    if (off & SENSOR_OUT_OF_RANGE)
+        clause(l, "back in range after %s (value %s)",
+               blocks(snap->block_index - s->range_since, n, sizeof n), val);
+    if ((off & OUT) && !(now & OUT))
+        clause(l, "%sused again after %s (w = %.1f, value %s)",
+               now & SENSOR_READMITTED ? "re-admitted: " : "",
+               blocks(snap->block_index - s->out_since, n, sizeof n), v->w, val);
+    else if (off & SENSOR_FAULTY)
+        clause(l, "no longer faulty, still rejected (w = %.1f, value %s)", v->w, val);
+    if (off & SENSOR_SUBSTITUTED)
+        clause(l, "its own value served again after %s",
+               blocks(snap->block_index - s->subst_since, n, sizeof n));
+
+    if ((now & SENSOR_READMITTED) && !((off & OUT) && !(now & OUT)))
+        clause(l, "re-admitted (w = %.1f, value %s)", v->w, val);
+    if (now & SENSOR_STEP)
+        clause(l, "step in its bias found: bias now %s +- %.3g, its uncertainty re-opened",
+               quantity(v->bias, c, sv, sizeof sv), v->bias_sd);
+}
+
+/* When each state began, for the lines that say how long it lasted. */
+static void sensor_since(jw_sensor *s, uint32_t now, const fkfd_snapshot *snap)
+{
+    uint32_t on = now & ~s->status;
+    if (on & SENSOR_STALE)
+        s->stale_since = snap->time;
+    if (on & SENSOR_OUT_OF_RANGE)
+        s->range_since = snap->block_index;
+    if ((now & OUT) && !(s->status & OUT))
+        s->out_since = snap->block_index;
+    if (on & SENSOR_SUBSTITUTED)
+        s->subst_since = snap->block_index;
+}
+
+static void sensor_block(jw *w, uint32_t j, const fkfd_snapshot *snap)
 {
     jw_sensor *s = &w->sensors[j];
     limit *l = &s->lim;
-    const char *name = w->cfg->sensors[j].name;
-    char was[160], now[160], seen[160];
-    status &= WATCHED;
+    const cfg_sensor *c = &w->cfg->sensors[j];
+    const snap_sensor *v = &snap->sensors[j];
+    const double t = snap->time;
+    char now_words[160], seen[160];
+    uint32_t status = v->status & WATCHED, events = v->status & EVENTS;
     if (limit_new_window(l, t))
         s->said = 0;
-    if (status != s->status) {
+    if (status != s->status || events) {
         double span = limit_span(l, t);
         uint32_t pending = l->pending;
-        /* beyond the window's lines, trouble not yet said in it still is:
-         * a sensor flapping between ok and rejected that then turns
-         * faulty must not have that swallowed (at most 3 more lines) */
+        uint32_t news = (status | events) & ~s->status;
+        /* beyond the window's lines, a state entered or an event not yet
+         * said in it still is: a sensor flapping between ok and rejected
+         * that then turns faulty, or is re-admitted, must not have that
+         * swallowed (at most one line more for each kind) */
         int pass = limit_pass(l, t);
-        if (pass || (status & TROUBLE & ~s->said)) {
-            jw_status_words(s->status, was, sizeof was);
-            jw_status_words(status, now, sizeof now);
+        if (pass || (news & ~s->said)) {
+            line ln = {.n = 0};
+            sensor_clauses(&ln, c, s, status | events, v, snap, w->cfg->fault_blocks);
             /* newly in trouble: a warning; rejected now and then, or better: a notice */
-            int level = (status & TROUBLE & ~s->status) ? LOG_LVL_WARNING : LOG_LVL_NOTICE;
+            int level = (news & TROUBLE) ? LOG_LVL_WARNING : LOG_LVL_NOTICE;
             if (pending)
-                LOG_AT(level, "sensor %s: %s -> %s; %u changes before it in %.0f s not said",
-                       name, was, now, pending, span);
+                LOG_AT(level, "sensor %s: %s; %u changes before it in %.0f s not said",
+                       c->name, ln.text, pending, span);
             else
-                LOG_AT(level, "sensor %s: %s -> %s", name, was, now);
+                LOG_AT(level, "sensor %s: %s", c->name, ln.text);
             limit_said(l);
             s->seen = 0;
-            s->said |= status & TROUBLE;
+            s->said |= news;
         } else {
             l->pending++;
-            s->seen |= status;
+            s->seen |= status | events;
         }
+        sensor_since(s, status, snap);
         s->status = status;
     } else if (limit_due(l, t)) {
         pr_notice("sensor %s: %u more status changes in the last %.0f s (%s among them), now %s",
-                  name, l->pending, limit_span(l, t),
+                  c->name, l->pending, limit_span(l, t),
                   jw_status_words(s->seen, seen, sizeof seen),
-                  jw_status_words(status, now, sizeof now));
+                  jw_status_words(status, now_words, sizeof now_words));
         limit_pass(l, t);
         limit_said(l);
         s->seen = 0;
@@ -282,7 +411,7 @@ void jw_block(jw *w, const fkfd_snapshot *snap)
     const double t = snap->time;
     uint32_t k = snap->n_sensors < w->n_sensors ? snap->n_sensors : w->n_sensors;
     for (uint32_t j = 0; j < k; j++)
-        sensor_block(w, j, snap->sensors[j].status, t);
+        sensor_block(w, j, snap);
     uint32_t n = snap->n_links < w->n_links ? snap->n_links : w->n_links;
     for (uint32_t i = 0; i < n; i++)
         link_block(w, i, snap->links[i].dropped, t);

@@ -1,9 +1,10 @@
 /*
  * test_journal.c - what the journal hears of the blocks (journal.h): a
- * sensor's status changes in words, flapping held to a few lines a
- * minute, a link's drops beginning and ending, wall-clock steps with
- * their size, and no line when nothing changed.  fkfd's stderr is
- * caught in a file.
+ * sensor's status changes in words with their figures (w, value, limits),
+ * entering and leaving each state, re-admissions and steps, flapping held
+ * to a few lines a minute, a link's drops beginning and ending, wall-clock
+ * steps with their size, no line when nothing changed, and no allocation
+ * per block.  fkfd's stderr is caught in a file.
  */
 #include "journal/journal.h"
 #include "log.h"
@@ -11,10 +12,44 @@
 #include "testplant.h"
 #include "unit.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
+
+/* Allocations counted (test_no_allocation_per_block) by interposing
+ * glibc's allocator; not under ASan, which has its own (the plain build
+ * runs the check). */
+#ifndef __SANITIZE_ADDRESS__
+#define COUNT_ALLOCATIONS 1
+extern void *__libc_malloc(size_t);
+extern void *__libc_calloc(size_t, size_t);
+extern void *__libc_realloc(void *, size_t);
+static volatile int counting;
+static volatile long allocations;
+
+void *malloc(size_t n)
+{
+    if (counting)
+        allocations++;
+    return __libc_malloc(n);
+}
+
+void *calloc(size_t a, size_t b)
+{
+    if (counting)
+        allocations++;
+    return __libc_calloc(a, b);
+}
+
+void *realloc(void *p, size_t n)
+{
+    if (counting)
+        allocations++;
+    return __libc_realloc(p, n);
+}
+#endif
 
 static const fkfd_config *plant(void)
 {
@@ -23,10 +58,12 @@ static const fkfd_config *plant(void)
         "links = ( { name = \"a\"; type = \"tcp\"; }, { name = \"q\"; type = \"tcp\"; } );\n"
         "queue_size = 16;\n"
         "sensors = (\n"
-        "  { name = \"LT1\"; link = \"a\"; address = 0; sigma = 0.01;\n"
+        "  { name = \"LT1\"; link = \"a\"; address = 0; sigma = 0.01; unit = \"m\";\n"
+        "    range = [0.0, 10.0]; stale_after = 0.5;\n"
         "    measures = { level = 1.0; }; reference = true; },\n"
-        "  { name = \"LT2\"; link = \"q\"; address = 0; sigma = 0.01;\n"
-        "    measures = { level = 1.0; }; bias = 0.1; } );\n");
+        "  { name = \"LT2\"; link = \"q\"; address = 0; sigma = 0.01; unit = \"m\";\n"
+        "    measures = { level = 1.0; }; bias = 0.1; } );\n"
+        "calibration = { fault_blocks = 4; };\n");
 }
 
 /* ---- stderr into a file, read back ---- */
@@ -91,41 +128,112 @@ static void run_end(run *r)
 static void step(run *r)
 {
     r->s->block = ++r->block;
+    r->s->block_index = (int64_t)r->block - 1;
     r->s->time = 0.1 * (double)r->block;
     jw_block(r->w, r->s);
 }
 
+/* A minute without change: the rate limit's window is new. */
+static void quiet(run *r)
+{
+    for (int b = 0; b < 610; b++)
+        step(r);
+}
+
+/* One sensor's figures for the next block. */
+static void figures(run *r, uint32_t j, uint32_t status, double raw, double w)
+{
+    snap_sensor *v = &r->s->sensors[j];
+    v->status = status;
+    if (status & SENSOR_OUT_OF_RANGE) { /* the raw value is the last one in range */
+        v->range_value = raw;
+        return;
+    }
+    v->raw = raw;
+    v->w = w;
+}
+
+/* Every state entered and left, each once, with its figures; the
+ * one-block events when they are set; warnings for new trouble. */
 static void test_sensor_changes_in_words(void)
 {
     run r;
     CHECK(run_begin(&r, plant()));
-    catch_begin();
-    step(&r);
-    r.s->sensors[1].status = SENSOR_NO_DATA; /* not said: a slow sensor has it */
-    step(&r);
-    r.s->sensors[1].status = SENSOR_REJECTED;
-    step(&r);
-    r.s->sensors[1].status = SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_NO_DATA;
-    step(&r);
-    step(&r); /* no change: no line */
-    r.s->sensors[1].status = SENSOR_OK;
-    step(&r);
-    r.s->sensors[0].status = SENSOR_OUT_OF_RANGE;
-    step(&r);
-    r.s->sensors[0].status = SENSOR_STALE;
-    step(&r);
-    const char *t = catch_end();
-    printf("%s", t);
-    run_end(&r);
-    CHECK(strstr(t, "sensor LT2: ok -> rejected as an outlier\n"));
-    CHECK(strstr(t, "sensor LT2: rejected as an outlier -> rejected as an outlier, faulty "
-                    "(rejected block after block)\n"));
-    CHECK(strstr(t, "sensor LT2: rejected as an outlier, faulty (rejected block after block) "
-                    "-> ok\n"));
-    CHECK(strstr(t, "sensor LT1: ok -> out of range (implausible or not finite)\n"));
-    CHECK(strstr(t, "sensor LT1: out of range (implausible or not finite) -> stale (no sample "
-                    "for stale_after)\n"));
-    CHECK(count(t, "\n") == 5 && !strstr(t, "no data"));
+    for (int pass = 0; pass < 2; pass++) {
+        /* pass 1: only the warnings */
+        log_level = pass ? LOG_LVL_WARNING : LOG_LVL_INFO;
+        CHECK(run_begin(&r, plant()));
+        catch_begin();
+        step(&r);
+        figures(&r, 1, SENSOR_NO_DATA, 81.2, 0); /* not said: a slow sensor has it */
+        step(&r);
+        figures(&r, 1, SENSOR_REJECTED, 81.2, 7.34);
+        step(&r);
+        figures(&r, 1, SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_NO_DATA, 81.25, -8.06);
+        step(&r);
+        step(&r); /* no change: no line */
+        figures(&r, 1, SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_SUBSTITUTED, 81.3, 8.1);
+        r.s->sensors[1].corrected = 80.125;
+        r.s->sensors[1].corrected_sd = 0.0312;
+        step(&r);
+        quiet(&r);
+        figures(&r, 1, SENSOR_READMITTED, 80.3, 0.82);
+        step(&r);
+        figures(&r, 1, SENSOR_STEP, 80.4, 0.5);
+        r.s->sensors[1].bias = 0.52;
+        r.s->sensors[1].bias_sd = 0.1;
+        step(&r);
+        figures(&r, 1, SENSOR_OK, 80.4, 0.5); /* the events are over: no line */
+        step(&r);
+        quiet(&r);
+        figures(&r, 1, SENSOR_REJECTED, 85, 4.0); /* rejected, used again without re-admission */
+        step(&r);
+        figures(&r, 1, SENSOR_OK, 80.5, 0.1);
+        step(&r);
+        quiet(&r);
+        figures(&r, 1, SENSOR_OUT_OF_RANGE, NAN, 0); /* no range configured */
+        step(&r);
+        figures(&r, 1, SENSOR_OK, 80.5, 0.1);
+        step(&r);
+        figures(&r, 0, SENSOR_OUT_OF_RANGE, 50, 0);
+        step(&r);
+        figures(&r, 0, SENSOR_STALE, 2.5, 0);
+        step(&r);
+        for (int b = 0; b < 9; b++)
+            step(&r);
+        figures(&r, 0, SENSOR_OK, 2.625, 0.3);
+        step(&r);
+        const char *t = catch_end();
+        printf("%s", t);
+        run_end(&r);
+        const char *warnings[] = {
+            "fkfd: sensor LT2: faulty (rejected 4 blocks in a row; w = -8.1, value 81.25 m)\n",
+            "fkfd: sensor LT2: step in its bias found: bias now 0.52 m +- 0.1, its uncertainty "
+            "re-opened\n",
+            "fkfd: sensor LT2: out of range (value nan: not finite)\n",
+            "fkfd: sensor LT1: out of range (value 50 m, plausible [0, 10] m)\n",
+            "fkfd: sensor LT1: stale (no sample for 0.5 s, last value 2.5 m); back in range "
+            "after 1 block (value 2.5 m)\n",
+        };
+        const char *notices[] = {
+            "fkfd: sensor LT2: rejected (w = 7.3, value 81.2 m)\n",
+            "fkfd: sensor LT2: substituted (served 80.125 m +- 0.0312, the estimate from the "
+            "other sensors)\n",
+            "fkfd: sensor LT2: re-admitted: used again after 614 blocks (w = 0.8, value 80.3 m); "
+            "its own value served again after 611 blocks\n",
+            "fkfd: sensor LT2: rejected (w = 4.0, value 85 m)\n",
+            "fkfd: sensor LT2: used again after 1 block (w = 0.1, value 80.5 m)\n",
+            "fkfd: sensor LT2: back in range after 1 block (value 80.5 m)\n",
+            "fkfd: sensor LT1: samples again after 1.0 s stale (value 2.625 m)\n",
+        };
+        size_t nw = sizeof warnings / sizeof *warnings, nn = sizeof notices / sizeof *notices;
+        for (size_t i = 0; i < nw; i++)
+            CHECK(count(t, warnings[i]) == 1);
+        for (size_t i = 0; i < nn; i++)
+            CHECK(count(t, notices[i]) == (pass ? 0u : 1u));
+        CHECK(count(t, "\n") == nw + (pass ? 0 : nn) && !strstr(t, "no data"));
+    }
+    log_level = LOG_LVL_INFO;
 }
 
 /* A sensor rejected every other block for five minutes: JW_BURST lines
@@ -173,8 +281,8 @@ static void test_trouble_is_said_past_the_burst(void)
     const char *t = catch_end();
     printf("%s", t);
     run_end(&r);
-    CHECK(strstr(t, "sensor LT2: ok -> rejected as an outlier, faulty (rejected block after "
-                    "block); 3 changes before it in 1 s not said\n"));
+    CHECK(strstr(t, "sensor LT2: faulty (rejected 4 blocks in a row; w = 0.0, value 0 m); "
+                    "3 changes before it in 1 s not said\n"));
     CHECK(count(t, "faulty") == 1 && count(t, "\n") == 4);
 }
 
@@ -223,6 +331,46 @@ static void test_wall_clock_steps(void)
     CHECK(count(t, "\n") == 2);
 }
 
+/* Every kind of line, for thousands of blocks: nothing allocated (the
+ * estimator thread calls jw_block; the soak test counts allocations). */
+static void test_no_allocation_per_block(void)
+{
+    run r;
+    CHECK(run_begin(&r, plant()));
+    static const uint32_t cycle[] = {
+        SENSOR_OK, SENSOR_REJECTED, SENSOR_REJECTED | SENSOR_FAULTY,
+        SENSOR_REJECTED | SENSOR_FAULTY | SENSOR_SUBSTITUTED, SENSOR_READMITTED, SENSOR_STEP,
+        SENSOR_OUT_OF_RANGE | SENSOR_SUBSTITUTED, SENSOR_STALE | SENSOR_SUBSTITUTED, SENSOR_OK};
+    const int n = (int)(sizeof cycle / sizeof *cycle);
+    catch_begin();
+    for (int b = 0; b < 4000; b++) {
+#ifdef COUNT_ALLOCATIONS
+        if (b == 200) /* stdio's first uses are behind */
+            counting = 1;
+#endif
+        figures(&r, 0, cycle[(b / 3) % n] & ~(uint32_t)SENSOR_STEP, b % 2 ? NAN : 5.0, 0.5 * b);
+        figures(&r, 1, cycle[(b / 7) % n], 80 + 0.01 * b, -0.3 * b);
+        r.s->links[1].dropped += (uint64_t)(b % 50 < 10);
+        step(&r);
+        jw_clock(r.w, (int64_t)(b / 500) * 2000000000LL, r.s->time);
+    }
+#ifdef COUNT_ALLOCATIONS
+    counting = 0;
+    long got = allocations;
+#endif
+    const char *t = catch_end();
+    run_end(&r);
+    unsigned lines = count(t, "\n");
+    printf("    %u lines in 4000 blocks\n", lines);
+    /* the rate limit: per sensor, link and the clock at most JW_BURST + 1
+     * lines a minute (7 minutes), and the trouble not yet said (4 kinds) */
+    CHECK(lines > 20 && lines <= 4 * 7 * (JW_BURST + 1 + 4));
+#ifdef COUNT_ALLOCATIONS
+    printf("    %ld allocations\n", got);
+    CHECK(got == 0);
+#endif
+}
+
 int main(void)
 {
     log_level = LOG_LVL_INFO;
@@ -231,5 +379,6 @@ int main(void)
     UNIT_RUN(test_trouble_is_said_past_the_burst);
     UNIT_RUN(test_link_drops_begin_and_end);
     UNIT_RUN(test_wall_clock_steps);
+    UNIT_RUN(test_no_allocation_per_block);
     return unit_summary("test_journal");
 }
