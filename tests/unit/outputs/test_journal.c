@@ -158,7 +158,6 @@ static void figures(run *r, uint32_t j, uint32_t status, double raw, double w)
 static void test_sensor_changes_in_words(void)
 {
     run r;
-    CHECK(run_begin(&r, plant()));
     for (int pass = 0; pass < 2; pass++) {
         /* pass 1: only the warnings */
         log_level = pass ? LOG_LVL_WARNING : LOG_LVL_INFO;
