@@ -131,13 +131,18 @@ static void fill_block(const regmap *map, fkfd_snapshot *s, uint64_t b)
     s->overflow_samples = b * 19;
     s->clock_steps = b % 5;
     /* every link: its counters b times 23, 29, ... (LINK_FACTORS in
-     * test_mbserver.py), up in odd blocks */
+     * test_mbserver.py; the exchange times' mean and max too), up in odd
+     * blocks */
     s->n_links = map->n_links;
     for (uint32_t i = 0; i < map->n_links && i < CFG_MAX_LINKS; i++)
         s->links[i] = (link_stats){.requests = b * 23, .responses = b * 29,
                                    .timeouts = b * 31, .exceptions = b * 37,
                                    .bad_data = b * 41, .reconnects = b * 43, .samples = b * 47,
                                    .dropped = b * 53, .skipped = b * 59,
+                                   .exchanges = b * 61,
+                                   /* mean 67 b us, max 71 b us */
+                                   .exchange_sum_ns = b * 61 * 67 * b * 1000,
+                                   .exchange_max_ns = b * 71 * 1000,
                                    .connected = (uint32_t)(b % 2)};
     for (uint32_t j = 0; j < s->n_sensors; j++) {
         s->sensors[j].status = (uint32_t)((b + j) % 32);

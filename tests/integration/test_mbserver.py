@@ -147,7 +147,8 @@ def parse_map(text):
 
 # mbserver_harness.c fill_block: link "plant"'s counters are b times these
 LINK_FACTORS = {"requests": 23, "responses": 29, "timeouts": 31, "exceptions": 37,
-                "bad_data": 41, "reconnects": 43, "samples": 47, "dropped": 53, "skipped": 59}
+                "bad_data": 41, "reconnects": 43, "samples": 47, "dropped": 53, "skipped": 59,
+                "exchanges": 61, "exchange_mean_us": 67, "exchange_max_us": 71}
 
 
 class Block:
@@ -174,7 +175,7 @@ class Block:
         k = len(self.sensors)
         if name.startswith("server."):
             return None  # the server's live counters: not the block's
-        fixed = {"magic": 0x464B, "version": 3, "block": b % 2**32,
+        fixed = {"magic": 0x464B, "version": 4, "block": b % 2**32,
                  "trailer.block": b % 2**32, "time.s": WALL0 + b, "time.ms": 250,
                  "status": b % 4, "n_states": self.n_states, "n_sensors": k,
                  "rows.used": (3 * b) % 65536, "rows.rejected": (5 * b) % 65536,
@@ -245,7 +246,7 @@ def test_fc3_and_fc4_read_the_same_registers(mbserver):
         m3 = read_map(c, 3, h.regs)
         m4 = read_map(c, 4, h.regs)
         assert m3 == m4
-        assert m3[0] == 0x464B and m3[1] == 3
+        assert m3[0] == 0x464B and m3[1] == 4
         for a, n in ((0, 1), (5, 17), (h.regs - 1, 1), (h.regs - 125, 125)):
             assert read(c, 3, a, n) == read(c, 4, a, n) == m3[a:a + n]
     finally:
@@ -262,7 +263,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
     for e in entries:
         assert e["address"] == nxt, e
         nxt += e["registers"]
-    assert nxt == h.regs == 43 + 3 * 4 + 5 * 22 + 6 * 2 + 19 + 2
+    assert nxt == h.regs == 43 + 3 * 4 + 5 * 22 + 6 * 2 + 25 + 2
     names = [e["name"] for e in entries]
     assert names[:3] == ["magic", "version", "block"]
     assert names[-1] == "trailer.block"
@@ -280,7 +281,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
         c.close()
     blk = Block(entries, order)
     assert blk.check(0, regs) == 1  # every entry of the CSV, decoded by type
-    assert regs[0] == 0x464B and regs[1] == 3
+    assert regs[0] == 0x464B and regs[1] == 4
     assert blk.n_states == 3 and len(blk.sensors) == 5
 
 
@@ -337,7 +338,7 @@ def test_writes_and_other_functions_are_exception_1(mbserver):
         assert exception_of(c.write_registers(0, [5, 6], slave=UNIT)) == 1
         assert exception_of(c.write_coil(0, True, slave=UNIT)) == 1
         assert exception_of(c.read_coils(0, count=1, slave=UNIT)) == 1
-        assert read(c, 4, 0, 2) == [0x464B, 3]
+        assert read(c, 4, 0, 2) == [0x464B, 4]
     finally:
         c.close()
     for pdu in (struct.pack(">BHHB", 15, 0, 1, 1) + b"\1",     # write coils
@@ -356,7 +357,7 @@ def test_wrong_unit_id_gets_no_reply(mbserver):
         with pytest.raises(ModbusIOException):
             c.read_input_registers(0, count=2, slave=1)
         assert time.monotonic() - t0 >= 0.25
-        assert read(c, 4, 0, 2, unit=17) == [0x464B, 3]
+        assert read(c, 4, 0, 2, unit=17) == [0x464B, 4]
     finally:
         c.close()
     with raw(h.port) as s:
@@ -394,7 +395,7 @@ def test_pipelined_requests_in_one_segment(mbserver):
         s.sendall(adu(1, UNIT, read_pdu(4, 0, 1)) + adu(2, UNIT, read_pdu(3, 1, 1))
                   + adu(3, UNIT, bytes([6, 0, 0, 0, 1])))
         assert recv_adu(s) == (1, UNIT, bytes([4, 2, 0x46, 0x4B]))
-        assert recv_adu(s) == (2, UNIT, bytes([3, 2, 0, 3]))
+        assert recv_adu(s) == (2, UNIT, bytes([3, 2, 0, 4]))
         assert recv_adu(s) == (3, UNIT, bytes([0x86, 1]))
 
 
@@ -637,7 +638,7 @@ def test_garbage_drops_the_client_not_the_server(mbserver):
             with raw(h.port) as s:
                 s.sendall(frame)
                 assert closed_within(s, 2.0), "seed %d: not dropped: %r" % (seed, frame[:8])
-            assert read(good, 4, 0, 2) == [0x464B, 3]
+            assert read(good, 4, 0, 2) == [0x464B, 4]
 
         # anything at all: the server answers, stays silent or drops; it
         # keeps serving the others
@@ -648,7 +649,7 @@ def test_garbage_drops_the_client_not_the_server(mbserver):
                     closed_within(s, 0.03)
                 except OSError:
                     pass
-        assert read(good, 3, 0, 2) == [0x464B, 3], "seed %d" % seed
+        assert read(good, 3, 0, 2) == [0x464B, 4], "seed %d" % seed
     finally:
         good.close()
     assert h.stop()["bad_frames"] >= len(bad_headers), "seed %d" % seed
@@ -709,7 +710,7 @@ def test_client_that_does_not_read_is_dropped(mbserver):
         s.close()
     c = client(h.port)
     try:
-        assert read(c, 4, 0, 2) == [0x464B, 3]
+        assert read(c, 4, 0, 2) == [0x464B, 4]
     finally:
         c.close()
     cnt = h.stop()
@@ -752,7 +753,7 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
     args = ["-n", "3", "-k", "8"]
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "2", *args)
-    assert h.regs == 264
+    assert h.regs == 270
     block = Block(entries, "ABCD")
     # header and first sensors; the end of the map with the trailer
     seen = run_readers(h.port, block.check, [(0, 125), (h.regs - 125, 125), (1, 124)], 4, 150)
@@ -760,18 +761,18 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
 
 
 def test_whole_small_map_header_to_trailer_in_one_read(mbserver, harness_csv):
-    args = ["-n", "1", "-k", "2"]   # 43 + 4 + 2 x 22 + 2 + 19 + 2: one read of 125
+    args = ["-n", "1", "-k", "2"]   # 43 + 4 + 2 x 22 + 2 + 25 + 2: one read of 125
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "1", *args)
-    assert h.regs == 114
+    assert h.regs == 120
     block = Block(entries, "ABCD")
 
     def both_counters(start, regs):
         b = block.check(start, regs)
-        assert u32(regs, 2, "ABCD") == u32(regs, 112, "ABCD") == b
+        assert u32(regs, 2, "ABCD") == u32(regs, 118, "ABCD") == b
         return b
 
-    seen = run_readers(h.port, both_counters, [(0, 114)], 3, 200)
+    seen = run_readers(h.port, both_counters, [(0, 120)], 3, 200)
     assert len(seen) > 20, sorted(seen)
 
 

@@ -71,9 +71,13 @@ def parse_status(out):
     for line in lines[2:i]:
         m = re.fullmatch(r"  (\S+) +(up|DOWN) +(\d+) samples, (\d+) dropped; (\d+) requests, "
                          r"(\d+) replies, (\d+) timeouts, (\d+) exceptions, (\d+) bad data, "
-                         r"(\d+) reconnects, (\d+) polls skipped", line)
+                         r"(\d+) reconnects, (\d+) polls skipped"
+                         r"(?:; (\d+) exchanges, mean (\S+) ms, max (\S+) ms)?", line)
         if m:
-            t["links"][m.group(1)] = (m.group(2),) + tuple(int(x) for x in m.groups()[2:])
+            t["links"][m.group(1)] = (m.group(2),) + tuple(int(x) for x in m.groups()[2:11])
+            if m.group(12):
+                t.setdefault("exchanges", {})[m.group(1)] = (
+                    int(m.group(12)), float(m.group(13)), float(m.group(14)))
     assert len(t["links"]) == t["links_up"][1], lines[:i]
     i = lines.index("") + 1
     assert lines[i].split() == ["state", "value", "+-", "sd", "unit"], lines[i]
@@ -225,6 +229,13 @@ def test_status_table_equals_the_registers(stack, tmp_path):
                 assert counts == [snap["link.%s.%s" % (n, f)] for f in (
                     "samples", "dropped", "requests", "responses", "timeouts", "exceptions",
                     "bad_data", "reconnects", "skipped")], (n, counts)
+                # a polled link's exchanges, one per good reply, their times
+                x, mean, mx = t["exchanges"][n]
+                assert x == snap["link.%s.exchanges" % n] == snap["link.%s.responses" % n]
+                for shown, reg in ((mean, "mean"), (mx, "max")):   # %.3g of the register
+                    ms = snap["link.%s.exchange_%s_us" % (n, reg)] / 1e3
+                    assert abs(shown - ms) <= 0.006 * ms, (n, reg, shown, ms)
+                assert 0 < mean <= mx, t["exchanges"]
         if snap:
             assert t["status"] == BLOCK_STATUS[snap["status"]]
             assert t["rows"] == (snap["rows.used"], snap["rows.rejected"], snap["rows.skipped"])

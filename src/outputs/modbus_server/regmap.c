@@ -103,6 +103,11 @@ static const struct {
     {RM_L_DROPPED, RM_U32, "dropped",
      "samples lost: refused by the full queue (queue_size), or lost before it"},
     {RM_L_SKIPPED, RM_U32, "skipped", "poll cycles skipped: an earlier one overran"},
+    {RM_L_EXCHANGES, RM_U32, "exchanges",
+     "request-reply exchanges that brought values (polled links; mod 2^32)"},
+    {RM_L_EXCHANGE_MEAN, RM_U32, "exchange_mean_us",
+     "their mean time, request sent to reply read, microseconds, since start"},
+    {RM_L_EXCHANGE_MAX, RM_U32, "exchange_max_us", "the longest of them, microseconds"},
 };
 
 static const char *const type_names[] = {"uint16", "uint32", "float32"};
@@ -256,6 +261,11 @@ static uint16_t sat_u16(uint64_t v)
     return v > UINT16_MAX ? UINT16_MAX : (uint16_t)v;
 }
 
+static uint32_t sat_u32(uint64_t v)
+{
+    return v > UINT32_MAX ? UINT32_MAX : (uint32_t)v;
+}
+
 /* A double beyond float's range becomes an infinity of its sign, not
  * undefined behaviour (C11 6.3.1.5); NaN stays NaN. */
 static float to_f32(double v)
@@ -368,6 +378,11 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_L_SAMPLES: u = ln ? (uint32_t)ln->samples : 0; break;
         case RM_L_DROPPED: u = ln ? (uint32_t)ln->dropped : 0; break;
         case RM_L_SKIPPED: u = ln ? (uint32_t)ln->skipped : 0; break;
+        case RM_L_EXCHANGES: u = ln ? (uint32_t)ln->exchanges : 0; break;
+        case RM_L_EXCHANGE_MEAN:
+            u = ln && ln->exchanges ? sat_u32(ln->exchange_sum_ns / ln->exchanges / 1000) : 0;
+            break;
+        case RM_L_EXCHANGE_MAX: u = ln ? sat_u32(ln->exchange_max_ns / 1000) : 0; break;
         }
         uint16_t *r = regs + e->address;
         switch ((enum rm_type)e->type) {

@@ -18,12 +18,15 @@
  *       drift sd, gain, gain sd, w (float32), status, rows (uint16)
  *       state covariance, upper triangle row by row (float32)
  *       per link: connected (uint16), requests, responses, timeouts,
- *       exceptions, bad data, reconnects, samples, dropped, skipped polls
- *       (uint32, as at the block's publication)
+ *       exceptions, bad data, reconnects, samples, dropped, skipped polls,
+ *       exchanges, their mean and longest time in microseconds (uint32,
+ *       as at the block's publication)
  *       trailer: block counter again (a read spanning header and trailer
  *       sees the same value: one block)
  * Version 3 added the header's last five fields and the link blocks;
  * every address of version 2 but the states' and after is the same.
+ * Version 4 added the links' exchanges (their blocks are 6 registers
+ * longer; the trailer moves).
  */
 #ifndef FKFD_REGMAP_H
 #define FKFD_REGMAP_H
@@ -37,11 +40,11 @@
 #include <stdio.h>
 
 #define REGMAP_MAGIC 0x464B
-#define REGMAP_VERSION 3
+#define REGMAP_VERSION 4
 #define REGMAP_HEADER_REGS 43
 #define REGMAP_STATE_REGS 4
 #define REGMAP_SENSOR_REGS 22
-#define REGMAP_LINK_REGS 19
+#define REGMAP_LINK_REGS 25
 
 enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
 
@@ -59,6 +62,7 @@ enum rm_field {
     RM_COV,
     RM_L_CONNECTED, RM_L_REQUESTS, RM_L_RESPONSES, RM_L_TIMEOUTS, RM_L_EXCEPTIONS,
     RM_L_BAD_DATA, RM_L_RECONNECTS, RM_L_SAMPLES, RM_L_DROPPED, RM_L_SKIPPED,
+    RM_L_EXCHANGES, RM_L_EXCHANGE_MEAN, RM_L_EXCHANGE_MAX,
     RM_TRAILER_BLOCK
 };
 

@@ -346,6 +346,9 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         case RM_L_SAMPLES: if (l) l->samples = u; break;
         case RM_L_DROPPED: if (l) l->dropped = u; break;
         case RM_L_SKIPPED: if (l) l->skipped = u; break;
+        case RM_L_EXCHANGES: if (l) l->exchanges = u; break;
+        case RM_L_EXCHANGE_MEAN: if (l) l->exchange_mean_us = u; break;
+        case RM_L_EXCHANGE_MAX: if (l) l->exchange_max_us = u; break;
         case RM_TRAILER_BLOCK: out->trailer_block = u; break;
         }
     }
@@ -637,10 +640,16 @@ static void print_links(const fkfd_config *cfg, const mbs_status *st, FILE *out)
         fprintf(out, "  %-*s  %-4s  %" PRIu32 " samples, %" PRIu32 " dropped; %" PRIu32
                 " requests, %" PRIu32 " replies, %" PRIu32 " timeouts, %" PRIu32
                 " exceptions, %" PRIu32 " bad data, %" PRIu32 " reconnects, %" PRIu32
-                " polls skipped\n",
+                " polls skipped",
                 w, cfg->links[i].name, l->connected ? "up" : "DOWN", l->samples, l->dropped,
                 l->requests, l->responses, l->timeouts, l->exceptions, l->bad_data,
                 l->reconnects, l->skipped);
+        /* a polled link's exchanges (the time its samples' stamps are the
+         * middle of); a bus that listens has none */
+        if (l->exchanges)
+            fprintf(out, "; %" PRIu32 " exchanges, mean %.3g ms, max %.3g ms", l->exchanges,
+                    l->exchange_mean_us / 1e3, l->exchange_max_us / 1e3);
+        fputc('\n', out);
     }
 }
 

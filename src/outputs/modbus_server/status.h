@@ -49,6 +49,7 @@ typedef struct mbs_status_sensor {
 typedef struct mbs_status_link {
     uint32_t connected, requests, responses, timeouts, exceptions, bad_data, reconnects;
     uint32_t samples, dropped, skipped;
+    uint32_t exchanges, exchange_mean_us, exchange_max_us;
 } mbs_status_link;
 
 /* One block of the map, decoded (float32 values as doubles). */

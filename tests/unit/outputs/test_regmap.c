@@ -105,10 +105,10 @@ static void test_layout(void)
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == 0);
-    /* 43 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 1 x 19
+    /* 43 header + 3 x 4 state + 2 x 22 sensor + 6 x 2 covariance + 1 x 25
      * link + 2 */
-    CHECK(m.n_regs == 132);
-    CHECK(m.n_entries == 28 + 6 + 24 + 6 + 10 + 1);
+    CHECK(m.n_regs == 138);
+    CHECK(m.n_entries == 28 + 6 + 24 + 6 + 13 + 1);
     CHECK(m.n_links == 1);
     CHECK(m.word_order == WORD_ABCD);
 
@@ -182,13 +182,14 @@ static void test_layout(void)
     CHECK(at(&m, "link.plc.connected", 111, RM_U16, ""));
     static const char *const link_fields[] = {"requests", "responses", "timeouts",
                                               "exceptions", "bad_data", "reconnects",
-                                              "samples", "dropped", "skipped"};
-    for (unsigned f = 0; f < 9; f++) {
+                                              "samples", "dropped", "skipped", "exchanges",
+                                              "exchange_mean_us", "exchange_max_us"};
+    for (unsigned f = 0; f < 12; f++) {
         char name[64];
         snprintf(name, sizeof name, "link.plc.%s", link_fields[f]);
         CHECK(at(&m, name, 112 + 2 * f, RM_U32, ""));
     }
-    CHECK(at(&m, "trailer.block", 130, RM_U32, NULL));
+    CHECK(at(&m, "trailer.block", 136, RM_U32, NULL));
 
     /* no gaps, no overlaps, every entry described */
     unsigned next = 0;
@@ -208,10 +209,10 @@ static void test_sizes(void)
     fkfd_config *cfg = make_config(0, 0, WORD_ABCD);
     CHECK(cfg);
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 43 + 19 + 2); /* header, its one link, trailer */
+    CHECK(rc == 0 && m.n_regs == 43 + 25 + 2); /* header, its one link, trailer */
     regmap_free(&m);
 
-    /* the largest configuration fits: 43 + 256 + 22528 + 4160 + 64 x 19 +
+    /* the largest configuration fits: 43 + 256 + 22528 + 4160 + 64 x 25 +
      * 2 (links edited after the parse: the same one 64 times) */
     cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
@@ -221,9 +222,9 @@ static void test_sizes(void)
     }
     cfg->n_links = CFG_MAX_LINKS;
     rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 28205);
-    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 28203);
-    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 28201);
+    CHECK(rc == 0 && m.n_regs == 28589);
+    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 28587);
+    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 28579);
     cfg->n_links = CFG_MAX_LINKS + 1; /* beyond what the config holds */
     regmap_free(&m);
     err[0] = '\0';
@@ -237,7 +238,7 @@ static void test_limit(void)
     regmap m;
     /* The config's maxima cannot reach 65536 registers (see test_sizes),
      * so the counts alone go beyond: the check must come before any
-     * array is read.  43 + 1000 + 22528 + 62750 + 19 + 2 = 86342. */
+     * array is read.  43 + 1000 + 22528 + 62750 + 25 + 2 = 86348. */
     fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
     /* Counts edited after the parse, here and below: no configuration
@@ -245,7 +246,7 @@ static void test_limit(void)
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == -1);
-    CHECK(strstr(err, "65536") && strstr(err, "86342"));
+    CHECK(strstr(err, "65536") && strstr(err, "86348"));
     CHECK(m.entries == NULL);
     regmap_free(&m); /* harmless after a failure */
 
@@ -284,7 +285,8 @@ static void fill_snapshot(fkfd_snapshot *s)
     s->links[0] = (link_stats){.requests = 21, .responses = 22, .timeouts = 23,
                                .exceptions = 24, .bad_data = 25, .reconnects = 26,
                                .samples = 0x10000001Bull, .dropped = 28, .skipped = 29,
-                               .connected = 1};
+                               .exchanges = 30, .exchange_sum_ns = 30 * 31000,
+                               .exchange_max_ns = 32999, .connected = 1};
     for (uint32_t i = 0; i < s->n_states; i++) {
         s->s[i] = 1.0 + i;
         s->s_sd[i] = 0.5 + i;
@@ -335,7 +337,7 @@ static void check_encoding(enum word_order wo)
 
     /* header, register by register; 32-bit words written out by hand */
     CHECK(r[0] == 0x464B);
-    CHECK(r[1] == 3);
+    CHECK(r[1] == 4);
     CHECK(r[2] == (abcd ? 0x1234 : 0x5678) && r[3] == (abcd ? 0x5678 : 0x1234));
     /* 1700000000 = 0x6553F100 */
     CHECK(r[4] == (abcd ? 0x6553 : 0xF100) && r[5] == (abcd ? 0xF100 : 0x6553));
@@ -388,9 +390,9 @@ static void check_encoding(enum word_order wo)
     CHECK(a == 111);
     /* the link: connected, then its counters mod 2^32 */
     CHECK(r[111] == 1);
-    for (unsigned f = 0; f < 9; f++)
+    for (unsigned f = 0; f < 12; f++) /* exchanges 30, mean 31 us, max 32 us */
         CHECK(words_get_u32(r + 112 + 2 * f, wo) == 21 + f);
-    CHECK(r[130] == r[2] && r[131] == r[3]);
+    CHECK(r[136] == r[2] && r[137] == r[3]);
     /* a snapshot without links (replay): the link's registers 0 */
     s->n_links = 0;
     regmap_encode(&m, s, r, m.n_regs);
@@ -716,42 +718,42 @@ static void test_image_basics(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 132);
+    CHECK(rc == 0 && m.n_regs == 138);
     mbs_image *img = mbs_image_create(&m);
     fkfd_snapshot *s = snap_alloc(3, 2);
-    CHECK(img && s && mbs_image_regs(img) == 132);
+    CHECK(img && s && mbs_image_regs(img) == 138);
 
     /* before the first block: busy, and nothing written */
-    uint16_t out[136];
+    uint16_t out[142];
     uint64_t blk = 77;
     memset(out, 0xFF, sizeof out);
-    CHECK(mbs_image_read(img, 0, 132, out, &blk) == MBS_IMAGE_BUSY);
-    CHECK(blk == 77 && out[0] == 0xFFFF && out[131] == 0xFFFF);
+    CHECK(mbs_image_read(img, 0, 138, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[137] == 0xFFFF);
 
     /* one block: what regmap_encode makes of it, register by register */
-    uint16_t want[132];
+    uint16_t want[138];
     fill_snapshot(s);
-    regmap_encode(&m, s, want, 132);
+    regmap_encode(&m, s, want, 138);
     mbs_image_publish(img, s);
-    CHECK(mbs_image_read(img, 0, 132, out, &blk) == 0 && blk == s->block);
+    CHECK(mbs_image_read(img, 0, 138, out, &blk) == 0 && blk == s->block);
     CHECK(memcmp(out, want, sizeof want) == 0);
     CHECK(mbs_image_read(img, 55, 3, out, &blk) == 0);
     CHECK(out[0] == want[55] && out[1] == want[56] && out[2] == want[57]);
     /* beyond the image: zeros, never past the array */
-    CHECK(mbs_image_read(img, 130, 4, out, &blk) == 0);
-    CHECK(out[0] == want[130] && out[1] == want[131] && out[2] == 0 && out[3] == 0);
+    CHECK(mbs_image_read(img, 136, 4, out, &blk) == 0);
+    CHECK(out[0] == want[136] && out[1] == want[137] && out[2] == 0 && out[3] == 0);
     CHECK(mbs_image_read(img, 70000, 2, out, &blk) == 0 && out[0] == 0 && out[1] == 0);
 
     /* the next block replaces it whole; the snapshot may change after */
     fill_all(s, 5, 2.5);
     mbs_image_publish(img, s);
     fill_all(s, 6, 3.5);
-    CHECK(mbs_image_read(img, 0, 132, out, &blk) == 0 && blk == 5);
-    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 130, WORD_ABCD) == 5);
+    CHECK(mbs_image_read(img, 0, 138, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 136, WORD_ABCD) == 5);
     CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 109, WORD_ABCD) == 2.5f);
     CHECK(out[8] == 3 && out[9] == 2);
 
-    CHECK(mbs_image_memory(132) >= 2 * 132 * sizeof(uint16_t));
+    CHECK(mbs_image_memory(138) >= 2 * 138 * sizeof(uint16_t));
     CHECK(mbs_image_memory(65536) < 300 * 1024);
     snap_free(s);
     mbs_image_destroy(img);
@@ -762,7 +764,7 @@ static void test_image_basics(void)
 /* A writer publishing blocks whose every float holds the block number
  * while a reader reads the whole image: each read is one block, header
  * and trailer counter and every value alike. */
-#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 22 + 2 + 19 + 2 = 2050 registers */
+#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 22 + 2 + 25 + 2 = 2056 registers */
 typedef struct {
     mbs_image *img;
     fkfd_snapshot *snap;
@@ -789,10 +791,10 @@ static void test_image_one_block_per_read(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 2050);
+    CHECK(rc == 0 && m.n_regs == 2056);
     image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
     CHECK(x.img && x.snap);
-    static uint16_t out[2050];
+    static uint16_t out[2056];
     pthread_t t;
     CHECK(pthread_create(&t, NULL, image_mix_writer, &x) == 0);
     int mixed = 0, reads = 0, distinct = 0, busy = 0;
@@ -808,7 +810,7 @@ static void test_image_one_block_per_read(void)
             distinct++;
         last = blk;
         int bad = words_get_u32(out + 2, WORD_CDAB) != blk ||
-                  words_get_u32(out + 2048, WORD_CDAB) != blk;
+                  words_get_u32(out + 2054, WORD_CDAB) != blk;
         for (uint32_t i = 0; i < m.n_entries && !bad; i++) {
             const rm_entry *e = &m.entries[i];
             if (e->type == RM_F32)

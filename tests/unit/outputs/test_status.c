@@ -70,7 +70,9 @@ static void fill(fkfd_snapshot *s)
     s->n_links = 1;
     s->links[0] = (link_stats){.requests = 100, .responses = 90, .timeouts = 7,
                                .exceptions = 1, .bad_data = 2, .reconnects = 3,
-                               .samples = 180, .dropped = 12, .skipped = 4, .connected = 0};
+                               .samples = 180, .dropped = 12, .skipped = 4,
+                               .exchanges = 90, .exchange_sum_ns = 90 * 12345000LL,
+                               .exchange_max_ns = 48100000, .connected = 0};
     s->s[0] = 2.0412;
     s->s_sd[0] = 0.0021;
     s->s[1] = 60.125;
@@ -367,7 +369,8 @@ static void test_reads_and_prints_a_block(void)
     const mbs_status_link *l = &st.links[0];
     ok = ok && l->connected == 0 && l->requests == 100 && l->responses == 90 &&
          l->timeouts == 7 && l->exceptions == 1 && l->bad_data == 2 && l->reconnects == 3 &&
-         l->samples == 180 && l->dropped == 12 && l->skipped == 4;
+         l->samples == 180 && l->dropped == 12 && l->skipped == 4 && l->exchanges == 90 &&
+         l->exchange_mean_us == 12345 && l->exchange_max_us == 48100;
     ok = ok && line_of(text, "samples lost", line, sizeof line) &&
          strcmp(line, "samples lost since start: 12 dropped by the links, 11 late, 13 over "
                       "block capacity; wall-clock steps: 2") == 0;
@@ -375,7 +378,8 @@ static void test_reads_and_prints_a_block(void)
          strcmp(line, "links: 0 of 1 up") == 0;
     ok = ok && line_of(text, "  l  ", line, sizeof line) &&
          strcmp(line, "  l  DOWN  180 samples, 12 dropped; 100 requests, 90 replies, 7 "
-                      "timeouts, 1 exceptions, 2 bad data, 3 reconnects, 4 polls skipped") == 0;
+                      "timeouts, 1 exceptions, 2 bad data, 3 reconnects, 4 polls skipped; 90 "
+                      "exchanges, mean 12.3 ms, max 48.1 ms") == 0;
     ok = ok && line_of(text, "blocks not estimated", line, sizeof line) &&
          strcmp(line, "blocks not estimated since start: 5") == 0;
     ok = ok && line_of(text, "modbus server: ", line, sizeof line) &&
@@ -642,7 +646,7 @@ static void test_fake_servers(void)
     CHECK(strncmp(e, "127.0.0.1:", 10) == 0);
     CHECK(expect(after_peer(e), "not an fkfd map (magic 0x1234, expected 0x464B)"));
     e = fake_read(cfg, bad_version, 0);
-    CHECK(expect(after_peer(e), "map version 1, expected 3"));
+    CHECK(expect(after_peer(e), "map version 1, expected 4"));
     /* a block published after every reply: header and trailer never agree */
     e = fake_read(cfg, NULL, 1000);
     CHECK(expect(after_peer(e),
