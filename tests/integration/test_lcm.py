@@ -47,7 +47,7 @@ CSV_FIELDS = [  # replay CSV column suffix -> estimate_t field
     ("bias.sd", "bias_sd"), ("drift", "drift"), ("drift.sd", "drift_sd"), ("gain", "gain"),
     ("gain.sd", "gain_sd"), ("w", "w")]
 LINK_COUNTERS = ["requests", "responses", "timeouts", "exceptions", "bad_data", "reconnects",
-                 "samples", "queue_drops", "skipped_polls"]
+                 "samples", "queue_drops", "skipped_polls", "exchanges", "exchange_sum_us"]
 TOTAL_COUNTERS = ["late_samples", "overflow_samples", "block_errors", "rejected_range",
                   "rejected_outlier", "server_requests", "server_exceptions", "server_accepted",
                   "server_refused", "server_timed_out", "server_evicted", "server_bad_frames",
@@ -263,6 +263,9 @@ def test_health_counters_are_sane(run):
     for k in range(2):
         assert last.responses[k] >= 0.8 * last.requests[k] > 0, LINKS[k]
         assert last.samples[k] > 0 and last.queue_drops[k] == 0, LINKS[k]
+        # one exchange per good reply, each within its longest
+        assert last.exchanges[k] == last.responses[k], LINKS[k]
+        assert 0 < last.exchange_sum_us[k] <= last.exchanges[k] * last.exchange_max_us[k]
     assert last.server_requests >= len(run.f["snapshots"]), last.server_requests
 
 

@@ -54,7 +54,8 @@ static void layout(arena *c, void *ctx)
     h->link_connected = take(c, L, sizeof(int8_t));
     int64_t **const ld[] = {&h->requests,  &h->responses, &h->timeouts,
                             &h->exceptions, &h->bad_data, &h->reconnects,
-                            &h->samples,   &h->queue_drops, &h->skipped_polls};
+                            &h->samples,   &h->queue_drops, &h->skipped_polls,
+                            &h->exchanges, &h->exchange_sum_us, &h->exchange_max_us};
     for (size_t i = 0; i < sizeof ld / sizeof ld[0]; i++)
         *ld[i] = take(c, L, sizeof(int64_t));
     s->t_ns = take(c, S, sizeof(int64_t));
@@ -203,6 +204,9 @@ void lm_fill_health(lm_msgs *m, const fkfd_snapshot *snap, const lm_stats *st)
         h->samples[l] = (int64_t)c->samples;
         h->queue_drops[l] = l < st->n_links ? (int64_t)st->queue_drops[l] : 0;
         h->skipped_polls[l] = (int64_t)c->skipped;
+        h->exchanges[l] = (int64_t)c->exchanges;
+        h->exchange_sum_us[l] = (int64_t)(c->exchange_sum_ns / 1000);
+        h->exchange_max_us[l] = (int64_t)(c->exchange_max_ns / 1000);
     }
     h->late_samples = (int64_t)snap->late_samples;
     h->overflow_samples = (int64_t)st->overflow;

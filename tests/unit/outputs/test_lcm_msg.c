@@ -109,7 +109,8 @@ static void test_health_round_trip(void)
         *c = (link_stats){.requests = b + 1, .responses = b + 2, .timeouts = b + 3,
                             .exceptions = b + 4, .bad_data = b + 5, .reconnects = b + 6,
                             .samples = b + 7, .dropped = b + 8, .skipped = b + 9,
-                            .connected = l == 0};
+                            .exchanges = b + 11, .exchange_sum_ns = (b + 12) * 1000 + 999,
+                            .exchange_max_ns = (b + 13) * 1000, .connected = l == 0};
         st.queue_drops[l] = b + 10;
     }
     st.overflow = 21;
@@ -140,6 +141,8 @@ static void test_health_round_trip(void)
         CHECK(h.exceptions[l] == b + 4 && h.bad_data[l] == b + 5 && h.reconnects[l] == b + 6);
         CHECK(h.samples[l] == b + 7 && h.skipped_polls[l] == b + 9);
         CHECK(h.queue_drops[l] == b + 10); /* the queue's count, not the driver's */
+        CHECK(h.exchanges[l] == b + 11 && h.exchange_sum_us[l] == b + 12 &&
+              h.exchange_max_us[l] == b + 13); /* microseconds, rounded down */
     }
     CHECK(h.late_samples == 17 && h.overflow_samples == 21 && h.block_errors == 22);
     CHECK(h.block_error == -6);
