@@ -122,10 +122,11 @@ def test_ramp_modbus_stamps_show_no_lag_bias(tmp_path):
     0.1 s transport delay (plantsim --path-delay: the device samples half
     way), CAN stamped by the kernel.  With Modbus samples stamped at the
     middle of their exchange, the relative bias L1 - C1 is within 3 sd of
-    the truth.  The same plant read by a second fkfd whose latency (-0.05 s)
-    puts the stamps back at the reply's arrival shows the lag: rate x 0.05
-    s = 10 mm, beyond 3 sd, in the direction a late stamp gives (C1, on
-    time, looks ahead of the Modbus reference: its bias comes out high)."""
+    the truth, while rate x 0.05 s = 10 mm, the lag of a stamp at the
+    reply's arrival, is beyond 3 sd.  The same plant read by a second fkfd
+    whose latency (-0.05 s) puts the stamps back at the reply's arrival
+    shows that lag, in the direction a late stamp gives (C1, on time, looks
+    ahead of the Modbus reference: its bias comes out high)."""
     f = run_scenario("ramp", tmp_path, timeout=120)
     tl, tc = f["true_bias"]["L1"], f["true_bias"]["C1"]
     lag = f["rate"] * f["delay"] / 2
@@ -133,8 +134,9 @@ def test_ramp_modbus_stamps_show_no_lag_bias(tmp_path):
     for run in ("mid", "reply"):
         r = f[run]
         (bl, sl), (bc, sc) = r["L1"], r["C1"]
-        # sd of the difference: the two biases' correlation is not served;
-        # sqrt(sl^2 + sc^2) is the larger of the two possible ones (>= 0)
+        # sd of the difference: the biases' correlation is not served; both
+        # are measured against L0, so it is >= 0, and sqrt(sl^2 + sc^2)
+        # is the sd of the difference at correlation 0, its largest
         err, sd = (bl - bc) - (tl - tc), (sl * sl + sc * sc) ** 0.5
         report[run] = (err, sd, bc - tc, sc)
         assert r["block"] >= 100 and r["rc"] == 0, r
@@ -142,15 +144,17 @@ def test_ramp_modbus_stamps_show_no_lag_bias(tmp_path):
     print("ramp: rate %g m/s, delay %g s: rate x delay/2 = %.4f m; simulators' state offset "
           "%.5f m" % (f["rate"], f["delay"], lag, f["state_offset"]))
     for run, (err, sd, ec, sc) in report.items():
-        print("  %-5s stamps: (L1 - C1) - truth = %+.5f m, sd %.5f (%.1f sd); C1 %+.5f +- %.5f"
-              % (run, err, sd, err / sd, ec, sc))
+        print("  %-5s stamps: (L1 - C1) - truth = %+.5f m, sd %.5f (%.1f sd); C1 %+.5f +- %.5f;"
+              " %d samples late" % (run, err, sd, err / sd, ec, sc, f[run]["late"]))
     assert abs(f["state_offset"]) < 0.25 * lag, f["state_offset"]
     err, sd = report["mid"][:2]
     assert abs(err) < 3 * sd, report
     # the test can fail: the lag it guards against is beyond its 3 sd
     assert lag > 3 * sd, (lag, sd)
+    # and that lag is what stamps at the reply's arrival give: the second
+    # fkfd's relative bias is the predicted -rate x delay/2, within 3 sd
     err_r, sd_r = report["reply"][:2]
-    assert -err_r > 3 * sd_r and abs(-err_r - lag) < 3 * sd_r, report
+    assert abs(err_r + lag) < 3 * sd_r, report
     assert f["canplant_rc"] == 0
 
 
