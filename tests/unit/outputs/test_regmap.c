@@ -105,10 +105,10 @@ static void test_layout(void)
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == 0);
-    /* 43 header + 3 x 4 state + 2 x 26 sensor + 6 x 2 covariance + 1 x 19
+    /* 43 header + 3 x 4 state + 2 x 26 sensor + 6 x 2 covariance + 1 x 25
      * link + 2 */
-    CHECK(m.n_regs == 140);
-    CHECK(m.n_entries == 28 + 6 + 28 + 6 + 10 + 1);
+    CHECK(m.n_regs == 146);
+    CHECK(m.n_entries == 28 + 6 + 28 + 6 + 13 + 1);
     CHECK(m.n_links == 1);
     CHECK(m.word_order == WORD_ABCD);
 
@@ -187,13 +187,14 @@ static void test_layout(void)
     CHECK(at(&m, "link.plc.connected", 119, RM_U16, ""));
     static const char *const link_fields[] = {"requests", "responses", "timeouts",
                                               "exceptions", "bad_data", "reconnects",
-                                              "samples", "dropped", "skipped"};
-    for (unsigned f = 0; f < 9; f++) {
+                                              "samples", "dropped", "skipped", "exchanges",
+                                              "exchange_mean_us", "exchange_max_us"};
+    for (unsigned f = 0; f < 12; f++) {
         char name[64];
         snprintf(name, sizeof name, "link.plc.%s", link_fields[f]);
         CHECK(at(&m, name, 120 + 2 * f, RM_U32, ""));
     }
-    CHECK(at(&m, "trailer.block", 138, RM_U32, NULL));
+    CHECK(at(&m, "trailer.block", 144, RM_U32, NULL));
 
     /* no gaps, no overlaps, every entry described */
     unsigned next = 0;
@@ -213,10 +214,10 @@ static void test_sizes(void)
     fkfd_config *cfg = make_config(0, 0, WORD_ABCD);
     CHECK(cfg);
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 43 + 19 + 2); /* header, its one link, trailer */
+    CHECK(rc == 0 && m.n_regs == 43 + 25 + 2); /* header, its one link, trailer */
     regmap_free(&m);
 
-    /* the largest configuration fits: 43 + 256 + 26624 + 4160 + 64 x 19 +
+    /* the largest configuration fits: 43 + 256 + 26624 + 4160 + 64 x 25 +
      * 2 (links edited after the parse: the same one 64 times) */
     cfg = make_config(CFG_MAX_STATES, CFG_MAX_SENSORS, WORD_DCBA);
     CHECK(cfg);
@@ -226,9 +227,9 @@ static void test_sizes(void)
     }
     cfg->n_links = CFG_MAX_LINKS;
     rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 32301);
-    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 32299);
-    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 32297);
+    CHECK(rc == 0 && m.n_regs == 32685);
+    CHECK(find(&m, "trailer.block") && find(&m, "trailer.block")->address == 32683);
+    CHECK(find(&m, "link.l63.skipped") && find(&m, "link.l63.skipped")->address == 32675);
     cfg->n_links = CFG_MAX_LINKS + 1; /* beyond what the config holds */
     regmap_free(&m);
     err[0] = '\0';
@@ -242,7 +243,7 @@ static void test_limit(void)
     regmap m;
     /* The config's maxima cannot reach 65536 registers (see test_sizes),
      * so the counts alone go beyond: the check must come before any
-     * array is read.  43 + 1000 + 26624 + 62750 + 19 + 2 = 90438. */
+     * array is read.  43 + 1000 + 26624 + 62750 + 25 + 2 = 90444. */
     fkfd_config *cfg = make_config(64, CFG_MAX_SENSORS, WORD_ABCD);
     CHECK(cfg);
     /* Counts edited after the parse, here and below: no configuration
@@ -250,7 +251,7 @@ static void test_limit(void)
     cfg->n_states = 250;
     int rc = regmap_build(&m, cfg, err, sizeof err);
     CHECK(rc == -1);
-    CHECK(strstr(err, "65536") && strstr(err, "90438"));
+    CHECK(strstr(err, "65536") && strstr(err, "90444"));
     CHECK(m.entries == NULL);
     regmap_free(&m); /* harmless after a failure */
 
@@ -289,7 +290,8 @@ static void fill_snapshot(fkfd_snapshot *s)
     s->links[0] = (link_stats){.requests = 21, .responses = 22, .timeouts = 23,
                                .exceptions = 24, .bad_data = 25, .reconnects = 26,
                                .samples = 0x10000001Bull, .dropped = 28, .skipped = 29,
-                               .connected = 1};
+                               .exchanges = 30, .exchange_sum_ns = 30 * 31000,
+                               .exchange_max_ns = 32999, .connected = 1};
     for (uint32_t i = 0; i < s->n_states; i++) {
         s->s[i] = 1.0 + i;
         s->s_sd[i] = 0.5 + i;
@@ -398,9 +400,9 @@ static void check_encoding(enum word_order wo)
     CHECK(a == 119);
     /* the link: connected, then its counters mod 2^32 */
     CHECK(r[119] == 1);
-    for (unsigned f = 0; f < 9; f++)
+    for (unsigned f = 0; f < 12; f++) /* exchanges 30, mean 31 us, max 32 us */
         CHECK(words_get_u32(r + 120 + 2 * f, wo) == 21 + f);
-    CHECK(r[138] == r[2] && r[139] == r[3]);
+    CHECK(r[144] == r[2] && r[145] == r[3]);
     /* a snapshot without links (replay): the link's registers 0 */
     s->n_links = 0;
     regmap_encode(&m, s, r, m.n_regs);
@@ -728,42 +730,110 @@ static void test_image_basics(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 140);
+    CHECK(rc == 0 && m.n_regs == 146);
     mbs_image *img = mbs_image_create(&m);
     fkfd_snapshot *s = snap_alloc(3, 2);
-    CHECK(img && s && mbs_image_regs(img) == 140);
+    CHECK(img && s && mbs_image_regs(img) == 146);
 
     /* before the first block: busy, and nothing written */
-    uint16_t out[144];
+    uint16_t out[150];
     uint64_t blk = 77;
     memset(out, 0xFF, sizeof out);
-    CHECK(mbs_image_read(img, 0, 140, out, &blk) == MBS_IMAGE_BUSY);
-    CHECK(blk == 77 && out[0] == 0xFFFF && out[139] == 0xFFFF);
+    CHECK(mbs_image_read(img, 0, 146, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[145] == 0xFFFF);
 
     /* one block: what regmap_encode makes of it, register by register */
-    uint16_t want[140];
+    uint16_t want[146];
     fill_snapshot(s);
-    regmap_encode(&m, s, want, 140);
+    regmap_encode(&m, s, want, 146);
     mbs_image_publish(img, s);
-    CHECK(mbs_image_read(img, 0, 140, out, &blk) == 0 && blk == s->block);
+    CHECK(mbs_image_read(img, 0, 146, out, &blk) == 0 && blk == s->block);
+
+----- THEIRS:
+    CHECK(rc == 0 && m.n_regs == 138);
+    mbs_image *img = mbs_image_create(&m);
+    fkfd_snapshot *s = snap_alloc(3, 2);
+    CHECK(img && s && mbs_image_regs(img) == 138);
+
+    /* before the first block: busy, and nothing written */
+    uint16_t out[142];
+    uint64_t blk = 77;
+    memset(out, 0xFF, sizeof out);
+    CHECK(mbs_image_read(img, 0, 138, out, &blk) == MBS_IMAGE_BUSY);
+    CHECK(blk == 77 && out[0] == 0xFFFF && out[137] == 0xFFFF);
+
+    /* one block: what regmap_encode makes of it, register by register */
+    uint16_t want[138];
+    fill_snapshot(s);
+    regmap_encode(&m, s, want, 138);
+    mbs_image_publish(img, s);
+    CHECK(mbs_image_read(img, 0, 138, out, &blk) == 0 && blk == s->block);
+
+----- HUNK 8 OURS:
+    CHECK(mbs_image_read(img, 138, 4, out, &blk) == 0);
+    CHECK(out[0] == want[138] && out[1] == want[139] && out[2] == 0 && out[3] == 0);
+
+----- THEIRS:
+    CHECK(mbs_image_read(img, 136, 4, out, &blk) == 0);
+    CHECK(out[0] == want[136] && out[1] == want[137] && out[2] == 0 && out[3] == 0);
+
+----- HUNK 9 OURS:
+    CHECK(mbs_image_read(img, 0, 146, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 138, WORD_ABCD) == 5);
+    CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 117, WORD_ABCD) == 2.5f);
+    CHECK(out[8] == 3 && out[9] == 2);
+
+    CHECK(mbs_image_memory(146) >= 2 * 146 * sizeof(uint16_t));
+
+----- THEIRS:
+    CHECK(mbs_image_read(img, 0, 138, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 136, WORD_ABCD) == 5);
+    CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 109, WORD_ABCD) == 2.5f);
+    CHECK(out[8] == 3 && out[9] == 2);
+
+    CHECK(mbs_image_memory(138) >= 2 * 138 * sizeof(uint16_t));
+
+----- HUNK 10 OURS:
+#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 26 + 2 + 19 + 2 = 2410 registers */
+
+----- THEIRS:
+#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 22 + 2 + 25 + 2 = 2056 registers */
+
+----- HUNK 11 OURS:
+    CHECK(rc == 0 && m.n_regs == 2410);
+    image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
+    CHECK(x.img && x.snap);
+    static uint16_t out[2410];
+
+----- THEIRS:
+    CHECK(rc == 0 && m.n_regs == 2056);
+    image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
+    CHECK(x.img && x.snap);
+    static uint16_t out[2056];
+
+----- HUNK 12 OURS:
+                  words_get_u32(out + 2408, WORD_CDAB) != blk;
+
+----- THEIRS:
+                  words_get_u32(out + 2054, WORD_CDAB) != blk;
     CHECK(memcmp(out, want, sizeof want) == 0);
     CHECK(mbs_image_read(img, 55, 3, out, &blk) == 0);
     CHECK(out[0] == want[55] && out[1] == want[56] && out[2] == want[57]);
     /* beyond the image: zeros, never past the array */
-    CHECK(mbs_image_read(img, 138, 4, out, &blk) == 0);
-    CHECK(out[0] == want[138] && out[1] == want[139] && out[2] == 0 && out[3] == 0);
+    CHECK(mbs_image_read(img, 144, 4, out, &blk) == 0);
+    CHECK(out[0] == want[144] && out[1] == want[145] && out[2] == 0 && out[3] == 0);
     CHECK(mbs_image_read(img, 70000, 2, out, &blk) == 0 && out[0] == 0 && out[1] == 0);
 
     /* the next block replaces it whole; the snapshot may change after */
     fill_all(s, 5, 2.5);
     mbs_image_publish(img, s);
     fill_all(s, 6, 3.5);
-    CHECK(mbs_image_read(img, 0, 140, out, &blk) == 0 && blk == 5);
-    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 138, WORD_ABCD) == 5);
+    CHECK(mbs_image_read(img, 0, 146, out, &blk) == 0 && blk == 5);
+    CHECK(words_get_u32(out + 2, WORD_ABCD) == 5 && words_get_u32(out + 144, WORD_ABCD) == 5);
     CHECK(words_get_f32(out + 43, WORD_ABCD) == 2.5f && words_get_f32(out + 117, WORD_ABCD) == 2.5f);
     CHECK(out[8] == 3 && out[9] == 2);
 
-    CHECK(mbs_image_memory(140) >= 2 * 140 * sizeof(uint16_t));
+    CHECK(mbs_image_memory(146) >= 2 * 146 * sizeof(uint16_t));
     CHECK(mbs_image_memory(65536) < 300 * 1024);
     snap_free(s);
     mbs_image_destroy(img);
@@ -774,7 +844,7 @@ static void test_image_basics(void)
 /* A writer publishing blocks whose every float holds the block number
  * while a reader reads the whole image: each read is one block, header
  * and trailer counter and every value alike. */
-#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 26 + 2 + 19 + 2 = 2410 registers */
+#define MIX_IMAGE_SENSORS 90 /* 43 + 4 + 90 x 26 + 2 + 25 + 2 = 2416 registers */
 typedef struct {
     mbs_image *img;
     fkfd_snapshot *snap;
@@ -801,10 +871,10 @@ static void test_image_one_block_per_read(void)
     regmap m;
     char err[256];
     int rc = regmap_build(&m, cfg, err, sizeof err);
-    CHECK(rc == 0 && m.n_regs == 2410);
+    CHECK(rc == 0 && m.n_regs == 2416);
     image_mix_ctx x = {mbs_image_create(&m), snap_alloc(1, MIX_IMAGE_SENSORS), 0};
     CHECK(x.img && x.snap);
-    static uint16_t out[2410];
+    static uint16_t out[2416];
     pthread_t t;
     CHECK(pthread_create(&t, NULL, image_mix_writer, &x) == 0);
     int mixed = 0, reads = 0, distinct = 0, busy = 0;
@@ -820,7 +890,7 @@ static void test_image_one_block_per_read(void)
             distinct++;
         last = blk;
         int bad = words_get_u32(out + 2, WORD_CDAB) != blk ||
-                  words_get_u32(out + 2408, WORD_CDAB) != blk;
+                  words_get_u32(out + 2414, WORD_CDAB) != blk;
         for (uint32_t i = 0; i < m.n_entries && !bad; i++) {
             const rm_entry *e = &m.entries[i];
             if (e->type == RM_F32)
