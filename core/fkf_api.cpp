@@ -55,6 +55,7 @@ void fkf_model_init(fkf_model *model)
     model->reweight_min = 0.25;
     model->reweight_max = 16.0;
     model->min_redundancy = 1e-6;
+    model->readmit_blocks = 10;
 }
 
 int fkf_model_check(const fkf_model *model)
@@ -79,12 +80,15 @@ static void copy_model_scalars(fkf_filter *f, const fkf_model *m)
     f->reweight_min = m->reweight_min;
     f->reweight_max = m->reweight_max;
     f->min_redundancy = m->min_redundancy;
+    f->readmit_blocks = m->readmit_blocks;
     /* What a checkpoint depends on: the layout and the meaning of the sums. */
     uint64_t h = 1469598103934665603ULL;
     const uint32_t dims[] = {f->n, f->m, f->k, f->max_rows, f->max_terms, uint32_t(f->dynamics),
                              f->window};
     h = fnv1a(dims, sizeof dims, h);
     h = fnv1a(&f->forgetting, sizeof f->forgetting, h);
+    if (f->readmit_blocks) /* the misclosure rings' length */
+        h = fnv1a(&f->readmit_blocks, sizeof f->readmit_blocks, h);
     f->model_hash = h;
 }
 
@@ -293,6 +297,12 @@ int fkf_get_sensors(const fkf *f, fkf_sensor_result *sensors, uint32_t n_sensors
         out.rows_used = ss.rows_used;
         out.rows_rejected = ss.rows_rejected;
         out.rows_skipped = ss.rows_skipped;
+        out.readmitted = ss.readmitted;
+        out.step = ss.step;
+        out.step_size = ss.step_size;
+        out.step_sd = ss.step_sd;
+        out.readmissions = ss.readmissions;
+        out.steps = ss.steps;
     }
     return FKF_OK;
 }

@@ -110,7 +110,7 @@ int fkf_restore(fkf *f, const void *buf, size_t size)
     /* Check what the filter would read before taking it. */
     const PersistHead *h = reinterpret_cast<const PersistHead *>(p + sizeof hdr);
     if ((f->window && (h->ring_head >= f->window || h->fresh_count >= f->window)) ||
-        h->last_rows > f->max_rows)
+        h->last_rows > f->max_rows || !readmit_restorable(f, p + sizeof hdr))
         return FKF_EFORMAT;
     std::memcpy(f->persist, p + sizeof hdr, f->persist_size);
     return FKF_OK;

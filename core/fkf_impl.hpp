@@ -39,7 +39,18 @@ struct SensorState {
     uint64_t rows_used;
     uint64_t rows_rejected;
     uint64_t rows_skipped;
+    /* re-admission (fkf_readmit.cpp) */
+    uint32_t out;            /* its last block with rows had none used */
+    uint32_t readmitted, step; /* this block */
+    uint32_t rm_count;       /* blocks in its misclosure ring (<= L) */
+    uint32_t rm_head;        /* next slot to overwrite (< L) */
+    uint32_t pad;
+    double step_size, step_sd;
+    uint64_t readmissions, steps;
 };
+
+/* One block's entry of a sensor's misclosure ring. */
+enum { RM_MEAN, RM_VAR, RM_VAR_CAL, RM_RAW, RM_RAW_VAR, RM_FIELDS };
 
 /* One window accumulator: information, right-hand side, objective and
  * per-sensor statistics of a set of blocks. */
@@ -51,6 +62,9 @@ struct Accum {
     double *sv2;     /* k: sum of squared residuals / configured variance */
     double *sr;      /* k: sum of redundancy numbers */
 };
+
+/* blk_flags: what a sensor had in the block being committed */
+enum { FLAG_HAD_ROWS = 1, FLAG_USED = 2, FLAG_REJECTED = 4 };
 
 /* Per-row scratch for the block being solved. */
 struct RowWork {
@@ -71,6 +85,7 @@ struct fkf_filter {
     uint32_t fault_blocks;
     int reweight;
     double reweight_min, reweight_max, min_redundancy;
+    uint32_t readmit_blocks;     /* L, 0: no step search */
     uint64_t model_hash;
 
     bool owns_memory;
@@ -79,6 +94,7 @@ struct fkf_filter {
 
     /* model matrices */
     double *A, *Q, *x0, *P0, *c0, *pc0inv;   /* pc0inv: m, diagonal */
+    int32_t *bias_col;           /* k: -1 none */
 
     /* persistent range */
     unsigned char *persist;
@@ -96,6 +112,7 @@ struct fkf_filter {
     double *ring_N;              /* window only: W packed lower triangles */
     double *ring_b, *ring_yy, *ring_rows, *ring_sv2, *ring_sr;
     SensorState *sensors;
+    double *rm_ring;             /* k x L x RM_FIELDS misclosures (L > 0) */
     fkf_row_result *row_results; /* max_rows */
 
     /* scratch */
@@ -176,6 +193,12 @@ double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redund
 /* fkf_step.cpp */
 int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows);
 void corrected_state(fkf_filter *f);
+
+/* fkf_readmit.cpp: after a block is committed, the sensors' misclosure
+ * rings, re-admissions and steps (may re-open bias terms). */
+void readmit_commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows);
+/* A checkpoint's payload is safe to take (its ring indices in range). */
+bool readmit_restorable(const fkf_filter *f, const unsigned char *payload);
 
 /* fkf_forecast.cpp */
 int forecast_gap(fkf_filter *f, uint64_t blocks);

@@ -59,6 +59,13 @@ int model_check(const fkf_model *m)
         return FKF_EINVAL;
     if (!(m->min_redundancy >= 0 && m->min_redundancy < 1))
         return FKF_EINVAL;
+    /* one block has no scatter to tell a step from a stuck sensor */
+    if (m->readmit_blocks == 1 || m->readmit_blocks > FKF_MAX_READMIT_BLOCKS)
+        return FKF_EINVAL;
+    if (m->bias_col)
+        for (uint32_t s = 0; s < m->n_sensors; s++)
+            if (m->bias_col[s] < -1 || m->bias_col[s] >= int64_t(m->n_cal))
+                return FKF_EINVAL;
     size_t n = m->n_states, mc = m->n_cal;
     if (!m->c_sigma || !finite_all(m->c_sigma, mc))
         return FKF_EINVAL;
@@ -101,6 +108,7 @@ void layout(fkf_filter *f, Arena &a)
     f->P0 = a.take<double>(n * n);
     f->c0 = a.take<double>(m);
     f->pc0inv = a.take<double>(m);
+    f->bias_col = a.take<int32_t>(k);
 
     /* persistent range: keep it contiguous */
     size_t begin = (a.used() + 63) & ~size_t(63);
@@ -129,6 +137,9 @@ void layout(fkf_filter *f, Arena &a)
         f->ring_N = f->ring_b = f->ring_yy = f->ring_rows = f->ring_sv2 = f->ring_sr = nullptr;
     }
     f->sensors = a.take<SensorState>(k);
+    /* a moving window cannot re-open a term: no step search, no ring */
+    const size_t L = W ? 0 : f->readmit_blocks;
+    f->rm_ring = L ? a.take<double>(k * L * RM_FIELDS) : nullptr;
     f->row_results = a.take<fkf_row_result>(R);
     f->persist_size = ((a.used() + 63) & ~size_t(63)) - begin;
 
@@ -203,6 +214,8 @@ void reset_state(fkf_filter *f, const fkf_model *model)
         MatMap(f->P0, n, n).setZero();
     for (uint32_t i = 0; i < n; i++)
         f->x0[i] = model->x0 ? model->x0[i] : 0.0;
+    for (uint32_t s = 0; s < f->k; s++)
+        f->bias_col[s] = model->bias_col ? model->bias_col[s] : -1;
     for (uint32_t j = 0; j < m; j++) {
         f->c0[j] = model->c0 ? model->c0[j] : 0.0;
         f->pc0inv[j] = 1.0 / (model->c_sigma[j] * model->c_sigma[j]);

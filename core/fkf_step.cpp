@@ -24,8 +24,6 @@ namespace fkf_core {
 using Eigen::Lower;
 using Eigen::Upper;
 
-enum { FLAG_HAD_ROWS = 1, FLAG_USED = 2, FLAG_REJECTED = 4 };
-
 static const double BAARDA_MDB_FACTOR = 4.13; /* alpha 0.001, power 0.80 */
 
 static bool all_finite(const double *p, size_t count)
@@ -579,6 +577,7 @@ static void commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, const Bl
     std::memcpy(f->cov_s, f->covn, n * n * sizeof(double));
     std::memcpy(f->row_results, f->row_tmp, n_rows * sizeof(fkf_row_result));
     h.last_rows = n_rows;
+    readmit_commit(f, rows, n_rows);
 
     h.block++;
     h.counters.blocks++;

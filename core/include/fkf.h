@@ -76,7 +76,16 @@ typedef struct fkf_model {
     double reweight_max;      /* default 16 */
     double min_redundancy;    /* rows with redundancy below this are not
                                  tested (default 1e-6) */
+    uint32_t readmit_blocks;  /* L: a sensor whose rows are rejected has its
+                                 misclosures of its last L rejected blocks
+                                 tested for a step in its bias (see
+                                 "Re-admission" below; default 10); 0: no
+                                 step search; else 2..FKF_MAX_READMIT_BLOCKS */
+    const int32_t *bias_col;  /* k: each sensor's bias column (the LINEAR term
+                                 with coef 1 that does not depend on time),
+                                 -1: none; NULL: no sensor has one.  Copied. */
 } fkf_model;
+#define FKF_MAX_READMIT_BLOCKS 100000
 
 void fkf_model_init(fkf_model *model);
 
@@ -167,7 +176,44 @@ typedef struct fkf_sensor_result {
     uint64_t rows_used;        /* totals since creation */
     uint64_t rows_rejected;
     uint64_t rows_skipped;
+    uint32_t readmitted;       /* a row used this block after its last block
+                                  with rows had none used (rejected, faulty) */
+    uint32_t step;             /* a step in its bias found this block: its bias
+                                  variance is re-opened before the next block */
+    double step_size;          /* the last step found: misclosure mean, bias
+                                  units (new bias minus the estimate); 0: none */
+    double step_sd;            /* its sd */
+    uint64_t readmissions;     /* totals since creation */
+    uint64_t steps;
 } fkf_sensor_result;
+
+/* Re-admission (model.readmit_blocks = L > 0).  A rejected row's
+ * misclosure d = value - F c - h s (against the solution without it) has
+ * the variance sigma^2 + h C h' + g S g', g = F - h D (s = x - D c, the
+ * error of x independent of that of c).  While a sensor's rows are
+ * rejected, the core keeps per block the mean of its misclosures, the
+ * noise-and-state part of the variance, the calibration part and the mean
+ * reading, for its last L blocks with rejected rows (blocks without its
+ * rows do not count; a block where one of its rows is used empties it).
+ * A sensor comes back in two ways:
+ *  - its readings fit again (|w| under snoop_threshold): data snooping
+ *    keeps its row; the block reports `readmitted` (and `faulty` clears);
+ *  - a step: over L full blocks the misclosures scatter like the noise
+ *    about a common mean (chi-square about the weighted mean within its
+ *    0.999 quantile with L - 1 degrees of freedom), the readings are not
+ *    flat (their own scatter above the 0.001 quantile: a reading frozen at
+ *    one value is not a step), and the mean is significant (|mean| over
+ *    snoop_threshold times its sd, the calibration part not averaging
+ *    down).  Then the sensor's bias term (bias_col) is re-opened,
+ *    fkf_reopen(f, bias_col, mean^2 + var(mean)), so that its next rows
+ *    fit and move the bias to the new value; `step` and `step_size` say it
+ *    and the misclosures start afresh.
+ * A stuck sensor's misclosures follow the process and scatter far beyond
+ * its noise: it stays rejected and comes back by the first way once it
+ * reads right.  With a moving window (window > 0) a covariance cannot be
+ * re-opened: no step is searched, a sensor comes back only by the first
+ * way (once the window has forgotten enough of its old bias for the new
+ * readings to fit).  Needs snooping on (snoop_threshold > 0). */
 
 typedef struct fkf_counters {
     uint64_t blocks;
