@@ -11,8 +11,9 @@
  *   KEY VALUE...                any of: max_rows max_terms dynamics window
  *                               forgetting snoop_threshold snoop_max_iter
  *                               fault_blocks reweight reweight_min
- *                               reweight_max min_redundancy arena (0/1),
- *                               A Q P0 (N*N values), x0 (N), c0 c_sigma (M)
+ *                               reweight_max min_redundancy readmit_blocks
+ *                               arena (0/1), A Q P0 (N*N values), x0 (N),
+ *                               c0 c_sigma (M), bias_col (K integers, -1 none)
  *   end                         creates the filter
  *   block R                     one fkf_step with R rows, each:
  *   row SENSOR VALUE SIGMA h_1..h_N NTERMS (COL KIND COEF)*NTERMS
@@ -129,12 +130,14 @@ static void print_block(const fkf *f, size_t n, size_t m, size_t k)
                rr[j].reason, rr[j].corrected, rr[j].corrected_sd,
                rr[j].residual, rr[j].redundancy, rr[j].w, rr[j].mdb);
     for (size_t j = 0; j < k; j++)
-        printf("sensor %zu %.17g %.17g %u %u %llu %llu %llu\n", j,
+        printf("sensor %zu %.17g %.17g %u %u %llu %llu %llu %u %u %.17g %.17g %llu %llu\n", j,
                sr[j].variance_factor, sr[j].redundancy_window,
                sr[j].consecutive_rejected, sr[j].faulty,
                (unsigned long long)sr[j].rows_used,
                (unsigned long long)sr[j].rows_rejected,
-               (unsigned long long)sr[j].rows_skipped);
+               (unsigned long long)sr[j].rows_skipped, sr[j].readmitted, sr[j].step,
+               sr[j].step_size, sr[j].step_sd, (unsigned long long)sr[j].readmissions,
+               (unsigned long long)sr[j].steps);
     printf("counters %llu %llu", (unsigned long long)cnt.blocks,
            (unsigned long long)cnt.rows);
     for (int i = 0; i < FKF_ROW_REASONS; i++)
@@ -158,6 +161,7 @@ int main(int argc, char **argv)
     fkf *f = NULL;
     void *arena = NULL;
     double *arr[6] = {0}; /* A Q P0 x0 c0 c_sigma */
+    int32_t *bias_col = NULL;
     size_t n = 0, m = 0, k = 0;
     int have_model = 0;
     unsigned long run = 0, blk = 0;
@@ -173,6 +177,8 @@ int main(int argc, char **argv)
                 free(arr[i]);
                 arr[i] = NULL;
             }
+            free(bias_col);
+            bias_col = NULL;
             fkf_model mod;
             fkf_model_init(&mod);
             n = rd_u(), m = rd_u(), k = rd_u();
@@ -197,6 +203,14 @@ int main(int argc, char **argv)
                 else if (!strcmp(tok, "reweight_min")) mod.reweight_min = rd_d();
                 else if (!strcmp(tok, "reweight_max")) mod.reweight_max = rd_d();
                 else if (!strcmp(tok, "min_redundancy")) mod.min_redundancy = rd_d();
+                else if (!strcmp(tok, "readmit_blocks")) mod.readmit_blocks = (uint32_t)rd_u();
+                else if (!strcmp(tok, "bias_col")) {
+                    free(bias_col);
+                    bias_col = xcalloc(k, sizeof *bias_col);
+                    for (size_t i = 0; i < k; i++)
+                        bias_col[i] = (int32_t)rd_d();
+                    mod.bias_col = bias_col;
+                }
                 else if (!strcmp(tok, "arena")) use_arena = (int)rd_u();
                 else if (!strcmp(tok, "A")) mod.A = arr[0] = rd_vec(n * n);
                 else if (!strcmp(tok, "Q")) mod.Q = arr[1] = rd_vec(n * n);
@@ -285,6 +299,7 @@ int main(int argc, char **argv)
     free(arena);
     for (int i = 0; i < 6; i++)
         free(arr[i]);
+    free(bias_col);
     if (in != stdin)
         fclose(in);
     return 0;

@@ -31,7 +31,8 @@ SUMMARY_FIELDS = ("block", "status", "rows_in", "rows_used", "rows_skipped",
 ROW_FIELDS = ("reason", "corrected", "corrected_sd", "residual", "redundancy",
               "w", "mdb")
 SENSOR_FIELDS = ("variance_factor", "redundancy_window", "consecutive_rejected",
-                 "faulty", "rows_used", "rows_rejected", "rows_skipped")
+                 "faulty", "rows_used", "rows_rejected", "rows_skipped",
+                 "readmitted", "step", "step_size", "step_sd", "readmissions", "steps")
 COUNTER_FIELDS = ("blocks", "rows", "reason0", "reason1", "reason2", "reason3",
                   "reason4", "step_errors", "resums")
 ROW_COL = {k: i for i, k in enumerate(ROW_FIELDS)}
