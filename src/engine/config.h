@@ -87,6 +87,7 @@ typedef struct fkfd_config {
     double snoop_threshold;
     uint32_t snoop_max_iter;
     uint32_t fault_blocks;
+    uint32_t readmit_blocks;   /* misclosures tested for a step; 0: no search */
     int reweight;
     /* what fkfd learnt, kept across restarts (statefile.h) */
     char state_dir[CFG_PATH_MAX];  /* "": $STATE_DIRECTORY, or none */

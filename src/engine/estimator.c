@@ -52,8 +52,9 @@ uint32_t est_block_capacity(const fkfd_config *cfg)
 }
 
 typedef struct model_arrays {
-    uint32_t n, m;
+    uint32_t n, m, k;
     double *A, *Q, *P0, *x0, *cs; /* n x n three times, n, m */
+    int32_t *bias_col;            /* k */
 } model_arrays;
 
 static void model_layout(arena *a, void *ctx)
@@ -65,6 +66,7 @@ static void model_layout(arena *a, void *ctx)
     ma->P0 = arena_array(a, double, nn);
     ma->x0 = arena_array(a, double, ma->n);
     ma->cs = arena_array(a, double, ma->m);
+    ma->bias_col = arena_array(a, int32_t, ma->k);
 }
 
 /* The core model for cfg (priors from start where it has them); its
@@ -72,7 +74,7 @@ static void model_layout(arena *a, void *ctx)
 static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_model *model)
 {
     const uint32_t n = cfg->n_states, m = cfg->n_cal ? cfg->n_cal : 1;
-    model_arrays ma = {.n = n, .m = m};
+    model_arrays ma = {.n = n, .m = m, .k = cfg->n_sensors};
     double *buf = arena_alloc(model_layout, &ma, NULL);
     if (!buf)
         return NULL;
@@ -88,6 +90,8 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
         cs[j] = 1.0; /* a column no sensor uses (a plant of references only) */
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
+        /* the term a step re-opens (terms.c: LINEAR, coef 1) */
+        ma.bias_col[i] = s->bias_col;
         if (s->bias_col >= 0)
             cs[s->bias_col] = s->bias_sigma;
         if (s->drift_col >= 0)
@@ -121,6 +125,8 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
     model->snoop_max_iter = cfg->snoop_max_iter;
     model->fault_blocks = cfg->fault_blocks;
     model->reweight = cfg->reweight;
+    model->readmit_blocks = cfg->readmit_blocks;
+    model->bias_col = ma.bias_col;
     return buf;
 }
 
@@ -473,6 +479,10 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
         o->variance_factor = e->sres[i].variance_factor;
         if (e->sres[i].faulty)
             st |= SENSOR_FAULTY;
+        if (e->sres[i].readmitted)
+            st |= SENSOR_READMITTED;
+        if (e->sres[i].step)
+            st |= SENSOR_STEP;
         o->status = st | age_bits(e, i, t_end_ns, o->rows);
         o->samples = tr->samples;
         o->rejected_range = tr->rejected_range;

@@ -22,6 +22,10 @@ static const cfg_key calibration_keys[] = {
             "most measurements rejected per block"),
     KEY_INT("fault_blocks", 10, 0, 1e6, 0, CK_AT(fkfd_config, fault_blocks),
             "a sensor rejected in this many consecutive blocks is flagged faulty"),
+    KEY_INT("readmit_blocks", 10, 2, FKF_MAX_READMIT_BLOCKS, CK_OFF_OR_MIN,
+            CK_AT(fkfd_config, readmit_blocks),
+            "a rejected sensor whose last this many rejected blocks show one offset with its own "
+            "noise has stepped: its bias is re-opened (forgetting only); 0: no step search"),
     KEY_BOOL("reweight", false, 0, CK_AT(fkfd_config, reweight),
              "scale each sensor's variance by its estimated variance factor"),
 };
