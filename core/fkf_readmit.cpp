@@ -20,11 +20,6 @@
 #include <cmath>
 #include <cstring>
 
-/* fkf_reopen comes with the random-walk terms (branch walk).
- * TEMPORARY until that merge: weak, so that this file links without it;
- * a filter without it finds no steps. */
-extern "C" int fkf_reopen(fkf *f, uint32_t col, double variance) __attribute__((weak));
-
 namespace fkf_core {
 
 /* Chi-square lower 0.001 quantile (Wilson-Hilferty, as chi2_quantile_999;
@@ -133,7 +128,7 @@ static bool step_found(const fkf_filter *f, uint32_t s, double *mean, double *va
 
 void readmit_commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 {
-    const bool search = f->rm_ring && f->snoop_threshold > 0 && fkf_reopen;
+    const bool search = f->rm_ring && f->snoop_threshold > 0;
     for (uint32_t s = 0; s < f->k; s++) {
         SensorState &ss = f->sensors[s];
         const uint32_t fl = f->blk_flags[s];
