@@ -139,6 +139,35 @@ static void test_walk_no_allocation(void)
     CHECK(steps_allocations(&sc, 20, 1, 0, 1) == 0);
 }
 
+/* Re-admission: misclosure rings, the step test and its re-opening.  A
+ * sensor 100 sigma off from its prior is rejected, found as a step and
+ * used again, each block counted. */
+static void test_readmit_no_allocation(void)
+{
+    scenario sc;
+    scenario_init(&sc, 25, 3, 12, 0);
+    int32_t bias_col[SC_MAX_SENSORS];
+    for (uint32_t s = 0; s < sc.k; s++)
+        bias_col[s] = sc.has_bias[s] ? (int32_t)s : -1;
+    sc.model.bias_col = bias_col;
+    sc.model.readmit_blocks = 4;
+    sc.bias[4] += 100 * sc.c_sigma[4];
+    CHECK(steps_allocations(&sc, 40, 1, 1, 0) == 0);
+    /* the same run again, to see that it took the path counted above */
+    scenario_init(&sc, 25, 3, 12, 0);
+    sc.model.bias_col = bias_col;
+    sc.model.readmit_blocks = 4;
+    sc.bias[4] += 100 * sc.c_sigma[4];
+    fkf *f = NULL;
+    CHECK(fkf_create(&sc.model, NULL, 0, &f) == FKF_OK);
+    fkf_sensor_result res[SC_MAX_SENSORS];
+    for (int b = 0; b < 12; b++)
+        CHECK(fkf_step(f, sc.rows, scenario_block(&sc), NULL) == FKF_OK);
+    CHECK(fkf_get_sensors(f, res, sc.k) == FKF_OK);
+    CHECK(res[4].steps >= 1 && res[4].readmissions >= 1);
+    fkf_destroy(f);
+}
+
 static void test_static_no_allocation(void)
 {
     scenario sc;
@@ -204,6 +233,7 @@ int main(void)
     UNIT_RUN(test_forgetting_no_allocation);
     UNIT_RUN(test_static_no_allocation);
     UNIT_RUN(test_walk_no_allocation);
+    UNIT_RUN(test_readmit_no_allocation);
     UNIT_RUN(test_large_model_no_allocation);
     return unit_summary("test_alloc_step");
 }

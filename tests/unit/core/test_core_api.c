@@ -487,6 +487,62 @@ static void test_biases_found(void)
     fkf_destroy(f);
 }
 
+/* Re-admission through a checkpoint: a sensor 100 prior sigmas off is
+ * rejected; checkpointed half way through its misclosure ring, the
+ * restored filter finds the step in the same block and ends bit for bit
+ * like the one that ran on; the model checks bias_col and readmit_blocks. */
+static void test_readmit_checkpoint(void)
+{
+    scenario sc;
+    scenario_init(&sc, 31, 2, 6, 0);
+    int32_t bias_col[SC_MAX_SENSORS];
+    for (uint32_t s = 0; s < sc.k; s++)
+        bias_col[s] = sc.has_bias[s] ? (int32_t)s : -1;
+    sc.model.bias_col = bias_col;
+    sc.model.readmit_blocks = 5;
+    sc.bias[3] += 100 * sc.c_sigma[3];
+    fkf *f = make(&sc), *g = make(&sc);
+    CHECK(f && g);
+    fkf_sensor_result rf[SC_MAX_SENSORS], rg[SC_MAX_SENSORS];
+    for (int b = 0; b < 3; b++)
+        CHECK(fkf_step(f, sc.rows, scenario_block(&sc), NULL) == FKF_OK);
+    CHECK(fkf_get_sensors(f, rf, sc.k) == FKF_OK);
+    CHECK(rf[3].consecutive_rejected == 3 && rf[3].steps == 0);
+    size_t size;
+    unsigned char *ck = snapshot(f, &size);
+    CHECK(ck && fkf_restore(g, ck, size) == FKF_OK);
+    free(ck);
+    int found = -1;
+    for (int b = 3; b < 12; b++) {
+        uint32_t r = scenario_block(&sc);
+        CHECK(fkf_step(f, sc.rows, r, NULL) == FKF_OK);
+        CHECK(fkf_step(g, sc.rows, r, NULL) == FKF_OK);
+        CHECK(fkf_get_sensors(g, rg, sc.k) == FKF_OK);
+        if (rg[3].step && found < 0)
+            found = b;
+    }
+    CHECK(found == 4); /* the fifth rejected block */
+    CHECK(same_state(f, g));
+    CHECK(fkf_get_sensors(f, rf, sc.k) == FKF_OK);
+    CHECK(rf[3].steps == 1 && rf[3].readmissions == 1 && rf[3].consecutive_rejected == 0);
+    CHECK(fabs(rf[3].step_size - 100 * sc.c_sigma[3]) < 5 * sc.c_sigma[3]);
+    fkf_destroy(f);
+    fkf_destroy(g);
+
+    fkf_model m = sc.model;
+    m.readmit_blocks = 1;
+    CHECK(fkf_model_check(&m) == FKF_EINVAL);
+    m.readmit_blocks = FKF_MAX_READMIT_BLOCKS + 1;
+    CHECK(fkf_model_check(&m) == FKF_EINVAL);
+    m = sc.model;
+    bias_col[1] = (int32_t)sc.k;
+    CHECK(fkf_model_check(&m) == FKF_EINVAL);
+    bias_col[1] = -2;
+    CHECK(fkf_model_check(&m) == FKF_EINVAL);
+    bias_col[1] = -1;
+    CHECK(fkf_model_check(&m) == FKF_OK);
+}
+
 int main(void)
 {
     UNIT_RUN(test_model_validation);
@@ -504,5 +560,6 @@ int main(void)
     UNIT_RUN(test_faulty_after_consecutive_rejections);
     UNIT_RUN(test_window_resummation);
     UNIT_RUN(test_biases_found);
+    UNIT_RUN(test_readmit_checkpoint);
     return unit_summary("test_core_api");
 }
