@@ -129,6 +129,14 @@ static void print_plant(const fkfd_config *cfg)
     else
         printf("calibration: forgetting factor %g (time constant %g s)\n", cfg->forgetting,
                cfg->forgetting < 1 ? cfg->block_period / (1 - cfg->forgetting) : 0.0);
+    if (!cfg->readmit_blocks || cfg->snoop_threshold <= 0)
+        printf("re-admission: no step search; a rejected sensor is used again when it fits\n");
+    else if (cfg->window)
+        printf("re-admission: no step search with a moving window (readmit_blocks needs "
+               "window = 0); a rejected sensor is used again only when it fits its old bias\n");
+    else
+        printf("re-admission: a rejected sensor's last %u rejected blocks are tested for a step "
+               "in its bias, which re-opens it\n", cfg->readmit_blocks);
     char dir[CFG_PATH_MAX];
     if (persist_dir(cfg, dir, sizeof dir))
         printf("state: %s/fkfd.state, saved every %g s and at stop\n", dir, cfg->save_interval);
