@@ -137,6 +137,7 @@ static void test_defaults(void)
     CHECK(cfg->queue_size == 4096);
     CHECK(cfg->window == 600 && cfg->forgetting == 0.999 && cfg->snoop_threshold == 3.29);
     CHECK(cfg->snoop_max_iter == 5 && cfg->fault_blocks == 10 && cfg->reweight == 0);
+    CHECK(cfg->readmit_blocks == 10);
     const cfg_state *st = &cfg->states[0];
     CHECK(strcmp(st->unit, "") == 0 && st->initial == 0 && st->initial_sigma == 1000);
     CHECK(st->process_noise == 0.01);
@@ -462,6 +463,8 @@ static void test_err_ranges(void)
                "t.conf:4: states.level.process_noise: out of range [0, 1e+12] (got -0.5)");
     EXPECT_ERR(BASE(.top = "calibration = { window = -1; };"),
                "t.conf:2: calibration.window: out of range [0, 10000000] (got -1)");
+    EXPECT_ERR(BASE(.top = "calibration = { readmit_blocks = 1; };"),
+               "t.conf:2: calibration.readmit_blocks: must be 0 (off) or in [2, 100000] (got 1)");
     EXPECT_ERR(BASE(.top = "calibration = { forgetting = 0; };"),
                "t.conf:2: calibration.forgetting: out of range (0, 1] (got 0)");
     EXPECT_ERR(BASE(.top = "calibration = { forgetting = 1.5; };"),
