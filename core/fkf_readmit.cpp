@@ -126,9 +126,26 @@ static bool step_found(const fkf_filter *f, uint32_t s, double *mean, double *va
            std::fabs(dbar) > f->snoop_threshold * std::sqrt(v);
 }
 
+/* Sensor s had rows rejected and none used this block: a step? */
+static void test_step(fkf_filter *f, uint32_t s)
+{
+    SensorState &ss = f->sensors[s];
+    double mean, var;
+    if (f->snoop_threshold <= 0 || f->bias_col[s] < 0 || ss.rm_count < f->readmit_blocks ||
+        !step_found(f, s, &mean, &var))
+        return;
+    /* pending until the next step: changes nothing this block reads */
+    if (fkf_reopen(static_cast<fkf *>(f), uint32_t(f->bias_col[s]), mean * mean + var) != FKF_OK)
+        return;
+    ss.step = 1;
+    ss.step_size = mean;
+    ss.step_sd = std::sqrt(var);
+    ss.steps++;
+    ss.rm_count = ss.rm_head = 0; /* the next step needs L fresh blocks */
+}
+
 void readmit_commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 {
-    const bool search = f->rm_ring && f->snoop_threshold > 0;
     for (uint32_t s = 0; s < f->k; s++) {
         SensorState &ss = f->sensors[s];
         const uint32_t fl = f->blk_flags[s];
@@ -142,27 +159,11 @@ void readmit_commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
             ss.rm_count = ss.rm_head = 0;
         } else if (fl & FLAG_REJECTED) {
             ss.out = 1;
-            if (f->rm_ring)
+            if (f->rm_ring) { /* none with a moving window */
                 push_block(f, rows, n_rows, s);
+                test_step(f, s);
+            }
         }
-    }
-    if (!search)
-        return;
-    /* re-open only now: fkf_reopen must not touch what the loop reads */
-    for (uint32_t s = 0; s < f->k; s++) {
-        SensorState &ss = f->sensors[s];
-        double mean, var;
-        if (!(f->blk_flags[s] & FLAG_REJECTED) || (f->blk_flags[s] & FLAG_USED) || f->bias_col[s] < 0 ||
-            ss.rm_count < f->readmit_blocks || !step_found(f, s, &mean, &var))
-            continue;
-        fkf *api = static_cast<fkf *>(f);
-        if (fkf_reopen(api, uint32_t(f->bias_col[s]), mean * mean + var) != FKF_OK)
-            continue;
-        ss.step = 1;
-        ss.step_size = mean;
-        ss.step_sd = std::sqrt(var);
-        ss.steps++;
-        ss.rm_count = ss.rm_head = 0;
     }
 }
 
