@@ -164,7 +164,7 @@ def run(runs, path, timeout=120):
     """Write the problem to `path`, run the driver on it, return parsed runs:
     a list (one per model) of dicts with 'create', 'check', 'memsize' and
     'blocks' (one dict per block: rc, summary, step_summary, s, cov_s, c,
-    cov_c, c_sd, cov_sc, D, x, C, rows (r x 7), sensors (k x 7), counters;
+    cov_c, c_sd, cov_sc, D, x, C, rows (r x 7), sensors (k x 13), counters;
     a forecast item has 'forecast' (its blocks) instead of 'index' and no
     step_summary)."""
     if not os.access(DRIVER, os.X_OK):
