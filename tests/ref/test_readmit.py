@@ -13,7 +13,10 @@ printed); the core runs through fkf_run with the sensors' bias columns.
   then is right again;
 - frozen: as stuck, but its electronics still add their noise (the
   reading no longer follows the process; only the misclosures' scatter
-  can tell this from a step).
+  can tell this from a step);
+- stuck on a slow process: the truth creeps away from the stuck value, so
+  over L blocks the misclosures look like a step; only the readings'
+  own scatter (none) tells (without that test: 13 false steps).
 
 Each is back (a row used) within 2 L blocks of its trouble; a stuck or
 frozen sensor is never taken as a step; the states and the other biases
@@ -61,8 +64,8 @@ def chi2_wh(dof, z):
 Z999 = 3.090232306167813
 
 
-def plant_model(**opt):
-    mod = fr.model(2, M, K, max_rows=K, A=np.eye(2), Q=np.eye(2) * Q_BLOCK ** 2,
+def plant_model(q=Q_BLOCK, **opt):
+    mod = fr.model(2, M, K, max_rows=K, A=np.eye(2), Q=np.eye(2) * q ** 2,
                    P0=np.eye(2) * 4.0, x0=[0.0, 0.0], c_sigma=[C_SIGMA] * M,
                    snoop_threshold=THR, window=0, forgetting=1.0,
                    readmit_blocks=L, bias_col=BIAS_COL)
@@ -70,9 +73,10 @@ def plant_model(**opt):
     return mod
 
 
-def simulate(case, seed):
+def simulate(case, seed, q=Q_BLOCK, creep=0.0):
     """Blocks of rows and the truth per block: states (T x 2), biases
-    (T x M)."""
+    (T x M); q: the states' random walk per block, creep: what state 0
+    moves on top of it per block while a sensor is stuck."""
     rng = np.random.default_rng(seed)
     c = rng.normal(0.0, C_SIGMA, M)
     if case == "offset":
@@ -83,7 +87,9 @@ def simulate(case, seed):
     blocks, s_true, c_true = [], [], []
     held = None
     for t in range(T):
-        s = s + rng.normal(0.0, Q_BLOCK, 2)
+        s = s + rng.normal(0.0, q, 2)
+        if STUCK_FROM <= t < STUCK_TO:
+            s[0] += creep
         if case == "step" and t == STEP_AT:
             c[BAD_COL] += STEP
         rows = []
@@ -253,6 +259,27 @@ def test_stuck_is_not_a_step(fkf_run, case):
     zb = (np.array([b["c"][BAD_COL] for b in out]) - c_true[:, BAD_COL]) / sensor_bias_sd(out)
     assert np.abs(zb[20:]).max() <= 4.5, "seed %d: its bias moved: z %.2f" % (seed, np.abs(zb[20:]).max())
     assert_others_within(out, s_true, c_true, case, seed)
+
+
+def test_stuck_on_a_slow_process(fkf_run):
+    """A reading stuck at one value while the process creeps away (0.2
+    noise sd a block): once the truth has left it, its misclosures over L blocks
+    scatter no more than noise about a significant mean, as a step would;
+    the readings themselves do not scatter at all, so it is not a step.
+    (While the truth is still near, it is used and drags its state a
+    little: what snooping cannot see, README "Sensor stuck".)"""
+    seed = 1105
+    blocks, _, _ = simulate("stuck", seed, q=0.2 * SIG, creep=0.2 * SIG)
+    out = fkf_run([(plant_model(q=0.2 * SIG), blocks)], "readmit_stuck_slow")[0]["blocks"]
+    u = used(out, BAD)
+    st = sensor_col(out, BAD, "step")
+    stretch = slice(STUCK_FROM, STUCK_TO)
+    print("readmit stuck, slow process (seed %d): rejected in %d of the %d stuck blocks, steps found %s"
+          % (seed, (~u[stretch]).sum(), STUCK_TO - STUCK_FROM, np.nonzero(st)[0]))
+    assert (~u[stretch]).sum() >= 3 * L, "seed %d: hardly rejected: no test of the step search" % seed
+    assert not st.any(), "seed %d: a frozen reading taken as a step at blocks %s" % (seed, np.nonzero(st)[0])
+    back = back_after(out, STUCK_TO)
+    assert back is not None and back - STUCK_TO + 1 <= 2 * L
 
 
 def _reference_step(mod, blocks, out, upto):
