@@ -90,7 +90,7 @@ static void copy_model_scalars(fkf_filter *f, const fkf_model *m)
                              f->window};
     h = fnv1a(dims, sizeof dims, h);
     h = fnv1a(&f->forgetting, sizeof f->forgetting, h);
-    if (f->readmit_blocks) /* the misclosure rings' length */
+    if (f->readmit_blocks && !f->window) /* the misclosure rings' length */
         h = fnv1a(&f->readmit_blocks, sizeof f->readmit_blocks, h);
     f->model_hash = h;
 }

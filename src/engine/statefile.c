@@ -163,6 +163,9 @@ uint64_t sf_model_fingerprint(const fkfd_config *cfg)
     }
     h = fnv1a(&cfg->window, sizeof cfg->window, h);
     h = hash_f64(cfg->window ? 0 : cfg->forgetting, h);
+    /* the core's misclosure rings (forgetting only) are in its checkpoint */
+    if (cfg->readmit_blocks && !cfg->window)
+        h = fnv1a(&cfg->readmit_blocks, sizeof cfg->readmit_blocks, h);
     return hash_f64(cfg->block_period, h);
 }
 

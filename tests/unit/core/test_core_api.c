@@ -511,6 +511,12 @@ static void test_readmit_checkpoint(void)
     size_t size;
     unsigned char *ck = snapshot(f, &size);
     CHECK(ck && fkf_restore(g, ck, size) == FKF_OK);
+    /* rings of another length: another model */
+    scenario other = sc;
+    other.model.readmit_blocks = 6;
+    fkf *h = make(&other);
+    CHECK(h && fkf_restore(h, ck, size) == FKF_EMODEL);
+    fkf_destroy(h);
     free(ck);
     int found = -1;
     for (int b = 3; b < 12; b++) {

@@ -291,9 +291,26 @@ static void test_changed_configuration_carries_by_sensor(void)
     snap_free(s3);
 }
 
+/* The core's checkpoint holds misclosure rings of readmit_blocks blocks,
+ * with forgetting only: the fingerprint follows it there (another length
+ * is a carry-over, not an exact restore), not with a moving window. */
+static void test_fingerprint_follows_readmit_blocks(void)
+{
+    CHECK(load(&a_cfg, PLANT("")) == 0);
+    CHECK(load(&b_cfg, PLANT("")) == 0);
+    CHECK(a_cfg.window > 0 && a_cfg.readmit_blocks == 10);
+    b_cfg.readmit_blocks = 20;
+    CHECK(sf_model_fingerprint(&a_cfg) == sf_model_fingerprint(&b_cfg));
+    a_cfg.window = b_cfg.window = 0;
+    CHECK(sf_model_fingerprint(&a_cfg) != sf_model_fingerprint(&b_cfg));
+    b_cfg.readmit_blocks = 10;
+    CHECK(sf_model_fingerprint(&a_cfg) == sf_model_fingerprint(&b_cfg));
+}
+
 int main(void)
 {
     UNIT_RUN(test_format_round_trip_and_refusals);
+    UNIT_RUN(test_fingerprint_follows_readmit_blocks);
     UNIT_RUN(test_write_keeps_the_previous);
     UNIT_RUN(test_exact_restore_continues);
     UNIT_RUN(test_forecast_grows_the_states);
