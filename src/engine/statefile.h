@@ -87,7 +87,8 @@ int sf_parse(void *buf, size_t len, sf_image *img, char *err, size_t err_size);
 
 /* What the core's checkpoint depends on in the configuration (states,
  * dynamics, every sensor's identity and calibration columns, the window
- * or forgetting): equal fingerprints restore the checkpoint exactly. */
+ * or forgetting, with forgetting readmit_blocks): equal fingerprints
+ * restore the checkpoint exactly. */
 uint64_t sf_model_fingerprint(const fkfd_config *cfg);
 /* A sensor is the same sensor after a configuration change when its name,
  * what it measures (states by name, coefficients) and its terms are. */
