@@ -110,7 +110,8 @@ int fkf_restore(fkf *f, const void *buf, size_t size)
     /* Check what the filter would read before taking it. */
     const PersistHead *h = reinterpret_cast<const PersistHead *>(p + sizeof hdr);
     if ((f->window && (h->ring_head >= f->window || h->fresh_count >= f->window)) ||
-        h->last_rows > f->max_rows || h->walked > 1 || (f->window && h->walked))
+        h->last_rows > f->max_rows || h->walked > 1 || (f->window && h->walked) ||
+        !readmit_restorable(f, p + sizeof hdr))
         return FKF_EFORMAT;
     if (f->reopen) {
         /* pending reopens: variances (the buffer need not be aligned) */

@@ -62,8 +62,9 @@ uint32_t est_block_capacity(const fkfd_config *cfg)
 }
 
 typedef struct model_arrays {
-    uint32_t n, m;
+    uint32_t n, m, k;
     double *A, *Q, *P0, *x0, *cs, *cw; /* n x n three times, n, m, m */
+    int32_t *bias_col;                 /* k */
 } model_arrays;
 
 static void model_layout(arena *a, void *ctx)
@@ -76,6 +77,7 @@ static void model_layout(arena *a, void *ctx)
     ma->x0 = arena_array(a, double, ma->n);
     ma->cs = arena_array(a, double, ma->m);
     ma->cw = arena_array(a, double, ma->m);
+    ma->bias_col = arena_array(a, int32_t, ma->k);
 }
 
 /* The core model for cfg (priors from start where it has them); its
@@ -83,7 +85,7 @@ static void model_layout(arena *a, void *ctx)
 static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_model *model)
 {
     const uint32_t n = cfg->n_states, m = cfg->n_cal ? cfg->n_cal : 1;
-    model_arrays ma = {.n = n, .m = m};
+    model_arrays ma = {.n = n, .m = m, .k = cfg->n_sensors};
     double *buf = arena_alloc(model_layout, &ma, NULL);
     if (!buf)
         return NULL;
@@ -101,6 +103,8 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
     }
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
+        /* the term a step re-opens (terms.c: LINEAR, coef 1) */
+        ma.bias_col[i] = s->bias_col;
         if (s->bias_col >= 0)
             cs[s->bias_col] = s->bias_sigma;
         if (s->drift_col >= 0)
@@ -144,6 +148,8 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
     model->snoop_max_iter = cfg->snoop_max_iter;
     model->fault_blocks = cfg->fault_blocks;
     model->reweight = cfg->reweight;
+    model->readmit_blocks = cfg->readmit_blocks;
+    model->bias_col = ma.bias_col;
     return buf;
 }
 
@@ -530,6 +536,10 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
         o->variance_factor = e->sres[i].variance_factor;
         if (e->sres[i].faulty)
             st |= SENSOR_FAULTY;
+        if (e->sres[i].readmitted)
+            st |= SENSOR_READMITTED;
+        if (e->sres[i].step)
+            st |= SENSOR_STEP;
         reconcile(e, s, snap->s, snap->cov_s, o);
         o->status = substitute(&e->track[i], st | age_bits(e, i, t_end_ns, o->rows), o);
         o->samples = tr->samples;

@@ -210,8 +210,10 @@ def compare_with_replay(est, rows, what):
     exact; the number of blocks compared."""
     n = 0
     for b, m in sorted(est.items()):
-        row = rows.get(b)
-        assert row is not None, "block %d is not in the %s" % (b, what)
+        # the CSV's `block` is the block index (estimate_t.block_index),
+        # estimate_t.block the blocks estimated
+        row = rows.get(m.block_index)
+        assert row is not None, "block %d (index %d) is not in the %s" % (b, m.block_index, what)
         assert float(row["time"]) == m.time, (what, b, row["time"], m.time)
         for i, st in enumerate(STATES):
             assert same(float(row[st]), m.state[i]), (what, b, st)

@@ -31,7 +31,8 @@ SUMMARY_FIELDS = ("block", "status", "rows_in", "rows_used", "rows_skipped",
 ROW_FIELDS = ("reason", "corrected", "corrected_sd", "residual", "redundancy",
               "w", "mdb")
 SENSOR_FIELDS = ("variance_factor", "redundancy_window", "consecutive_rejected",
-                 "faulty", "rows_used", "rows_rejected", "rows_skipped")
+                 "faulty", "rows_used", "rows_rejected", "rows_skipped",
+                 "readmitted", "step", "step_size", "step_sd", "readmissions", "steps")
 COUNTER_FIELDS = ("blocks", "rows", "reason0", "reason1", "reason2", "reason3",
                   "reason4", "step_errors", "resums")
 ROW_COL = {k: i for i, k in enumerate(ROW_FIELDS)}
@@ -163,7 +164,7 @@ def run(runs, path, timeout=120):
     """Write the problem to `path`, run the driver on it, return parsed runs:
     a list (one per model) of dicts with 'create', 'check', 'memsize' and
     'blocks' (one dict per block: rc, summary, step_summary, s, cov_s, c,
-    cov_c, c_sd, cov_sc, D, x, C, rows (r x 7), sensors (k x 7), counters;
+    cov_c, c_sd, cov_sc, D, x, C, rows (r x 7), sensors (k x 13), counters;
     a forecast item has 'forecast' (its blocks) instead of 'index' and no
     step_summary)."""
     if not os.access(DRIVER, os.X_OK):

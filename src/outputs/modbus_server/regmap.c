@@ -86,7 +86,8 @@ static const struct {
     {RM_S_W, RM_F32, 2, "w", "Baarda w statistic of its last row"},
     {RM_S_STATUS, RM_U16, 3, "status",
      "bits: 1 stale, 2 rejected, 4 faulty, 8 out of range, 16 no data this block, "
-     "32 substituted (corrected is the reconciled value)"},
+     "32 substituted (corrected is the reconciled value), 64 re-admitted this block, "
+     "128 bias step found this block"},
     {RM_S_ROWS, RM_U16, 3, "rows", "rows in this block (saturates at 65535)"},
     {RM_S_RECONCILED, RM_F32, 0, "reconciled",
      "what it should read from all sensors together: h s, the data-reconciliation estimate"},

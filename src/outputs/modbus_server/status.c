@@ -461,6 +461,7 @@ const char *mbs_status_sensor_words(uint32_t bits, char *buf, size_t size)
         {SENSOR_STALE, "stale"},         {SENSOR_REJECTED, "rejected"},
         {SENSOR_FAULTY, "faulty"},       {SENSOR_OUT_OF_RANGE, "out of range"},
         {SENSOR_NO_DATA, "no data"},     {SENSOR_SUBSTITUTED, "substituted"},
+        {SENSOR_READMITTED, "re-admitted"}, {SENSOR_STEP, "bias step"},
     };
     size_t n = 0;
     buf[0] = '\0';

@@ -435,7 +435,10 @@ static void test_words(void)
     CHECK(strcmp(mbs_status_sensor_words(0, b, sizeof b), "ok") == 0);
     CHECK(strcmp(mbs_status_sensor_words(31, b, sizeof b),
                  "stale, rejected, faulty, out of range, no data") == 0);
-    CHECK(strcmp(mbs_status_sensor_words(8 | 64, b, sizeof b), "out of range, bits 0x40") == 0);
+    CHECK(strcmp(mbs_status_sensor_words(8 | 256, b, sizeof b), "out of range, bits 0x100") == 0);
+    CHECK(strcmp(mbs_status_sensor_words(2 | 32 | 128, b, sizeof b),
+                 "rejected, substituted, bias step") == 0);
+    CHECK(strcmp(mbs_status_sensor_words(64, b, sizeof b), "re-admitted") == 0);
     CHECK(strcmp(mbs_status_sensor_words(1 | 32, b, sizeof b), "stale, substituted") == 0);
 }
 
