@@ -325,7 +325,7 @@ int fkf_get_summary(const fkf *f, fkf_summary *summary);
 int fkf_get_counters(const fkf *f, fkf_counters *counters);
 
 /* Checkpoint: the complete filter state, versioned and checksummed. */
-#define FKF_CHECKPOINT_VERSION 1
+#define FKF_CHECKPOINT_VERSION 2 /* 2: random-walk terms, pending reopens, re-admission rings (issue 11) */
 size_t fkf_checkpoint_size(const fkf *f);
 /* The same for a filter of this model, before one is made (0 if the model
  * is invalid): what a caller sizes its capture buffers by, and counts in
