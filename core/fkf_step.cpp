@@ -54,8 +54,10 @@ static int check_rows(const fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
         for (uint32_t t = 0; t < r.n_terms; t++) {
             if (r.terms[t].col >= f->m)
                 return FKF_EINVAL;
-            if (r.terms[t].kind == FKF_TERM_GAIN) {
+            if (r.terms[t].kind == FKF_TERM_GAIN || r.terms[t].kind == FKF_TERM_PRODUCT) {
                 if (f->dynamics != FKF_DYNAMIC)
+                    return FKF_EINVAL;
+                if (r.terms[t].kind == FKF_TERM_PRODUCT && !r.terms[t].g)
                     return FKF_EINVAL;
             } else if (r.terms[t].kind != FKF_TERM_LINEAR) {
                 return FKF_EINVAL;
@@ -77,6 +79,12 @@ static uint32_t screen_row(const fkf_row &r, uint32_t n)
     for (uint32_t t = 0; t < r.n_terms; t++) {
         finite = finite && std::isfinite(r.terms[t].coef);
         in_range = in_range && std::fabs(r.terms[t].coef) <= FKF_MAX_MAGNITUDE;
+        if (r.terms[t].kind != FKF_TERM_PRODUCT)
+            continue;
+        for (uint32_t i = 0; i < n; i++) {
+            finite = finite && std::isfinite(r.terms[t].g[i]);
+            in_range = in_range && std::fabs(r.terms[t].g[i]) <= FKF_MAX_MAGNITUDE;
+        }
     }
     if (!finite)
         return FKF_ROW_NONFINITE;
@@ -123,8 +131,8 @@ static int forecast(fkf_filter *f)
     return FKF_OK;
 }
 
-/* Effective calibration Jacobian of every usable row (gain terms are
- * linearised at the forecast corrected with the current c). */
+/* Effective calibration Jacobian of every usable row (gain and product
+ * terms are linearised at the forecast corrected with the current c). */
 static void effective_terms(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 {
     const uint32_t n = f->n, T = f->max_terms;
@@ -133,11 +141,12 @@ static void effective_terms(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
         f->rows[i].n_terms = r.n_terms;
         for (uint32_t t = 0; t < r.n_terms; t++) {
             double coef = r.terms[t].coef;
-            if (r.terms[t].kind == FKF_TERM_GAIN) {
-                double hs = 0;
+            if (r.terms[t].kind != FKF_TERM_LINEAR) {
+                const double *g = r.terms[t].kind == FKF_TERM_GAIN ? r.h : r.terms[t].g;
+                double gs = 0;
                 for (uint32_t j = 0; j < n; j++)
-                    hs += r.h[j] * f->s_fc[j];
-                coef *= hs;
+                    gs += g[j] * f->s_fc[j];
+                coef *= gs;
             }
             f->term_coef[size_t(i) * T + t] = coef;
             f->term_col[size_t(i) * T + t] = r.terms[t].col;

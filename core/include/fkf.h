@@ -83,16 +83,23 @@ void fkf_model_init(fkf_model *model);
 /* Kind of a calibration term in a measurement row. */
 enum fkf_term_kind {
     FKF_TERM_LINEAR = 0,   /* F entry = coef (bias: 1; drift: t - t_ref) */
-    FKF_TERM_GAIN = 1      /* F entry = coef * h' s_forecast, where s_forecast
+    FKF_TERM_GAIN = 1,     /* F entry = coef * h' s_forecast, where s_forecast
                               is the forecast corrected with c from the
                               previous block (linearised span error;
                               dynamic model only) */
+    FKF_TERM_PRODUCT = 2   /* F entry = coef * g' s_forecast with the term's
+                              own g: a coefficient times another state
+                              combination (an ambient sensitivity),
+                              linearised like GAIN; dynamic model only */
 };
 
 typedef struct fkf_term {
     uint32_t col;              /* calibration parameter index < m */
     uint32_t kind;             /* enum fkf_term_kind */
     double coef;
+    const double *g;           /* FKF_TERM_PRODUCT: n entries; else unused
+                                  (last, so positional initialisers of the
+                                  other kinds stay valid) */
 } fkf_term;
 
 /* One measurement: value = h' s + sum(F_j c_j) + noise(sigma). */

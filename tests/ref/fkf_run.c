@@ -16,6 +16,8 @@
  *   end                         creates the filter
  *   block R                     one fkf_step with R rows, each:
  *   row SENSOR VALUE SIGMA h_1..h_N NTERMS (COL KIND COEF)*NTERMS
+ *                               a term of KIND 2 (FKF_TERM_PRODUCT) is
+ *                               followed by its g_1..g_N
  *   forecast G                  fkf_forecast over G blocks (a downtime gap)
  *
  * Output: "run I check RC memsize BYTES create RC", then per block
@@ -230,6 +232,7 @@ int main(int argc, char **argv)
             fkf_row *rows = xcalloc(nr, sizeof *rows);
             double *h = xcalloc((size_t)nr * n, sizeof *h);
             fkf_term **terms = xcalloc(nr, sizeof *terms);
+            double **gs = xcalloc(nr, sizeof *gs);
             for (uint32_t j = 0; j < nr; j++) {
                 if (fscanf(in, "%63s", tok) != 1 || strcmp(tok, "row") != 0)
                     die("expected row");
@@ -241,10 +244,16 @@ int main(int argc, char **argv)
                 rows[j].h = h + j * n;
                 rows[j].n_terms = (uint32_t)rd_u();
                 terms[j] = xcalloc(rows[j].n_terms, sizeof *terms[j]);
+                gs[j] = xcalloc((size_t)rows[j].n_terms * n, sizeof *gs[j]);
                 for (uint32_t t = 0; t < rows[j].n_terms; t++) {
                     terms[j][t].col = (uint32_t)rd_u();
                     terms[j][t].kind = (uint32_t)rd_u();
                     terms[j][t].coef = rd_d();
+                    if (terms[j][t].kind == FKF_TERM_PRODUCT) {
+                        for (size_t i = 0; i < n; i++)
+                            gs[j][t * n + i] = rd_d();
+                        terms[j][t].g = gs[j] + t * n;
+                    }
                 }
                 rows[j].terms = terms[j];
             }
@@ -259,9 +268,12 @@ int main(int argc, char **argv)
                 psum("step_summary", &ss);
                 print_block(f, n, m, k);
             }
-            for (uint32_t j = 0; j < nr; j++)
+            for (uint32_t j = 0; j < nr; j++) {
                 free(terms[j]);
+                free(gs[j]);
+            }
             free(terms);
+            free(gs);
             free(h);
             free(rows);
         } else if (strcmp(tok, "forecast") == 0) {

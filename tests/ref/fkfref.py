@@ -21,7 +21,7 @@ DRIVER = os.path.join(ROOT, "build", "plain", "tests", "ref", "fkf_run")
 # enum values from core/fkf.h
 OK, EINVAL, ENOMEM, ESIZE, ENOTPD, ESINGULAR, ENUMERIC = 0, -1, -2, -3, -4, -5, -6
 DYNAMIC, STATIC = 0, 1
-LINEAR, GAIN = 0, 1
+LINEAR, GAIN, PRODUCT = 0, 1, 2
 ROW_USED, ROW_NONFINITE, ROW_RANGE, ROW_SIGMA, ROW_OUTLIER = 0, 1, 2, 3, 4
 STATUS_OK, STATUS_DEGRADED, STATUS_FORECAST_ONLY, STATUS_INCONSISTENT = 0, 1, 2, 3
 
@@ -50,10 +50,14 @@ def model(n, m, k, **opt):
 
 
 def row(sensor, value, sigma, h, terms=()):
-    """One measurement row; terms is a sequence of (col, kind, coef)."""
+    """One measurement row; terms is a sequence of (col, kind, coef), or
+    (col, PRODUCT, coef, g) with g the term's n entries."""
+    def term(t):
+        base = (int(t[0]), int(t[1]), float(t[2]))
+        return base + (np.asarray(t[3], dtype=float).ravel(),) if len(t) > 3 else base
     return {"sensor": int(sensor), "value": float(value), "sigma": float(sigma),
             "h": np.asarray(h, dtype=float).ravel(),
-            "terms": [(int(c), int(kd), float(cf)) for c, kd, cf in terms]}
+            "terms": [term(t) for t in terms]}
 
 
 def _f(v):
@@ -88,8 +92,10 @@ def problem_text(runs):
                 parts = ["row", str(r["sensor"]), _f(r["value"]), _f(r["sigma"])]
                 parts += [_f(v) for v in r["h"]]
                 parts.append(str(len(r["terms"])))
-                for c, kd, cf in r["terms"]:
-                    parts += [str(c), str(kd), _f(cf)]
+                for t in r["terms"]:
+                    parts += [str(t[0]), str(t[1]), _f(t[2])]
+                    if t[1] == PRODUCT:
+                        parts += [_f(v) for v in t[3]]
                 out.append(" ".join(parts))
     return "\n".join(out) + "\n"
 

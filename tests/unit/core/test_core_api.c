@@ -255,7 +255,7 @@ static void test_structural_errors_change_nothing(void)
     bad.col = 3;
     bad.kind = 7;
     CHECK(fkf_step(f, rows, 4, NULL) == FKF_EINVAL);
-    fkf_term three[3] = {{0, 0, 1}, {1, 0, 1}, {2, 0, 1}};
+    fkf_term three[3] = {{.col = 0, .coef = 1}, {.col = 1, .coef = 1}, {.col = 2, .coef = 1}};
     rows[3].terms = three;
     rows[3].n_terms = 3;
     CHECK(fkf_step(f, rows, 4, NULL) == FKF_ESIZE);
@@ -295,6 +295,42 @@ static void test_gain_needs_dynamic_model(void)
     fkf_term gain = {.col = 1, .kind = FKF_TERM_GAIN, .coef = 1};
     sc.rows[1].terms = &gain;
     CHECK(fkf_step(f, sc.rows, 2, NULL) == FKF_EINVAL);
+    /* a product term is linearised at the forecast as well */
+    static const double g[1] = {1};
+    fkf_term prod = {.col = 1, .kind = FKF_TERM_PRODUCT, .coef = 1, .g = g};
+    sc.rows[1].terms = &prod;
+    CHECK(fkf_step(f, sc.rows, 2, NULL) == FKF_EINVAL);
+    fkf_destroy(f);
+}
+
+/* A product term without its g is the caller's bug: the step is refused;
+ * a g that is not finite skips the row like any bad number. */
+static void test_product_term_checked(void)
+{
+    scenario sc;
+    scenario_init(&sc, 7, 1, 2, 10);
+    fkf *f = make(&sc);
+    CHECK(f);
+    scenario_block(&sc);
+    fkf_term prod = {.col = 1, .kind = FKF_TERM_PRODUCT, .coef = 1, .g = NULL};
+    sc.rows[1].terms = &prod;
+    sc.rows[1].n_terms = 1;
+    CHECK(fkf_step(f, sc.rows, 2, NULL) == FKF_EINVAL);
+    double g[1] = {NAN};
+    prod.g = g;
+    fkf_summary sm;
+    CHECK(fkf_step(f, sc.rows, 2, &sm) == FKF_OK);
+    fkf_row_result rr[2];
+    CHECK(fkf_get_rows(f, rr, 2) == FKF_OK);
+    CHECK(rr[1].reason == FKF_ROW_NONFINITE && rr[0].reason == FKF_ROW_USED);
+    g[0] = 2e12;
+    CHECK(fkf_step(f, sc.rows, 2, &sm) == FKF_OK);
+    CHECK(fkf_get_rows(f, rr, 2) == FKF_OK);
+    CHECK(rr[1].reason == FKF_ROW_RANGE);
+    g[0] = 1;
+    CHECK(fkf_step(f, sc.rows, 2, &sm) == FKF_OK);
+    CHECK(fkf_get_rows(f, rr, 2) == FKF_OK);
+    CHECK(rr[1].reason == FKF_ROW_USED);
     fkf_destroy(f);
 }
 
@@ -498,6 +534,7 @@ int main(void)
     UNIT_RUN(test_bad_numbers_are_skipped_with_reason);
     UNIT_RUN(test_structural_errors_change_nothing);
     UNIT_RUN(test_gain_needs_dynamic_model);
+    UNIT_RUN(test_product_term_checked);
     UNIT_RUN(test_static_undetermined_block);
     UNIT_RUN(test_checkpoint_roundtrip);
     UNIT_RUN(test_outlier_rejected);
