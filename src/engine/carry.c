@@ -51,6 +51,10 @@ static void carry_priors(const fkfd_config *cfg, const sf_image *img, carry *out
         else
             out->added++;
     }
+    /* common factors are not kept in the state file: a changed model
+     * starts them from their configured prior again */
+    for (uint32_t j = 0; j < cfg->n_common; j++)
+        cs[cfg->common[j].col] = cfg->common[j].sigma;
     for (uint32_t q = 0; q < n; q++) {
         const cfg_state *st = &cfg->states[q];
         const sf_state_rec *r = find_state(img, st->name);
@@ -89,6 +93,9 @@ static void exact_priors(const fkfd_config *cfg, const sf_image *img, carry *out
             cs[col[a]] = carried[col[a]] && r->prior_sd[a] > 0 ? r->prior_sd[a] : sigma[a];
         }
     }
+    /* their prior is always the configured one (never carried) */
+    for (uint32_t j = 0; j < cfg->n_common; j++)
+        cs[cfg->common[j].col] = cfg->common[j].sigma;
     out->start.c0 = c0;
     out->start.c_sigma = cs;
     out->start.carried = carried;

@@ -73,6 +73,7 @@ struct cfg_ctx {
     unsigned warnings_dropped;
     int state_line[CFG_MAX_STATES];
     const config_setting_t *sensor_group[CFG_MAX_SENSORS];
+    const config_setting_t *common_group[CFG_MAX_COMMON];
     const char *dir;        /* the config file's folder, NULL: cwd */
     void *link_scratch[CFG_MAX_LINKS];
     cfg_source src;
@@ -124,10 +125,17 @@ int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list);
 int cfg_parse_dynamics(cfg_ctx *ctx, const config_setting_t *s);
 int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list);
 int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list);
+/* "sensors.LT101" for element i of a list when it has a usable name, else
+ * "sensors.[3]"; and "a, b, c" of the names in a list (cut to fit) */
+void cfg_elem_path(const config_setting_t *e, const char *list, int i, char *buf, size_t size);
+void cfg_names(char *buf, size_t size, const char *first, size_t stride, uint32_t n);
+/* cfg_common.c: common factors (after the sensors), and then every
+ * non-reference sensor's need of a calibration term */
+int cfg_parse_common(cfg_ctx *ctx, const config_setting_t *list);
 
 /* plant_keys.c: the engine's own tables */
 extern const cfg_table cfg_top_table, cfg_calibration_table, cfg_state_table, cfg_link_table,
-    cfg_sensor_table, cfg_state_dir_table;
+    cfg_sensor_table, cfg_state_dir_table, cfg_common_table;
 
 /* observe.c: calibration columns, and the terms no data can determine */
 void cfg_assign_columns(fkfd_config *cfg);

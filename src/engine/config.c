@@ -65,6 +65,7 @@ static int parse_top(cfg_ctx *ctx, const config_t *lc)
         cfg_parse_dynamics(ctx, cfg_seen_key(&top, "dynamics")) ||
         cfg_parse_links(ctx, cfg_seen_key(&top, "links")) ||
         cfg_parse_sensors(ctx, cfg_seen_key(&top, "sensors")) ||
+        cfg_parse_common(ctx, cfg_seen_key(&top, "common")) ||
         cfg_parse_group(ctx, cfg_seen_key(&top, "state"), "state", &cfg_state_dir_table, cfg,
                         &sub) ||
         parse_sections(ctx, &top))
@@ -244,6 +245,14 @@ int config_sensor_index(const fkfd_config *cfg, const char *name)
 {
     for (uint32_t i = 0; i < cfg->n_sensors; i++)
         if (strcmp(cfg->sensors[i].name, name) == 0)
+            return (int)i;
+    return -1;
+}
+
+int config_common_index(const fkfd_config *cfg, const char *name)
+{
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        if (strcmp(cfg->common[i].name, name) == 0)
             return (int)i;
     return -1;
 }

@@ -15,6 +15,10 @@
 #define CFG_MAX_STATES 64
 #define CFG_MAX_LINKS 64
 #define CFG_MAX_SENSORS 1024
+/* common factors (calibration terms shared by sensors), and how many of
+ * them one sensor may be a member of (its row's terms: TERMS_MAX) */
+#define CFG_MAX_COMMON 64
+#define CFG_SENSOR_COMMON_MAX 4
 /* Most |entry| of dynamics: a state multiplied by more per block leaves
  * what any sensor can measure (the core's FKF_MAX_MAGNITUDE, 1e12) within
  * two blocks, and 1e300 overflows the first step's A C A'. */
@@ -71,9 +75,29 @@ typedef struct cfg_sensor {
     double sample_period;      /* s between its samples, as its bus delivers them */
     /* calibration columns in the core, -1 if absent */
     int bias_col, drift_col, gain_col;
+    /* the common factors it is a member of (indices into cfg->common) */
+    uint32_t n_common;
+    uint16_t common[CFG_SENSOR_COMMON_MAX];
     int line;
     _Alignas(16) unsigned char bus_data[CFG_BUS_SENSOR_MAX];
 } cfg_sensor;
+
+/* A common factor: one calibration parameter in several sensors' rows.
+ * Without `times` it is an offset shared by its members (F = 1); with it,
+ * a coefficient times a state or another sensor's quantity (F = g s, g
+ * the state's unit vector or that sensor's h; the core's
+ * FKF_TERM_PRODUCT, linearised at the forecast). */
+typedef struct cfg_common {
+    char name[CFG_NAME_MAX];
+    char unit[CFG_UNIT_MAX];
+    char times[CFG_NAME_MAX];  /* "": a common offset */
+    double sigma;              /* prior sd (prior mean 0) */
+    int times_state, times_sensor; /* what times names, -1 */
+    double g[CFG_MAX_STATES];  /* the combination it multiplies (times given) */
+    uint32_t n_members;
+    int col;                   /* its calibration column */
+    int line;
+} cfg_common;
 
 typedef struct fkfd_config {
     char file[CFG_PATH_MAX];
@@ -98,6 +122,8 @@ typedef struct fkfd_config {
                                                   (A[i * n_states + j]), per block */
     cfg_link links[CFG_MAX_LINKS];
     cfg_sensor sensors[CFG_MAX_SENSORS];
+    uint32_t n_common;
+    cfg_common common[CFG_MAX_COMMON];
     uint32_t n_cal;            /* calibration columns (0 if all sensors are
                                   references; the estimator then keeps one
                                   unused column) */
@@ -134,6 +160,7 @@ void config_print_keys_man(void *stream, const struct cfg_schema *schema, const 
 int config_state_index(const fkfd_config *cfg, const char *name);
 int config_link_index(const fkfd_config *cfg, const char *name);
 int config_sensor_index(const fkfd_config *cfg, const char *name);
+int config_common_index(const fkfd_config *cfg, const char *name);
 /* An output's group as parsed (its defaults if absent from the file);
  * NULL if the schema has no such section. */
 const void *config_section(const fkfd_config *cfg, const struct cfg_section *sec);

@@ -32,7 +32,8 @@ struct estimator {
     unsigned char *carried;    /* m: 1 where that prior was carried over */
     size_t ckpt_size;         /* of the core's checkpoint */
     fkf_row *rows;
-    fkf_term *terms;          /* TERMS_MAX per row */
+    uint32_t max_terms;       /* terms_max(cfg) */
+    fkf_term *terms;          /* max_terms per row */
     fkf_row_result *results;
     fkf_sensor_result *sres;
     double *c, *cov_c, *c_sd; /* m, m x m, m */
@@ -95,12 +96,14 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
         if (s->gain_col >= 0)
             cs[s->gain_col] = s->gain_sigma;
     }
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        cs[cfg->common[i].col] = cfg->common[i].sigma;
     fkf_model_init(model);
     model->n_states = n;
     model->n_cal = m;
     model->n_sensors = cfg->n_sensors;
     model->max_rows = est_block_capacity(cfg);
-    model->max_terms = TERMS_MAX;
+    model->max_terms = terms_max(cfg);
     model->dynamics = FKF_DYNAMIC;
     model->A = A;
     model->Q = Q;
@@ -127,7 +130,7 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
 /* What one estimator holds: the struct, the row buffers and the core's
  * own arena (fkf_memory_size bytes, 64-aligned as fkf_create asks). */
 typedef struct est_shape {
-    uint32_t max_rows, n, m, k;
+    uint32_t max_rows, max_terms, n, m, k;
     size_t core_bytes;
     estimator *e;
     void *core_mem;
@@ -138,7 +141,7 @@ static void est_layout(arena *a, void *ctx)
     est_shape *sh = ctx;
     estimator *e = arena_array(a, estimator, 1);
     fkf_row *rows = arena_array(a, fkf_row, sh->max_rows);
-    fkf_term *terms = arena_array(a, fkf_term, (size_t)sh->max_rows * TERMS_MAX);
+    fkf_term *terms = arena_array(a, fkf_term, (size_t)sh->max_rows * sh->max_terms);
     fkf_row_result *results = arena_array(a, fkf_row_result, sh->max_rows);
     fkf_sensor_result *sres = arena_array(a, fkf_sensor_result, sh->k);
     double *c = arena_array(a, double, sh->m);
@@ -177,7 +180,8 @@ static void est_layout(arena *a, void *ctx)
 
 static est_shape est_shape_of(const fkfd_config *cfg, const fkf_model *model)
 {
-    est_shape sh = {.max_rows = model->max_rows, .n = model->n_states, .m = model->n_cal,
+    est_shape sh = {.max_rows = model->max_rows, .max_terms = model->max_terms,
+                    .n = model->n_states, .m = model->n_cal,
                     .k = cfg->n_sensors, .core_bytes = fkf_memory_size(model)};
     return sh;
 }
@@ -260,6 +264,7 @@ estimator *est_create(const fkfd_config *cfg, const est_start *start, char *err,
     e->m = model.n_cal;
     e->k = cfg->n_sensors;
     e->max_rows = model.max_rows;
+    e->max_terms = model.max_terms;
     e->period_s = cfg->block_period;
     e->model_fp = sf_model_fingerprint(cfg);
     for (uint32_t i = 0; i < e->k; i++)
@@ -322,8 +327,10 @@ static uint32_t build_rows(estimator *e, const asm_block *b, double t)
         row->value = smp->value;
         row->sigma = s->sigma;
         row->h = s->h;
-        row->terms = &e->terms[(size_t)r * TERMS_MAX];
-        row->n_terms = terms_of(s, t, &e->terms[(size_t)r * TERMS_MAX]);
+        fkf_term all[TERMS_MAX];
+        row->terms = &e->terms[(size_t)r * e->max_terms];
+        row->n_terms = terms_of(e->cfg, s, t, all);
+        memcpy(&e->terms[(size_t)r * e->max_terms], all, sizeof all[0] * row->n_terms);
         e->last_row[smp->sensor] = (int32_t)r;
         r++;
     }
@@ -339,22 +346,21 @@ static void correct_last(const estimator *e, uint32_t i, const double *s_est, sn
         out->raw = out->corrected = out->corrected_sd = 0;
         return;
     }
-    double hs = 0, Fc, FSF;
-    for (uint32_t q = 0; q < e->n; q++)
-        hs += s->h[q] * s_est[q];
-    terms_apply(s, tr->last_drift_t, hs, e->c, e->cov_c, e->m, &Fc, &FSF);
+    double Fc, FSF;
+    terms_apply(e->cfg, s, tr->last_drift_t, s_est, e->c, e->cov_c, e->m, &Fc, &FSF);
     out->raw = tr->last_value;
     out->corrected = tr->last_value - Fc;
     out->corrected_sd = sqrt(s->sigma * s->sigma + (FSF > 0 ? FSF : 0));
 }
 
-/* The sensor's offset at drift time t, bias + drift t, and its sd from
- * Cov(c): what a user reads as "how far off is it now". */
+/* The sensor's offset at drift time t, bias + drift t + its common
+ * offsets, and its sd from Cov(c): what a user reads as "how far off is
+ * it now". */
 static void offset_now(const estimator *e, const cfg_sensor *s, double t, double *value,
                        double *sd)
 {
     double var;
-    terms_apply(s, t, 0, e->c, e->cov_c, e->m, value, &var);
+    terms_apply(e->cfg, s, t, NULL, e->c, e->cov_c, e->m, value, &var);
     *sd = sqrt(var > 0 ? var : 0);
 }
 
@@ -388,6 +394,9 @@ static void failed_block(estimator *e, const asm_block *b, uint32_t r, double wa
     snap->block_errors = e->block_errors;
     snap->rows_used = snap->rows_rejected = snap->rows_skipped = 0;
     snap->chi2 = snap->redundancy = NAN;
+    snap->n_common = e->cfg->n_common;
+    for (uint32_t j = 0; j < e->cfg->n_common; j++)
+        snap->common[j] = snap->common_sd[j] = NAN;
     for (uint32_t q = 0; q < e->n; q++) {
         snap->s[q] = snap->s_sd[q] = NAN;
         for (uint32_t p = 0; p < e->n; p++)
@@ -440,6 +449,11 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
     snap->redundancy = sm.redundancy;
     for (uint32_t q = 0; q < e->n; q++)
         snap->s_sd[q] = sqrt(fmax(0.0, snap->cov_s[q * e->n + q]));
+    snap->n_common = e->cfg->n_common;
+    for (uint32_t j = 0; j < e->cfg->n_common; j++) {
+        snap->common[j] = e->c[e->cfg->common[j].col];
+        snap->common_sd[j] = e->c_sd[e->cfg->common[j].col];
+    }
 
     for (uint32_t i = 0; i < e->k; i++) {
         const cfg_sensor *s = &e->cfg->sensors[i];

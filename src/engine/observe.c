@@ -28,6 +28,10 @@ void cfg_assign_columns(fkfd_config *cfg)
         s->drift_col = s->drift_sigma > 0 ? col++ : -1;
         s->gain_col = s->gain_sigma > 0 ? col++ : -1;
     }
+    /* after the sensors' own: their columns do not move when a common
+     * factor is added */
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        cfg->common[i].col = col++;
     cfg->n_cal = (uint32_t)col;
 }
 
@@ -114,20 +118,51 @@ static void warn_unmeasured_states(cfg_ctx *ctx)
     }
 }
 
+/* What a gain or product term multiplies, in block t of the check: a
+ * value per state that is not affine in t (so that a gain or a product is
+ * separable from a bias and a drift), different per state; a gain takes
+ * its own sequence (1, 3, 2 in the first three blocks, as it always has). */
+static double state_value(size_t q, size_t t)
+{
+    return 2.0 + sin(1.3 * (double)(t + 1) * (double)(q + 1) + 0.7 * (double)q);
+}
+
+static double term_value(const fkf_term *term, uint32_t n, size_t t)
+{
+    static const double gain_at[3] = {1, 3, 2};
+    if (term->kind == FKF_TERM_GAIN)
+        return t < 3 ? gain_at[t] : 1.5 + 0.9 * sin(2.1 * (double)t);
+    double v = 0;
+    for (uint32_t q = 0; term->kind == FKF_TERM_PRODUCT && q < n; q++)
+        v += term->g[q] * state_value(q, t);
+    return v;
+}
+
+static void warn_undetermined(cfg_ctx *ctx, const config_setting_t *where, int line,
+                              const char *key)
+{
+    /* the group knows its file (@include) */
+    cfg_warn(ctx, cfg_file_of(ctx, where), line, key,
+             "cannot be determined from the data (no redundant sensor or reference on "
+             "its states); its prior sigma stays");
+}
+
 void cfg_check_observability(cfg_ctx *ctx)
 {
     const fkfd_config *cfg = ctx->cfg;
-    static const double gain_at[3] = {1, 3, 2};
-    size_t n = cfg->n_states, cols = 3 * n + cfg->n_cal, rows = 3 * (size_t)cfg->n_sensors;
+    /* as many blocks as a sensor has terms (at least 3): each of its
+     * terms needs a row of its own to be told apart */
+    const size_t nb = terms_max(cfg);
+    size_t n = cfg->n_states, cols = nb * n + cfg->n_cal, rows = nb * (size_t)cfg->n_sensors;
 
     warn_unmeasured_states(ctx);
     if (cfg->n_cal == 0)
         return;
     if (cols > OBS_MAX_UNKNOWNS) {
         cfg_warn(ctx, ctx->file, 0, "sensors",
-                 "calibration terms not checked for observability: 3 x %zu states + %u terms "
+                 "calibration terms not checked for observability: %zu x %zu states + %u terms "
                  "= %zu unknowns (the check stops at %d)",
-                 n, cfg->n_cal, cols, OBS_MAX_UNKNOWNS);
+                 nb, n, cfg->n_cal, cols, OBS_MAX_UNKNOWNS);
         return;
     }
     double *M = calloc(rows * cols + cols, sizeof *M);
@@ -139,36 +174,41 @@ void cfg_check_observability(cfg_ctx *ctx)
         free(piv);
         return;
     }
-    /* Three blocks, each with its own states; calibration shared.  Drift
-     * enters with t and gain with a value that is not affine in t, so
-     * that with data each term is separable from the others. */
-    for (size_t t = 0; t < 3; t++)
+    /* nb blocks, each with its own states; calibration shared.  Drift
+     * enters with t, gain and products with values that are not affine
+     * in t, so that with data each term is separable from the others. */
+    for (size_t t = 0; t < nb; t++)
         for (size_t i = 0; i < cfg->n_sensors; i++) {
             const cfg_sensor *s = &cfg->sensors[i];
             double *row = M + (t * cfg->n_sensors + i) * cols;
             fkf_term term[TERMS_MAX];
-            const uint32_t nt = terms_of(s, (double)(t + 1), term);
+            const uint32_t nt = terms_of(cfg, s, (double)(t + 1), term);
             for (size_t k = 0; k < n; k++)
                 row[t * n + k] = s->h[k];
             for (uint32_t j = 0; j < nt; j++)
-                row[3 * n + term[j].col] = terms_coef(&term[j], gain_at[t]);
+                row[nb * n + term[j].col] +=
+                    terms_coef(&term[j], term_value(&term[j], (uint32_t)n, t));
         }
     size_t rank = echelon(M, rows, cols, piv);
     double *v = M + rows * cols;
+    char key[96];
     for (uint32_t i = 0; i < cfg->n_sensors; i++) {
         const cfg_sensor *s = &cfg->sensors[i];
         const int col[3] = {s->bias_col, s->drift_col, s->gain_col};
         static const char *const term[3] = {"bias", "drift", "gain"};
         for (int j = 0; j < 3; j++) {
-            if (col[j] < 0 || in_row_space(M, rank, cols, piv, 3 * n + (size_t)col[j], v))
+            if (col[j] < 0 || in_row_space(M, rank, cols, piv, nb * n + (size_t)col[j], v))
                 continue;
-            char key[96];
             snprintf(key, sizeof key, "sensors.%s.%s", s->name, term[j]);
-            /* the sensor's group knows its file (@include) */
-            cfg_warn(ctx, cfg_file_of(ctx, ctx->sensor_group[i]), s->line, key,
-                     "cannot be determined from the data (no redundant sensor or reference on "
-                     "its states); its prior sigma stays");
+            warn_undetermined(ctx, ctx->sensor_group[i], s->line, key);
         }
+    }
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        const cfg_common *cm = &cfg->common[i];
+        if (in_row_space(M, rank, cols, piv, nb * n + (size_t)cm->col, v))
+            continue;
+        snprintf(key, sizeof key, "common.%s", cm->name);
+        warn_undetermined(ctx, ctx->common_group[i], cm->line, key);
     }
     free(M);
     free(piv);

@@ -14,7 +14,7 @@
 
 /* "sensors.LT101" when the element has a usable name, else "sensors.[3]"
  * (libconfig's own path syntax, 0-based) */
-static void elem_path(const config_setting_t *e, const char *list, int i, char *buf, size_t size)
+void cfg_elem_path(const config_setting_t *e, const char *list, int i, char *buf, size_t size)
 {
     const config_setting_t *n = config_setting_get_member(e, "name");
     const char *s = n && config_setting_type(n) == CONFIG_TYPE_STRING
@@ -57,7 +57,7 @@ static int duplicate(cfg_ctx *ctx, const cfg_seen *seen, const char *path, int f
 }
 
 /* "a, b, c" of the names in a list, cut to fit a message */
-static void names(char *buf, size_t size, const char *first, size_t stride, uint32_t n)
+void cfg_names(char *buf, size_t size, const char *first, size_t stride, uint32_t n)
 {
     size_t o = 0;
     buf[0] = 0;
@@ -83,7 +83,7 @@ int cfg_parse_states(cfg_ctx *ctx, const config_setting_t *list)
     for (int i = 0; i < config_setting_length(list); i++) {
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i);
         cfg_state *st = &cfg->states[i];
-        elem_path(e, "states", i, path, sizeof path);
+        cfg_elem_path(e, "states", i, path, sizeof path);
         if (cfg_parse_group(ctx, e, path, t, st, &seen))
             return -1;
         /* sensors name states as keys of their measures group, and a
@@ -230,7 +230,7 @@ int cfg_parse_links(cfg_ctx *ctx, const config_setting_t *list)
         cfg_link *l = &cfg->links[i];
         int type = link_type_of(ctx, e);
         scope_of(ctx, type, l, l->bus_data, &sc);
-        elem_path(e, "links", i, path, sizeof path);
+        cfg_elem_path(e, "links", i, path, sizeof path);
         if (cfg_parse_keys(ctx, e, path, keys->keys, keys->owner, keys->n, &sc, &seen))
             return -1;
         int first = config_link_index(cfg, l->name);
@@ -262,7 +262,8 @@ static int parse_measures(cfg_ctx *ctx, const config_setting_t *ms, const char *
         snprintf(key, sizeof key, "%s.measures.%s", path, name);
         int st = config_state_index(cfg, name);
         if (st < 0) {
-            names(list, sizeof list, cfg->states[0].name, sizeof cfg->states[0], cfg->n_states);
+            cfg_names(list, sizeof list, cfg->states[0].name, sizeof cfg->states[0],
+                      cfg->n_states);
             return cfg_fail(ctx, m, key, "unknown state \"%s\" (states: %s)", name, list);
         }
         if (!cfg_get_number(m, &v))
@@ -298,28 +299,21 @@ static int parse_range(cfg_ctx *ctx, const config_setting_t *r, const char *path
     return 0;
 }
 
-/* A reference sensor is trusted as is; anything else needs a term that
- * the filter can calibrate, or it would only be trusted by accident. */
-static int check_terms(cfg_ctx *ctx, const config_setting_t *e, const cfg_seen *seen,
-                       const char *path, const cfg_sensor *s)
+/* A reference sensor is trusted as is: no terms of its own.  (Anything
+ * else needs a term that the filter can calibrate, its own or a common
+ * factor's: cfg_parse_common checks that, after the common factors.) */
+static int check_terms(cfg_ctx *ctx, const cfg_seen *seen, const char *path, const cfg_sensor *s)
 {
     static const char *const terms[] = {"bias", "drift", "gain"};
     const double v[] = {s->bias_sigma, s->drift_sigma, s->gain_sigma};
     char key[128], got[32];
-    if (s->reference) {
-        for (int j = 0; j < 3; j++)
-            if (v[j] != 0) {
-                snprintf(key, sizeof key, "%s.%s", path, terms[j]);
-                return cfg_fail(ctx, cfg_seen_key(seen, terms[j]), key,
-                                "must be absent or 0 for a reference sensor (got %s)",
-                                cfg_num(v[j], got, sizeof got));
-            }
-        return 0;
-    }
-    if (v[0] == 0 && v[1] == 0 && v[2] == 0)
-        return cfg_fail(ctx, e, path,
-                        "no calibration terms: give bias, drift or gain prior sigmas, or "
-                        "reference = true");
+    for (int j = 0; s->reference && j < 3; j++)
+        if (v[j] != 0) {
+            snprintf(key, sizeof key, "%s.%s", path, terms[j]);
+            return cfg_fail(ctx, cfg_seen_key(seen, terms[j]), key,
+                            "must be absent or 0 for a reference sensor (got %s)",
+                            cfg_num(v[j], got, sizeof got));
+        }
     return 0;
 }
 
@@ -336,7 +330,7 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
     for (int i = 0; i < config_setting_length(list); i++) {
         const config_setting_t *e = config_setting_get_elem(list, (unsigned)i), *m;
         cfg_sensor *s = &cfg->sensors[i];
-        elem_path(e, "sensors", i, path, sizeof path);
+        cfg_elem_path(e, "sensors", i, path, sizeof path);
         /* the link's bus decides which keys are valid; an unknown link is
          * reported below, after the table check */
         const config_setting_t *lk = config_setting_get_member(e, "link");
@@ -357,7 +351,8 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
         const char *ln = config_setting_get_string(m);
         if (li < 0) {
             char q[48];
-            names(others, sizeof others, cfg->links[0].name, sizeof cfg->links[0], cfg->n_links);
+            cfg_names(others, sizeof others, cfg->links[0].name, sizeof cfg->links[0],
+                      cfg->n_links);
             snprintf(key, sizeof key, "%s.link", path);
             return cfg_fail(ctx, m, key, "unknown link \"%s\" (links: %s)",
                             quote_text(ln, q, sizeof q), others);
@@ -375,7 +370,7 @@ int cfg_parse_sensors(cfg_ctx *ctx, const config_setting_t *list)
         }
         if (parse_measures(ctx, cfg_seen_key(&seen, "measures"), path, s) ||
             parse_range(ctx, cfg_seen_key(&seen, "range"), path, s) ||
-            check_terms(ctx, e, &seen, path, s))
+            check_terms(ctx, &seen, path, s))
             return -1;
         cfg->n_sensors = (uint32_t)i + 1;
     }

@@ -98,6 +98,24 @@ static const cfg_key sensor_keys[] = {
                 "seconds without a sample before it is marked stale", .order = 180),
 };
 
+/* common[]: calibration terms shared by several sensors (cfg_common.c) */
+static const cfg_key common_keys[] = {
+    KEY_NEED("name", CK_STRING, CK_IDENT, CK_AT(cfg_common, name),
+             "name of the common factor, unique among states, sensors and common factors; "
+             "its output columns"),
+    KEY_NEED("sensors", CK_ARRAY, 0, CK_CODE,
+             "the member sensors: the factor is added to each one's reading",
+             .range_text = "[\"sensor\", ...], 1.." CK_STR(CFG_MAX_SENSORS) " names"),
+    KEY_STRING("times", "", 0, CK_AT(cfg_common, times),
+               "\"\": a common offset (F = 1); a state's or a sensor's name: a coefficient times "
+               "that state or that sensor's measured quantity h s (F = its value at the forecast)",
+               .range_text = "\"\", a state or a sensor"),
+    KEY_NEED("sigma", CK_FLOAT, 0, CK_AT(cfg_common, sigma),
+             "prior sd of the factor (prior mean 0): the members' unit, or their unit per unit "
+             "of times", .min = FKF_MIN_SIGMA, .max = FKF_MAX_MAGNITUDE),
+    KEY_STRING("unit", "", CK_TEXT, CK_AT(cfg_common, unit), "unit, for display only"),
+};
+
 /* what fkfd learnt, kept across restarts (statefile.h) */
 static const cfg_key state_dir_keys[] = {
     KEY_STRING("directory", "", 0, CK_AT(fkfd_config, state_dir),
@@ -112,6 +130,7 @@ const cfg_table cfg_state_dir_table = CK_TABLE(state_dir_keys);
 const cfg_table cfg_state_table = CK_TABLE(state_keys);
 const cfg_table cfg_link_table = CK_TABLE(link_keys);
 const cfg_table cfg_sensor_table = CK_TABLE(sensor_keys);
+const cfg_table cfg_common_table = CK_TABLE(common_keys);
 
 static const cfg_key top_keys[] = {
     /* config.c refuses a file with template = true before anything else */
@@ -142,6 +161,9 @@ static const cfg_key top_keys[] = {
              .range_text = "1.." CK_STR(CFG_MAX_LINKS) " groups"),
     KEY_NEST("sensors", CK_LIST, CK_REQUIRED | CK_LATE, &cfg_sensor_table, "the measurements",
              .range_text = "1.." CK_STR(CFG_MAX_SENSORS) " groups"),
+    KEY_NEST("common", CK_LIST, 0, &cfg_common_table,
+             "common factors: calibration terms shared by several sensors",
+             .def_text = "()", .range_text = "0.." CK_STR(CFG_MAX_COMMON) " groups"),
     KEY_NEST("state", CK_GROUP, 0, &cfg_state_dir_table,
              "the calibration kept across restarts"),
 };

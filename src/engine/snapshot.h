@@ -70,6 +70,10 @@ typedef struct fkfd_snapshot {
      * refusals included */
     uint32_t n_links;
     link_stats links[CFG_MAX_LINKS];
+    /* the common factors (cfg->common, in order): estimate and sd; held
+     * in the snapshot itself, as the links are (a few, fixed at most) */
+    uint32_t n_common;
+    double common[CFG_MAX_COMMON], common_sd[CFG_MAX_COMMON];
     uint32_t n_states, n_sensors;
     double *s, *s_sd, *cov_s;   /* n, n, n x n */
     snap_sensor *sensors;       /* k */

@@ -161,6 +161,18 @@ uint64_t sf_model_fingerprint(const fkfd_config *cfg)
         h = fnv1a(&id, sizeof id, h);
         h = fnv1a(cols, sizeof cols, h);
     }
+    /* a common factor's members and what it multiplies are its model
+     * (hashed only when there are any: a plant without keeps its print) */
+    for (uint32_t j = 0; j < cfg->n_common; j++) {
+        const cfg_common *cm = &cfg->common[j];
+        h = hash_str(cm->name, h);
+        h = fnv1a(&cm->col, sizeof cm->col, h);
+        h = fnv1a(cm->g, sizeof(double) * cfg->n_states, h);
+        for (uint32_t i = 0; i < cfg->n_sensors; i++)
+            for (uint32_t a = 0; a < cfg->sensors[i].n_common; a++)
+                if (cfg->sensors[i].common[a] == j)
+                    h = fnv1a(&i, sizeof i, h);
+    }
     h = fnv1a(&cfg->window, sizeof cfg->window, h);
     h = hash_f64(cfg->window ? 0 : cfg->forgetting, h);
     return hash_f64(cfg->block_period, h);

@@ -3,7 +3,8 @@
 
 #include <stdio.h>
 
-uint32_t terms_of(const cfg_sensor *s, double t, fkf_term out[TERMS_MAX])
+uint32_t terms_of(const fkfd_config *cfg, const cfg_sensor *s, double t,
+                  fkf_term out[TERMS_MAX])
 {
     uint32_t n = 0;
     if (s->bias_col >= 0)
@@ -12,23 +13,56 @@ uint32_t terms_of(const cfg_sensor *s, double t, fkf_term out[TERMS_MAX])
         out[n++] = (fkf_term){.col = (uint32_t)s->drift_col, .kind = FKF_TERM_LINEAR, .coef = t};
     if (s->gain_col >= 0)
         out[n++] = (fkf_term){.col = (uint32_t)s->gain_col, .kind = FKF_TERM_GAIN, .coef = 1};
+    for (uint32_t j = 0; j < s->n_common; j++) {
+        const cfg_common *cm = &cfg->common[s->common[j]];
+        out[n++] = cm->times[0] ? (fkf_term){.col = (uint32_t)cm->col,
+                                             .kind = FKF_TERM_PRODUCT,
+                                             .coef = 1,
+                                             .g = cm->g}
+                                : (fkf_term){.col = (uint32_t)cm->col,
+                                             .kind = FKF_TERM_LINEAR,
+                                             .coef = 1};
+    }
     return n;
 }
 
-double terms_coef(const fkf_term *term, double hs)
+uint32_t terms_max(const fkfd_config *cfg)
 {
-    return term->kind == FKF_TERM_GAIN ? term->coef * hs : term->coef;
+    uint32_t most = 3;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        uint32_t n = (s->bias_col >= 0) + (s->drift_col >= 0) + (s->gain_col >= 0) + s->n_common;
+        if (n > most)
+            most = n;
+    }
+    return most;
 }
 
-void terms_apply(const cfg_sensor *s, double t, double hs, const double *c, const double *cov,
-                 uint32_t m, double *Fc, double *FSF)
+double terms_value(const fkf_term *term, const double *h, const double *st, uint32_t n)
+{
+    const double *g = term->kind == FKF_TERM_GAIN      ? h
+                      : term->kind == FKF_TERM_PRODUCT ? term->g
+                                                       : NULL;
+    double v = 0;
+    for (uint32_t q = 0; g && q < n; q++)
+        v += g[q] * st[q];
+    return v;
+}
+
+double terms_coef(const fkf_term *term, double v)
+{
+    return term->kind == FKF_TERM_LINEAR ? term->coef : term->coef * v;
+}
+
+void terms_apply(const fkfd_config *cfg, const cfg_sensor *s, double t, const double *st,
+                 const double *c, const double *cov, uint32_t m, double *Fc, double *FSF)
 {
     fkf_term term[TERMS_MAX];
     double f[TERMS_MAX];
-    const uint32_t n = terms_of(s, t, term);
+    const uint32_t n = terms_of(cfg, s, t, term);
     double v = 0, var = 0;
     for (uint32_t a = 0; a < n; a++) {
-        f[a] = terms_coef(&term[a], hs);
+        f[a] = terms_coef(&term[a], st ? terms_value(&term[a], s->h, st, cfg->n_states) : 0);
         v += f[a] * c[term[a].col];
     }
     for (uint32_t a = 0; a < n; a++)
@@ -50,5 +84,10 @@ int terms_col_name(const fkfd_config *cfg, uint32_t col, char *buf, size_t size)
                 return 0;
             }
     }
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        if (cfg->common[i].col >= 0 && (uint32_t)cfg->common[i].col == col) {
+            snprintf(buf, size, "%s", cfg->common[i].name);
+            return 0;
+        }
     return -1;
 }

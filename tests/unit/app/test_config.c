@@ -220,7 +220,9 @@ static void test_fkfd_conf_loads(void)
           link_is(&cfg->links[1], "rtu") && link_is(&cfg->links[2], "can"));
     /* the second sensor has every calibration term */
     const cfg_sensor *s = &cfg->sensors[1];
-    CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 5);
+    CHECK(s->bias_col == 0 && s->drift_col == 1 && s->gain_col == 2 && cfg->n_cal == 6);
+    /* the common factor's column is after the sensors' own */
+    CHECK(cfg->n_common == 1 && cfg->common[0].col == 5 && cfg->common[0].times_state == 0);
 }
 
 /* The installed template: refused at its line before anything else, even
@@ -696,10 +698,152 @@ static void test_err_calibration_terms(void)
     EXPECT_OK(BASE(.s2 = "bias = 0.0; drift = 0;"));
     EXPECT_ERR(BASE(.s3 = S3(LT103)),
                "t.conf:16: sensors.LT103: no calibration terms: give bias, drift or gain prior "
-               "sigmas, or reference = true");
+               "sigmas, make it a member of a common factor, or reference = true");
     EXPECT_ERR(BASE(.s3 = S3(LT103 "reference = false; bias = 0;")),
                "t.conf:16: sensors.LT103: no calibration terms: give bias, drift or gain prior "
-               "sigmas, or reference = true");
+               "sigmas, make it a member of a common factor, or reference = true");
+}
+
+/* ---- common factors ---------------------------------------------------- */
+
+/* LT103 (line 16) has a bias; LT104 nothing of its own: the common
+ * factors on line 18 give it its term */
+#define COMMON_S3                                                                                  \
+    S3(LT103 "bias = 1; }, { name = \"LT104\"; link = \"plc1\"; address = 30; sigma = 0.01; "     \
+             "measures = { level = 1.0; flow = 0.5; };")
+#define COMMON(...) BASE(.s3 = COMMON_S3, .end = "common = (" __VA_ARGS__ ");")
+
+static void test_common_parsed(void)
+{
+    EXPECT_OK(COMMON("{ name = \"leg\"; sensors = [\"LT103\", \"LT104\"]; sigma = 0.5; "
+                     "unit = \"m\"; },"
+                     "{ name = \"amb\"; sensors = [\"LT104\"]; times = \"flow\"; sigma = 0.01; },"
+                     "{ name = \"via\"; sensors = [\"LT103\"]; times = \"LT104\"; "
+                     "sigma = 0.02; }"));
+    CHECK(cfg->n_common == 3);
+    const cfg_common *leg = &cfg->common[0], *amb = &cfg->common[1], *via = &cfg->common[2];
+    CHECK(leg->n_members == 2 && leg->times_state < 0 && leg->times_sensor < 0);
+    CHECK(strcmp(leg->unit, "m") == 0 && leg->sigma == 0.5 && leg->line == 18);
+    CHECK(amb->times_state == 1 && amb->g[0] == 0 && amb->g[1] == 1);
+    /* a sensor's quantity: its h */
+    CHECK(via->times_sensor == 3 && via->g[0] == 1.0 && via->g[1] == 0.5);
+    /* columns: the sensors' own first (LT103's bias), then the factors */
+    const cfg_sensor *s3 = sensor("LT103"), *s4 = sensor("LT104");
+    CHECK(s3->bias_col == 0 && s4->bias_col < 0 && cfg->n_cal == 4);
+    CHECK(leg->col == 1 && amb->col == 2 && via->col == 3);
+    CHECK(s3->n_common == 2 && s3->common[0] == 0 && s3->common[1] == 2);
+    CHECK(s4->n_common == 2 && s4->common[0] == 0 && s4->common[1] == 1);
+    /* none: nothing changes */
+    EXPECT_OK(BASE(.end = "common = ();"));
+    CHECK(cfg->n_common == 0);
+}
+
+static void test_err_common(void)
+{
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\", \"LT105\"]; sigma = 0.5; }"),
+               "t.conf:18: common.leg.sensors.[1]: unknown sensor \"LT105\" (sensors: LT101, "
+               "FT102, LT103, LT104)");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\", \"LT104\", \"LT103\"]; "
+                      "sigma = 0.5; }"),
+               "t.conf:18: common.leg.sensors.[2]: sensor LT103 twice in this group");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = []; sigma = 0.5; }"),
+               "t.conf:18: common.leg.sensors: empty: give at least one sensor");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sigma = 0.5; }"),
+               "t.conf:18: common.leg.sensors: missing required key");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\"]; }"),
+               "t.conf:18: common.leg.sigma: missing required key");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\"]; sigma = 0; }"),
+               "t.conf:18: common.leg.sigma: out of range [1e-12, 1e+12] (got 0)");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\"]; sigam = 1; }"),
+               "t.conf:18: common.leg.sigam: unknown key (did you mean \"sigma\"?)");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [1, 2]; sigma = 0.5; }"),
+               "t.conf:18: common.leg.sensors.[0]: expected a sensor's name (a string), got an "
+               "int");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT101\"]; sigma = 0.5; }"),
+               "t.conf:18: common.leg.sensors.[0]: sensor LT101 is a reference (trusted, no "
+               "calibration terms): it cannot be a member");
+    /* names: output columns beside states and sensors */
+    EXPECT_ERR(COMMON("{ name = \"LT103\"; sensors = [\"LT104\"]; sigma = 0.5; }"),
+               "t.conf:18: common.LT103.name: LT103 is a sensor's name (line 16)");
+    EXPECT_ERR(COMMON("{ name = \"flow\"; sensors = [\"LT104\"]; sigma = 0.5; }"),
+               "t.conf:18: common.flow.name: flow is a state's name (line 5)");
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT104\"]; sigma = 0.5; },\n"
+                      "{ name = \"leg\"; sensors = [\"LT103\"]; sigma = 0.5; }"),
+               "t.conf:19: common.leg.name: duplicate name (first at line 18)");
+    EXPECT_ERR(COMMON("{ name = \"9leg\"; sensors = [\"LT104\"]; sigma = 0.5; }"),
+               "t.conf:18: common.[0].name: must be a name: a letter or _, then letters, digits "
+               "or _ (got \"9leg\")");
+    EXPECT_ERR(COMMON("{ name = \"k\"; sensors = [\"LT104\"]; times = \"temp\"; sigma = 0.5; }"),
+               "t.conf:18: common.k.times: unknown state or sensor \"temp\"");
+    EXPECT_ERR(BASE(.s3 = COMMON_S3, .end = "common = { name = \"leg\"; };"),
+               "t.conf:18: common: expected a list of groups ( { ... }, ... ), got a group");
+    EXPECT_ERR(COMMON("\"leg\""),
+               "t.conf:18: common.[0]: expected a group { ... }, got a string");
+    /* a sensor in more common factors than its row holds */
+    EXPECT_ERR(COMMON("{ name = \"a\"; sensors = [\"LT104\"]; sigma = 1; },"
+                      "{ name = \"b\"; sensors = [\"LT104\"]; sigma = 1; },"
+                      "{ name = \"c\"; sensors = [\"LT104\"]; sigma = 1; },"
+                      "{ name = \"d\"; sensors = [\"LT104\"]; sigma = 1; },"
+                      "{ name = \"e\"; sensors = [\"LT104\"]; sigma = 1; }"),
+               "t.conf:18: common.e.sensors.[0]: sensor LT104 is in more than 4 common factors");
+    /* LT104 has no term of its own and is in no common factor */
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\"]; sigma = 0.5; }"),
+               "t.conf:16: sensors.LT104: no calibration terms: give bias, drift or gain prior "
+               "sigmas, make it a member of a common factor, or reference = true");
+}
+
+/* A member on a line of its own is named at that line. */
+static void test_err_common_member_line(void)
+{
+    EXPECT_ERR(COMMON("{ name = \"leg\";\n sensors = [\"LT103\",\n \"LT107\"];\n sigma = 0.5; }"),
+               "t.conf:20: common.leg.sensors.[1]: unknown sensor \"LT107\" (sensors: LT101, "
+               "FT102, LT103, LT104)");
+}
+
+/* What the data can never determine, for common factors too. */
+static void test_warn_common(void)
+{
+    /* A and B on one leg against a reference, A with an ambient
+     * sensitivity (k times T, measured by TA): all seen */
+    const char *plant = "states = ( { name = \"x\"; }, { name = \"T\"; } );\n"   /* 1 */
+                        "links = ( { name = \"l\"; type = \"tcp\"; } );\n"        /* 2 */
+                        "sensors = (\n"                                           /* 3 */
+                        "  { name = \"R\"; link = \"l\"; address = 0; sigma = 1;\n" /* 4 */
+                        "    measures = { x = 1; }; reference = true; },\n"       /* 5 */
+                        "  { name = \"TA\"; link = \"l\"; address = 2; sigma = 1;\n" /* 6 */
+                        "    measures = { T = 1; }; reference = true; },\n"       /* 7 */
+                        "  { name = \"A\"; link = \"l\"; address = 4; sigma = 1;\n" /* 8 */
+                        "    measures = { x = 1; }; %s },\n"                      /* 9 */
+                        "  { name = \"B\"; link = \"l\"; address = 6; sigma = 1;\n" /* 10 */
+                        "    measures = { x = 1; }; }\n"                          /* 11 */
+                        ");\n"                                                    /* 12 */
+                        "common = (\n"                                            /* 13 */
+                        "  { name = \"leg\"; sensors = [\"A\", \"B\"]; sigma = 1; },\n" /* 14 */
+                        "  { name = \"k\"; sensors = [\"A\"]; times = \"T\"; sigma = 1; }\n"
+                        /* 15 */
+                        ");\n";
+    char text[2048];
+    snprintf(text, sizeof text, plant, "drift = 0.1;");
+    EXPECT_OK(load(text));
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        printf("    warning: %s\n", cfg->warnings[i]);
+    CHECK(cfg->n_warnings == 0);
+    snprintf(text, sizeof text, plant, "bias = 1;");
+    EXPECT_OK(load(text));
+    /* A's bias beside the leg: B pins the leg, so A's bias is seen too */
+    CHECK(cfg->n_warnings == 0);
+    /* without the reference on x nothing absolute is seen */
+    char *r = strstr(text, "reference = true; },\n  { name = \"TA\"");
+    CHECK(r);
+    memcpy(r, "bias = 1;        ", 17);
+    EXPECT_OK(load(text));
+    CHECK(cfg->n_warnings == 2);
+    CHECK(has_warning("t.conf:14: common.leg: cannot be determined"));
+    CHECK(has_warning("t.conf:4: sensors.R.bias: cannot be determined"));
+    /* A's bias is A - B, less the product: seen */
+    CHECK(!has_warning("sensors.A.bias"));
+    /* the product with T is seen through TA all the same */
+    CHECK(!has_warning("common.k"));
 }
 
 static void test_err_overlap(void)
@@ -1367,6 +1511,10 @@ int main(void)
     UNIT_RUN(test_err_duplicates);
     UNIT_RUN(test_err_references);
     UNIT_RUN(test_err_calibration_terms);
+    UNIT_RUN(test_common_parsed);
+    UNIT_RUN(test_err_common);
+    UNIT_RUN(test_err_common_member_line);
+    UNIT_RUN(test_warn_common);
     UNIT_RUN(test_err_overlap);
     UNIT_RUN(test_err_lists_and_arrays);
     UNIT_RUN(test_err_syntax_and_files);
