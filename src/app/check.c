@@ -19,7 +19,7 @@
 
 #include <stdio.h>
 
-static void print_terms(const cfg_sensor *s)
+static void print_terms(const fkfd_config *cfg, const cfg_sensor *s)
 {
     if (s->reference) {
         printf("reference");
@@ -34,8 +34,32 @@ static void print_terms(const cfg_sensor *s)
         printf("%sdrift (prior sd %g/s)", sep, s->drift_sigma);
         sep = ", ";
     }
-    if (s->gain_col >= 0)
+    if (s->gain_col >= 0) {
         printf("%sgain (prior sd %g)", sep, s->gain_sigma);
+        sep = ", ";
+    }
+    for (uint32_t j = 0; j < s->n_common; j++) {
+        printf("%scommon %s", sep, cfg->common[s->common[j]].name);
+        sep = ", ";
+    }
+}
+
+/* A common factor: what it is, in whose rows, its prior. */
+static void print_common(const fkfd_config *cfg, const cfg_common *cm)
+{
+    printf("  common %-15s [%s] ", cm->name, cm->unit);
+    if (cm->times_state >= 0)
+        printf("coefficient times state %s", cm->times);
+    else if (cm->times_sensor >= 0)
+        printf("coefficient times sensor %s's h s", cm->times);
+    else
+        printf("offset");
+    printf(" in");
+    for (uint32_t i = 0, k = 0; i < cfg->n_sensors; i++)
+        for (uint32_t j = 0; j < cfg->sensors[i].n_common; j++)
+            if (&cfg->common[cfg->sensors[i].common[j]] == cm)
+                printf("%s %s", k++ ? "," : "", cfg->sensors[i].name);
+    printf(", prior 0 sd %g (calibration column %d)\n", cm->sigma, cm->col);
 }
 
 /* The step's time, when the footprint is within the budget (it makes
@@ -118,9 +142,11 @@ static void print_plant(const fkfd_config *cfg)
         if (s->scale != 1 || s->offset != 0)
             printf(" x %g %+g", s->scale, s->offset);
         printf(", sigma %g %s: ", s->sigma, s->unit);
-        print_terms(s);
+        print_terms(cfg, s);
         printf("\n");
     }
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        print_common(cfg, &cfg->common[i]);
     printf("blocks: %g s, grace %g s, up to %u samples per block\n", cfg->block_period, cfg->grace,
            est_block_capacity(cfg));
     if (cfg->window)

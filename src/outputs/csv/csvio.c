@@ -71,6 +71,8 @@ void csv_write_estimates_header(FILE *f, const fkfd_config *cfg, const csv_cov *
             fprintf(f, ",%s.gain,%s.gain.sd", n, n);
         fprintf(f, ",%s.w,%s.status", n, n);
     }
+    for (uint32_t j = 0; j < cfg->n_common; j++)
+        fprintf(f, ",%s,%s.sd", cfg->common[j].name, cfg->common[j].name);
     if (cov)
         cov_header(f, cfg, cov);
     fputc('\n', f);
@@ -92,6 +94,8 @@ void csv_write_estimates(FILE *f, const fkfd_config *cfg, const fkfd_snapshot *s
             fprintf(f, ",%.17g,%.17g", o->gain, o->gain_sd);
         fprintf(f, ",%.17g,%u", o->w, o->status);
     }
+    for (uint32_t j = 0; j < cfg->n_common; j++)
+        fprintf(f, ",%.17g,%.17g", snap->common[j], snap->common_sd[j]);
     if (cov)
         for (uint32_t i = 0; i < cov->n + cov->m; i++)
             for (uint32_t j = i; j < cov->n + cov->m; j++)
