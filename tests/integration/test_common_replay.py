@@ -78,9 +78,9 @@ def samples(seed, path):
     path.write_text("\n".join(lines) + "\n")
 
 
-def replay(conf, src, out):
+def replay(conf, src, out, *extra):
     r = subprocess.run([pr.need(pr.FKFD), "-c", conf, "--replay", str(src), "--output",
-                        str(out)], capture_output=True, text=True, timeout=TIMEOUT)
+                        str(out)] + list(extra), capture_output=True, text=True, timeout=TIMEOUT)
     assert r.returncode == 0, r.stderr
     with open(out) as f:
         rd = csv.reader(f)
@@ -120,6 +120,10 @@ def test_common_factors_recovered_and_honest(tmp_path):
         assert abs(row["PT1.corrected"] - row["P"]) < 5 * row["PT1.corrected.sd"], row
         # PT2's offset now: its bias and the leg, together
         assert abs(row["PT2.bias"] - (TRUE_LEG + TRUE_B2)) < 3 * row["PT2.bias.sd"], row
+    # --output-covariance names the factors' columns by their names
+    header, row = replay(str(conf), src, tmp_path / "cov.csv", "--output-covariance")
+    assert abs(row["cov:leg:leg"] - row["leg.sd"] ** 2) <= 1e-12 * row["cov:leg:leg"], row
+    assert "cov:leg:PT3_tamb" in header and "cov:PT2.bias:leg" in header, header
     mean = float(np.mean(nees))
     print("NEES mean over %d: %.3f (band %.3f..%.3f)" % (len(nees), mean, *NEES_BAND))
     assert NEES_BAND[0] < mean < NEES_BAND[1], (mean, nees)
