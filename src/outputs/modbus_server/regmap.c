@@ -134,7 +134,8 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
     memset(map, 0, sizeof *map);
     /* The size check comes first and needs only the counts, so it also
      * guards shapes the config struct could not hold. */
-    uint64_t n_regs = regmap_size(cfg->n_states, cfg->n_sensors, cfg->n_links);
+    uint64_t n_regs = regmap_size(cfg->n_states, cfg->n_sensors, cfg->n_links) +
+                      (uint64_t)cfg->n_common * REGMAP_COMMON_REGS;
     if (n_regs > REGMAP_MAX_REGS) {
         snprintf(err, err_size,
                  "register map: %" PRIu32 " states, %" PRIu32 " sensors and %" PRIu32
@@ -160,7 +161,8 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
     const uint32_t n_entries = (uint32_t)(sizeof header / sizeof header[0]) + 2 * n +
                                k * (uint32_t)(sizeof sensor_fields / sizeof sensor_fields[0]) +
                                n * (n + 1) / 2 +
-                               l * (uint32_t)(sizeof link_fields / sizeof link_fields[0]) + 1;
+                               l * (uint32_t)(sizeof link_fields / sizeof link_fields[0]) +
+                               2 * cfg->n_common + 1;
     map->entries = calloc(n_entries, sizeof *map->entries);
     if (!map->entries) {
         snprintf(err, err_size, "register map: out of memory for %" PRIu32 " entries", n_entries);
@@ -229,6 +231,16 @@ int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size
             snprintf(e->name, sizeof e->name, "link.%s.%s", cfg->links[i].name,
                      link_fields[f].suffix);
         }
+
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        const cfg_common *cm = &cfg->common[i];
+        rm_entry *e = add(map, &addr, RM_F32, RM_COMMON, i, 0, cm->unit,
+                          "estimated common factor (a calibration term shared by sensors)");
+        snprintf(e->name, sizeof e->name, "common.%s", cm->name);
+        e = add(map, &addr, RM_F32, RM_COMMON_SD, i, 0, cm->unit,
+                "standard deviation of the common factor");
+        snprintf(e->name, sizeof e->name, "common.%s.sd", cm->name);
+    }
 
     rm_entry *e = add(map, &addr, RM_U32, RM_TRAILER_BLOCK, 0, 0, "",
                       "block counter again: equal to block when a read sees one block");
@@ -368,6 +380,8 @@ void regmap_encode(const regmap *map, const fkfd_snapshot *snap, uint16_t *regs,
         case RM_L_SAMPLES: u = ln ? (uint32_t)ln->samples : 0; break;
         case RM_L_DROPPED: u = ln ? (uint32_t)ln->dropped : 0; break;
         case RM_L_SKIPPED: u = ln ? (uint32_t)ln->skipped : 0; break;
+        case RM_COMMON: f = e->index < snap->n_common ? snap->common[e->index] : 0; break;
+        case RM_COMMON_SD: f = e->index < snap->n_common ? snap->common_sd[e->index] : 0; break;
         }
         uint16_t *r = regs + e->address;
         switch ((enum rm_type)e->type) {

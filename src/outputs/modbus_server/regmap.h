@@ -20,6 +20,7 @@
  *       per link: connected (uint16), requests, responses, timeouts,
  *       exceptions, bad data, reconnects, samples, dropped, skipped polls
  *       (uint32, as at the block's publication)
+ *       per common factor (only a plant with them): value, sd (float32)
  *       trailer: block counter again (a read spanning header and trailer
  *       sees the same value: one block)
  * Version 3 added the header's last five fields and the link blocks;
@@ -42,6 +43,7 @@
 #define REGMAP_STATE_REGS 4
 #define REGMAP_SENSOR_REGS 22
 #define REGMAP_LINK_REGS 19
+#define REGMAP_COMMON_REGS 4
 
 enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
 
@@ -59,7 +61,8 @@ enum rm_field {
     RM_COV,
     RM_L_CONNECTED, RM_L_REQUESTS, RM_L_RESPONSES, RM_L_TIMEOUTS, RM_L_EXCEPTIONS,
     RM_L_BAD_DATA, RM_L_RECONNECTS, RM_L_SAMPLES, RM_L_DROPPED, RM_L_SKIPPED,
-    RM_TRAILER_BLOCK
+    RM_TRAILER_BLOCK,
+    RM_COMMON, RM_COMMON_SD
 };
 
 typedef struct rm_entry {
@@ -67,7 +70,7 @@ typedef struct rm_entry {
     uint8_t registers;
     uint8_t type;              /* enum rm_type */
     uint8_t field;             /* enum rm_field */
-    uint16_t index;            /* state, sensor or link index */
+    uint16_t index;            /* state, sensor, link or common factor index */
     uint16_t index2;           /* second state index (covariance) */
     char name[2 * CFG_NAME_MAX + 8];
     char unit[2 * CFG_UNIT_MAX + 2];
@@ -82,7 +85,8 @@ typedef struct regmap {
     enum word_order word_order;
 } regmap;
 
-/* Registers of the map of n states, k sensors and l links. */
+/* Registers of the map of n states, k sensors and l links (and no
+ * common factors: each adds REGMAP_COMMON_REGS before the trailer). */
 uint64_t regmap_size(uint64_t n, uint64_t k, uint64_t l);
 /* Build the map for cfg; returns -1 (and err) if it would exceed 65536. */
 int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size);

@@ -347,6 +347,8 @@ static void decode(const regmap *map, const uint16_t *regs, uint32_t n_regs, mbs
         case RM_L_DROPPED: if (l) l->dropped = u; break;
         case RM_L_SKIPPED: if (l) l->skipped = u; break;
         case RM_TRAILER_BLOCK: out->trailer_block = u; break;
+        case RM_COMMON: if (e->index < CFG_MAX_COMMON) out->common[e->index] = f; break;
+        case RM_COMMON_SD: if (e->index < CFG_MAX_COMMON) out->common_sd[e->index] = f; break;
         }
     }
 }
@@ -669,6 +671,34 @@ static void print_states(const fkfd_config *cfg, const mbs_status *st, FILE *out
     }
 }
 
+/* The common factors, after the states (a plant with some). */
+static void print_common(const fkfd_config *cfg, const mbs_status *st, FILE *out)
+{
+    uint32_t n = cfg->n_common; /* (as in print_states) */
+    if (n > CFG_MAX_COMMON)
+        n = CFG_MAX_COMMON;
+    if (n == 0)
+        return;
+    pm cell[CFG_MAX_COMMON];
+    pm_col col = {.title = "value +- sd"};
+    int name_w = (int)strlen("common factor"), units = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        fmt_pm(&cell[i], st->common[i], st->common_sd[i]);
+        col_widen(&col, &cell[i]);
+        name_w = max_i(name_w, (int)strlen(cfg->common[i].name));
+        units |= cfg->common[i].unit[0] != '\0';
+    }
+    fprintf(out, "\n%-*s  %-*s%s\n", name_w, "common factor", col.width, col.title,
+            units ? "  unit" : "");
+    for (uint32_t i = 0; i < n; i++) {
+        fprintf(out, "%-*s  ", name_w, cfg->common[i].name);
+        col_print(out, &cell[i], &col);
+        if (units)
+            fprintf(out, "  %s", cfg->common[i].unit);
+        fputc('\n', out);
+    }
+}
+
 static void print_sensors(const fkfd_config *cfg, const mbs_status *st, FILE *out)
 {
     uint32_t k = cfg->n_sensors; /* (as in print_states) */
@@ -693,7 +723,7 @@ static void print_sensors(const fkfd_config *cfg, const mbs_status *st, FILE *ou
         fmt_pm(&cell[j][CORR], s->corrected, s->corrected_sd);
         if (cs->reference)
             fmt_word(&cell[j][OFFSET], "reference");
-        else if (cs->bias_col >= 0 || cs->drift_col >= 0)
+        else if (cs->bias_col >= 0 || cs->drift_col >= 0 || cs->n_common)
             fmt_pm(&cell[j][OFFSET], s->bias, s->bias_sd);
         else
             fmt_word(&cell[j][OFFSET], "-");
@@ -752,6 +782,7 @@ void mbs_status_print(const fkfd_config *cfg, const mbs_status *st, double now_s
     print_block(st, now_s, out);
     print_links(cfg, st, out);
     print_states(cfg, st, out);
+    print_common(cfg, st, out);
     print_sensors(cfg, st, out);
 }
 

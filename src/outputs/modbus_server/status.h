@@ -65,6 +65,7 @@ typedef struct mbs_status {
     uint32_t trailer_block;
     unsigned reads;            /* reads of the whole map it took (1: no retry) */
     double state[CFG_MAX_STATES], state_sd[CFG_MAX_STATES];
+    double common[CFG_MAX_COMMON], common_sd[CFG_MAX_COMMON]; /* common factors */
     mbs_status_sensor sensors[CFG_MAX_SENSORS];
     mbs_status_link links[CFG_MAX_LINKS];
 } mbs_status;

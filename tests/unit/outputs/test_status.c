@@ -657,6 +657,77 @@ static void test_fake_servers(void)
 
 /* A block the core refused: the status says so, with the core's reason,
  * and the count. */
+/* Common factors: their registers at the end of the map (before the
+ * trailer), read back and printed after the states. */
+static void test_common_factors(void)
+{
+    const fkfd_config *cfg = tp_load(
+        "states = ( { name = \"P\"; unit = \"bar\"; }, { name = \"T\"; } );\n"
+        "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+        "sensors = (\n"
+        "  { name = \"REF\"; link = \"l\"; address = 0; sigma = 0.01; measures = { P = 1.0; };\n"
+        "    reference = true; },\n"
+        "  { name = \"PT1\"; unit = \"bar\"; link = \"l\"; address = 2; sigma = 0.01;\n"
+        "    measures = { P = 1.0; }; }\n"
+        ");\n"
+        "common = ( { name = \"leg\"; sensors = [\"PT1\"]; sigma = 0.5; unit = \"bar\"; },\n"
+        "           { name = \"k\"; sensors = [\"PT1\"]; times = \"T\"; sigma = 0.01; } );\n"
+        "modbus_server = { listen = \"127.0.0.1\"; };\n");
+    CHECK(cfg);
+    regmap map;
+    char err[512] = "";
+    CHECK(regmap_build(&map, cfg, err, sizeof err) == 0);
+    const rm_entry *last = &map.entries[map.n_entries - 1];
+    const rm_entry *leg = &map.entries[map.n_entries - 5], *k_sd = &map.entries[map.n_entries - 2];
+    CHECK(strcmp(last->name, "trailer.block") == 0 && strcmp(leg->name, "common.leg") == 0 &&
+          strcmp(k_sd->name, "common.k.sd") == 0 && strcmp(leg->unit, "bar") == 0);
+    CHECK(map.n_regs == regmap_size(2, 2, 1) + 2 * REGMAP_COMMON_REGS);
+    CHECK(leg->address + 4 * 2 == last->address);
+    regmap_free(&map);
+
+    fkfd_snapshot *snap = snap_alloc(cfg->n_states, cfg->n_sensors);
+    CHECK(snap);
+    snap->block = 7;
+    snap->n_links = 1;
+    snap->n_common = 2;
+    snap->common[0] = 0.375;
+    snap->common_sd[0] = 0.0625;
+    snap->common[1] = 0.5;
+    snap->common_sd[1] = 0.25;
+    snap->sensors[1].bias = 0.375;
+    snap->sensors[1].bias_sd = 0.0625;
+    served sv;
+    if (serve(&sv, cfg, snap) != 0) {
+        snap_free(snap);
+        CHECK(!"server started");
+        return;
+    }
+    int rc = mbs_status_read(cfg, &sv.map, "127.0.0.1", (uint16_t)mbs_port(sv.srv), 2.0, &st,
+                             err, sizeof err);
+    unserve(&sv);
+    snap_free(snap);
+    if (rc)
+        printf("    %s\n", err);
+    CHECK(rc == 0);
+    CHECK(st.common[0] == 0.375 && st.common_sd[0] == 0.0625 && st.common[1] == 0.5 &&
+          st.common_sd[1] == 0.25);
+    char *text = NULL, line[256];
+    size_t len = 0;
+    FILE *out = open_memstream(&text, &len);
+    CHECK(out);
+    mbs_status_print(cfg, &st, 0, out);
+    fclose(out);
+    int ok = line_of(text, "common factor", line, sizeof line) &&
+             in_order(line, "common factor", "value +- sd", "unit", NULL) &&
+             line_of(text, "leg ", line, sizeof line) && in_order(line, "0.375", "bar", NULL) &&
+             line_of(text, "k ", line, sizeof line) && in_order(line, "0.5", NULL) &&
+             line_of(text, "PT1", line, sizeof line) && in_order(line, "0.375", NULL);
+    if (!ok)
+        printf("%s", text);
+    free(text);
+    CHECK(ok);
+}
+
 static void test_prints_a_block_not_estimated(void)
 {
     const fkfd_config *cfg = load_plant(0, 1);
@@ -701,6 +772,7 @@ int main(void)
     UNIT_RUN(test_reads_and_prints_a_block);
     UNIT_RUN(test_words);
     UNIT_RUN(test_prints_a_block_not_estimated);
+    UNIT_RUN(test_common_factors);
     UNIT_RUN(test_address);
     UNIT_RUN(test_refused);
     UNIT_RUN(test_busy_before_the_first_block);
