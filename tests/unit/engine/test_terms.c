@@ -4,8 +4,11 @@
  * a product with another sensor's h), the "offset now" without the shares
  * that scale with a state, F c and F S F' against sums written out here;
  * and the estimator's use of it: a member's corrected value subtracts
- * its common factors' share, with a row and without one.
+ * its common factors' share, with a row and without one; a restart keeps
+ * the factors (the same model) or starts them from their configured
+ * prior (a changed one).
  */
+#include "carry.h"
 #include "estimator.h"
 #include "snapshot.h"
 #include "terms.h"
@@ -13,6 +16,7 @@
 #include "unit.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define PLANT                                                                                      \
@@ -120,6 +124,99 @@ static void test_apply(void)
 
 /* The estimator: PT2 = 2 x + 0.5 T + leg; the corrected value is raw - F
  * c with the leg's share, in a block with its row and in one without. */
+static const char *leg_plant =
+    "block_period = 0.1;\n"
+    "calibration = { snoop_threshold = 0.0; };\n"
+    "states = ( { name = \"x\"; initial_sigma = 10.0; process_noise = 0.01; } );\n"
+    "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+    "sensors = (\n"
+    "  { name = \"REF\"; link = \"l\"; address = 0; sigma = 0.01; measures = { x = 1.0; };\n"
+    "    reference = true; },\n"
+    "  { name = \"PT1\"; link = \"l\"; address = 2; sigma = 0.01; measures = { x = 1.0; };\n"
+    "    stale_after = 10; %s },\n"
+    "  { name = \"PT2\"; link = \"l\"; address = 4; sigma = 0.01; measures = { x = 1.0; };\n"
+    "    stale_after = 10; }\n"
+    ");\n"
+    "common = ( { name = \"leg\"; sensors = [\"PT1\", \"PT2\"]; sigma = 0.25; } );\n";
+
+/* blocks first..first+n-1: REF = x, PT1 = PT2 = x + 0.4 (no noise); the
+ * members only if members */
+static void feed_leg(estimator *e, int64_t first, int n, fkfd_snapshot *snap, int members)
+{
+    for (int64_t k = first; k < first + n; k++) {
+        double x = 1.0 + 0.01 * (double)k;
+        int64_t t = k * 100000000LL + 50000000LL;
+        fkfd_sample s[3] = {{.t_ns = t, .sensor = 0, .value = x},
+                            {.t_ns = t, .sensor = 1, .value = x + 0.4},
+                            {.t_ns = t, .sensor = 2, .value = x + 0.4}};
+        asm_block b = {.index = k, .samples = s, .n = members ? 3 : 1};
+        CHECK(est_block(e, &b, 0, snap) == 0);
+    }
+}
+
+/* An estimator of leg_plant (PT1's extra keys) started from a saved
+ * image; NULL with the reason printed. */
+static estimator *restarted(const char *extra, void *buf, size_t len, int *exact)
+{
+    char err[256];
+    const fkfd_config *c = tp_load(leg_plant, extra);
+    if (!c)
+        return NULL;
+    memcpy(&cfg, c, sizeof cfg);
+    sf_image img;
+    carry plan;
+    if (sf_parse(buf, len, &img, err, sizeof err) != 0 ||
+        carry_plan(&cfg, &img, 0, 1, &plan, err, sizeof err) != 0) {
+        printf("    %s\n", err);
+        return NULL;
+    }
+    *exact = plan.exact;
+    estimator *r = est_create(&cfg, &plan.start, err, sizeof err);
+    if (!r)
+        printf("    %s\n", err);
+    carry_free(&plan);
+    return r;
+}
+
+static void test_restart(void)
+{
+    const fkfd_config *c = tp_load(leg_plant, "");
+    CHECK(c);
+    memcpy(&cfg, c, sizeof cfg);
+    char err[256];
+    estimator *e = est_create(&cfg, NULL, err, sizeof err);
+    fkfd_snapshot *snap = snap_alloc(1, 3), *snap2 = snap_alloc(1, 3);
+    CHECK(e && snap && snap2);
+    feed_leg(e, 0, 30, snap, 1);
+    CHECK(fabs(snap->common[0] - 0.4) < 1e-3);
+    size_t len = est_save_size(e);
+    void *buf = malloc(len);
+    CHECK(buf && est_save(e, 3.0, 0, buf, len) == 0);
+
+    /* the same model: the checkpoint as it is, the leg where it was */
+    int exact = 0;
+    estimator *r = restarted("", buf, len, &exact);
+    CHECK(r && exact);
+    feed_leg(e, 30, 1, snap, 1);
+    feed_leg(r, 30, 1, snap2, 1);
+    CHECK(fabs(snap2->common[0] - snap->common[0]) < 1e-9);
+    CHECK(fabs(snap2->common_sd[0] - snap->common_sd[0]) < 1e-9);
+    est_destroy(r);
+
+    /* a changed model (PT1 has a bias now): the leg starts from its
+     * configured prior, 0 +- 0.25 (not the unused column's 1), seen
+     * through a block without the members' rows */
+    r = restarted("bias = 0.5;", buf, len, &exact);
+    CHECK(r && !exact);
+    feed_leg(r, 30, 1, snap2, 0);
+    CHECK(snap2->common[0] == 0 && fabs(snap2->common_sd[0] - 0.25) < 1e-12);
+    est_destroy(r);
+    free(buf);
+    est_destroy(e);
+    snap_free(snap);
+    snap_free(snap2);
+}
+
 static void test_corrected_subtracts_common(void)
 {
     static const char *plant =
@@ -174,5 +271,6 @@ int main(void)
     UNIT_RUN(test_rows);
     UNIT_RUN(test_apply);
     UNIT_RUN(test_corrected_subtracts_common);
+    UNIT_RUN(test_restart);
     return unit_summary("test_terms");
 }
