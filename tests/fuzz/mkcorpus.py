@@ -69,6 +69,12 @@ def config():
     put("config", "plant.conf", plant())
     put("config", "plant-window.conf", plant("block_period = 0.1;",
                                              "block_period = 0.1;\ncalibration = { window = 50; };"))
+    # issue 11: common factors (an offset shared by L1 and T1's rows, a
+    # product with a state and one with a sensor's quantity)
+    put("config", "common.conf", plant() +
+        'common = ( { name = "leg"; sensors = ["L1", "T1"]; sigma = 0.5; },\n'
+        '           { name = "k"; sensors = ["L1"]; times = "temp"; sigma = 0.01; },\n'
+        '           { name = "q"; sensors = ["T1"]; times = "L0"; sigma = 0.01; } );\n')
     put("config", "empty.conf", "")
     put("config", "syntax.conf", "states = ( { name = \"x\" ; ) ;\n")
     # issue 10, 11: @include "" exits inside libconfig; an absolute
