@@ -16,7 +16,7 @@
 
 typedef struct lm_shape {
     lm_msgs *m;
-    uint32_t n, k, L, S;
+    uint32_t n, k, L, S, C;
 } lm_shape;
 
 /* every array on 8 bytes, the widest element here, so that the layout's
@@ -32,11 +32,11 @@ static void layout(arena *c, void *ctx)
 {
     const lm_shape *sh = ctx;
     lm_msgs *m = sh->m;
-    const uint32_t n = sh->n, k = sh->k, L = sh->L, S = sh->S;
+    const uint32_t n = sh->n, k = sh->k, L = sh->L, S = sh->S, C = sh->C;
     fkf_estimate_t *e = &m->est;
     fkf_health_t *h = &m->health;
     fkf_samples_t *s = &m->samples;
-    m->names = take(c, (size_t)n + k + L + 1, CFG_NAME_MAX); /* + "?" */
+    m->names = take(c, (size_t)n + k + L + 1 + C, CFG_NAME_MAX); /* + "?", commons last */
     m->cov = take(c, (size_t)n * n, sizeof(double));
     e->state_name = take(c, n, sizeof(char *));
     e->state = take(c, n, sizeof(double));
@@ -60,12 +60,15 @@ static void layout(arena *c, void *ctx)
     s->t_ns = take(c, S, sizeof(int64_t));
     s->sensor = take(c, S, sizeof(char *));
     s->value = take(c, S, sizeof(double));
+    e->common_name = take(c, C, sizeof(char *));
+    e->common = take(c, C, sizeof(double));
+    e->common_sd = take(c, C, sizeof(double));
 }
 
 size_t lm_memory(const fkfd_config *cfg, uint32_t max_samples)
 {
     lm_msgs m;
-    lm_shape sh = {&m, cfg->n_states, cfg->n_sensors, cfg->n_links, max_samples};
+    lm_shape sh = {&m, cfg->n_states, cfg->n_sensors, cfg->n_links, max_samples, cfg->n_common};
     return arena_size_of(layout, &sh);
 }
 
@@ -78,7 +81,7 @@ int lm_init(lm_msgs *m, const fkfd_config *cfg, uint32_t max_samples)
 {
     const uint32_t n = cfg->n_states, k = cfg->n_sensors, L = cfg->n_links;
     memset(m, 0, sizeof *m);
-    lm_shape sh = {m, n, k, L, max_samples};
+    lm_shape sh = {m, n, k, L, max_samples, cfg->n_common};
     if (!arena_alloc(layout, &sh, NULL)) {
         memset(m, 0, sizeof *m); /* the measuring pass's NULLs: lm_free-able */
         return -1;
@@ -109,6 +112,11 @@ int lm_init(lm_msgs *m, const fkfd_config *cfg, uint32_t max_samples)
     for (uint32_t l = 0; l < L; l++) {
         set_name(m->names[n + k + l], cfg->links[l].name);
         h->link_name[l] = m->names[n + k + l];
+    }
+    e->n_common = (int32_t)cfg->n_common;
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        set_name(m->names[n + k + L + 1 + i], cfg->common[i].name);
+        e->common_name[i] = m->names[n + k + L + 1 + i];
     }
 
     /* The largest encoding: estimate and health have a fixed size for a
@@ -181,6 +189,10 @@ void lm_fill_estimate(lm_msgs *m, const fkfd_snapshot *snap)
         e->variance_factor[j] = o->variance_factor;
         e->sensor_status[j] = (int32_t)o->status;
         e->rows[j] = (int32_t)o->rows;
+    }
+    for (uint32_t i = 0; i < (uint32_t)e->n_common; i++) {
+        e->common[i] = i < snap->n_common ? snap->common[i] : 0;
+        e->common_sd[i] = i < snap->n_common ? snap->common_sd[i] : 0;
     }
 }
 

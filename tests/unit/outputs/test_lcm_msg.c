@@ -7,6 +7,7 @@
  */
 #include "lcm/lcmmsg.h"
 #include "lcmplant.h"
+#include "testplant.h"
 #include "unit.h"
 
 #include <math.h>
@@ -72,6 +73,7 @@ static void test_estimate_round_trip(void)
     CHECK(e.rows_used == 11 && e.rows_rejected == 2 && e.rows_skipped == 3);
     CHECK(e.chi2 == 9.5 && e.redundancy == 7);
     CHECK(e.n_states == (int32_t)cfg->n_states && e.n_sensors == (int32_t)cfg->n_sensors);
+    CHECK(e.n_common == 0);
     for (uint32_t i = 0; i < cfg->n_states; i++) {
         CHECK(strcmp(e.state_name[i], cfg->states[i].name) == 0);
         CHECK(e.state[i] == s->s[i] && e.state_sd[i] == s->s_sd[i]);
@@ -235,6 +237,44 @@ static void test_largest_message_fits(void)
     snap_free(s);
 }
 
+/* A plant with common factors: their names, estimates and sds (last:
+ * it replaces the shared test plant). */
+static void test_estimate_common(void)
+{
+    cfg = tp_load("states = ( { name = \"x\"; }, { name = \"T\"; } );\n"
+                  "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                  "sensors = ( { name = \"A\"; link = \"l\"; address = 0; sigma = 1;\n"
+                  "  measures = { x = 1; }; } );\n"
+                  "common = ( { name = \"leg\"; sensors = [\"A\"]; sigma = 1; },\n"
+                  "           { name = \"k\"; sensors = [\"A\"]; times = \"T\"; sigma = 1; } );\n"
+                  "lcm = { enabled = true; url = \"memq://\"; };\n");
+    CHECK(cfg);
+    lm_msgs m;
+    fkfd_snapshot *s = hand_made();
+    CHECK(s && lm_init(&m, cfg, 8) == 0);
+    s->n_common = 2;
+    s->common[0] = 0.375;
+    s->common_sd[0] = 0.0625;
+    s->common[1] = -0.5;
+    s->common_sd[1] = 0.125;
+    lm_fill_estimate(&m, s);
+    unsigned char *buf = malloc(m.max_encoded);
+    CHECK(buf);
+    int len = fkf_estimate_t_encode(buf, 0, (int)m.max_encoded, &m.est);
+    CHECK(len > 0 && len == fkf_estimate_t_encoded_size(&m.est));
+    fkf_estimate_t e;
+    CHECK(fkf_estimate_t_decode(buf, 0, len, &e) == len);
+    CHECK(e.n_common == 2 && strcmp(e.common_name[0], "leg") == 0 &&
+          strcmp(e.common_name[1], "k") == 0);
+    CHECK(e.common[0] == 0.375 && e.common_sd[0] == 0.0625 && e.common[1] == -0.5 &&
+          e.common_sd[1] == 0.125);
+    CHECK(strcmp(e.sensor_name[0], "A") == 0 && e.corrected[0] == s->sensors[0].corrected);
+    fkf_estimate_t_decode_cleanup(&e);
+    free(buf);
+    lm_free(&m);
+    snap_free(s);
+}
+
 int main(void)
 {
     cfg = lcmplant_config("enabled = true; url = \"memq://\"; publish_samples = true;");
@@ -244,5 +284,6 @@ int main(void)
     UNIT_RUN(test_health_round_trip);
     UNIT_RUN(test_samples_round_trip);
     UNIT_RUN(test_largest_message_fits);
+    UNIT_RUN(test_estimate_common);
     return unit_summary("test_lcm_msg");
 }
