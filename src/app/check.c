@@ -17,6 +17,7 @@
 #include "persist.h"
 #include "steptime.h"
 
+#include <math.h>
 #include <stdio.h>
 
 static void print_terms(const fkfd_config *cfg, const cfg_sensor *s)
@@ -60,6 +61,31 @@ static void print_common(const fkfd_config *cfg, const cfg_common *cm)
             if (&cfg->common[cfg->sensors[i].common[j]] == cm)
                 printf("%s %s", k++ ? "," : "", cfg->sensors[i].name);
     printf(", prior 0 sd %g (calibration column %d)\n", cm->sigma, cm->col);
+}
+
+/* Each random-walk term with what its intensity means: the term's sd
+ * grows by walk * sqrt(t) (variance walk^2 t) from what the data say. */
+static void print_walks(const fkfd_config *cfg)
+{
+    int any = 0;
+    for (uint32_t i = 0; i < cfg->n_sensors; i++) {
+        const cfg_sensor *s = &cfg->sensors[i];
+        const char *const name[3] = {"bias", "drift", "gain"};
+        const double w[3] = {s->bias_walk, s->drift_walk, s->gain_walk};
+        const char *const per[3] = {"", "/s", " (fraction)"};
+        for (int j = 0; j < 3; j++) {
+            if (w[j] == 0)
+                continue;
+            if (!any)
+                printf("random-walk terms (sd grows by walk * sqrt(t) without data):\n");
+            any = 1;
+            printf("  %s.%s walks %g%s%s%s per sqrt(s): sd +%.3g per block, +%.3g per hour, "
+                   "+%.3g per day, +%.3g per year\n",
+                   s->name, name[j], w[j], s->unit[0] ? " " : "", s->unit, per[j],
+                   w[j] * sqrt(cfg->block_period),
+                   w[j] * sqrt(3600.0), w[j] * sqrt(86400.0), w[j] * sqrt(31557600.0));
+        }
+    }
 }
 
 /* The step's time, when the footprint is within the budget (it makes
@@ -111,6 +137,35 @@ static void print_step(const fkfd_config *cfg, const step_verdict *v)
                fkf_strerror(st->failed));
 }
 
+/* What the observability check found (its warnings name each
+ * combination): the count, and the references the plant has, since a
+ * reference on the states of a combination is what determines it. */
+static void print_observability(const fkfd_config *cfg)
+{
+    if (cfg->n_cal == 0) {
+        printf("observability: no calibration terms (references only)\n");
+        return;
+    }
+    if (cfg->obs_undetermined < 0) {
+        printf("observability: not checked (see the warning)\n");
+        return;
+    }
+    if (cfg->obs_undetermined == 0) {
+        printf("observability: every calibration term can be determined from the data\n");
+        return;
+    }
+    printf("observability: %d combination%s of calibration terms cannot be determined (named "
+           "in the warnings); references (reference = true): ",
+           cfg->obs_undetermined, cfg->obs_undetermined > 1 ? "s" : "");
+    const char *sep = "";
+    for (uint32_t i = 0; i < cfg->n_sensors; i++)
+        if (cfg->sensors[i].reference) {
+            printf("%s%s", sep, cfg->sensors[i].name);
+            sep = ", ";
+        }
+    printf("%s\n", *sep ? "" : "none");
+}
+
 /* A limit exceeded: an error, or with its flag a warning. */
 static void report_limit(const char *what, int allowed, const char *flag)
 {
@@ -147,6 +202,7 @@ static void print_plant(const fkfd_config *cfg)
     }
     for (uint32_t i = 0; i < cfg->n_common; i++)
         print_common(cfg, &cfg->common[i]);
+    print_walks(cfg);
     printf("blocks: %g s, grace %g s, up to %u samples per block\n", cfg->block_period, cfg->grace,
            est_block_capacity(cfg));
     if (cfg->window)
@@ -200,6 +256,7 @@ int check_print(const fkfd_config *cfg, int allow_large, int allow_slow)
                lcm->publish_samples ? lcm->samples_channel : "", lcm->queue_blocks);
     for (uint32_t i = 0; i < cfg->n_warnings; i++)
         printf("warning: %s\n", cfg->warnings[i]);
+    print_observability(cfg);
     footprint_print(stdout, &fp);
     print_step(cfg, &step);
     regmap_free(&map);

@@ -70,6 +70,9 @@ typedef struct cfg_sensor {
     double bias_sigma;         /* prior sd; 0: no bias term */
     double drift_sigma;        /* prior sd of the drift rate (unit/s); 0: none */
     double gain_sigma;         /* prior sd of the span error; 0: none */
+    /* random walk of each term, its unit per sqrt(s) (drift: unit/s per
+     * sqrt(s)); 0: constant.  Variance per block: walk^2 * block_period */
+    double bias_walk, drift_walk, gain_walk;
     double range_min, range_max;
     double stale_after;        /* s without a sample: stale */
     double sample_period;      /* s between its samples, as its bus delivers them */
@@ -134,6 +137,9 @@ typedef struct fkfd_config {
      * no sensor can ever observe) */
     uint32_t n_warnings;
     char warnings[16][CFG_ERROR_MAX];
+    /* combinations of calibration terms no data can determine (observe.c),
+     * each in a warning; -1: not checked */
+    int obs_undetermined;
 } fkfd_config;
 
 /* Read and check FILE against schema (cfg_schema.h: the buses and the

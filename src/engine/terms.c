@@ -54,6 +54,15 @@ double terms_coef(const fkf_term *term, double v)
     return term->kind == FKF_TERM_LINEAR ? term->coef : term->coef * v;
 }
 
+uint32_t terms_at(const fkfd_config *cfg, const cfg_sensor *s, double t, const double *state,
+                  uint32_t n, fkf_term term[TERMS_MAX], double f[TERMS_MAX])
+{
+    const uint32_t nt = terms_of(cfg, s, t, term);
+    for (uint32_t a = 0; a < nt; a++)
+        f[a] = terms_coef(&term[a], terms_value(&term[a], s->h, state, n));
+    return nt;
+}
+
 void terms_apply(const fkfd_config *cfg, const cfg_sensor *s, double t, const double *st,
                  const double *c, const double *cov, uint32_t m, double *Fc, double *FSF)
 {

@@ -41,6 +41,13 @@ double terms_value(const fkf_term *term, const double *h, const double *st, uint
 /* A term's F entry when the combination it multiplies has the value v. */
 double terms_coef(const fkf_term *term, double v);
 
+/* The F entries of sensor s's terms at drift time t when the states are
+ * `state` (n entries): what a row of the design would carry there (the
+ * observability check evaluates a linearised kind at a nominal state).
+ * Returns how many terms, their columns in term[]. */
+uint32_t terms_at(const fkfd_config *cfg, const cfg_sensor *s, double t, const double *state,
+                  uint32_t n, fkf_term term[TERMS_MAX], double f[TERMS_MAX]);
+
 /* F c and F Cov(c) F' of sensor s at drift time t and states st, from c
  * and its covariance cov (m x m, row-major).  st NULL gives the offset
  * now: bias + drift t + the common offsets, without the shares that scale

@@ -832,18 +832,43 @@ static void test_warn_common(void)
     EXPECT_OK(load(text));
     /* A's bias beside the leg: B pins the leg, so A's bias is seen too */
     CHECK(cfg->n_warnings == 0);
-    /* without the reference on x nothing absolute is seen */
+    /* without the reference on x (R has a bias now) the leg and R's bias
+     * are seen only as their difference, said in one warning */
     char *r = strstr(text, "reference = true; },\n  { name = \"TA\"");
     CHECK(r);
     memcpy(r, "bias = 1;        ", 17);
     EXPECT_OK(load(text));
-    CHECK(cfg->n_warnings == 2);
-    CHECK(has_warning("t.conf:14: common.leg: cannot be determined"));
-    CHECK(has_warning("t.conf:4: sensors.R.bias: cannot be determined"));
-    /* A's bias is A - B, less the product: seen */
-    CHECK(!has_warning("sensors.A.bias"));
-    /* the product with T is seen through TA all the same */
-    CHECK(!has_warning("common.k"));
+    CHECK(cfg->n_warnings == 1);
+    CHECK(has_warning("t.conf:4: sensors: R.bias and leg: only their difference can be "
+                      "determined; their common offset stays at its prior"));
+    /* A's bias is A - B, less the product; the product is seen through TA */
+    CHECK(!has_warning("A.bias") && !has_warning(" k"));
+}
+
+/* Random-walk terms: a walk needs its term and calibration.window = 0;
+ * the error names the walk key's line and says what to set. */
+static void test_walk_terms(void)
+{
+    EXPECT_ERR(BASE(.top = "calibration = { window = 0; };",
+                    .s3 = S3(LT103 "bias = 0.1; drift_walk = 1e-7;")),
+               "t.conf:16: sensors.LT103.drift_walk: walks a drift term the sensor does not "
+               "have: set drift (its prior sd) too, or remove drift_walk");
+    EXPECT_ERR(BASE(.s2 = "gain_walk = 1e-6;"),
+               "t.conf:15: sensors.FT102.gain_walk: walks a gain term the sensor does not "
+               "have: set gain (its prior sd) too, or remove gain_walk");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 0.1; bias_walk = 1e-5;")),
+               "t.conf:16: sensors.LT103.bias_walk: random-walk terms need calibration.window "
+               "= 0 (a moving window of 600 blocks assumes every term constant): set "
+               "calibration.window = 0 and calibration.forgetting = 1 (or < 1 for extra fading "
+               "memory)");
+    EXPECT_ERR(BASE(.s3 = S3(LT103 "bias = 0.1; bias_walk = -1e-5;")),
+               "t.conf:16: sensors.LT103.bias_walk: out of range [0, 1e+10] (got -1e-05)");
+    EXPECT_OK(BASE(.s3 = S3(LT103 "bias = 0.1; bias_walk = 0.0; drift_walk = 0;")));
+    EXPECT_OK(BASE(.top = "calibration = { window = 0; forgetting = 1.0; };",
+                   .s3 = S3(LT103 "bias = 0.1; drift = 1e-6; bias_walk = 2e-5; "
+                                  "drift_walk = 3e-9;")));
+    const cfg_sensor *s = sensor("LT103");
+    CHECK(s && s->bias_walk == 2e-5 && s->drift_walk == 3e-9 && s->gain_walk == 0);
 }
 
 static void test_err_overlap(void)
@@ -1223,8 +1248,9 @@ static void test_warn_unobservable_bias(void)
                    ");\n"));
     CHECK(cfg->n_warnings == 1);
     CHECK(strcmp(cfg->warnings[0],
-                 "t.conf:6: sensors.FT1.bias: cannot be determined from the data (no redundant "
-                 "sensor or reference on its states); its prior sigma stays") == 0);
+                 "t.conf:6: sensors: FT1.bias cannot be determined: it stays at its prior sigma "
+                 "1") == 0);
+    CHECK(cfg->obs_undetermined == 1);
 }
 
 static void test_warn_relative_only(void)
@@ -1238,11 +1264,30 @@ static void test_warn_relative_only(void)
                    "  { name = \"B\"; link = \"l\"; address = 2; sigma = 1;\n"
                    "    measures = { x = 1; }; bias = 1; drift = 0.1; }\n"
                    ");\n"));
-    CHECK(cfg->n_warnings == 2);
-    CHECK(has_warning("t.conf:4: sensors.A.bias: cannot be determined"));
-    CHECK(has_warning("t.conf:6: sensors.B.bias: cannot be determined"));
     /* the drift difference is seen: A has none, so B's drift is absolute */
-    CHECK(!has_warning("sensors.B.drift"));
+    CHECK(cfg->n_warnings == 1);
+    CHECK(strcmp(cfg->warnings[0],
+                 "t.conf:4: sensors: A.bias and B.bias: only their difference can be "
+                 "determined; their common offset stays at its prior") == 0);
+    CHECK(!has_warning("B.drift"));
+}
+
+static void test_warn_none_through_dynamics(void)
+{
+    /* y follows x (a first-order lag), x is referenced: Y's bias is
+     * determined through the dynamics (the check without them warned) */
+    EXPECT_OK(load("states = ( { name = \"x\"; }, { name = \"y\"; } );\n"
+                   "dynamics = [1.0, 0.0, 0.1, 0.9];\n"
+                   "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+                   "sensors = (\n"
+                   "  { name = \"X\"; link = \"l\"; address = 0; sigma = 1;\n"
+                   "    measures = { x = 1; }; reference = true; },\n"
+                   "  { name = \"Y\"; link = \"l\"; address = 2; sigma = 1;\n"
+                   "    measures = { y = 1; }; bias = 1; }\n"
+                   ");\n"));
+    for (uint32_t i = 0; i < cfg->n_warnings; i++)
+        printf("    warning: %s\n", cfg->warnings[i]);
+    CHECK(cfg->n_warnings == 0 && cfg->obs_undetermined == 0);
 }
 
 static void test_warn_none_when_observable(void)
@@ -1305,32 +1350,23 @@ static char *many_sensors(int n, int n_states, int with_ref)
 
 static void test_warn_limits(void)
 {
-    /* 3 * 1 + 597 = 600 unknowns: still checked, and all observable */
-    char *text = many_sensors(597, 1, 1);
+    /* 1000 sensors with a reference: checked (a group per sensor), all
+     * observable */
+    char *text = many_sensors(1000, 1, 1);
     CHECK(text);
     int rc = load(text);
     free(text);
     EXPECT_OK(rc);
-    CHECK(cfg->n_cal == 597 && cfg->n_warnings == 0);
-    /* 603 unknowns: skipped, with a warning saying so */
-    text = many_sensors(600, 1, 1);
-    CHECK(text);
-    rc = load(text);
-    free(text);
-    EXPECT_OK(rc);
-    CHECK(cfg->n_warnings == 1);
-    CHECK(strcmp(cfg->warnings[0],
-                 "t.conf: sensors: calibration terms not checked for observability: 3 x 1 states "
-                 "+ 600 terms = 603 unknowns (the check stops at 600)") == 0);
+    CHECK(cfg->n_cal == 1000 && cfg->n_warnings == 0 && cfg->obs_undetermined == 0);
     /* 20 unobservable biases: 15 shown, the last slot counts the rest */
     text = many_sensors(20, 20, 0);
     CHECK(text);
     rc = load(text);
     free(text);
     EXPECT_OK(rc);
-    CHECK(cfg->n_warnings == 16);
-    CHECK(strstr(cfg->warnings[0], "sensors.S0.bias: cannot be determined"));
-    CHECK(strstr(cfg->warnings[14], "sensors.S14.bias: cannot be determined"));
+    CHECK(cfg->n_warnings == 16 && cfg->obs_undetermined == 20);
+    CHECK(strstr(cfg->warnings[0], "sensors: S0.bias cannot be determined"));
+    CHECK(strstr(cfg->warnings[14], "sensors: S14.bias cannot be determined"));
     CHECK(strcmp(cfg->warnings[15], "t.conf: 5 more warnings not shown") == 0);
 }
 
@@ -1515,6 +1551,7 @@ int main(void)
     UNIT_RUN(test_err_common);
     UNIT_RUN(test_err_common_member_line);
     UNIT_RUN(test_warn_common);
+    UNIT_RUN(test_walk_terms);
     UNIT_RUN(test_err_overlap);
     UNIT_RUN(test_err_lists_and_arrays);
     UNIT_RUN(test_err_syntax_and_files);
@@ -1533,6 +1570,7 @@ int main(void)
     UNIT_RUN(test_warn_unobservable_bias);
     UNIT_RUN(test_warn_relative_only);
     UNIT_RUN(test_warn_none_when_observable);
+    UNIT_RUN(test_warn_none_through_dynamics);
     UNIT_RUN(test_warn_unmeasured_state);
     UNIT_RUN(test_warn_limits);
     UNIT_RUN(test_print_keys_matches_fkfd_conf);
