@@ -148,7 +148,8 @@ def parse_map(text):
 
 # mbserver_harness.c fill_block: link "plant"'s counters are b times these
 LINK_FACTORS = {"requests": 23, "responses": 29, "timeouts": 31, "exceptions": 37,
-                "bad_data": 41, "reconnects": 43, "samples": 47, "dropped": 53, "skipped": 59}
+                "bad_data": 41, "reconnects": 43, "samples": 47, "dropped": 53, "skipped": 59,
+                "exchanges": 61, "exchange_mean_us": 67, "exchange_max_us": 71}
 
 
 class Block:
@@ -264,7 +265,7 @@ def test_csv_map_agrees_with_what_is_served(mbserver, harness_csv, order):
     for e in entries:
         assert e["address"] == nxt, e
         nxt += e["registers"]
-    assert nxt == h.regs == 43 + 3 * 4 + 5 * 26 + 6 * 2 + 19 + 2
+    assert nxt == h.regs == 43 + 3 * 4 + 5 * 26 + 6 * 2 + 25 + 2
     names = [e["name"] for e in entries]
     assert names[:3] == ["magic", "version", "block"]
     assert names[-1] == "trailer.block"
@@ -770,7 +771,7 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
     args = ["-n", "3", "-k", "8"]
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "2", *args)
-    assert h.regs == 296  # 43 + 3 x 4 + 8 x 26 + 6 x 2 + 19 + 2
+    assert h.regs == 302  # 43 + 3 x 4 + 8 x 26 + 6 x 2 + 25 + 2
     block = Block(entries, "ABCD")
     # header and first sensors; the end of the map with the trailer
     seen = run_readers(h.port, block.check, [(0, 125), (h.regs - 125, 125), (1, 124)], 4, 150)
@@ -778,18 +779,18 @@ def test_every_reply_belongs_to_one_block(mbserver, harness_csv):
 
 
 def test_whole_small_map_header_to_trailer_in_one_read(mbserver, harness_csv):
-    args = ["-n", "1", "-k", "2"]   # 43 + 4 + 2 x 26 + 2 + 19 + 2: one read of 125
+    args = ["-n", "1", "-k", "1"]   # 43 + 4 + 1 x 26 + 2 + 25 + 2: one read of 125
     entries = parse_map(harness_csv(*args))
     h = mbserver("-P", "1", *args)
-    assert h.regs == 122
+    assert h.regs == 102
     block = Block(entries, "ABCD")
 
     def both_counters(start, regs):
         b = block.check(start, regs)
-        assert u32(regs, 2, "ABCD") == u32(regs, 120, "ABCD") == b
+        assert u32(regs, 2, "ABCD") == u32(regs, 100, "ABCD") == b
         return b
 
-    seen = run_readers(h.port, both_counters, [(0, 122)], 3, 200)
+    seen = run_readers(h.port, both_counters, [(0, 102)], 3, 200)
     assert len(seen) > 20, sorted(seen)
 
 

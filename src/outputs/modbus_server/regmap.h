@@ -19,8 +19,9 @@
  *       reconciled, reconciled sd (float32)
  *       state covariance, upper triangle row by row (float32)
  *       per link: connected (uint16), requests, responses, timeouts,
- *       exceptions, bad data, reconnects, samples, dropped, skipped polls
- *       (uint32, as at the block's publication)
+ *       exceptions, bad data, reconnects, samples, dropped, skipped polls,
+ *       exchanges, their mean and longest time in microseconds (uint32,
+ *       as at the block's publication)
  *       per common factor (only a plant with them): value, sd (float32)
  *       trailer: block counter again (a read spanning header and trailer
  *       sees the same value: one block)
@@ -28,8 +29,11 @@
  * every address of version 2 but the states' and after is the same.
  * Version 4 added the sensors' reconciled value and sd at the end of each
  * sensor's block (a sensor's block is 26 registers: the covariance and
- * the links move), status bit 32 (substituted) and header flag bit 4;
- * the header and a sensor's first 22 registers are as in version 3.
+ * the links move), status bit 32 (substituted) and header flag bit 4,
+ * and the links' exchanges (their blocks are 6 registers longer; the
+ * trailer moves); the header and a sensor's first 22 registers are as in
+ * version 3.  A plant with common factors has their block before the
+ * trailer (version 4 too: no other address moves).
  */
 #ifndef FKFD_REGMAP_H
 #define FKFD_REGMAP_H
@@ -47,7 +51,7 @@
 #define REGMAP_HEADER_REGS 43
 #define REGMAP_STATE_REGS 4
 #define REGMAP_SENSOR_REGS 26
-#define REGMAP_LINK_REGS 19
+#define REGMAP_LINK_REGS 25
 #define REGMAP_COMMON_REGS 4
 
 enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
@@ -67,6 +71,7 @@ enum rm_field {
     RM_COV,
     RM_L_CONNECTED, RM_L_REQUESTS, RM_L_RESPONSES, RM_L_TIMEOUTS, RM_L_EXCEPTIONS,
     RM_L_BAD_DATA, RM_L_RECONNECTS, RM_L_SAMPLES, RM_L_DROPPED, RM_L_SKIPPED,
+    RM_L_EXCHANGES, RM_L_EXCHANGE_MEAN, RM_L_EXCHANGE_MAX,
     RM_TRAILER_BLOCK,
     RM_COMMON, RM_COMMON_SD
 };
