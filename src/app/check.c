@@ -86,6 +86,19 @@ static void print_walks(const fkfd_config *cfg)
                    w[j] * sqrt(3600.0), w[j] * sqrt(86400.0), w[j] * sqrt(31557600.0));
         }
     }
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        const cfg_common *cm = &cfg->common[i];
+        if (cm->walk == 0)
+            continue;
+        if (!any)
+            printf("random-walk terms (sd grows by walk * sqrt(t) without data):\n");
+        any = 1;
+        printf("  %s walks %g%s%s per sqrt(s): sd +%.3g per block, +%.3g per hour, "
+               "+%.3g per day, +%.3g per year\n",
+               cm->name, cm->walk, cm->unit[0] ? " " : "", cm->unit,
+               cm->walk * sqrt(cfg->block_period), cm->walk * sqrt(3600.0),
+               cm->walk * sqrt(86400.0), cm->walk * sqrt(31557600.0));
+    }
 }
 
 /* The step's time, when the footprint is within the budget (it makes

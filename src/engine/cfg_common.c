@@ -152,6 +152,15 @@ int cfg_parse_common(cfg_ctx *ctx, const config_setting_t *list)
         cm->line = cfg_line(e);
         cm->col = -1;
         ctx->common_group[i] = e;
+        if (cm->walk > 0 && cfg->window) {
+            snprintf(key, sizeof key, "%.40s.walk", path);
+            return cfg_fail(ctx, cfg_seen_key(&seen, "walk"), key,
+                            "random-walk terms need calibration.window = 0 (a moving window "
+                            "of %u blocks assumes every term constant): set calibration.window "
+                            "= 0 and calibration.forgetting = 1 (or < 1 for extra fading "
+                            "memory)",
+                            (unsigned)cfg->window);
+        }
         if (check_name(ctx, &seen, path, (uint32_t)i) ||
             parse_members(ctx, cfg_seen_key(&seen, "sensors"), path, (uint32_t)i) ||
             parse_times(ctx, &seen, path, cm))

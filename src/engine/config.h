@@ -95,6 +95,7 @@ typedef struct cfg_common {
     char unit[CFG_UNIT_MAX];
     char times[CFG_NAME_MAX];  /* "": a common offset */
     double sigma;              /* prior sd (prior mean 0) */
+    double walk;               /* random walk, unit per sqrt(s); 0: constant */
     int times_state, times_sensor; /* what times names, -1 */
     double g[CFG_MAX_STATES];  /* the combination it multiplies (times given) */
     uint32_t n_members;

@@ -118,8 +118,11 @@ static double *build_model(const fkfd_config *cfg, const est_start *start, fkf_m
         if (s->gain_col >= 0)
             cw[s->gain_col] = s->gain_walk * s->gain_walk * T;
     }
-    for (uint32_t i = 0; i < cfg->n_common; i++)
-        cs[cfg->common[i].col] = cfg->common[i].sigma;
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        const cfg_common *cm = &cfg->common[i];
+        cs[cm->col] = cm->sigma;
+        cw[cm->col] = cm->walk * cm->walk * cfg->block_period;
+    }
     fkf_model_init(model);
     model->n_states = n;
     model->n_cal = m;

@@ -128,6 +128,9 @@ static const cfg_key common_keys[] = {
     KEY_NEED("sigma", CK_FLOAT, 0, CK_AT(cfg_common, sigma),
              "prior sd of the factor (prior mean 0): the members' unit, or their unit per unit "
              "of times", .min = FKF_MIN_SIGMA, .max = FKF_MAX_MAGNITUDE),
+    KEY_FLOAT("walk", 0, 0, 1e10, 0, CK_AT(cfg_common, walk),
+              "random walk of the factor, its unit per sqrt(s): its variance grows by walk^2 * "
+              "block_period per block; 0: constant (a walk needs calibration.window = 0)"),
     KEY_STRING("unit", "", CK_TEXT, CK_AT(cfg_common, unit), "unit, for display only"),
 };
 

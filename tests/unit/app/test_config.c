@@ -786,6 +786,19 @@ static void test_err_common(void)
                       "{ name = \"d\"; sensors = [\"LT104\"]; sigma = 1; },"
                       "{ name = \"e\"; sensors = [\"LT104\"]; sigma = 1; }"),
                "t.conf:18: common.e.sensors.[0]: sensor LT104 is in more than 4 common factors");
+    /* a walking factor needs the memory that does not assume it constant */
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\", \"LT104\"]; sigma = 0.5; "
+                      "walk = 0.01; }"),
+               "t.conf:18: common.leg.walk: random-walk terms need calibration.window = 0 (a "
+               "moving window of 600 blocks assumes every term constant): set "
+               "calibration.window = 0 and calibration.forgetting = 1 (or < 1 for extra fading "
+               "memory)");
+    EXPECT_OK(BASE(.top = "calibration = { window = 0; };", .s3 = COMMON_S3,
+                   .end = "common = ({ name = \"leg\"; sensors = [\"LT103\", \"LT104\"]; "
+                          "sigma = 0.5; walk = 0.01; });"));
+    CHECK(cfg->common[0].walk == 0.01);
+    EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT104\"]; sigma = 0.5; walk = -1; }"),
+               "t.conf:18: common.leg.walk: out of range [0, 1e+10] (got -1)");
     /* LT104 has no term of its own and is in no common factor */
     EXPECT_ERR(COMMON("{ name = \"leg\"; sensors = [\"LT103\"]; sigma = 0.5; }"),
                "t.conf:16: sensors.LT104: no calibration terms: give bias, drift or gain prior "

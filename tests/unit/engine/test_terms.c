@@ -217,6 +217,37 @@ static void test_restart(void)
     snap_free(snap2);
 }
 
+/* A walking common factor: without its members' rows its variance grows
+ * by walk^2 T per block from the prior (the core's random walk). */
+static void test_walk(void)
+{
+    static const char *plant =
+        "block_period = 0.1;\n"
+        "calibration = { window = 0; forgetting = 1.0; };\n"
+        "states = ( { name = \"x\"; initial_sigma = 10.0; process_noise = 0.01; } );\n"
+        "links = ( { name = \"l\"; type = \"tcp\"; } );\n"
+        "sensors = (\n"
+        "  { name = \"REF\"; link = \"l\"; address = 0; sigma = 0.01; measures = { x = 1.0; };\n"
+        "    reference = true; },\n"
+        "  { name = \"PT1\"; link = \"l\"; address = 2; sigma = 0.01; measures = { x = 1.0; }; },\n"
+        "  { name = \"PT2\"; link = \"l\"; address = 4; sigma = 0.01; measures = { x = 1.0; }; }\n"
+        ");\n"
+        "common = ( { name = \"leg\"; sensors = [\"PT1\", \"PT2\"]; sigma = 0.25; "
+        "walk = 0.1; } );\n";
+    const fkfd_config *c = tp_load("%s", plant);
+    CHECK(c);
+    memcpy(&cfg, c, sizeof cfg);
+    char err[256];
+    estimator *e = est_create(&cfg, NULL, err, sizeof err);
+    fkfd_snapshot *snap = snap_alloc(1, 3);
+    CHECK(e && snap);
+    feed_leg(e, 0, 10, snap, 0);
+    const double want = 0.25 * 0.25 + 10 * 0.1 * 0.1 * 0.1;
+    CHECK(fabs(snap->common_sd[0] * snap->common_sd[0] - want) < 1e-12);
+    est_destroy(e);
+    snap_free(snap);
+}
+
 static void test_corrected_subtracts_common(void)
 {
     static const char *plant =
@@ -272,5 +303,6 @@ int main(void)
     UNIT_RUN(test_apply);
     UNIT_RUN(test_corrected_subtracts_common);
     UNIT_RUN(test_restart);
+    UNIT_RUN(test_walk);
     return unit_summary("test_terms");
 }
