@@ -20,7 +20,7 @@
 #include <math.h>
 #include <stdio.h>
 
-static void print_terms(const cfg_sensor *s)
+static void print_terms(const fkfd_config *cfg, const cfg_sensor *s)
 {
     if (s->reference) {
         printf("reference");
@@ -35,8 +35,32 @@ static void print_terms(const cfg_sensor *s)
         printf("%sdrift (prior sd %g/s)", sep, s->drift_sigma);
         sep = ", ";
     }
-    if (s->gain_col >= 0)
+    if (s->gain_col >= 0) {
         printf("%sgain (prior sd %g)", sep, s->gain_sigma);
+        sep = ", ";
+    }
+    for (uint32_t j = 0; j < s->n_common; j++) {
+        printf("%scommon %s", sep, cfg->common[s->common[j]].name);
+        sep = ", ";
+    }
+}
+
+/* A common factor: what it is, in whose rows, its prior. */
+static void print_common(const fkfd_config *cfg, const cfg_common *cm)
+{
+    printf("  common %-15s [%s] ", cm->name, cm->unit);
+    if (cm->times_state >= 0)
+        printf("coefficient times state %s", cm->times);
+    else if (cm->times_sensor >= 0)
+        printf("coefficient times sensor %s's h s", cm->times);
+    else
+        printf("offset");
+    printf(" in");
+    for (uint32_t i = 0, k = 0; i < cfg->n_sensors; i++)
+        for (uint32_t j = 0; j < cfg->sensors[i].n_common; j++)
+            if (&cfg->common[cfg->sensors[i].common[j]] == cm)
+                printf("%s %s", k++ ? "," : "", cfg->sensors[i].name);
+    printf(", prior 0 sd %g (calibration column %d)\n", cm->sigma, cm->col);
 }
 
 /* Each random-walk term with what its intensity means: the term's sd
@@ -61,6 +85,19 @@ static void print_walks(const fkfd_config *cfg)
                    w[j] * sqrt(cfg->block_period),
                    w[j] * sqrt(3600.0), w[j] * sqrt(86400.0), w[j] * sqrt(31557600.0));
         }
+    }
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        const cfg_common *cm = &cfg->common[i];
+        if (cm->walk == 0)
+            continue;
+        if (!any)
+            printf("random-walk terms (sd grows by walk * sqrt(t) without data):\n");
+        any = 1;
+        printf("  %s walks %g%s%s per sqrt(s): sd +%.3g per block, +%.3g per hour, "
+               "+%.3g per day, +%.3g per year\n",
+               cm->name, cm->walk, cm->unit[0] ? " " : "", cm->unit,
+               cm->walk * sqrt(cfg->block_period), cm->walk * sqrt(3600.0),
+               cm->walk * sqrt(86400.0), cm->walk * sqrt(31557600.0));
     }
 }
 
@@ -173,9 +210,11 @@ static void print_plant(const fkfd_config *cfg)
         if (s->scale != 1 || s->offset != 0)
             printf(" x %g %+g", s->scale, s->offset);
         printf(", sigma %g %s: ", s->sigma, s->unit);
-        print_terms(s);
+        print_terms(cfg, s);
         printf("\n");
     }
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        print_common(cfg, &cfg->common[i]);
     print_walks(cfg);
     printf("blocks: %g s, grace %g s, up to %u samples per block\n", cfg->block_period, cfg->grace,
            est_block_capacity(cfg));

@@ -76,6 +76,10 @@ void cfg_assign_columns(fkfd_config *cfg)
         s->drift_col = s->drift_sigma > 0 ? col++ : -1;
         s->gain_col = s->gain_sigma > 0 ? col++ : -1;
     }
+    /* after the sensors' own: their columns do not move when a common
+     * factor is added */
+    for (uint32_t i = 0; i < cfg->n_common; i++)
+        cfg->common[i].col = col++;
     cfg->n_cal = (uint32_t)col;
 }
 
@@ -117,6 +121,15 @@ static void describe_columns(const cfg_ctx *ctx, obs_col *col)
             if (a != 2)
                 snprintf(o->unit, sizeof o->unit, "%s%s", s->unit, per[a]);
         }
+    }
+    for (uint32_t i = 0; i < cfg->n_common; i++) {
+        const cfg_common *cm = &cfg->common[i];
+        obs_col *o = &col[cm->col];
+        snprintf(o->name, sizeof o->name, "%s", cm->name);
+        o->file = cfg_file_of(ctx, ctx->common_group[i]);
+        o->line = cm->line;
+        o->sigma = cm->sigma;
+        snprintf(o->unit, sizeof o->unit, "%s", cm->unit);
     }
 }
 
@@ -411,7 +424,8 @@ static int sample_terms(obs *o)
                 continue;
             fkf_term term[TERMS_MAX];
             double *f = o->f + (i * J + next[i]) * TERMS_MAX;
-            o->nterm[i] = terms_at(s, (double)t * cfg->block_period, x, (uint32_t)n, term, f);
+            o->nterm[i] =
+                terms_at(cfg, s, (double)t * cfg->block_period, x, (uint32_t)n, term, f);
             for (uint32_t a = 0; a < o->nterm[i]; a++)
                 o->tcol[i * TERMS_MAX + a] = term[a].col;
             next[i]++;

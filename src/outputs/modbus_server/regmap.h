@@ -22,6 +22,7 @@
  *       exceptions, bad data, reconnects, samples, dropped, skipped polls,
  *       exchanges, their mean and longest time in microseconds (uint32,
  *       as at the block's publication)
+ *       per common factor (only a plant with them): value, sd (float32)
  *       trailer: block counter again (a read spanning header and trailer
  *       sees the same value: one block)
  * Version 3 added the header's last five fields and the link blocks;
@@ -31,7 +32,8 @@
  * the links move), status bit 32 (substituted) and header flag bit 4,
  * and the links' exchanges (their blocks are 6 registers longer; the
  * trailer moves); the header and a sensor's first 22 registers are as in
- * version 3.
+ * version 3.  A plant with common factors has their block before the
+ * trailer (version 4 too: no other address moves).
  */
 #ifndef FKFD_REGMAP_H
 #define FKFD_REGMAP_H
@@ -50,6 +52,7 @@
 #define REGMAP_STATE_REGS 4
 #define REGMAP_SENSOR_REGS 26
 #define REGMAP_LINK_REGS 25
+#define REGMAP_COMMON_REGS 4
 
 enum rm_type { RM_U16 = 0, RM_U32, RM_F32 };
 
@@ -69,7 +72,8 @@ enum rm_field {
     RM_L_CONNECTED, RM_L_REQUESTS, RM_L_RESPONSES, RM_L_TIMEOUTS, RM_L_EXCEPTIONS,
     RM_L_BAD_DATA, RM_L_RECONNECTS, RM_L_SAMPLES, RM_L_DROPPED, RM_L_SKIPPED,
     RM_L_EXCHANGES, RM_L_EXCHANGE_MEAN, RM_L_EXCHANGE_MAX,
-    RM_TRAILER_BLOCK
+    RM_TRAILER_BLOCK,
+    RM_COMMON, RM_COMMON_SD
 };
 
 typedef struct rm_entry {
@@ -77,7 +81,7 @@ typedef struct rm_entry {
     uint8_t registers;
     uint8_t type;              /* enum rm_type */
     uint8_t field;             /* enum rm_field */
-    uint16_t index;            /* state, sensor or link index */
+    uint16_t index;            /* state, sensor, link or common factor index */
     uint16_t index2;           /* second state index (covariance) */
     char name[2 * CFG_NAME_MAX + 8];
     char unit[2 * CFG_UNIT_MAX + 2];
@@ -92,7 +96,8 @@ typedef struct regmap {
     enum word_order word_order;
 } regmap;
 
-/* Registers of the map of n states, k sensors and l links. */
+/* Registers of the map of n states, k sensors and l links (and no
+ * common factors: each adds REGMAP_COMMON_REGS before the trailer). */
 uint64_t regmap_size(uint64_t n, uint64_t k, uint64_t l);
 /* Build the map for cfg; returns -1 (and err) if it would exceed 65536. */
 int regmap_build(regmap *map, const fkfd_config *cfg, char *err, size_t err_size);
