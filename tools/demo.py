@@ -9,8 +9,11 @@ the estimate and its sd, and the RMS error of raw and corrected values
 against the truth; then the stretches where a sensor's reading was not
 believed and its reconciled value was served instead (substituted: the
 TT302 burn-out, plc2's outage, and FT201 stuck at 80 m3/h, FT201_STUCK), with
-how far the served value was from the truth; and writes a PNG plot
-(gnuplot), substituted stretches shaded and drawn dashed.
+how far the served value was from the truth; then the bias steps found and
+the sensors re-admitted (LT102's bias steps by 0.3 m, LT102_STEP: rejected,
+the step found, its bias re-opened, used again); and writes a PNG plot
+(gnuplot), substituted stretches shaded and drawn dashed, a step found
+marked.
 """
 
 import argparse
@@ -43,6 +46,12 @@ SUBSTITUTED = 32
 # the flow has moved away from it, which this slow plant does over tens of
 # seconds, while the bias estimate soaks part of it up.)
 FT201_STUCK = (12.0, 20.0, 80.0)
+# plantsim --fault: LT102's bias steps by +0.3 m (15 of its sigmas) at 46 s
+# and stays (a float chain re-hung): rejected at once, the step found by
+# the re-admission test after readmit_blocks rejected blocks, its bias
+# re-opened and estimated again, the sensor used again.
+LT102_STEP = (46.0, 1e6, 0.3)
+READMITTED, STEP = 64, 128
 
 
 def read_truth(path):
@@ -127,6 +136,7 @@ def report(cols, series, truth, sensors, skip_s=10.0):
                                                            rms_cor))
         summary[s] = (bt, b, sd, rms_raw, rms_cor)
     report_substituted(idx, series, truth, sensors, t)
+    report_steps(idx, series, truth, sensors, t)
     return summary, t, keep
 
 
@@ -186,6 +196,42 @@ def report_substituted(idx, series, truth, sensors, t):
         print("  (none)")
 
 
+def report_steps(idx, series, truth, sensors, t):
+    """Per bias step found (status bit 128) and re-admission (64) after a
+    stretch out of use: when, after how many blocks out, and the bias
+    estimate at the end against the truth.  A one-block false alarm of
+    the outlier test is re-admitted too: those are only counted."""
+    print()
+    print("demo: bias steps found and sensors re-admitted (the bias re-opened and estimated")
+    print("      again instead of the sensor being locked out)")
+    any_seen = False
+    out_of_use = 2 | 4 | SUBSTITUTED
+    for s in sensors:
+        st = series[:, idx["%s.status" % s]].astype(int)
+        bias_true, _ = truth_at(truth, s, t)
+        b, sd = series[-1, idx["%s.bias" % s]], series[-1, idx["%s.bias.sd" % s]]
+        brief = 0
+        for i in np.flatnonzero(st & (STEP | READMITTED)):
+            j = i
+            while j > 0 and st[j - 1] & out_of_use:
+                j -= 1
+            if not st[i] & STEP and (st[max(0, i - 5):i] & STEP).any():
+                continue  # the step's own re-admission, said with it
+            if not st[i] & STEP and i - j < 3:
+                brief += 1
+                continue
+            any_seen = True
+            what = "step in its bias found" if st[i] & STEP else "re-admitted (fits again)"
+            print("  %-8s %6.1f s: %s after %d blocks out of use; bias at the end "
+                  "%+.4f +- %.4f, true %+.4f" % (s, t[i] - t[0], what, i - j, b, sd,
+                                                bias_true[-1]))
+        if brief:
+            print("  %-8s %d rejections of one or two blocks (a spike, an outlier), used again "
+                  "at once" % (s, brief))
+    if not any_seen:
+        print("  (none)")
+
+
 def plot(cols, series, truth, sensors, png, workdir):
     """Raw, corrected and true values, and the bias estimate with its
     2-sigma band against the true bias, for the biased sensors."""
@@ -199,6 +245,10 @@ def plot(cols, series, truth, sensors, png, workdir):
     # the four with the most substituted blocks (the faults, not a lone
     # outlier), in the configuration's order
     most = sorted(biased, key=lambda s: -int(substituted_of(idx, series, s).sum()))[:4]
+    stepped = [s for s in biased
+               if (series[:, idx["%s.status" % s]].astype(int) & STEP).any()]
+    most = most[:4 - len([s for s in stepped if s not in most])] + \
+        [s for s in stepped if s not in most]
     shown = [s for s in biased if s in most]
     script = ["set terminal pngcairo size 1600,%d font ',10'" % (420 * len(shown)),
               "set output '%s'" % png, "set datafile separator ','",
@@ -223,7 +273,12 @@ def plot(cols, series, truth, sensors, png, workdir):
                  "fc rgb '#fff0d8' fs solid 1.0 noborder" % (n + 1, t[a] - t0 - 0.05,
                                                             t[z] - t0 + 0.05)
                  for n, (a, z) in enumerate(stretches(sub))]
-        script += shade + [
+        steps = np.flatnonzero(series[:, idx["%s.status" % s]].astype(int) & STEP)
+        marks = ["set arrow %d from %.3f, graph 0 to %.3f, graph 1 nohead lw 2 dt 3 "
+                 "lc rgb '#2ca02c'" % (n + 1, t[i] - t0, t[i] - t0) for n, i in enumerate(steps)]
+        marks += ["set label %d 'step found, re-admitted' at %.3f, graph 0.95 offset 0.5,0 "
+                  "tc rgb '#2ca02c'" % (n + 1, t[i] - t0) for n, i in enumerate(steps)]
+        script += shade + marks + [
             "set title '%s: values (shaded: substituted)'" % s, "set xlabel 't [s]'",
             "plot '%s' u 1:2 w l lc rgb '#bbbbbb' t 'raw', '' u 1:($10):($11) w filledcurves "
             "lc rgb '#ffc080' t 'substituted: 2 sigma', '' u 1:($3) w l lc rgb '#1f77b4' "
@@ -232,7 +287,8 @@ def plot(cols, series, truth, sensors, png, workdir):
             "unset object",
             "set title '%s: bias estimate, 2 sigma band, true bias'" % s,
             "plot '%s' u 1:6:7 w filledcurves lc rgb '#cce5ff' t '2 sigma', '' u 1:5 w l "
-            "lc rgb '#1f77b4' t 'estimate', '' u 1:8 w l lw 2 lc rgb '#d62728' t 'true'" % data]
+            "lc rgb '#1f77b4' t 'estimate', '' u 1:8 w l lw 2 lc rgb '#d62728' t 'true'" % data,
+            "unset arrow", "unset label"]
     script.append("unset multiplot")
     gp = os.path.join(workdir, "demo.gp")
     with open(gp, "w") as f:
@@ -261,7 +317,8 @@ def main():
             lambda: os.path.exists(RTU_FKFD) and os.path.exists(RTU_PLANT), "socat pty pair")
         sim = stack.serve_plant(CONF, PLANT, PLANT_PORTS, seed=args.seed,
                                 extra=["--rtu-device", "rtu1=" + RTU_PLANT,
-                                       "--fault", "FT201:value:%g:%g:%g" % FT201_STUCK])
+                                       "--fault", "FT201:value:%g:%g:%g" % FT201_STUCK,
+                                       "--fault", "LT102:step:%g:%g:%g" % LT102_STEP])
         with open(os.path.join(out, "map.csv"), "w") as f:
             f.write(subprocess.run([fkfd, "-c", CONF, "--register-map"], check=True,
                                    capture_output=True, text=True).stdout)
