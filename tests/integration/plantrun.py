@@ -9,6 +9,7 @@ fails the test; nothing is skipped.
 
 import os
 import sys
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BUILD = os.path.join(ROOT, "build")
@@ -30,3 +31,26 @@ class Stack(fkfdrun.Stack):
 
 def reader_for(conf, port):
     return fkfdrun.reader_for(need(FKFD), conf, port)
+
+
+# the tank's states moving slowly (a level sine of 0.3 m over 90 s: 2 cm/s
+# at most), for tests whose faults must stand out of the process
+SLOW_TANK_STATES = [
+    '{ name = "level"; mean = 2.0; amplitude = 0.3; period = 90.0; walk = 0.0005; }',
+    '{ name = "temp"; mean = 60.0; amplitude = 0.5; period = 60.0; walk = 0.01; }',
+]
+
+
+def watch(reader, seconds, interval=0.05):
+    """Every block's snapshot the reader sees over `seconds` (read every
+    `interval` s; a block is kept once), then the reader closed."""
+    snaps, last = [], None
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        v = reader.read_snapshot()
+        if v["block"] != last:
+            snaps.append(v)
+            last = v["block"]
+        time.sleep(interval)
+    reader.close()
+    return snaps

@@ -16,7 +16,6 @@ and the journal says it, with the figures: the rejection with w and value,
 the step with the new bias, the re-admission.  Loopback only.
 """
 
-import time
 
 import plantrun as pr
 from plantrun import fkfdrun
@@ -29,10 +28,7 @@ REJECTED, FAULTY, SUBSTITUTED, READMITTED, STEP_BIT = 2, 4, 32, 64, 128
 # the blocks between the step and its first rejected row
 BOUND_BLOCKS = 25
 
-PLANT_STATES = [
-    '{ name = "level"; mean = 2.0; amplitude = 0.3; period = 90.0; walk = 0.0005; }',
-    '{ name = "temp"; mean = 60.0; amplitude = 0.5; period = 60.0; walk = 0.01; }',
-]
+PLANT_STATES = pr.SLOW_TANK_STATES
 
 
 def test_bias_step_found_and_sensor_readmitted(stack, tmp_path):
@@ -48,15 +44,7 @@ def test_bias_step_found_and_sensor_readmitted(stack, tmp_path):
     sim = stack.serve_plant(str(conf), str(plant), (pa, pb),
                             extra=["--fault", "L1:step:%g:1e6:%g" % (STEP_AT, STEP)])
     daemon, reader = stack.serve_fkfd(str(conf), ps)
-    snaps, last = [], None
-    end = time.monotonic() + WATCH
-    while time.monotonic() < end:
-        v = reader.read_snapshot()
-        if v["block"] != last:
-            snaps.append(v)
-            last = v["block"]
-        time.sleep(0.03)
-    reader.close()
+    snaps = pr.watch(reader, WATCH, interval=0.03)
     assert daemon.stop() == 0, "fkfd did not exit cleanly:\n" + daemon.text()
     log = daemon.text()
 

@@ -15,7 +15,6 @@ own reading, raw - bias, is off by many of its sds (the test would see
 it served); the other level sensors are served as read.  Loopback only.
 """
 
-import time
 
 import plantrun as pr
 from plantrun import fkfdrun
@@ -27,10 +26,7 @@ DISTRUST = 1 | 2 | 4 | 8
 FLAG_SUBSTITUTED = 16
 LAG = 0.05  # s: a block's samples to its publication, about (half a block + grace)
 
-PLANT_STATES = [
-    '{ name = "level"; mean = 2.0; amplitude = 0.3; period = 90.0; walk = 0.0005; }',
-    '{ name = "temp"; mean = 60.0; amplitude = 0.5; period = 60.0; walk = 0.01; }',
-]
+PLANT_STATES = pr.SLOW_TANK_STATES
 
 
 def interp(series, t):
@@ -50,15 +46,7 @@ def test_stuck_sensor_is_served_as_its_reconciled_value(stack, tmp_path):
     sim = stack.serve_plant(str(conf), str(plant), (pa, pb),
                             extra=["--fault", "L1:stuck:%g:%g" % (STUCK_FROM, STUCK_TO)])
     daemon, reader = stack.serve_fkfd(str(conf), ps)
-    snaps, last = [], None
-    end = time.monotonic() + WATCH
-    while time.monotonic() < end:
-        v = reader.read_snapshot()
-        if v["block"] != last:
-            snaps.append(v)
-            last = v["block"]
-        time.sleep(0.05)
-    reader.close()
+    snaps = pr.watch(reader, WATCH)
     assert daemon.stop() == 0, "fkfd did not exit cleanly:\n" + daemon.text()
 
     truth = fkfdrun.read_truth(sim.truth)

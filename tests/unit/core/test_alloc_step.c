@@ -1,10 +1,10 @@
 /*
  * test_alloc_step.c - fkf_step and fkf_forecast allocate nothing: this
- * binary interposes malloc, calloc, realloc, aligned_alloc, posix_memalign
- * and memalign (C++ operator new ends in malloc too) and counts calls
- * while a step or a forecast runs.  Built without sanitizers, which interpose the same symbols; the
+ * binary counts heap allocations (alloc_count.h) while a step or a
+ * forecast runs.  Built without sanitizers, which interpose the same symbols; the
  * sanitized build checks the same with Eigen's EIGEN_RUNTIME_NO_MALLOC.
  */
+#include "alloc_count.h"
 #include "fkf.h"
 #include "scenario.h"
 #include "unit.h"
@@ -13,53 +13,6 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
-
-extern void *__libc_malloc(size_t);
-extern void *__libc_calloc(size_t, size_t);
-extern void *__libc_realloc(void *, size_t);
-extern void *__libc_memalign(size_t, size_t);
-
-static volatile int counting;
-static volatile long allocations;
-
-void *malloc(size_t n)
-{
-    if (counting)
-        allocations++;
-    return __libc_malloc(n);
-}
-
-void *calloc(size_t a, size_t b)
-{
-    if (counting)
-        allocations++;
-    return __libc_calloc(a, b);
-}
-
-void *realloc(void *p, size_t n)
-{
-    if (counting)
-        allocations++;
-    return __libc_realloc(p, n);
-}
-
-void *memalign(size_t align, size_t n)
-{
-    if (counting)
-        allocations++;
-    return __libc_memalign(align, n);
-}
-
-void *aligned_alloc(size_t align, size_t n)
-{
-    return memalign(align, n);
-}
-
-int posix_memalign(void **p, size_t align, size_t n)
-{
-    *p = memalign(align, n);
-    return *p ? 0 : 12;
-}
 
 static void test_interposition_works(void)
 {

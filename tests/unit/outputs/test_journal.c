@@ -18,38 +18,9 @@
 #include <string.h>
 #include <unistd.h>
 
-/* Allocations counted (test_no_allocation_per_block) by interposing
- * glibc's allocator; not under ASan, which has its own (the plain build
- * runs the check). */
-#ifndef __SANITIZE_ADDRESS__
-#define COUNT_ALLOCATIONS 1
-extern void *__libc_malloc(size_t);
-extern void *__libc_calloc(size_t, size_t);
-extern void *__libc_realloc(void *, size_t);
-static volatile int counting;
-static volatile long allocations;
-
-void *malloc(size_t n)
-{
-    if (counting)
-        allocations++;
-    return __libc_malloc(n);
-}
-
-void *calloc(size_t a, size_t b)
-{
-    if (counting)
-        allocations++;
-    return __libc_calloc(a, b);
-}
-
-void *realloc(void *p, size_t n)
-{
-    if (counting)
-        allocations++;
-    return __libc_realloc(p, n);
-}
-#endif
+/* Allocations counted (test_no_allocation_per_block): alloc_count.h,
+ * not under ASan (the plain build runs the check). */
+#include "alloc_count.h"
 
 static const fkfd_config *plant(void)
 {
@@ -343,7 +314,7 @@ static void test_no_allocation_per_block(void)
     const int n = (int)(sizeof cycle / sizeof *cycle);
     catch_begin();
     for (int b = 0; b < 4000; b++) {
-#ifdef COUNT_ALLOCATIONS
+#if ALLOC_COUNT
         if (b == 200) /* stdio's first uses are behind */
             counting = 1;
 #endif
@@ -353,7 +324,7 @@ static void test_no_allocation_per_block(void)
         step(&r);
         jw_clock(r.w, (int64_t)(b / 500) * 2000000000LL, r.s->time);
     }
-#ifdef COUNT_ALLOCATIONS
+#if ALLOC_COUNT
     counting = 0;
     long got = allocations;
 #endif
@@ -364,7 +335,7 @@ static void test_no_allocation_per_block(void)
     /* the rate limit: per sensor, link and the clock at most JW_BURST + 1
      * lines a minute (7 minutes), and the trouble not yet said (4 kinds) */
     CHECK(lines > 20 && lines <= 4 * 7 * (JW_BURST + 1 + 4));
-#ifdef COUNT_ALLOCATIONS
+#if ALLOC_COUNT
     printf("    %ld allocations\n", got);
     CHECK(got == 0);
 #endif
