@@ -16,7 +16,6 @@ and the journal says it, with the figures: the rejection with w and value,
 the step with the new bias, the re-admission.  Loopback only.
 """
 
-
 import plantrun as pr
 from plantrun import fkfdrun
 

@@ -15,7 +15,6 @@ own reading, raw - bias, is off by many of its sds (the test would see
 it served); the other level sensors are served as read.  Loopback only.
 """
 
-
 import plantrun as pr
 from plantrun import fkfdrun
 
