@@ -473,5 +473,6 @@ def test_the_package_installs_runs_and_purges(deb):
     assert not any(p["after"].values()), p["after"]
     assert p["status"] in ("", "not-installed"), p["status"]
     assert p["unit"] == "not-found", p["unit"]
-    assert deb.seconds + deb.make_seconds <= 90, (
-        "make deb %.1f s + the boot %.1f s" % (deb.make_seconds, deb.seconds))
+    # what it costs make check, said, not asserted: a time bound fails a
+    # correct run on a loaded machine (no timed assertions in make check)
+    print("\n  make deb %.1f s + the boot %.1f s" % (deb.make_seconds, deb.seconds), end="")

@@ -72,6 +72,9 @@ typedef struct jw_sensor {
     uint32_t status;    /* watched bits as last seen */
     uint32_t seen;      /* bits set in the changes not said */
     uint32_t said;      /* states entered and events said in this window */
+    uint32_t owed;      /* states whose entering was said: leaving them is
+                           said too, past the window's lines (the journal
+                           never leaves a sensor faulty that came back) */
     /* when each state began: block index (stale: block time) */
     int64_t out_since, range_since, subst_since;
     double stale_since;
@@ -311,12 +314,15 @@ static void sensor_block(jw *w, uint32_t j, const fkfd_snapshot *snap)
         double span = limit_span(l, t);
         uint32_t pending = l->pending;
         uint32_t news = (status | events) & ~s->status;
+        uint32_t gone = s->status & ~status;
         /* beyond the window's lines, a state entered or an event not yet
          * said in it still is: a sensor flapping between ok and rejected
          * that then turns faulty, or is re-admitted, must not have that
-         * swallowed (at most one line more for each kind) */
+         * swallowed (at most one line more for each kind); and leaving a
+         * state whose entering was said is (at most one line per line
+         * said entering: still bounded) */
         int pass = limit_pass(l, t);
-        if (pass || (news & ~s->said)) {
+        if (pass || (news & ~s->said) || (gone & s->owed)) {
             line ln = {.n = 0};
             sensor_clauses(&ln, c, s, status | events, v, snap, w->cfg->fault_blocks);
             /* newly in trouble: a warning; rejected now and then, or better: a notice */
@@ -329,6 +335,7 @@ static void sensor_block(jw *w, uint32_t j, const fkfd_snapshot *snap)
             limit_said(l);
             s->seen = 0;
             s->said |= news;
+            s->owed = (s->owed & ~gone) | (news & WATCHED);
         } else {
             l->pending++;
             s->seen |= status | events;

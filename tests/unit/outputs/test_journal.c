@@ -228,11 +228,14 @@ static void test_flapping_sensor_is_held(void)
     /* five windows and the quiet one: at most JW_BURST + 1 lines each */
     CHECK(lines >= 6 && lines <= 6 * (JW_BURST + 1));
     CHECK(summaries >= 1 && strstr(t, "(rejected as an outlier among them), now ok"));
-    CHECK(strstr(t, "; 597 changes before it in 60 s not said\n"));
+    /* per window: the burst, and the end of the last rejection said */
+    CHECK(strstr(t, "; 596 changes before it in 60 s not said\n"));
 }
 
 /* Issue 10's stuck sensor: rejected, back, rejected (the window's lines
- * spent), then faulty: that is said all the same, once. */
+ * spent), then faulty: that is said all the same, once; and its coming
+ * back after it too (issue 11: test_faults saw the journal leave a
+ * sensor faulty that had recovered, the line swallowed by the limit). */
 static void test_trouble_is_said_past_the_burst(void)
 {
     run r;
@@ -252,8 +255,13 @@ static void test_trouble_is_said_past_the_burst(void)
     printf("%s", t);
     run_end(&r);
     CHECK(strstr(t, "sensor LT2: faulty (rejected 4 blocks in a row; w = 0.0, value 0 m); "
-                    "3 changes before it in 1 s not said\n"));
-    CHECK(count(t, "faulty") == 1 && count(t, "\n") == 4);
+                    "2 changes before it in 1 s not said\n"));
+    CHECK(strstr(t, "sensor LT2: faulty (rejected 4 blocks in a row; w = 0.0, value 0 m); "
+                    "2 changes before it in 1 s not said\n"
+                    "fkfd: sensor LT2: used again after 1 block"));
+    /* the second faulty is not said again in the window, so neither is
+     * its end: bounded */
+    CHECK(count(t, "faulty") == 1 && count(t, "\n") == 6);
 }
 
 static void test_link_drops_begin_and_end(void)
