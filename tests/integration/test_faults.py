@@ -369,9 +369,11 @@ U = r"(?: \S+)?"   # the sensor's unit, if it has one
 # (entering, leaving) of each fault, with its figures (src/outputs/journal)
 SENSOR_LINES = {
     "stuck": (r"faulty \(rejected \d+ blocks in a row; w = %s, value %s%s\)" % (NUM, NUM, U),
-              r"used again after \d+ blocks? \(w = %s, value %s%s\)" % (NUM, NUM, U)),
+              r"(re-admitted: )?used again after \d+ blocks? \(w = %s, value %s%s\)"
+              % (NUM, NUM, U)),
     "spike": (r"rejected \(w = %s, value %s%s\)" % (NUM, NUM, U),
-              r"used again after \d+ blocks? \(w = %s, value %s%s\)" % (NUM, NUM, U)),
+              r"(re-admitted: )?used again after \d+ blocks? \(w = %s, value %s%s\)"
+              % (NUM, NUM, U)),
     "nan": (r"out of range \(value nan(: not finite|, plausible \[%s, %s\]%s)\)" % (NUM, NUM, U),
             r"back in range after \d+ blocks? \(value %s%s\)" % (NUM, U)),
     "range": (r"out of range \(value %s%s, plausible \[0, 10\]%s\)" % (NUM, U, U),
