@@ -150,16 +150,19 @@ sleep 0.3; kill $dump; wait $dump || true
 
 
 def test_timeout_kills_the_run():
+    # inside user-mode Linux the timeout covers the boot too: 10 s, not 3,
+    # so that a loaded machine's slow boot still reaches "started" (3 s
+    # failed a correct run at load 8); the command would take 300 s
     start = time.monotonic()
-    cmd = [VCAN_RUN, "--timeout", "3", "--", "sh", "-c", "echo started; sleep 60; echo never"]
+    cmd = [VCAN_RUN, "--timeout", "10", "--", "sh", "-c", "echo started; sleep 300; echo never"]
     res = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
                          timeout=HARD_LIMIT)
     took = time.monotonic() - start
     mode_of(res.stderr)
     assert res.returncode == 124, res
     assert res.stdout == "started\n", res
-    assert "timed out after 3 s" in res.stderr, res
-    assert took < 15, took
+    assert "timed out after 10 s" in res.stderr, res
+    assert took < 60, took  # killed at the timeout, not after the command's 300 s
 
 
 def test_native_path_inside_a_vcan_kernel():
