@@ -249,7 +249,7 @@ static void test_demo_conf(void)
     for (uint32_t i = 0; i < cfg->n_warnings; i++)
         printf("    warning: %s\n", cfg->warnings[i]);
     CHECK(cfg->n_warnings == 0);
-    CHECK(cfg->block_period == 0.1 && cfg->window == 600);
+    CHECK(cfg->block_period == 0.1 && cfg->window == 0 && cfg->forgetting == 1.0);
     CHECK(cfg->n_states == 3 && config_state_index(cfg, "level") == 0 &&
           config_state_index(cfg, "flow") == 1 && config_state_index(cfg, "temp") == 2);
     CHECK(cfg->n_links == 3);

@@ -96,9 +96,12 @@ static void test_in_place(void)
     CHECK(arena_used(&m) == 3 * sizeof(item));
 }
 
-#define STRESS_ITEMS 2000000u
+/* 500000 items through 64 slots: every wrap many times over; the limit
+ * is a hang guard, not a speed target (2 million in 30 s timed out on a
+ * machine at load 6) */
+#define STRESS_ITEMS 500000u
 #define STRESS_SLOTS 64u
-#define STRESS_LIMIT_NS (30 * CLOCK_NS_PER_S)
+#define STRESS_LIMIT_NS (120 * CLOCK_NS_PER_S)
 
 typedef struct stress {
     spsc_ring r;
