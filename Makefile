@@ -104,7 +104,8 @@ $(1)_SUP_OBJ  := $$(UNIT_SUP:%.c=$(BUILD)/$(1)/%.o)
 $(1)_LCM_OBJ  := $$(LCM_TYPES:%=$(BUILD)/$(1)/gen/lcm/%.o)
 $(1)_UNIT_BIN := $$(basename $$(patsubst %,$(BUILD)/$(1)/%,$$(filter-out $(3),$$(UNIT_SRC))))
 
-$(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_OBJ)
+$(1)_CORE_LIB ?= $$($(1)_CORE_OBJ)
+$(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_LIB)
 	@mkdir -p $$(@D)
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
@@ -143,6 +144,49 @@ $(BUILD)/$(1)/tests/ref/%: $(BUILD)/$(1)/tests/ref/%.o $(BUILD)/$(1)/libfkfcore.
 $(BUILD)/$(1)/tests/harness/%: $(BUILD)/$(1)/tests/harness/%.o $(BUILD)/$(1)/libfkfd.a $(BUILD)/$(1)/libfkfcore.a
 	$$(CXX) $(2) $$(LDFLAGS) -o $$@ $$^ $$(DAEMON_LIBS) $$(LDLIBS)
 endef
+
+# ---- instruction-set variants of the core (README, "The estimator core") --
+# The plain flavour's core is built three times: baseline (any x86-64),
+# -march=x86-64-v3 (AVX2, FMA) and -march=x86-64-v4 (AVX-512).  Each set
+# of objects is linked into one object (tools/isa-variant.sh) whose only
+# global symbols are its C API renamed fkf_V_* (every Eigen and std
+# template instance made local, so that no AVX-512 copy of an inline
+# function can be picked by the linker for the baseline code), and
+# core/dispatch/fkf_dispatch.cpp defines the C API, calling the variant
+# chosen at the first call from the CPU's features (FKF_ISA overrides).
+# The other flavours (san, tsan, fuzz) build the baseline core only.
+# ISA_VARIANTS= (empty) builds the baseline core alone, without dispatch.
+ISA_VARIANTS ?= v3 v4
+ISA_MARCH_v3 := -march=x86-64-v3
+# gcc 12 takes the self-initialisation in its own _mm256_undefined_pd
+# (avxintrin.h), inlined into the core by Eigen's AVX-512 kernels, for a
+# use of an uninitialised value (GCC bug 105593, fixed in gcc 13): both
+# uninitialised-value warnings are off for v4 only; the
+# same sources are checked for it in the baseline build.
+ISA_MARCH_v4 := -march=x86-64-v4 -Wno-uninitialized -Wno-maybe-uninitialized
+ISA_DIR      := $(BUILD)/plain/isa
+# Eigen 3.4's AVX kernels do not compile warning-free (an unused variable
+# in PacketMath.h): its folder as a system one (which an -I of the same
+# folder yields to), so that -Werror stays on for the core's own code.
+ISA_EIGEN     = $(patsubst -I%,-isystem %,$(shell pkg-config --cflags $(PKGS) 2>/dev/null))
+define isa_variant
+$(ISA_DIR)/$(1)/%.o: %.cpp
+	@mkdir -p $$(@D)
+	$$(CXX) $$(ALL_CXXFLAGS) $$(ISA_EIGEN) $(ISA_MARCH_$(1)) -MMD -MP -c -o $$@ $$<
+endef
+$(foreach v,$(ISA_VARIANTS),$(eval $(call isa_variant,$(v))))
+isa_objs = $(if $(filter base,$1),$(CORE_SRC:%.cpp=$(BUILD)/plain/%.o),$(CORE_SRC:%.cpp=$(ISA_DIR)/$1/%.o))
+define isa_link
+$(ISA_DIR)/core-$(1).o: $(call isa_objs,$(1)) tools/isa-variant.sh
+	tools/isa-variant.sh $(1) $$@ $(call isa_objs,$(1))
+endef
+$(foreach v,base $(ISA_VARIANTS),$(eval $(call isa_link,$(v))))
+ifneq ($(strip $(ISA_VARIANTS)),)
+$(BUILD)/plain/core/dispatch/fkf_dispatch.o: CPPFLAGS += $(ISA_VARIANTS:%=-DFKF_ISA_HAVE_%)
+plain_CORE_LIB := $(BUILD)/plain/core/dispatch/fkf_dispatch.o \
+                  $(patsubst %,$(ISA_DIR)/core-%.o,base $(ISA_VARIANTS))
+endif
+.SECONDARY: $(foreach v,$(ISA_VARIANTS),$(CORE_SRC:%.cpp=$(ISA_DIR)/$(v)/%.o))
 
 $(eval $(call flavour,plain,))
 # The allocation-counting test interposes malloc, as the sanitizers do.

@@ -37,6 +37,7 @@ const char *fkf_strerror(int err)
     case FKF_EVERSION: return "checkpoint format version not supported";
     case FKF_EMODEL: return "checkpoint made with another model";
     case FKF_EINTERNAL: return "internal error";
+    case FKF_EISA: return "instruction set named by FKF_ISA not available";
     default: return "unknown error";
     }
 }

@@ -36,11 +36,23 @@ enum fkf_error {
     FKF_EFORMAT = -8,    /* checkpoint is not an fkf checkpoint or is corrupt */
     FKF_EVERSION = -9,   /* checkpoint has another format version */
     FKF_EMODEL = -10,    /* checkpoint was made by a filter with another model */
-    FKF_EINTERNAL = -11  /* internal error (a bug); the step was not applied */
+    FKF_EINTERNAL = -11, /* internal error (a bug); the step was not applied */
+    FKF_EISA = -12       /* environment FKF_ISA names an instruction set this
+                            CPU or build lacks, or none (fkf_strerror says) */
 };
 
 /* Text for an error code (never NULL). */
 const char *fkf_strerror(int err);
+
+/* The instruction set of the core that runs: "baseline" (any x86-64),
+ * "x86-64-v3" (AVX2, FMA) or "x86-64-v4" (AVX-512).  The plain build
+ * carries all three and takes, at the first call into the core, the
+ * newest the CPU runs; environment FKF_ISA=baseline|v3|v4|auto chooses
+ * (for tests and comparisons).  NULL: FKF_ISA named one this CPU or build
+ * cannot run, and fkf_create refuses with FKF_EISA (fkf_strerror(FKF_EISA)
+ * says why).  The variants' results agree to rounding (FMA contraction
+ * and vector kernels change the order of operations). */
+const char *fkf_isa(void);
 
 /* How the process states evolve between blocks. */
 enum fkf_dynamics {
