@@ -26,7 +26,9 @@
  * Output: "run I check RC memsize BYTES create RC", then per block
  * "block T" ... "end" (see print_block), per forecast "forecast G",
  * "rc RC", the same getters, "end"; per reopen "reopen COL RC".  Doubles
- * are printed with %.17g.
+ * are printed with %.17g.  On stderr, first: "fkf_run: core ISA" (fkf_isa:
+ * the instruction-set variant that runs; tests/ref/test_isa.py), or
+ * "fkf_run: core refused: WHY" (FKF_ISA named one it cannot run).
  */
 #include "fkf.h"
 
@@ -171,6 +173,12 @@ int main(int argc, char **argv)
     int have_model = 0;
     unsigned long run = 0, blk = 0;
     char tok[64];
+
+    const char *isa = fkf_isa();
+    if (isa)
+        fprintf(stderr, "fkf_run: core %s\n", isa);
+    else
+        fprintf(stderr, "fkf_run: core refused: %s\n", fkf_strerror(FKF_EISA));
 
     while (fscanf(in, "%63s", tok) == 1) {
         if (strcmp(tok, "model") == 0) {

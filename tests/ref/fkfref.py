@@ -20,6 +20,7 @@ DRIVER = os.path.join(ROOT, "build", "plain", "tests", "ref", "fkf_run")
 
 # enum values from core/fkf.h
 OK, EINVAL, ENOMEM, ESIZE, ENOTPD, ESINGULAR, ENUMERIC = 0, -1, -2, -3, -4, -5, -6
+EISA = -12
 DYNAMIC, STATIC = 0, 1
 LINEAR, GAIN, PRODUCT = 0, 1, 2
 ROW_USED, ROW_NONFINITE, ROW_RANGE, ROW_SIGMA, ROW_OUTLIER = 0, 1, 2, 3, 4
