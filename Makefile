@@ -160,9 +160,9 @@ ISA_VARIANTS ?= v3 v4
 ISA_MARCH_v3 := -march=x86-64-v3
 # gcc 12 takes the self-initialisation in its own _mm256_undefined_pd
 # (avxintrin.h), inlined into the core by Eigen's AVX-512 kernels, for a
-# use of an uninitialised value (GCC bug 105593, fixed in gcc 13): both
-# uninitialised-value warnings are off for v4 only; the
-# same sources are checked for it in the baseline build.
+# use of an uninitialised value (GCC bug 105593, fixed in gcc 13), so
+# both uninitialised-value warnings are off for v4 only (the same
+# sources are checked for them in the baseline build).
 ISA_MARCH_v4 := -march=x86-64-v4 -Wno-uninitialized -Wno-maybe-uninitialized
 ISA_DIR      := $(BUILD)/plain/isa
 # Eigen 3.4's AVX kernels do not compile warning-free (an unused variable

@@ -150,6 +150,17 @@ static void print_step(const fkfd_config *cfg, const step_verdict *v)
                fkf_strerror(st->failed));
 }
 
+/* The core's instruction-set variant (fkf_isa): the step above was timed
+ * with it, and the daemon runs it. */
+static void print_core(void)
+{
+    const char *isa = fkf_isa();
+    if (isa)
+        printf("core: %s instruction set\n", isa);
+    else
+        printf("core: refused: %s\n", fkf_strerror(FKF_EISA));
+}
+
 /* What the observability check found (its warnings name each
  * combination): the count, and the references the plant has, since a
  * reference on the states of a combination is what determines it. */
@@ -280,6 +291,7 @@ int check_print(const fkfd_config *cfg, int allow_large, int allow_slow)
     print_observability(cfg);
     footprint_print(stdout, &fp);
     print_step(cfg, &step);
+    print_core();
     regmap_free(&map);
     fflush(stdout);
     if (is_large)

@@ -145,6 +145,25 @@ def test_check_times_a_small_plant_and_says_valid(tmp_path):
     assert "warning" not in r.stdout, r.stdout
 
 
+def test_check_says_which_core_runs(tmp_path):
+    """The core's instruction-set variant (fkf_isa; the plain build has
+    baseline, x86-64-v3 and x86-64-v4, FKF_ISA chooses); one FKF_ISA
+    does not name is refused, with the reason, and the check fails."""
+    conf = write(tmp_path, plant_conf(2, 600)[0])
+    r = check(conf)
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"^core: (baseline|x86-64-v3|x86-64-v4) instruction set$", r.stdout,
+                     re.M), r.stdout
+    env = dict(os.environ, FKF_ISA="baseline")
+    r = check(conf, env=env)
+    assert r.returncode == 0 and "\ncore: baseline instruction set\n" in r.stdout, r.stdout
+    env["FKF_ISA"] = "avx9"
+    r = check(conf, env=env)
+    why = "FKF_ISA=avx9: not baseline, v3, v4 or auto"
+    assert r.returncode == 1 and "\ncore: refused: %s\n" % why in r.stdout, r.stdout
+    assert why in r.stderr, r.stderr
+
+
 def test_flags_outside_their_modes_are_usage_errors(tmp_path):
     conf = write(tmp_path, plant_conf(2, 600)[0])
     for argv in (["--allow-slow"], ["--register-map", "--allow-large"]):
