@@ -83,8 +83,8 @@ FKF_VARIANT(v4)
 namespace {
 
 /* What -march=x86-64-vN lets the compiler assume (the psABI's levels),
- * each feature checked: the level names in __builtin_cpu_supports are
- * not in every compiler.  libgcc's checks of AVX and AVX-512 include the
+ * each feature checked, to name what is missing (the level names in
+ * __builtin_cpu_supports are in gcc 12, not in every compiler).  libgcc's checks of AVX and AVX-512 include the
  * operating system's support for their registers (XGETBV). */
 struct Feature {
     const char *name;
@@ -119,6 +119,14 @@ bool level_ok(int level, char *buf, size_t size)
     scan(v3, sizeof v3 / sizeof v3[0]);
     if (level >= 4)
         scan(v4, sizeof v4 / sizeof v4[0]);
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 12
+    /* libgcc's own level test as well (LAHF/SAHF, which its feature
+     * names do not answer for, and anything added to a level) */
+    const bool level_builtin = level >= 4 ? __builtin_cpu_supports("x86-64-v4")
+                                          : __builtin_cpu_supports("x86-64-v3");
+    if (!used && !level_builtin)
+        used = size_t(std::snprintf(buf, size, "a feature of x86-64-v%d (libgcc)", level));
+#endif
     return used == 0;
 }
 
