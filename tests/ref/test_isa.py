@@ -211,3 +211,29 @@ def test_unknown_isa_refused(tmp_path):
     assert core == "fkf_run: core refused: FKF_ISA=avx9: not baseline, v3, v4 or auto", err
     assert out and all(r["create"] == fr.EISA for r in out)
     assert all(r["blocks"][0]["rc"] is None for r in out), "a block ran without a filter"
+
+
+ISA_DIR = os.path.join(fr.ROOT, "build", "plain", "isa")
+
+
+def disassembly(path):
+    assert os.path.exists(path), "%s missing: make builds it" % path
+    return subprocess.run(["objdump", "-d", path], capture_output=True, text=True,
+                          check=True, timeout=300).stdout
+
+
+def test_baseline_is_portable_and_variants_separate():
+    """The baseline core and the dispatch use no AVX register (they must run
+    on any x86-64); the variants do (their -march took effect); and no
+    Eigen or libstdc++ function is global in the driver, so the link could
+    not have given baseline code a variant's copy of one."""
+    for name in ("core-base.o", os.path.join("..", "core", "dispatch", "fkf_dispatch.o")):
+        text = disassembly(os.path.join(ISA_DIR, name))
+        avx = [ln for ln in text.splitlines() if "%ymm" in ln or "%zmm" in ln]
+        assert not avx, "%s: AVX in the baseline code: %s" % (name, avx[:3])
+    assert "%ymm" in disassembly(os.path.join(ISA_DIR, "core-v3.o"))
+    assert "%zmm" in disassembly(os.path.join(ISA_DIR, "core-v4.o"))
+    nm = subprocess.run(["nm", "-g", "--defined-only", fr.DRIVER], capture_output=True,
+                        text=True, check=True, timeout=60).stdout.split("\n")
+    shared = [ln for ln in nm if " _ZN5Eigen" in ln or " _ZNSt" in ln or " _ZSt" in ln]
+    assert not shared, "template code global in the link: %s" % shared[:3]
