@@ -6,7 +6,7 @@
 #   make check      deps, build, every test (also under ASan+UBSan)
 #   make fuzz       each libFuzzer target for FUZZ_SECONDS (60), failures kept
 #                   in build/fuzz/crashes/ (tests/fuzz/README)
-#   make bench      core benchmark table -> build/bench/core.csv
+#   make bench      core and daemon benchmarks, targets marked -> build/bench/
 #                   (BENCH_ARGS=--quick: a smoke run of seconds)
 #   make spy        lcm-spy with fkfd's types (SPY_ARGS=--lcm-url=...)
 #   make install    fkfd, the template configuration, the systemd units, man
@@ -228,9 +228,35 @@ CPPCHECK := cppcheck -q --std=c11 --library=posix -D_GNU_SOURCE \
 cppcheck: $(LCM_GEN)
 	$(CPPCHECK) $(CPPCHECK_SRC)
 
+# The core benchmark is built with the core's own flags (ALL_CXXFLAGS), so
+# that its dense references run the same Eigen kernels as the core does.
 $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
-	$(CXX) $(ALL_CXXFLAGS) $(LDFLAGS) -O3 -DNDEBUG -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
+	$(CXX) $(ALL_CXXFLAGS) $(LDFLAGS) -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
+
+# The machine's peak per instruction-set level (bench/peak/gemm.cpp): one
+# program per level, each a process of its own (Eigen built for two levels
+# in one program would share inline functions across them).
+PEAK_BIN := $(BUILD)/bench/peak_base $(BUILD)/bench/peak_v3 $(BUILD)/bench/peak_v4
+PEAK_MARCH_base :=
+PEAK_MARCH_v3 := -march=x86-64-v3
+PEAK_MARCH_v4 := -march=x86-64-v4
+# GCC 12's own AVX-512 intrinsics (avxintrin.h: __m256d __Y = __Y) trip it
+PEAK_WARN_v4 := -Wno-maybe-uninitialized
+# Eigen as a system header here: its AVX code has an unused variable.
+PEAK_EIGEN := $(patsubst -I%,-isystem %,$(shell pkg-config --cflags-only-I eigen3 2>/dev/null))
+$(BUILD)/bench/peak_%: bench/peak/gemm.cpp
+	@mkdir -p $(@D)
+	$(CXX) $(PEAK_EIGEN) $(ALL_CXXFLAGS) $(PEAK_MARCH_$*) $(PEAK_WARN_$*) -DPEAK_NAME='"$* $(or $(PEAK_MARCH_$*),(default flags))"' \
+	    $(LDFLAGS) -o $@ $< $(LDLIBS)
+
+# The daemon benchmark's own Modbus peers (bench/daemon_bench.py): a bare
+# libmodbus server loop and a load/latency client, plain C on libmodbus.
+BENCH_C_BIN := $(patsubst bench/%.c,$(BUILD)/bench/bench/%,$(wildcard bench/*.c))
+$(BUILD)/bench/bench/%: bench/%.c
+	@mkdir -p $(@D)
+	$(CC) $(ALL_CFLAGS) $(call pkg_cflags,libmodbus) $(LDFLAGS) -o $@ $< \
+	    $(shell pkg-config --libs libmodbus 2>/dev/null) -lpthread
 
 # The include path a file in folder F is compiled with (tests/layers).
 .PHONY: print-inc
@@ -378,10 +404,13 @@ deb: deb-deps
 
 # deps first, then a sub-make: the compiler flags come from pkg-config,
 # which only knows the libraries once deps has installed them
+# (README, "Benchmark"): the core's tables and plot, then the daemon's.
 bench: deps
-	@$(MAKE) --no-print-directory $(BENCH_BIN)
+	@$(MAKE) --no-print-directory $(BENCH_BIN) $(PEAK_BIN) $(BENCH_C_BIN) \
+	    $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim $(SOAK_SHIM)
 	@mkdir -p $(BUILD)/bench
-	@for b in $(BENCH_BIN); do $$b $(BUILD)/bench $(BENCH_ARGS) || exit 1; done
+	$(BUILD)/bench/bench/core_bench $(BUILD)/bench $(BENCH_ARGS) $(PEAK_BIN:%=--peak-bin %)
+	$(VENV_PY) bench/daemon_bench.py --build $(BUILD) --out $(BUILD)/bench $(BENCH_ARGS)
 
 # ---- soak (tools/soak.py): fkfd on 1 ms blocks against the simulated
 # plant for SOAK_SECONDS, its heap allocations counted per thread by an

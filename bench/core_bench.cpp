@@ -214,7 +214,9 @@ using Eigen::VectorXd;
 using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 const uint64_t kSeed = 20240917u;
-const size_t kMemBudget = size_t(4) << 30;       /* 4 GiB per FKF instance */
+/* per FKF instance (each configuration runs two, snooping off and on, on a
+ * machine shared with other work): a larger one is skipped, saying so */
+const size_t kMemBudget = size_t(2) << 30;
 const double kBatchMaxBytes = 200e6;             /* normal matrix limit */
 const double kBatchMaxSeconds = 2.0;             /* one solve */
 
@@ -575,7 +577,8 @@ std::vector<FkfResult> run_fkf_group(const Problem &p, const std::vector<uint32_
             continue;
         }
         if (in.res.bytes > kMemBudget) {
-            in.res.note = fmt("skipped: memory %.2f GiB > budget 4 GiB", double(in.res.bytes) / double(1u << 30));
+            in.res.note = fmt("skipped: memory %.2f GiB > budget %.0f GiB per filter",
+                              double(in.res.bytes) / double(1u << 30), double(kMemBudget) / double(1u << 30));
             continue;
         }
         if (need + 2.0 * double(in.res.bytes) > 0.7 * avail) {
@@ -696,6 +699,73 @@ struct DenseKF {
     }
 };
 
+/* The same filter written by a user who knows that the biases are
+ * constants: the prediction touches only the state block (P_ss = A P_ss A'
+ * + Q, P_sc = A P_sc; P_cc and the zero process noise of the biases are
+ * left alone), the update is the plain P - K S K' form (symmetrised).  The
+ * fairer dense reference ("dense, constant biases" in the tables). */
+struct DenseKFc {
+    int n, m, N;
+    MatrixXd A, Q, H, P;
+    VectorXd a, Rdiag;
+    explicit DenseKFc(const Problem &p) : n(p.n), m(p.m), N(p.n + p.m)
+    {
+        A = p.Ae;
+        Q = MatrixXd(p.Q);
+        H = MatrixXd::Zero(m, N);
+        H.leftCols(n) = MatrixXd(p.H);
+        H.rightCols(m) = MatrixXd::Identity(m, m);
+        P = MatrixXd::Zero(N, N);
+        P.topLeftCorner(n, n) = MatrixXd(p.P0);
+        a = VectorXd::Zero(N);
+        Rdiag.resize(m);
+        for (int k = 0; k < m; ++k) {
+            P(n + k, n + k) = p.c_sigma[size_t(k)] * p.c_sigma[size_t(k)];
+            Rdiag(k) = p.sigma[size_t(k)] * p.sigma[size_t(k)];
+        }
+    }
+    bool step(const VectorXd &z)
+    {
+        a.head(n) = A * a.head(n);
+        MatrixXd Pss = A * P.topLeftCorner(n, n) * A.transpose() + Q;
+        P.topLeftCorner(n, n) = Pss;
+        MatrixXd Psc = A * P.topRightCorner(n, m);
+        P.topRightCorner(n, m) = Psc;
+        P.bottomLeftCorner(m, n) = Psc.transpose();
+        MatrixXd PHt = P * H.transpose();
+        MatrixXd S = H * PHt;
+        S.diagonal() += Rdiag;
+        Eigen::LLT<MatrixXd> llt(S);
+        if (llt.info() != Eigen::Success) return false;
+        MatrixXd Kt = llt.solve(PHt.transpose()); /* K' */
+        a += Kt.transpose() * (z - H * a);
+        P.noalias() -= PHt * Kt;
+        MatrixXd Ps = 0.5 * (P + P.transpose());
+        P = Ps;
+        return true;
+    }
+};
+
+/* Floating-point operations of one step of each dense reference, counted
+ * from the operations as written (a multiply-add = 2; LLT m^3/3; a
+ * triangular solve with k right-hand sides m^2 k).  The FKF's GFLOP/s are
+ * "dense-equivalent": DenseKF's count over the FKF's time (the rate a
+ * dense filter would need to match it), not the FKF's own operations. */
+double dense_flops(int n, int m)
+{
+    double N = n + m, r = m;
+    return 2 * N * N                     /* Fa a */
+           + 4 * N * N * N + N * N       /* Fa P Fa' + Qa */
+           + 2 * N * N * r               /* P H' */
+           + 2 * r * r * N               /* H (P H') */
+           + r * r * r / 3               /* LLT of S */
+           + 2 * r * r * N               /* K: two triangular solves */
+           + 4 * r * N                   /* innovation, a += K v */
+           + 2 * N * N * r + N           /* I - K H */
+           + 4 * N * N * N               /* (I - KH) P (I - KH)' */
+           + 2 * N * N * r + N * r;      /* K R K' */
+}
+
 struct DenseResult {
     bool ran = false;
     std::string note;
@@ -704,10 +774,11 @@ struct DenseResult {
     double check_rel = NAN;    /* FKF (unbounded, lambda = 1) vs dense KF */
 };
 
+template <class KF>
 DenseResult run_dense(const Problem &p, double quick)
 {
     DenseResult res;
-    DenseKF kf(p);
+    KF kf(p);
     /* the same data through an FKF with an unbounded memory (lambda = 1)
      * and no snooping: it must reproduce the dense KF (fkf-math.md test 2) */
     fkf_model mo = make_model(p, 0, 1.0, false);
@@ -947,7 +1018,8 @@ struct Row {
     uint32_t window;       /* 0: forgetting */
     double lambda;
     FkfResult fk;
-    const DenseResult *dk;
+    const DenseResult *dk;     /* dense augmented KF as written */
+    const DenseResult *dc;     /* dense KF, constant biases exploited */
     BatchResult bl;
 };
 
@@ -975,6 +1047,7 @@ std::string row_note(const Row &r)
         add(fmt("%llu resums while timed", (unsigned long long)r.fk.plain.resums));
     add(r.bl.note);
     if (r.dk) add(r.dk->note);
+    if (r.dc) add(r.dc->note);
     for (char &ch : s)
         if (ch == ',') ch = ';';
     return s;
@@ -983,6 +1056,11 @@ std::string row_note(const Row &r)
 double ratio_dense(const Row &r)
 {
     return r.dk && r.dk->ran && r.fk.ran ? r.dk->med_us / r.fk.plain.med_us : NAN;
+}
+
+double ratio_densec(const Row &r)
+{
+    return r.dc && r.dc->ran && r.fk.ran ? r.dc->med_us / r.fk.plain.med_us : NAN;
 }
 
 double ratio_batch(const Row &r)
@@ -997,24 +1075,26 @@ double reject_rate(const Row &r)
 
 void print_header()
 {
-    printf("%3s %4s %6s | %10s %10s %6s %9s | %10s %8s %5s | %10s %7s | %11s %9s | %5s %4s | %s\n",
+    printf("%3s %4s %6s | %10s %10s %6s %9s | %10s %10s %8s %5s | %10s %7s %10s %7s | %11s %9s | %5s %4s | %s\n",
            "n", "sens", "window", "fkf_med_us", "fkf_p99_us", "allocs", "fkf_MiB",
-           "snoop_med", "rej/row", "E[w2]", "dkf_med_us", "dkf/fkf", "batch_med_us", "batch/fkf",
-           "warm", "timd", "note");
+           "snoop_med", "snoop_p99", "rej/row", "E[w2]", "dkf_med_us", "dkf/fkf", "dkfc_us", "dkfc/fk",
+           "batch_med_us", "batch/fkf", "warm", "timd", "note");
     fflush(stdout);
 }
 
 void print_row(const Row &r)
 {
     double allocs = r.fk.ran ? std::max(r.fk.plain.allocs_per_step, r.fk.snoop.allocs_per_step) : NAN;
-    printf("%3d %4d %6s | %10s %10s %6s %9s | %10s %8s %5s | %10s %7s | %11s %9s | %5d %4d | %s\n",
+    printf("%3d %4d %6s | %10s %10s %6s %9s | %10s %10s %8s %5s | %10s %7s %10s %7s | %11s %9s | %5d %4d | %s\n",
            r.n, r.sensors, window_str(r).c_str(),
            num(r.fk.plain.med_us, "%.1f").c_str(), num(r.fk.plain.p99_us, "%.1f").c_str(),
            num(allocs, "%.2f").c_str(),
            r.fk.bytes ? fmt("%.2f", double(r.fk.bytes) / 1048576.0).c_str() : "-",
-           num(r.fk.snoop.med_us, "%.1f").c_str(), num(reject_rate(r), "%.5f").c_str(),
+           num(r.fk.snoop.med_us, "%.1f").c_str(), num(r.fk.snoop.p99_us, "%.1f").c_str(),
+           num(reject_rate(r), "%.5f").c_str(),
            num(r.fk.plain.w2_mean, "%.3f").c_str(),
            num(r.dk ? r.dk->med_us : NAN, "%.1f").c_str(), num(ratio_dense(r), "%.2f").c_str(),
+           num(r.dc ? r.dc->med_us : NAN, "%.1f").c_str(), num(ratio_densec(r), "%.2f").c_str(),
            num(r.bl.med_us, "%.1f").c_str(), num(ratio_batch(r), "%.1f").c_str(),
            r.fk.warm, r.fk.timed, row_note(r).c_str());
     fflush(stdout);
@@ -1032,11 +1112,15 @@ void write_csv(const std::string &path, const std::vector<Row> &rows)
                 "ratio_batch,warmup_steps,steps,window_filled,resums,"
                 "fkf_snoop_median_us,fkf_snoop_p99_us,fkf_snoop_allocs_per_step,"
                 "snoop_rejected_per_step,snoop_reject_rate_per_row,w2_mean,w_exceed_rate,"
-                "densekf_warmup_steps,densekf_steps,densekf_check_rel,batch_solves,seed,note\n");
+                "densekf_warmup_steps,densekf_steps,densekf_check_rel,batch_solves,seed,"
+                "densekfc_median_us,ratio_densekfc,densekfc_check_rel,dense_flops,"
+                "fkf_dense_equiv_gflops,densekf_gflops,note\n");
     for (const Row &r : rows) {
         auto g = [](double v) { return std::isfinite(v) ? fmt("%.6g", v) : std::string(); };
         const FkfTiming &a = r.fk.plain, &s = r.fk.snoop;
-        fprintf(fp, "%d,%d,%d,%s,%s,%s,%s,%s,%s,%zu,%s,%s,%s,%s,%d,%d,%d,%llu,%s,%s,%s,%s,%s,%s,%s,%d,%d,%s,%d,%llu,%s\n",
+        const double fl = dense_flops(r.n, r.m);
+        fprintf(fp, "%d,%d,%d,%s,%s,%s,%s,%s,%s,%zu,%s,%s,%s,%s,%d,%d,%d,%llu,%s,%s,%s,%s,%s,%s,%s,%d,%d,%s,%d,%llu,"
+                    "%s,%s,%s,%.6g,%s,%s,%s\n",
                 r.n, r.sensors, r.m, window_str(r).c_str(), r.window ? "" : g(r.lambda).c_str(),
                 g(a.med_us).c_str(), g(a.p99_us).c_str(), g(a.allocs_per_step).c_str(),
                 g(a.frees_per_step).c_str(), r.fk.bytes,
@@ -1049,42 +1133,132 @@ void write_csv(const std::string &path, const std::vector<Row> &rows)
                 g(a.w2_mean).c_str(), g(a.w_exceed).c_str(),
                 r.dk ? r.dk->warm : 0, r.dk ? r.dk->timed : 0,
                 g(r.dk ? r.dk->check_rel : NAN).c_str(), r.bl.solves,
-                (unsigned long long)kSeed, row_note(r).c_str());
+                (unsigned long long)kSeed,
+                g(r.dc ? r.dc->med_us : NAN).c_str(), g(ratio_densec(r)).c_str(),
+                g(r.dc ? r.dc->check_rel : NAN).c_str(), fl,
+                g(r.fk.ran ? fl / r.fk.plain.med_us / 1e3 : NAN).c_str(),
+                g(r.dk && r.dk->ran ? fl / r.dk->med_us / 1e3 : NAN).c_str(), row_note(r).c_str());
     }
     fclose(fp);
 }
 
+/* ------------------------------------------------------------------------ */
+/* The machine's limit, the sweeps, the plot, the targets                     */
+/* ------------------------------------------------------------------------ */
+
+/* The measured peak of this build: the best of 3 k x k Eigen products (2k^3
+ * flops each) on one core, the same kernels the dense references and the
+ * core run on. */
+double measure_peak(int k)
+{
+    MatrixXd A = MatrixXd::Random(k, k), B = MatrixXd::Random(k, k), C(k, k);
+    double best = 1e9;
+    for (int rep = 0; rep < 3; ++rep) {
+        double t0 = now_s();
+        C.noalias() = A * B;
+        double t1 = now_s();
+        if (!std::isfinite(C(0, 0))) return NAN;
+        best = std::min(best, t1 - t0);
+    }
+    return 2.0 * k * k * k / best;
+}
+
+/* --peak-bin PROG: a build of bench/peak/gemm.cpp for another instruction
+ * set; its line "peak NAME GFLOPS" (or "peak NAME unsupported ..."). */
+std::string run_peak_bin(const std::string &prog, int k)
+{
+    std::string cmd = prog + " " + std::to_string(k) + " 2>&1";
+    FILE *fp = popen(cmd.c_str(), "r");
+    if (!fp) return prog + ": cannot run";
+    char buf[256];
+    std::string out;
+    while (fgets(buf, sizeof buf, fp)) out += buf;
+    int rc = pclose(fp);
+    while (!out.empty() && out.back() == '\n') out.pop_back();
+    if (rc != 0) out += fmt(" (%s exit status %d)", prog.c_str(), rc);
+    return out;
+}
+
+/* least-squares slope of log(y) over log(x), points with finite y only */
+double loglog_slope(const std::vector<double> &x, const std::vector<double> &y, int *used)
+{
+    double sx = 0, sy = 0, sxx = 0, sxy = 0;
+    int k = 0;
+    for (size_t i = 0; i < x.size(); ++i) {
+        if (!std::isfinite(y[i]) || y[i] <= 0) continue;
+        double lx = std::log(x[i]), ly = std::log(y[i]);
+        sx += lx; sy += ly; sxx += lx * lx; sxy += lx * ly;
+        ++k;
+    }
+    *used = k;
+    if (k < 2) return NAN;
+    double d = k * sxx - sx * sx;
+    return d > 0 ? (k * sxy - sx * sy) / d : NAN;
+}
+
+/* One configuration to run: (n, sensors) and its windows (0: forgetting). */
+struct Pair {
+    int n, sensors;
+    std::vector<uint32_t> windows;
+};
+
+void add_pair(std::vector<Pair> &v, int n, int s, uint32_t w)
+{
+    for (Pair &p : v)
+        if (p.n == n && p.sensors == s) {
+            if (std::find(p.windows.begin(), p.windows.end(), w) == p.windows.end()) p.windows.push_back(w);
+            return;
+        }
+    v.push_back(Pair{n, s, {w}});
+}
+
+const Row *find_row(const std::vector<Row> &rows, int n, int s, uint32_t w)
+{
+    for (const Row &r : rows)
+        if (r.n == n && r.sensors == s && r.window == w) return &r;
+    return nullptr;
+}
+
+const char *mark(bool met) { return met ? "met" : "NOT MET"; }
+
 } // namespace
 
 /*
- * For every n in {4, 16, 64} and sensors in {16, 128, 512} (one bias each):
- *  - the dense augmented KF once (it does not depend on the window), timed
- *    over a few steps, with an exactness check against an FKF with lambda = 1
- *    and snooping off fed the same data (densekf_check_rel in the CSV);
- *  - the FKF for W in {10, 100, 1000, 10000} (and W = 600 for the reference
- *    size n = 16, 128 sensors) and once with forgetting lambda = 0.999, all
- *    windows of the pair round-robin in one loop (run_fkf_group), each as two
- *    filters: snooping off (fkf_*, the primary numbers and the ratios) and
- *    the default snooping (fkf_snoop_*);
- *  - batch least squares over each window where it fits; ratio_batch = one
- *    batch solve of the window (what re-solving at every block costs) over
- *    one FKF step.
- * Whole run: about 3-5 minutes on 2 cores (budgets in Budget and run_*).
+ * Three sweeps around the reference size (n = 16 states, 128 sensors each
+ * with a bias, W = 600):
+ *   sensors  16 .. 1024 at n = 16, W = 600 (the plot; 1024 also at W = 100,
+ *            whose ring fits where W = 600's may not)
+ *   n        4 .. 64 at 128 sensors, W = 600
+ *   W        10 .. 10000 at n = 16 and 128 sensors (and forgetting,
+ *            lambda = 0.999), and at 512 sensors
+ * For each (n, sensors): the dense augmented KF as written and the dense KF
+ * that exploits the constant biases, once each (they do not depend on the
+ * window; each also checked against an FKF with lambda = 1 fed the same
+ * data: densekf_check_rel), then the FKF for every window of the pair
+ * round-robin in one loop (run_fkf_group), each as two filters: snooping
+ * off (fkf_*, the ratios) and the default snooping (snoop_*); dense batch
+ * least squares over each window where it fits (ratio = one batch solve of
+ * the window, what re-solving every block costs, over one FKF step).
+ * Whole run: about 6-9 minutes on 2 cores (budgets in Budget, run_*, and a
+ * cut of the warm-up budget past 360 s); --quick: seconds.
  */
 int main(int argc, char **argv)
 {
     std::string outdir = "build/bench";
     bool quick = false;
     int only_n = 0, only_s = 0;
+    std::vector<std::string> peak_bins;
+    const char *usage = "usage: %s [OUTDIR] [--quick] [--only N,SENSORS] [--peak-bin PROG]...\n";
     for (int i = 1; i < argc; ++i) {
         if (!strcmp(argv[i], "--quick")) quick = true;
+        else if (!strcmp(argv[i], "--peak-bin") && i + 1 < argc) peak_bins.push_back(argv[++i]);
         else if (!strcmp(argv[i], "--only") && i + 1 < argc) {
             if (sscanf(argv[++i], "%d,%d", &only_n, &only_s) != 2 || only_n < 1 || only_s < 1) {
-                fprintf(stderr, "usage: %s [OUTDIR] [--quick] [--only N,SENSORS]\n", argv[0]);
+                fprintf(stderr, usage, argv[0]);
                 return 2;
             }
         } else if (argv[i][0] == '-') {
-            fprintf(stderr, "usage: %s [OUTDIR] [--quick] [--only N,SENSORS]\n", argv[0]);
+            fprintf(stderr, usage, argv[0]);
             return 2;
         } else {
             outdir = argv[i];
@@ -1094,32 +1268,62 @@ int main(int argc, char **argv)
     const char *tr = getenv("FKF_BENCH_ALLOC_TRACE");
     g_trace = tr && *tr && strcmp(tr, "0") != 0;
 
-    std::vector<int> ns = {4, 16, 64}, sens = {16, 128, 512};
-    std::vector<uint32_t> wins = {10, 100, 1000, 10000};
+    const int ref_n = 16, ref_s = 128;
+    const uint32_t ref_w = 600;
+    std::vector<int> sweep_s = {16, 32, 64, 128, 256, 512, 1024}, sweep_n = {4, 8, 16, 32, 64};
+    std::vector<uint32_t> sweep_w = {10, 100, 600, 1000, 10000};
+    std::vector<int> sweep_w_sens = {128, 512};
     Budget b;
     double qscale = 1.0;
+    int peak_k = 1024;
     if (quick) {
-        ns = {4, 16};
-        sens = {16, 128};
-        wins = {10, 100, 1000};
+        sweep_s = {16, 64, 128};
+        sweep_n = {4, 16};
+        sweep_w = {10, 100, 600};
+        sweep_w_sens = {128};
         b.warm_s = 0.5;
         b.min_time_s = 0.05;
         b.min_steps = 10;
         b.max_steps = 300;
         b.hard_s = 1.0;
         qscale = 0.2;
+        peak_k = 384;
     }
+    std::vector<Pair> pairs;
+    for (int s : sweep_s) add_pair(pairs, ref_n, s, ref_w);
+    if (!quick) add_pair(pairs, ref_n, 1024, 100);
+    for (int n : sweep_n) add_pair(pairs, n, ref_s, ref_w);
+    for (int s : sweep_w_sens)
+        for (uint32_t w : sweep_w) add_pair(pairs, ref_n, s, w);
+    add_pair(pairs, ref_n, ref_s, 0); /* forgetting */
     if (only_n) {
-        ns = {only_n};
-        sens = {only_s};
+        std::vector<Pair> keep;
+        for (const Pair &p : pairs)
+            if (p.n == only_n && p.sensors == only_s) keep.push_back(p);
+        if (keep.empty()) keep.push_back(Pair{only_n, only_s, {ref_w}});
+        pairs = keep;
     }
+    std::sort(pairs.begin(), pairs.end(), [](const Pair &a, const Pair &c) {
+        return a.sensors != c.sensors ? a.sensors < c.sensors : a.n < c.n;
+    });
+    for (Pair &p : pairs) std::sort(p.windows.begin(), p.windows.end());
     const double lambda = 0.999;
     const double t_begin = now_s();
 
-    printf("fkfd core benchmark: seed %llu, memory budget 4 GiB per filter, "
+    printf("fkfd core benchmark: seed %llu, memory budget %.0f GiB per filter, "
            "EIGEN_STACK_ALLOCATION_LIMIT=%ld%s\n",
-           (unsigned long long)kSeed, (long)EIGEN_STACK_ALLOCATION_LIMIT, quick ? " (--quick)" : "");
-    printf("load average at start: %s\n", loadavg().c_str());
+           (unsigned long long)kSeed, double(kMemBudget) / double(1u << 30),
+           (long)EIGEN_STACK_ALLOCATION_LIMIT, quick ? " (--quick)" : "");
+    printf("load average at start: %s (a shared machine: other work shows as noise; ratios within one run "
+           "are what to compare)\n", loadavg().c_str());
+    const double peak = measure_peak(peak_k);
+    printf("machine peak, this build (Eigen %d x %d product, one core, best of 3): %.2f GFLOP/s\n", peak_k,
+           peak_k, peak / 1e9);
+    std::vector<std::string> peak_lines;
+    for (const std::string &pb : peak_bins) {
+        peak_lines.push_back(run_peak_bin(pb, peak_k));
+        printf("machine peak, %s\n", peak_lines.back().c_str());
+    }
     double rate = measure_rate();
     printf("dense Eigen rate (LLT/GEMM, 800): %.2f GFLOP/s, used to predict batch solve times\n",
            rate / 1e9);
@@ -1128,54 +1332,57 @@ int main(int argc, char **argv)
            "(n, sensors) run round-robin in one loop\n",
            b.min_steps, b.min_time_s, b.max_steps, b.hard_s, b.warm_s);
     printf("fkf_* = FKF with data snooping off (same work as the references, plus row statistics); "
-           "snoop_med = a second FKF on the same data with the default snooping (|w| > %.2f: reject, "
-           "re-solve), rej/row = its rejected fraction of rows (false alarms: nominal 0.001); E[w2] = mean "
+           "snoop_* = a second FKF on the same data with the default snooping (|w| > %.2f: reject), "
+           "rej/row = its rejected fraction of rows (false alarms: nominal 0.001); E[w2] = mean "
            "squared Baarda w of the snooping-off FKF's testable rows (1 if Qvv is honest)\n",
            [] { fkf_model m; fkf_model_init(&m); return m.snoop_threshold; }());
-    printf("dkf = dense augmented KF on [s; c] (window-independent, one run per (n, sensors)); "
-           "batch = dense normal-matrix LS over the window; allocs = heap allocations per fkf_step\n\n");
+    printf("dkf = dense augmented KF on [s; c] as written (full Fa P Fa' + Qa, Joseph update); dkfc = dense KF "
+           "exploiting the constant biases (state-block prediction, no bias process noise, P - K S K'); "
+           "both window-independent, one run per (n, sensors); batch = dense normal-matrix LS over the "
+           "window; allocs = heap allocations per fkf_step; fkf_MiB = fkf_memory_size\n\n");
     print_header();
 
     std::vector<Row> rows;
-    std::vector<DenseResult> dense;  /* one per (n, sensors) */
-    dense.reserve(ns.size() * sens.size());
-    for (int n : ns) {
-        for (int s : sens) {
-            Problem p = make_problem(n, s);
-            dense.push_back(run_dense(p, qscale));
-            const DenseResult *dk = &dense.back();
-            fprintf(stderr, "[%6.1f s] n=%d sensors=%d dense KF %.1f us (%d steps), check rel %.2e\n",
-                    now_s() - t_begin, n, s, dk->med_us, dk->timed, dk->check_rel);
-            std::vector<uint32_t> ws = wins;
-            if (n == 16 && s == 128) {
-                ws.push_back(600);
-                std::sort(ws.begin(), ws.end());
-            }
-            ws.push_back(0); /* forgetting */
-            if (now_s() - t_begin > 420 && b.warm_s > 1.0) {
-                b.warm_s = 1.0; /* keep the whole run near 10 minutes */
-                fprintf(stderr, "core_bench: past 420 s, warm-up budget cut to 1 s per window\n");
-            }
-            std::vector<FkfResult> fr = run_fkf_group(p, ws, lambda, b);
-            for (size_t i = 0; i < ws.size(); ++i) {
-                uint32_t w = ws[i];
-                Row r{n, s, s, w, w ? 0.0 : lambda, fr[i], dk, BatchResult()};
-                if (w) r.bl = run_batch(p, int(w), rate, qscale);
-                print_row(r);
-                rows.push_back(r);
-            }
+    std::vector<DenseResult> dense, densec;  /* one per (n, sensors) */
+    dense.reserve(pairs.size());
+    densec.reserve(pairs.size());
+    for (const Pair &pp : pairs) {
+        const int n = pp.n, s = pp.sensors;
+        Problem p = make_problem(n, s);
+        dense.push_back(run_dense<DenseKF>(p, qscale));
+        densec.push_back(run_dense<DenseKFc>(p, qscale));
+        const DenseResult *dk = &dense.back(), *dc = &densec.back();
+        fprintf(stderr, "[%6.1f s] n=%d sensors=%d dense KF %.1f us (%d steps, check rel %.2e), "
+                "constant-bias dense KF %.1f us (check rel %.2e)\n",
+                now_s() - t_begin, n, s, dk->med_us, dk->timed, dk->check_rel, dc->med_us, dc->check_rel);
+        if (now_s() - t_begin > 360 && b.warm_s > 1.0) {
+            b.warm_s = 1.0; /* keep the whole run under 10 minutes */
+            b.hard_s = 3.0;
+            fprintf(stderr, "core_bench: past 360 s, warm-up budget cut to 1 s per window, timing to 3 s\n");
+        }
+        std::vector<FkfResult> fr = run_fkf_group(p, pp.windows, lambda, b);
+        for (size_t i = 0; i < pp.windows.size(); ++i) {
+            uint32_t w = pp.windows[i];
+            Row r{n, s, s, w, w ? 0.0 : lambda, fr[i], dk, dc, BatchResult()};
+            if (w) r.bl = run_batch(p, int(w), rate, qscale);
+            print_row(r);
+            rows.push_back(r);
         }
     }
     write_csv(outdir + "/core.csv", rows);
 
-    /* Summary lines */
+    /* ---- allocations, snooping ---- */
     printf("\n");
-    unsigned long total_allocs = 0;
-    for (const Row &r : rows)
-        if (r.fk.ran && (r.fk.plain.allocs_per_step > 0 || r.fk.snoop.allocs_per_step > 0)) ++total_allocs;
+    unsigned long nz_allocs = 0;
+    int alloc_rows = 0;
+    for (const Row &r : rows) {
+        if (!r.fk.ran) continue;
+        ++alloc_rows;
+        if (r.fk.plain.allocs_per_step > 0 || r.fk.snoop.allocs_per_step > 0) ++nz_allocs;
+    }
     printf("allocations inside fkf_step: %s\n",
-           total_allocs ? fmt("NONZERO in %lu configurations (see alloc/s)", total_allocs).c_str()
-                        : "0 in every configuration");
+           nz_allocs ? fmt("NONZERO in %lu configurations (see allocs)", nz_allocs).c_str()
+                     : fmt("0 in every configuration that ran (%d)", alloc_rows).c_str());
     if (g_trace) {
         printf("allocation sites inside fkf_step (FKF_BENCH_ALLOC_TRACE; return addresses):\n");
         for (int i = 0; i < g_nsites; ++i) {
@@ -1190,6 +1397,8 @@ int main(int argc, char **argv)
         }
         if (g_nsites == 0) printf("  none\n");
     }
+    double worst_snoop = 0;
+    const Row *worst_snoop_row = nullptr;
     {
         double rej = 0, rowsn = 0, worst = 0;
         const Row *wr = nullptr;
@@ -1198,6 +1407,8 @@ int main(int argc, char **argv)
             rej += r.fk.snoop.rej_per_step * r.fk.timed;
             rowsn += double(r.m) * r.fk.timed;
             if (reject_rate(r) > worst) { worst = reject_rate(r); wr = &r; }
+            double q = r.fk.snoop.p99_us / r.fk.snoop.med_us;
+            if (std::isfinite(q) && q > worst_snoop) { worst_snoop = q; worst_snoop_row = &r; }
         }
         if (rowsn > 0)
             printf("data snooping on simulated Gaussian data: %.5f of %.0f timed rows rejected (nominal "
@@ -1205,46 +1416,180 @@ int main(int argc, char **argv)
                    wr ? fmt("; highest %.5f at n=%d sensors=%d window=%s", worst, wr->n, wr->sensors,
                             window_str(*wr).c_str()).c_str() : "");
     }
+
+    /* ---- flat in W ---- */
     bool all_flat = true;
-    for (int n : ns) {
-        for (int s : sens) {
-            double lo = INFINITY, hi = 0;
-            int cnt = 0, unfilled = 0;
-            for (const Row &r : rows) {
-                if (r.n != n || r.sensors != s || r.window == 0 || !r.fk.ran) continue;
-                lo = std::min(lo, r.fk.plain.med_us);
-                hi = std::max(hi, r.fk.plain.med_us);
-                ++cnt;
-                if (!r.fk.filled) ++unfilled;
-            }
-            if (cnt < 2) {
-                printf("flat in W: n=%d sensors=%d: fewer than 2 windows ran\n", n, s);
-                continue;
-            }
-            double ratio = hi / lo;
-            if (ratio > 1.5) all_flat = false;
-            printf("flat in W: n=%d sensors=%d: max/min median over %d windows = %.2f%s\n", n, s, cnt,
-                   ratio, unfilled ? fmt(" (%d of them timed before the window was full)", unfilled).c_str() : "");
+    int flat_pairs = 0;
+    for (const Pair &pp : pairs) {
+        double lo = INFINITY, hi = 0;
+        int cnt = 0, unfilled = 0;
+        for (const Row &r : rows) {
+            if (r.n != pp.n || r.sensors != pp.sensors || r.window == 0 || !r.fk.ran) continue;
+            lo = std::min(lo, r.fk.plain.med_us);
+            hi = std::max(hi, r.fk.plain.med_us);
+            ++cnt;
+            if (!r.fk.filled) ++unfilled;
+        }
+        if (cnt < 2) continue;
+        ++flat_pairs;
+        double ratio = hi / lo;
+        if (ratio > 1.5) all_flat = false;
+        printf("flat in W: n=%d sensors=%d: max/min median over %d windows = %.2f%s\n", pp.n, pp.sensors, cnt,
+               ratio, unfilled ? fmt(" (%d of them timed before the window was full)", unfilled).c_str() : "");
+    }
+
+    /* ---- step time against sensors: slopes, GFLOP/s, the plot ---- */
+    std::vector<const Row *> srows;
+    for (int s : sweep_s) {
+        const Row *r = find_row(rows, ref_n, s, ref_w);
+        if (r) srows.push_back(r);
+    }
+    printf("\nstep time against sensors (n = %d, W = %u), one bias each; GFLOP/s: fkf = dense-equivalent "
+           "(the dense augmented KF's operation count over the FKF's time: the rate a dense filter would "
+           "need to keep up), dkf = the dense KF's own; peak %.2f GFLOP/s (this build)\n",
+           ref_n, ref_w, peak / 1e9);
+    printf("%6s %12s %12s %12s %12s | %9s %9s | %10s %10s %8s\n", "sens", "fkf_med_us", "dkf_med_us",
+           "dkfc_med_us", "batch_us", "dkf/fkf", "dkfc/fkf", "fkf_GF/s", "dkf_GF/s", "dkf/peak");
+    std::string sdat = outdir + "/core_sensors.csv";
+    FILE *sf = fopen(sdat.c_str(), "w");
+    if (sf) fprintf(sf, "sensors,fkf_median_us,densekf_median_us,densekfc_median_us,batch_median_us,"
+                        "fkf_dense_equiv_gflops,densekf_gflops,peak_gflops\n");
+    std::vector<double> xs, yf, yd, yc, yb;
+    for (const Row *r : srows) {
+        double fl = dense_flops(r->n, r->m);
+        double ff = r->fk.ran ? fl / r->fk.plain.med_us / 1e3 : NAN;
+        double fd = r->dk && r->dk->ran ? fl / r->dk->med_us / 1e3 : NAN;
+        printf("%6d %12s %12s %12s %12s | %9s %9s | %10s %10s %8s\n", r->sensors,
+               num(r->fk.plain.med_us).c_str(), num(r->dk->med_us).c_str(), num(r->dc->med_us).c_str(),
+               num(r->bl.med_us).c_str(), num(ratio_dense(*r), "%.2f").c_str(),
+               num(ratio_densec(*r), "%.2f").c_str(), num(ff, "%.2f").c_str(), num(fd, "%.2f").c_str(),
+               num(fd / (peak / 1e9), "%.2f").c_str());
+        if (sf) {
+            auto g = [](double v) { return std::isfinite(v) ? fmt("%.6g", v) : std::string("NaN"); };
+            fprintf(sf, "%d,%s,%s,%s,%s,%s,%s,%.6g\n", r->sensors, g(r->fk.plain.med_us).c_str(),
+                    g(r->dk->med_us).c_str(), g(r->dc->med_us).c_str(), g(r->bl.med_us).c_str(),
+                    g(ff).c_str(), g(fd).c_str(), peak / 1e9);
+        }
+        xs.push_back(r->sensors);
+        yf.push_back(r->fk.ran ? r->fk.plain.med_us : NAN);
+        yd.push_back(r->dk->ran ? r->dk->med_us : NAN);
+        yc.push_back(r->dc->ran ? r->dc->med_us : NAN);
+        yb.push_back(r->bl.ran ? r->bl.med_us : NAN);
+    }
+    if (sf) fclose(sf);
+    std::string slopes;
+    {
+        const char *names[] = {"fkf", "dense KF", "dense KF (constant biases)", "batch LS"};
+        const std::vector<double> *ys[] = {&yf, &yd, &yc, &yb};
+        for (int i = 0; i < 4; ++i) {
+            int used = 0;
+            double sl = loglog_slope(xs, *ys[i], &used);
+            std::string t = std::isfinite(sl) ? fmt("%s %.2f (%d points)", names[i], sl, used)
+                                              : fmt("%s - (%d points)", names[i], used);
+            slopes += (i ? "; " : "") + t;
+        }
+        printf("log-log slopes of step time against sensors (time ~ sensors^slope): %s\n", slopes.c_str());
+    }
+    {
+        std::string png = outdir + "/core_sensors.png", gp = outdir + "/core_sensors.gp";
+        FILE *g = fopen(gp.c_str(), "w");
+        if (g) {
+            fprintf(g, "set terminal pngcairo size 900,600\nset output '%s'\nset datafile separator ','\n"
+                       "set datafile missing 'NaN'\nset logscale xy\nset key top left\nset grid\n"
+                       "set xlabel 'sensors (one bias each), n = %d, W = %u'\nset ylabel 'step time, us'\n"
+                       "set title 'fkfd core: step time against sensors (make bench)'\n"
+                       "plot '%s' u 1:2 w lp t 'FKF step', '' u 1:3 w lp t 'dense augmented KF', "
+                       "'' u 1:4 w lp t 'dense KF, constant biases', '' u 1:5 w lp t 'batch LS over W'\n",
+                    png.c_str(), ref_n, ref_w, sdat.c_str());
+            fclose(g);
+            std::string cmd = "gnuplot '" + gp + "' 2>&1";
+            int rc = system(cmd.c_str());
+            printf("plot: %s\n", rc == 0 ? png.c_str() : fmt("gnuplot failed (exit %d): no %s (make deps "
+                                                              "installs gnuplot)", rc, png.c_str()).c_str());
         }
     }
-    printf("FKF step time flat in W (max/min <= 1.5 for every (n, sensors)): %s\n", all_flat ? "yes" : "NO");
 
-    const Row *ref = nullptr;
-    for (const Row &r : rows)
-        if (r.n == 16 && r.sensors == 128 && r.window == 600) ref = &r;
-    if (ref && ref->fk.ran && ref->dk && ref->dk->ran) {
-        printf("\nREFERENCE n = 16 states, 128 sensors each with a bias (m = 128), W = 600: "
-               "FKF median step %.1f us (p99 %.1f us, %.2f MiB); dense augmented KF (n+m = 144) "
-               "median step %.1f us; ratio dense KF / FKF = %.1fx\n",
-               ref->fk.plain.med_us, ref->fk.plain.p99_us, double(ref->fk.bytes) / 1048576.0,
-               ref->dk->med_us, ref->dk->med_us / ref->fk.plain.med_us);
-        printf("  with data snooping on (default threshold): FKF median %.1f us, p99 %.1f us, "
-               "%.4f %% of rows rejected\n",
-               ref->fk.snoop.med_us, ref->fk.snoop.p99_us, 100.0 * reject_rate(*ref));
-    } else if (ref) {
-        printf("\nREFERENCE n = 16, 128 sensors, W = 600: not measured (%s)\n", row_note(*ref).c_str());
+    /* ---- n sweep ---- */
+    printf("\nstep time against states n (%d sensors, W = %u):\n", ref_s, ref_w);
+    printf("%4s %12s %12s %12s %9s %9s %10s\n", "n", "fkf_med_us", "dkf_med_us", "dkfc_med_us", "dkf/fkf",
+           "dkfc/fkf", "fkf_MiB");
+    for (int n : sweep_n) {
+        const Row *r = find_row(rows, n, ref_s, ref_w);
+        if (!r) continue;
+        printf("%4d %12s %12s %12s %9s %9s %10s\n", n, num(r->fk.plain.med_us).c_str(),
+               num(r->dk->med_us).c_str(), num(r->dc->med_us).c_str(), num(ratio_dense(*r), "%.2f").c_str(),
+               num(ratio_densec(*r), "%.2f").c_str(),
+               r->fk.bytes ? fmt("%.2f", double(r->fk.bytes) / 1048576.0).c_str() : "-");
     }
-    printf("csv: %s/core.csv; total %.0f s; load average at end: %s\n", outdir.c_str(), now_s() - t_begin,
-           loadavg().c_str());
+
+    /* ---- the targets (issue 12) ---- */
+    printf("\nTARGETS (issue 12; this run, %s):\n", quick ? "--quick: small sizes, short timings" : "full");
+    const Row *ref = find_row(rows, ref_n, ref_s, ref_w);
+    const Row *r512 = find_row(rows, ref_n, 512, ref_w);
+    auto ratio_target = [&](const Row *r, int sens, double want) {
+        if (!r || !std::isfinite(ratio_dense(*r))) {
+            printf("TARGET dense/fkf >= %.0fx at n=%d sensors=%d W=%u: NOT MET (not measured%s)\n", want, ref_n,
+                   sens, ref_w, r ? (": " + row_note(*r)).c_str() : quick ? " in --quick" : "");
+            return;
+        }
+        double q = ratio_dense(*r);
+        printf("TARGET dense/fkf >= %.0fx at n=%d sensors=%d W=%u: %s (%.2fx: fkf %.1f us, dense %.1f us; "
+               "constant-bias dense %.2fx)\n", want, ref_n, sens, ref_w, mark(q >= want), q,
+               r->fk.plain.med_us, r->dk->med_us, ratio_densec(*r));
+    };
+    ratio_target(ref, ref_s, 10);
+    ratio_target(r512, 512, 30);
+    if (ref && r512 && std::isfinite(ratio_dense(*ref)) && std::isfinite(ratio_dense(*r512)))
+        printf("TARGET ratio grows with sensors (512 over 128): %s (%.2fx -> %.2fx)\n",
+               mark(ratio_dense(*r512) > ratio_dense(*ref)), ratio_dense(*ref), ratio_dense(*r512));
+    else
+        printf("TARGET ratio grows with sensors (512 over 128): NOT MET (not measured%s)\n",
+               quick ? " in --quick" : "");
+    if (ref && ref->fk.ran) {
+        double q = ref->fk.snoop.p99_us / ref->fk.snoop.med_us;
+        printf("TARGET snooping p99 <= 2x its median at the reference: %s (%.2fx: median %.1f us, p99 %.1f us, "
+               "%.4f %% rows rejected); worst over all configurations %.2fx%s\n",
+               mark(q <= 2.0), q, ref->fk.snoop.med_us, ref->fk.snoop.p99_us, 100.0 * reject_rate(*ref),
+               worst_snoop, worst_snoop_row ? fmt(" (n=%d sensors=%d W=%s)", worst_snoop_row->n,
+                                                 worst_snoop_row->sensors,
+                                                 window_str(*worst_snoop_row).c_str()).c_str() : "");
+    } else {
+        printf("TARGET snooping p99 <= 2x its median at the reference: NOT MET (not measured)\n");
+    }
+    printf("TARGET flat in W (max/min median <= 1.5 for every (n, sensors) with >= 2 windows): %s (%d pairs)\n",
+           flat_pairs ? mark(all_flat) : "NOT MET (not measured)", flat_pairs);
+    printf("TARGET zero allocations per step: %s (%s)\n", alloc_rows ? mark(nz_allocs == 0) : "NOT MET",
+           nz_allocs ? fmt("nonzero in %lu of %d configurations", nz_allocs, alloc_rows).c_str()
+                     : fmt("%d configurations", alloc_rows).c_str());
+    {
+        const Row *big = nullptr;
+        for (const Row &r : rows)
+            if (r.sensors == 1024 && r.fk.ran && (!big || r.window > big->window)) big = &r;
+        const Row *want = find_row(rows, ref_n, 1024, ref_w);
+        if (big)
+            printf("TARGET the 1024-sensor configuration runs: %s (n=%d W=%s: median %.1f us, p99 %.1f us, %.1f MiB%s)\n",
+                   big->window == ref_w ? "met" : "met at a smaller W only", big->n, window_str(*big).c_str(),
+                   big->fk.plain.med_us, big->fk.plain.p99_us, double(big->fk.bytes) / 1048576.0,
+                   want && !want->fk.ran ? fmt("; W=%u: %s", ref_w, row_note(*want).c_str()).c_str() : "");
+        else
+            printf("TARGET the 1024-sensor configuration runs: NOT MET (%s)\n",
+                   want ? row_note(*want).c_str() : quick ? "not run in --quick" : "not run");
+    }
+    printf("GFLOP/s at the reference: fkf %s dense-equivalent, dense KF %s, peak %.2f (this build)%s\n",
+           ref && ref->fk.ran ? fmt("%.2f", dense_flops(ref_n, ref_s) / ref->fk.plain.med_us / 1e3).c_str() : "-",
+           ref && ref->dk->ran ? fmt("%.2f", dense_flops(ref_n, ref_s) / ref->dk->med_us / 1e3).c_str() : "-",
+           peak / 1e9, peak_lines.empty() ? "" : "; other instruction sets above");
+    {
+        std::string tp = outdir + "/core_summary.txt";
+        FILE *fp = fopen(tp.c_str(), "w");
+        if (fp) {
+            fprintf(fp, "peak_gflops_this_build %.4g\n", peak / 1e9);
+            for (const std::string &l : peak_lines) fprintf(fp, "%s\n", l.c_str());
+            fprintf(fp, "slopes %s\n", slopes.c_str());
+            fclose(fp);
+        }
+    }
+    printf("csv: %s/core.csv, %s; total %.0f s; load average at end: %s\n", outdir.c_str(), sdat.c_str(),
+           now_s() - t_begin, loadavg().c_str());
     return 0;
 }
