@@ -230,6 +230,9 @@ cppcheck: $(LCM_GEN)
 
 # The core benchmark is built with the core's own flags (ALL_CXXFLAGS), so
 # that its dense references run the same Eigen kernels as the core does.
+# make all builds it: make check runs its --quick smoke run
+# (tests/integration/test_bench.py).
+all: $(BENCH_BIN)
 $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
 	$(CXX) $(ALL_CXXFLAGS) $(LDFLAGS) -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)

@@ -45,6 +45,7 @@
 #include <vector>
 
 #include <dlfcn.h>
+#include <pthread.h>
 #include <sys/stat.h>
 #include <time.h>
 
@@ -1143,17 +1144,95 @@ void write_csv(const std::string &path, const std::vector<Row> &rows)
 }
 
 /* ------------------------------------------------------------------------ */
+/* The ratio targets: both filters interleaved, step by step                  */
+/* ------------------------------------------------------------------------ */
+
+/* On a shared machine the dense filter's time moves by 2x from one minute
+ * to the next (other work in the caches and on the cores), so the ratio of
+ * two figures measured a minute apart says more about the machine than
+ * about the filters.  Here an FKF (snooping off, window W) and both dense
+ * filters take turns on the same blocks: FKF step, dense step, constant-
+ * bias dense step, round after round, and each ratio is of medians over
+ * the same rounds.  Warm-up bounded (warm_s): the FKF's step does not
+ * depend on how full its window is (the flat-in-W target). */
+struct Interleaved {
+    bool ran = false;
+    std::string note;
+    int warm = 0, rounds = 0;
+    double fkf_us = NAN, dkf_us = NAN, dkfc_us = NAN;
+};
+
+Interleaved run_interleaved(const Problem &p, uint32_t window, double warm_s, double budget_s, int max_rounds)
+{
+    Interleaved res;
+    fkf_model mo = make_model(p, window, 1.0, false);
+    if (fkf_memory_size(&mo) > kMemBudget) {
+        res.note = "skipped: memory over the budget";
+        return res;
+    }
+    fkf *f = nullptr;
+    int rc = fkf_create(&mo, nullptr, 0, &f);
+    if (rc != FKF_OK) {
+        res.note = fmt("fkf_create: %s", fkf_strerror(rc));
+        return res;
+    }
+    DenseKF kd(p);
+    DenseKFc kc(p);
+    Sim sim(p, p.seed + 99991u);
+    Rows rows(p);
+    fkf_summary sum;
+    double t0 = now_s();
+    while (res.warm < int(window) + 10 && now_s() - t0 < warm_s) {
+        sim.next();
+        rows.set(sim.z);
+        if (fkf_step(f, rows.rows.data(), uint32_t(p.m), &sum) != FKF_OK) break;
+        ++res.warm;
+    }
+    std::vector<double> tf, td, tc;
+    t0 = now_s();
+    for (int k = 0; k < max_rounds && (k < 5 || now_s() - t0 < budget_s); ++k) {
+        sim.next();
+        rows.set(sim.z);
+        double a = now_s();
+        rc = fkf_step(f, rows.rows.data(), uint32_t(p.m), &sum);
+        double b = now_s();
+        bool ok1 = kd.step(sim.z);
+        double c = now_s();
+        bool ok2 = kc.step(sim.z);
+        double d = now_s();
+        if (rc != FKF_OK || !ok1 || !ok2) {
+            res.note = rc != FKF_OK ? fmt("fkf_step: %s", fkf_strerror(rc)) : std::string("dense step failed");
+            break;
+        }
+        tf.push_back(b - a);
+        td.push_back(c - b);
+        tc.push_back(d - c);
+    }
+    fkf_destroy(f);
+    res.rounds = int(tf.size());
+    if (res.rounds > 0) {
+        res.ran = true;
+        res.fkf_us = 1e6 * median_of(tf);
+        res.dkf_us = 1e6 * median_of(td);
+        res.dkfc_us = 1e6 * median_of(tc);
+    }
+    return res;
+}
+
+/* ------------------------------------------------------------------------ */
 /* The machine's limit, the sweeps, the plot, the targets                     */
 /* ------------------------------------------------------------------------ */
 
-/* The measured peak of this build: the best of 3 k x k Eigen products (2k^3
- * flops each) on one core, the same kernels the dense references and the
- * core run on. */
+/* The measured peak of this build: the best of 10 k x k Eigen products
+ * (2k^3 flops each) on one core, the same kernels the dense references and
+ * the core run on.  Measured at the start and at the end of the run, the
+ * higher taken: on a shared machine a product interrupted by other work
+ * under-reads the peak, and the peak is what the rates are held against. */
 double measure_peak(int k)
 {
     MatrixXd A = MatrixXd::Random(k, k), B = MatrixXd::Random(k, k), C(k, k);
     double best = 1e9;
-    for (int rep = 0; rep < 3; ++rep) {
+    for (int rep = 0; rep < 10; ++rep) {
         double t0 = now_s();
         C.noalias() = A * B;
         double t1 = now_s();
@@ -1242,7 +1321,7 @@ const char *mark(bool met) { return met ? "met" : "NOT MET"; }
  * Whole run: about 6-9 minutes on 2 cores (budgets in Budget, run_*, and a
  * cut of the warm-up budget past 360 s); --quick: seconds.
  */
-int main(int argc, char **argv)
+int bench_main(int argc, char **argv)
 {
     std::string outdir = "build/bench";
     bool quick = false;
@@ -1287,7 +1366,7 @@ int main(int argc, char **argv)
         b.max_steps = 300;
         b.hard_s = 1.0;
         qscale = 0.2;
-        peak_k = 384;
+        peak_k = 512;
     }
     std::vector<Pair> pairs;
     for (int s : sweep_s) add_pair(pairs, ref_n, s, ref_w);
@@ -1316,9 +1395,9 @@ int main(int argc, char **argv)
            (long)EIGEN_STACK_ALLOCATION_LIMIT, quick ? " (--quick)" : "");
     printf("load average at start: %s (a shared machine: other work shows as noise; ratios within one run "
            "are what to compare)\n", loadavg().c_str());
-    const double peak = measure_peak(peak_k);
-    printf("machine peak, this build (Eigen %d x %d product, one core, best of 3): %.2f GFLOP/s\n", peak_k,
-           peak_k, peak / 1e9);
+    const double peak0 = measure_peak(peak_k);
+    printf("machine peak, this build (Eigen %d x %d product, one core, best of 10): %.2f GFLOP/s at the start "
+           "(measured again at the end; the higher is used)\n", peak_k, peak_k, peak0 / 1e9);
     std::vector<std::string> peak_lines;
     for (const std::string &pb : peak_bins) {
         peak_lines.push_back(run_peak_bin(pb, peak_k));
@@ -1370,6 +1449,27 @@ int main(int argc, char **argv)
         }
     }
     write_csv(outdir + "/core.csv", rows);
+    Interleaved inter[2];
+    {
+        const int ss[2] = {ref_s, 512};
+        for (int i = 0; i < 2; ++i) {
+            if (only_n && (only_n != ref_n || only_s != ss[i])) continue;
+            if (quick && i == 1) continue;
+            Problem p = make_problem(ref_n, ss[i]);
+            inter[i] = run_interleaved(p, ref_w, quick ? 0.5 : 5.0, quick ? 1.0 : 8.0, quick ? 100 : 400);
+            fprintf(stderr, "[%6.1f s] interleaved n=%d sensors=%d W=%u: %d rounds, fkf %.1f us, dense %.1f us, "
+                    "constant-bias dense %.1f us%s\n", now_s() - t_begin, ref_n, ss[i], ref_w, inter[i].rounds,
+                    inter[i].fkf_us, inter[i].dkf_us, inter[i].dkfc_us,
+                    inter[i].note.empty() ? "" : (" (" + inter[i].note + ")").c_str());
+        }
+    }
+    const double peak1 = measure_peak(peak_k);
+    const double peak = std::max(peak0, peak1);
+    printf("machine peak, this build, at the end: %.2f GFLOP/s (start %.2f)\n", peak1 / 1e9, peak0 / 1e9);
+    for (const std::string &pb : peak_bins) {
+        peak_lines.push_back(run_peak_bin(pb, peak_k) + " (at the end)");
+        printf("machine peak, %s\n", peak_lines.back().c_str());
+    }
 
     /* ---- allocations, snooping ---- */
     printf("\n");
@@ -1499,8 +1599,11 @@ int main(int argc, char **argv)
                        "set xlabel 'sensors (one bias each), n = %d, W = %u'\nset ylabel 'step time, us'\n"
                        "set title 'fkfd core: step time against sensors (make bench)'\n"
                        "plot '%s' u 1:2 w lp t 'FKF step', '' u 1:3 w lp t 'dense augmented KF', "
-                       "'' u 1:4 w lp t 'dense KF, constant biases', '' u 1:5 w lp t 'batch LS over W'\n",
-                    png.c_str(), ref_n, ref_w, sdat.c_str());
+                       "'' u 1:4 w lp t 'dense KF, constant biases'%s\n",
+                    png.c_str(), ref_n, ref_w, sdat.c_str(),
+                    /* batch LS over W = 600 fits at no size: no empty curve */
+                    std::any_of(yb.begin(), yb.end(), [](double v) { return std::isfinite(v); })
+                        ? ", '' u 1:5 w lp t 'batch LS over W'" : "");
             fclose(g);
             std::string cmd = "gnuplot '" + gp + "' 2>&1";
             int rc = system(cmd.c_str());
@@ -1526,30 +1629,37 @@ int main(int argc, char **argv)
     printf("\nTARGETS (issue 12; this run, %s):\n", quick ? "--quick: small sizes, short timings" : "full");
     const Row *ref = find_row(rows, ref_n, ref_s, ref_w);
     const Row *r512 = find_row(rows, ref_n, 512, ref_w);
-    auto ratio_target = [&](const Row *r, int sens, double want) {
-        if (!r || !std::isfinite(ratio_dense(*r))) {
+    /* the ratio targets from the interleaved runs (see run_interleaved) */
+    double iq[2] = {NAN, NAN};
+    for (int i = 0; i < 2; ++i) {
+        const int sens = i ? 512 : ref_s;
+        const double want = i ? 30 : 10;
+        const Interleaved &x = inter[i];
+        const Row *r = i ? r512 : ref;
+        if (!x.ran) {
             printf("TARGET dense/fkf >= %.0fx at n=%d sensors=%d W=%u: NOT MET (not measured%s)\n", want, ref_n,
-                   sens, ref_w, r ? (": " + row_note(*r)).c_str() : quick ? " in --quick" : "");
-            return;
+                   sens, ref_w, x.note.empty() ? (quick ? " in --quick" : "") : (": " + x.note).c_str());
+            continue;
         }
-        double q = ratio_dense(*r);
-        printf("TARGET dense/fkf >= %.0fx at n=%d sensors=%d W=%u: %s (%.2fx: fkf %.1f us, dense %.1f us; "
-               "constant-bias dense %.2fx)\n", want, ref_n, sens, ref_w, mark(q >= want), q,
-               r->fk.plain.med_us, r->dk->med_us, ratio_densec(*r));
-    };
-    ratio_target(ref, ref_s, 10);
-    ratio_target(r512, 512, 30);
-    if (ref && r512 && std::isfinite(ratio_dense(*ref)) && std::isfinite(ratio_dense(*r512)))
-        printf("TARGET ratio grows with sensors (512 over 128): %s (%.2fx -> %.2fx)\n",
-               mark(ratio_dense(*r512) > ratio_dense(*ref)), ratio_dense(*ref), ratio_dense(*r512));
+        iq[i] = x.dkf_us / x.fkf_us;
+        printf("TARGET dense/fkf >= %.0fx at n=%d sensors=%d W=%u: %s (%.2fx interleaved over %d rounds: fkf %.1f us, "
+               "dense %.1f us; constant-bias dense %.2fx; in the table: %s)\n", want, ref_n, sens, ref_w,
+               mark(iq[i] >= want), iq[i], x.rounds, x.fkf_us, x.dkf_us, x.dkfc_us / x.fkf_us,
+               r ? num(ratio_dense(*r), "%.2fx").c_str() : "-");
+    }
+    if (std::isfinite(iq[0]) && std::isfinite(iq[1]))
+        printf("TARGET ratio grows with sensors (512 over 128): %s (%.2fx -> %.2fx, interleaved)\n",
+               mark(iq[1] > iq[0]), iq[0], iq[1]);
     else
         printf("TARGET ratio grows with sensors (512 over 128): NOT MET (not measured%s)\n",
                quick ? " in --quick" : "");
     if (ref && ref->fk.ran) {
         double q = ref->fk.snoop.p99_us / ref->fk.snoop.med_us;
         printf("TARGET snooping p99 <= 2x its median at the reference: %s (%.2fx: median %.1f us, p99 %.1f us, "
-               "%.4f %% rows rejected); worst over all configurations %.2fx%s\n",
+               "%.4f %% rows rejected; snooping off: p99 %.2fx its median, the machine's noise); worst over all "
+               "configurations %.2fx%s\n",
                mark(q <= 2.0), q, ref->fk.snoop.med_us, ref->fk.snoop.p99_us, 100.0 * reject_rate(*ref),
+               ref->fk.plain.p99_us / ref->fk.plain.med_us,
                worst_snoop, worst_snoop_row ? fmt(" (n=%d sensors=%d W=%s)", worst_snoop_row->n,
                                                  worst_snoop_row->sensors,
                                                  window_str(*worst_snoop_row).c_str()).c_str() : "");
@@ -1592,4 +1702,39 @@ int main(int argc, char **argv)
     printf("csv: %s/core.csv, %s; total %.0f s; load average at end: %s\n", outdir.c_str(), sdat.c_str(),
            now_s() - t_begin, loadavg().c_str());
     return 0;
+}
+
+/* The benchmark runs on a thread with the stack fkfd's estimator thread
+ * has (src/app/daemon.c: 16 MiB): Eigen's kernels take their buffers on the
+ * stack up to EIGEN_STACK_ALLOCATION_LIMIT each, and at 1024 sensors the
+ * main thread's 8 MiB is not enough (a crash, not a figure). */
+namespace {
+struct MainArgs {
+    int argc;
+    char **argv;
+    int rc;
+};
+void *bench_thread(void *p)
+{
+    MainArgs *a = static_cast<MainArgs *>(p);
+    a->rc = bench_main(a->argc, a->argv);
+    return nullptr;
+}
+} // namespace
+
+int main(int argc, char **argv)
+{
+    MainArgs a{argc, argv, 1};
+    pthread_attr_t attr;
+    pthread_attr_init(&attr);
+    pthread_attr_setstacksize(&attr, size_t(16) << 20);
+    pthread_t th;
+    int e = pthread_create(&th, &attr, bench_thread, &a);
+    pthread_attr_destroy(&attr);
+    if (e != 0) {
+        fprintf(stderr, "core_bench: pthread_create: %s\n", strerror(e));
+        return 1;
+    }
+    pthread_join(th, nullptr);
+    return a.rc;
 }

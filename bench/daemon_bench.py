@@ -149,6 +149,13 @@ def run_netns(args):
     with open(plant, "w") as f:
         f.write(big_plant())
     out["logdir"] = logdir
+    # fkfd's own timing of one block's estimation at this size (--check):
+    # the part of the latency that is the core's step
+    fkfd = fkfdrun.binaries(args.build)[0]
+    chk = subprocess.run([fkfd, "-c", conf, "--check", "--allow-slow"], capture_output=True,
+                         text=True, timeout=120)
+    out["check_step"] = next((l for l in chk.stdout.splitlines() if l.startswith("step:")),
+                             "step: not printed by fkfd --check (exit %d)" % chk.returncode)
     stack = fkfdrun.Stack(logdir, build=args.build)
     lis = None
     bare = None
@@ -235,9 +242,11 @@ def run_netns(args):
 
 # ---- CAN, inside vcan-run ----
 
-# 8 sensors, one CAN id each (0x120..0x127), 1 kHz each: a saturated
-# classic bus at 1 Mbit/s carries ~8000 frames/s, from several senders
-CAN_IDS = [0x120 + i for i in range(8)]
+# 16 sensors, one CAN id each (0x120..0x12F), each sent at 1 kHz, its
+# declared period (a faster one would overflow its block capacity: counted,
+# not estimated): a saturated classic bus at 1 Mbit/s carries ~8000
+# frames/s, from several senders
+CAN_IDS = [0x120 + i for i in range(16)]
 CAN_SENSOR = """{ name = "B%d"; link = "bus0"; can_id = 0x%X; start_bit = 0; length = 16;
     byte_order = "intel"; signed = false; scale = 0.001; period = 0.001; sigma = 100.0;
     measures = { level = 1.0; }; %s }"""
@@ -296,7 +305,7 @@ def run_can(args):
         # cangen's rate inside UML is below the nominal one: the figures
         # use what vcan0 counted
         steps = [(1, 1.0), (8, 1.0)] if args.quick else [(1, 1.0), (2, 1.0), (4, 1.0), (8, 1.0),
-                                                          (8, 0.5)]
+                                                          (12, 1.0), (16, 1.0)]
         for k, gap in steps:
             n = int(1000.0 / gap * secs)
             c0, tx0 = counted(), tx_packets()
@@ -364,7 +373,8 @@ def report(res, quick):
                       x["modbus_ms"]["p50"], x["modbus_ms"]["p99"], x["modbus_ms"]["max"] or 0,
                       x["blocks_seen_on_modbus"], e.get("watch_polls_per_s", 0)),
                   "  estimate received on LCM  p50 %.3f ms  p99 %.3f ms  max %.3f ms" % (
-                      x["lcm_ms"]["p50"], x["lcm_ms"]["p99"], x["lcm_ms"]["max"] or 0)]
+                      x["lcm_ms"]["p50"], x["lcm_ms"]["p99"], x["lcm_ms"]["max"] or 0),
+                  "  of which the estimation, fkfd --check at this size: %s" % e.get("check_step", "-")]
         worst = max(x["modbus_ms"]["p99"], x["lcm_ms"]["p99"])
         targets.append("TARGET end-to-end p99 < 1 ms (Modbus and LCM): %s (Modbus %.3f ms, LCM %.3f ms)"
                        % (mark(worst < 1.0), x["modbus_ms"]["p99"], x["lcm_ms"]["p99"]))
@@ -401,14 +411,16 @@ def report(res, quick):
                 r["senders"], r["frames_per_s"], r["sent"], r["samples"], r["lost"], r["dropped"],
                 r["overflow"], 100 * r["cpu_core_frac"], 100 * (r["cpu_link_thread_frac"] or 0),
                 100 * (r["cpu_per_1000_fps"] or 0)))
-            if r["lost"] == 0 and (best is None or r["frames_per_s"] > best["frames_per_s"]):
+            clean = r["lost"] == 0 and r["dropped"] == 0 and r["overflow"] == 0
+            if clean and (best is None or r["frames_per_s"] > best["frames_per_s"]):
                 best = r
         top = max(r["frames_per_s"] for r in c["rows"])
         if best:
             ok = best["frames_per_s"] >= 7500 and best["cpu_core_frac"] < 0.10
             targets.append("TARGET CAN ~8000 frames/s without loss under 10 %% of a core: %s (highest "
                            "lossless %.0f frames/s at %.1f %% of a core, %.2f %% per 1000 frames/s; "
-                           "the senders reached %.0f frames/s at most)" % (
+                           "the senders reached %.0f frames/s at most; the CPU figures are user-mode "
+                           "Linux's where it ran there)" % (
                                mark(ok), best["frames_per_s"], 100 * best["cpu_core_frac"],
                                100 * best["cpu_per_1000_fps"], top))
         else:

@@ -1,5 +1,5 @@
 /*
- * gemm.cpp - the machine's peak for one instruction set: the best of 3
+ * gemm.cpp - the machine's peak for one instruction set: the best of 10
  * k x k Eigen matrix products on one core, 2k^3 flops each.  Built once per
  * instruction-set level (Makefile: peak_v3 with -march=x86-64-v3, peak_v4
  * with -march=x86-64-v4, PEAK_NAME naming it); core_bench runs each and
@@ -34,7 +34,7 @@ double peak(int k)
 {
     Eigen::MatrixXd A = Eigen::MatrixXd::Random(k, k), B = Eigen::MatrixXd::Random(k, k), C(k, k);
     double best = 1e9;
-    for (int rep = 0; rep < 3; ++rep) {
+    for (int rep = 0; rep < 10; ++rep) {
         double t0 = now_s();
         C.noalias() = A * B;
         double t1 = now_s();
