@@ -335,7 +335,8 @@ def run_can(args):
             rate = sent / dt
             cpu = (k1 - k0) / hz / dt
             out["rows"].append({
-                "senders": k, "gap_ms": gap, "overflow": c1[3] - c0[3], "sent": sent, "seconds": dt, "frames_per_s": rate,
+                "senders": k, "gap_ms": gap, "overflow": c1[3] - c0[3], "sent": sent,
+                "seconds": dt, "frames_per_s": rate,
                 "samples": got, "dropped": c1[1] - c0[1], "bad_data": c1[2] - c0[2],
                 "lost": sent - got, "cpu_core_frac": cpu,
                 "cpu_link_thread_frac": (kl1 - kl0) / hz / dt if tid else None,
@@ -398,10 +399,11 @@ def report(res, quick):
                        % res["netns_error"])
     c = res.get("can")
     if c:
+        in_uml = "user-mode" in c.get("way", "") or "uml" in c.get("way", "")
         lines += ["", "CAN ingest on vcan0 (kernel %s%s; fkfd's CPU time from /proc: all its threads, "
                   "and the link's thread):" % (c.get("kernel", "?"),
                                                ", user-mode Linux: every system call is a trip "
-                                               "through ptrace" if "user-mode" in c.get("way", "") or "uml" in c.get("way", "") else ""),
+                                               "through ptrace" if in_uml else ""),
                   "  %7s %10s %8s %8s %6s %7s %8s %9s %9s %11s" % (
                       "senders", "frames/s", "sent", "samples", "lost", "dropped", "overflow",
                       "cpu/core", "link thr", "cpu/1000fps")]
