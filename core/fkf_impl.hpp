@@ -202,6 +202,10 @@ void tri_update(double *T, uint32_t m, double *G, size_t ldg, uint32_t rows, boo
                 double *work);
 double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy);
 
+/* fkf_inverse.cpp: S = (L L')^-1 from a lower triangular L (m x m, in
+ * Lp, which it destroys) into Sp, full and symmetric. */
+void spd_inverse_lower(double *Lp, uint32_t m, double *Sp);
+
 /* fkf_walk.cpp */
 uint32_t walk_noise(fkf_filter *f, double scale);
 int walk_collapse(fkf_filter *f, uint32_t walking, bool states);

@@ -233,10 +233,9 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
             return FKF_ENOTPD;
     cn = Tt.col(m);
     R.solveInPlace(cn);
-    Sn.setIdentity();
-    R.solveInPlace(Sn); /* Sn = R^-1, upper triangular */
-    info.noalias() = Sn.triangularView<Upper>() * Sn.transpose();
-    Sn = info;
+    /* S = R^-1 R^-T = (L L')^-1 with L = R' */
+    info.triangularView<Lower>() = Tt.leftCols(m).transpose();
+    spd_inverse_lower(f->info, m, f->Sn);
     return FKF_OK;
 }
 
@@ -333,9 +332,29 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
     if (p > n) {
         const auto Gr = M.block(n, n, p - n, m);
         const auto yr = M.col(n + m).segment(n, p - n);
-        Nt.selfadjointView<Lower>().rankUpdate(Gr.transpose());
         bt.noalias() = Gr.transpose() * yr;
         f->blk_yy = yr.squaredNorm();
+        /* N~ = G~'G~ = G'G - T'T (Q orthogonal: G'G = [T; G~]'[T; G~]),
+         * T = Rx D the top rows: the measurement rows' sparse F'WF, plus
+         * the forecast rows' rank n, minus rank n, instead of a product
+         * over all p - n dense reduced rows. */
+        const size_t Tm = f->max_terms;
+        for (uint32_t q = 0; q < r; q++) {
+            const uint32_t i = f->used[q];
+            const double w = 1.0 / (f->rows[i].sigma_used * f->rows[i].sigma_used);
+            for (uint32_t t = 0; t < f->rows[i].n_terms; t++) {
+                const uint32_t ct = f->term_col[i * Tm + t];
+                const double at = f->term_coef[i * Tm + t] * w;
+                for (uint32_t u = 0; u < f->rows[i].n_terms; u++) {
+                    const uint32_t cu = f->term_col[i * Tm + u];
+                    if (ct >= cu)
+                        Nt(ct, cu) += at * f->term_coef[i * Tm + u];
+                }
+            }
+        }
+        if (f->dynamics == FKF_DYNAMIC)
+            Nt.selfadjointView<Lower>().rankUpdate(MatMap(f->Gf, n, m).transpose());
+        Nt.selfadjointView<Lower>().rankUpdate(M.block(0, n, n, m).transpose(), -1.0);
     }
     f->blk_rows = r;
 }
@@ -359,8 +378,7 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
             return FKF_ENOTPD;
         cn = rhs;
         llt.solveInPlace(cn);
-        Sn.setIdentity();
-        llt.solveInPlace(Sn);
+        spd_inverse_lower(f->info, m, f->Sn); /* info is work space from here */
     } else {
         double nis;
         int err = solve_sqrt(f, M, p, &nis);
@@ -369,9 +387,6 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
         if (f->step_walk)
             yy_total = f->forgetting * f->chi2_base + nis;
     }
-    for (uint32_t j = 0; j < m; j++)
-        for (uint32_t i = j + 1; i < m; i++)
-            Sn(i, j) = Sn(j, i) = 0.5 * (Sn(i, j) + Sn(j, i));
     out.dof_window = rows_total;
     if (f->step_walk) {
         /* the running minimum of the objective: a collapse moves no
