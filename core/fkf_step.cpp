@@ -274,11 +274,21 @@ static void assemble_block(fkf_filter *f, const fkf_row *rows, uint32_t r, MatMa
  * (Helmert-Wolf blocking as an orthogonal factorisation instead of normal
  * equations): the top n rows become [Rx | Rx D | Rx x], the p - n rows
  * below the reduced calibration rows [G~ | y~].  The reflections stay in
- * M's lower part and f->tau, for the residuals. */
-static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
+ * M's lower part and f->tau, for the residuals.
+ *
+ * full: the reduced rows G~ are formed (the forgetting factor's QR update
+ * consumes them).  Otherwise (a moving window, whose information needs
+ * only T = Rx D and G~'y~: block_information) the reflections are
+ * applied to the state columns and to Y only, and the top rows of G by
+ * their compact WY form, Q = I - V Tw V' (Tw upper triangular, LAPACK's
+ * larft): Q'G's top rows = G_top - V_top Tw' (V'G), where V'G takes the
+ * measurement rows' few terms and the n forecast rows, instead of
+ * filling the p x m block by n rank-one updates.  M's rows below n keep
+ * the unreduced G then. */
+static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t r, uint32_t p, bool full)
 {
-    const uint32_t n = f->n;
-    const uint32_t cols = n + f->m + 1;
+    const uint32_t n = f->n, m = f->m;
+    const uint32_t cols = n + m + 1;
     double rmax = 0;
     for (uint32_t k = 0; k < n; k++) {
         const uint32_t rem = p - k;
@@ -286,9 +296,16 @@ static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
         M.col(k).segment(k, rem).makeHouseholderInPlace(tau, beta);
         M(k, k) = beta;
         f->tau[k] = tau;
-        if (rem > 1 || tau != 0)
-            M.block(k, k + 1, rem, cols - k - 1)
-                .applyHouseholderOnTheLeft(M.col(k).segment(k + 1, rem - 1), tau, f->work);
+        if (rem > 1 || tau != 0) {
+            const auto ess = M.col(k).segment(k + 1, rem - 1);
+            if (full) {
+                M.block(k, k + 1, rem, cols - k - 1).applyHouseholderOnTheLeft(ess, tau, f->work);
+            } else {
+                if (k + 1 < n)
+                    M.block(k, k + 1, rem, n - k - 1).applyHouseholderOnTheLeft(ess, tau, f->work);
+                M.block(k, n + m, rem, 1).applyHouseholderOnTheLeft(ess, tau, f->work);
+            }
+        }
         rmax = std::fmax(rmax, std::fabs(beta));
     }
     /* Static model: H must determine the block's states.  (A dynamic
@@ -297,6 +314,51 @@ static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
         for (uint32_t k = 0; k < n; k++)
             if (!(std::fabs(M(k, k)) > 1e-10 * rmax))
                 return FKF_ESINGULAR;
+    if (full)
+        return FKF_OK;
+
+    /* V (p x n): column k is 0 above row k, 1 at row k, M's column k
+     * below.  Wv = V'G from the original G (the rows' terms, the forecast
+     * rows' f->Gf): M's top rows are overwritten below. */
+    const size_t T = f->max_terms;
+    const auto V = [&M](uint32_t q, uint32_t k) { return q < k ? 0.0 : q == k ? 1.0 : M(q, k); };
+    MatMap Wv(f->U, n, m), Z(f->DSn, n, m), Tw(f->Pm, n, n);
+    Wv.setZero();
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        const double inv = 1.0 / f->rows[i].sigma_used;
+        for (uint32_t t = 0; t < f->rows[i].n_terms; t++) {
+            const uint32_t c = f->term_col[i * T + t];
+            const double g = f->term_coef[i * T + t] * inv;
+            for (uint32_t k = 0; k <= q && k < n; k++)
+                Wv(k, c) += V(q, k) * g;
+        }
+    }
+    if (f->dynamics == FKF_DYNAMIC) {
+        MatMap Vf(f->Rinv, n, n); /* V's forecast rows r..p-1 (scratch) */
+        for (uint32_t k = 0; k < n; k++)
+            for (uint32_t q = 0; q < n; q++)
+                Vf(q, k) = V(r + q, k);
+        Wv.noalias() += Vf.transpose() * MatMap(f->Gf, n, m);
+    }
+    /* Tw: Tw(k, k) = tau_k, Tw(0:k, k) = -tau_k Tw(0:k, 0:k) V(:, 0:k)' v_k */
+    VecMap tmp(f->a, n);
+    Tw.setZero();
+    for (uint32_t k = 0; k < n; k++) {
+        for (uint32_t i = 0; i < k; i++) {
+            double d = V(k, i);
+            for (uint32_t q = k + 1; q < p; q++)
+                d += M(q, i) * M(q, k);
+            tmp[i] = d;
+        }
+        if (k) {
+            Tw.col(k).head(k).noalias() = Tw.topLeftCorner(k, k).triangularView<Upper>() * tmp.head(k);
+            Tw.col(k).head(k) *= -f->tau[k];
+        }
+        Tw(k, k) = f->tau[k];
+    }
+    Z.noalias() = Tw.triangularView<Upper>().transpose() * Wv;
+    M.block(0, n, n, m).noalias() -= M.topLeftCorner(n, n).triangularView<Eigen::UnitLower>() * Z;
     return FKF_OK;
 }
 
@@ -321,7 +383,7 @@ static void bias_free_solution(fkf_filter *f, const MatMap &M)
 /* The block's calibration information from its reduced rows,
  * N~ = G~'G~, b~ = G~'y~ and y~'y~: the contribution window_info adds to
  * the window (or to the forgotten past) and window_commit stores. */
-static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32_t p)
+static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32_t p, bool full)
 {
     const uint32_t n = f->n, m = f->m;
     MatMap Nt(f->Nt, m, m);
@@ -330,15 +392,33 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
     bt.setZero();
     f->blk_yy = 0;
     if (p > n) {
-        const auto Gr = M.block(n, n, p - n, m);
+        const size_t Tm = f->max_terms;
         const auto yr = M.col(n + m).segment(n, p - n);
-        bt.noalias() = Gr.transpose() * yr;
         f->blk_yy = yr.squaredNorm();
+        if (full) {
+            bt.noalias() = M.block(n, n, p - n, m).transpose() * yr;
+        } else {
+            /* G~'y~ = G' Q [0; y~]: y~ rotated back, against the original
+             * G (the rows' terms and the forecast rows) */
+            VecMap e(f->e, p);
+            e.head(n).setZero();
+            e.tail(p - n) = yr;
+            for (uint32_t k = n; k-- > 0;)
+                e.segment(k, p - k).applyHouseholderOnTheLeft(M.col(k).segment(k + 1, p - k - 1),
+                                                              f->tau[k], f->work);
+            for (uint32_t q = 0; q < r; q++) {
+                const uint32_t i = f->used[q];
+                const double ei = e[q] / f->rows[i].sigma_used;
+                for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+                    bt[f->term_col[i * Tm + t]] += f->term_coef[i * Tm + t] * ei;
+            }
+            if (f->dynamics == FKF_DYNAMIC)
+                bt.noalias() += MatMap(f->Gf, n, m).transpose() * e.segment(r, n);
+        }
         /* N~ = G~'G~ = G'G - T'T (Q orthogonal: G'G = [T; G~]'[T; G~]),
          * T = Rx D the top rows: the measurement rows' sparse F'WF, plus
          * the forecast rows' rank n, minus rank n, instead of a product
          * over all p - n dense reduced rows. */
-        const size_t Tm = f->max_terms;
         for (uint32_t q = 0; q < r; q++) {
             const uint32_t i = f->used[q];
             const double w = 1.0 / (f->rows[i].sigma_used * f->rows[i].sigma_used);
@@ -520,12 +600,13 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
         return FKF_ESINGULAR;
 
     MatMap M(f->M, p, n + f->m + 1);
+    const bool full = f->window == 0; /* the QR update needs G~ */
     assemble_block(f, rows, r, M);
-    int err = reduce_state_columns(f, M, p);
+    int err = reduce_state_columns(f, M, r, p, full);
     if (err)
         return err;
     bias_free_solution(f, M);
-    block_information(f, M, r, p);
+    block_information(f, M, r, p, full);
     err = solve_calibration(f, M, p, out);
     if (err)
         return err;
