@@ -1,0 +1,67 @@
+"""The structured step at a size where its blocked kernels run over several
+blocks (core/fkf_inverse.cpp: blocks of 32 columns; m = 83 is two full
+blocks and a partial one), with missing rows, blocks with fewer rows than
+states and shared columns: the moving window (state reflections on the
+state columns only, top rows by the compact WY form, N~ = F'WF + Gf'Gf -
+T'T) and the forgetting factor (full reduction, QR update) both equal the
+brute-force window recomputation and the augmented Kalman filter."""
+
+import numpy as np
+import pytest
+
+import fkfref as fr
+
+TOL = 1e-9
+
+
+def make_problem(seed, T=24, n=5, **opt):
+    rng = np.random.default_rng(seed)
+    sensors = [fr.sensor(sigma=rng.uniform(0.05, 0.5))]      # a reference
+    m = 83
+    for j in range(40):                                      # bias + drift
+        sensors.append(fr.sensor(bias=2 * j, drift=2 * j + 1,
+                                 sigma=rng.uniform(0.05, 0.5)))
+    for j in range(3):                                       # bias only
+        sensors.append(fr.sensor(bias=80 + j, sigma=rng.uniform(0.05, 0.5)))
+    sensors.append(fr.sensor(bias=82, sigma=0.2))            # shares ...
+    sensors[-1]["h"] = rng.standard_normal(n)
+    sensors.append(fr.sensor(bias=82, sigma=0.3))            # ... column 82
+    for s in sensors[1:40:3]:
+        s["h"] = np.eye(n)[rng.integers(n)]                  # one state each
+    A = np.eye(n) + 0.15 * rng.standard_normal((n, n))
+    mod = fr.model(n, m, len(sensors), max_rows=len(sensors), max_terms=2,
+                   A=A, x0=rng.standard_normal(n),
+                   Q=fr.random_spd(rng, n, 0.01), P0=fr.random_spd(rng, n, 1.0),
+                   c0=0.3 * rng.standard_normal(m),
+                   c_sigma=rng.uniform(0.5, 2.0, m), snoop_threshold=0.0, **opt)
+    blocks, _, _ = fr.simulate(rng, mod, sensors, T, dt=0.1, t_ref=1.2,
+                               p_missing=0.25, empty=(6,))
+    blocks[9] = blocks[9][:3]          # fewer rows than states
+    return mod, blocks
+
+
+@pytest.mark.parametrize("case", [
+    dict(seed=61, window=1000),
+    dict(seed=62, window=5),
+    dict(seed=63, window=0, forgetting=1.0),
+    dict(seed=64, window=0, forgetting=0.8),
+], ids=lambda c: "w%d_l%s" % (c["window"], c.get("forgetting", 1)))
+def test_large_window_and_forgetting(fkf_run, case):
+    case = dict(case)
+    mod, blocks = make_problem(case.pop("seed"), **case)
+    out = fkf_run([(mod, blocks)], "large")[0]["blocks"]
+    bf = fr.bias_free(mod, blocks)
+    cal = fr.calibration(mod, bf, window=case["window"], forgetting=case.get("forgetting", 1.0))
+    for t, b in enumerate(out):
+        assert b["rc"] == fr.OK, "block %d rc %d" % (t, b["rc"])
+        ref = fr.outputs(bf[t], cal[t])
+        for key in ("c", "cov_c", "s", "cov_s", "cov_sc"):
+            fr.assert_close(b[key], ref[key], TOL, "block %d %s" % (t, key))
+        for key in ("x", "C", "D"):
+            fr.assert_close(b[key], bf[t][key], TOL, "block %d %s" % (t, key))
+        fr.assert_close(b["c_sd"], np.sqrt(np.diag(ref["cov_c"])), TOL, "block %d c_sd" % t)
+    if case["window"] >= len(blocks) or case.get("forgetting") == 1.0:
+        kf = fr.augmented_kf(mod, blocks)
+        for t, (b, ref) in enumerate(zip(out, kf)):
+            for key in ("s", "cov_s", "c", "cov_c", "cov_sc"):
+                fr.assert_close(b[key], ref[key], TOL, "block %d %s (augmented KF)" % (t, key))
