@@ -149,6 +149,8 @@ struct fkf_filter {
     bool step_walk;              /* this step runs on the whole information */
     bool step_collapsed;         /* ... and Gp holds its collapsed prior */
     double chi2_base;            /* chi2_window before this block */
+    bool step_downdated;         /* snooping: Sn already holds S without the
+                                    rejected row (fkf_step.cpp) */
 };
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC

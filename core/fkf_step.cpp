@@ -451,7 +451,10 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
-    if (f->window) {
+    if (f->window && f->step_downdated) {
+        /* Sn is already the inverse of this info (snoop_downdate) */
+        cn.noalias() = Sn * rhs;
+    } else if (f->window) {
         Eigen::Ref<Eigen::MatrixXd> iref(info);
         Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(iref);
         if (llt.info() != Eigen::Success)
@@ -779,6 +782,48 @@ static uint32_t collect_used(fkf_filter *f, uint32_t n_rows)
     return r;
 }
 
+/* Moving window: the information without row i is the one with it minus
+ * v v' / R_jj (the Schur complement of a rank-one downdate of the block's
+ * joint information [X G]'[X G]: v = g_i - D' x_i the row's (RG), R_jj =
+ * 1 - x_i' C x_i), so S without it follows by Sherman-Morrison,
+ * S + (S v)(S v)' / qvv with qvv = R_jj - v' S v the row's redundancy
+ * number: O(n m + m^2) instead of a Cholesky factor and an inverse.  Only
+ * where that is well conditioned (qvv >= SNOOP_DOWNDATE_MIN: at most a
+ * tenfold growth of S's rounding); otherwise, and with forgetting (whose
+ * factor must take the block's rows), the block is solved afresh.
+ * Uses the solution of the block with the row (scratch). */
+static const double SNOOP_DOWNDATE_MIN = 0.1;
+
+static bool snoop_downdate(fkf_filter *f, const fkf_row &row, uint32_t i)
+{
+    const uint32_t n = f->n, m = f->m;
+    const size_t T = f->max_terms;
+    if (!f->window)
+        return false;
+    const double sig = f->rows[i].sigma_used;
+    const CVecMap h(row.h, n);
+    const MatMap Rinv(f->Rinv, n, n), Dn(f->Dn, n, m);
+    MatMap Sn(f->Sn, m, m);
+    VecMap a(f->a, n), v(f->cn, m), Sv(f->rhs, m);
+    a.noalias() = Rinv.transpose() * h;
+    const double Rjj = 1.0 - a.squaredNorm() / (sig * sig);
+    v.noalias() = Dn.transpose() * h;
+    v /= -sig;
+    for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+        v[f->term_col[i * T + t]] += f->term_coef[i * T + t] / sig;
+    Sv.noalias() = Sn * v;
+    const double qvv = Rjj - v.dot(Sv);
+    if (!(qvv >= SNOOP_DOWNDATE_MIN))
+        return false;
+    const double w = 1.0 / qvv;
+    for (uint32_t j = 0; j < m; j++) {
+        const double sj = Sv[j] * w;
+        for (uint32_t k = 0; k < m; k++)
+            Sn(k, j) += Sv[k] * sj;
+    }
+    return true;
+}
+
 /* Data snooping on the solved block in br: reject the used row with the
  * largest |w| over the threshold and solve again, at most snoop_max_iter
  * times.  A row without which the block is not determined is kept (the
@@ -794,9 +839,11 @@ static int snoop(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, BlockResul
             break;
         const uint32_t i = f->used[q];
         const double w = f->row_tmp[i].w;
+        f->step_downdated = snoop_downdate(f, rows[i], i);
         f->rows[i].reason = FKF_ROW_OUTLIER;
         r = collect_used(f, n_rows);
         int err = solve_block(f, rows, r, br);
+        f->step_downdated = false;
         if (err == FKF_ESINGULAR) {
             /* without the row the block is not determined: keep it */
             f->rows[i].reason = FKF_ROW_USED;
@@ -839,6 +886,7 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 
     /* random-walk terms and reopens: collapse their noise into x, C, D
      * and this block's prior for c (fkf_walk.cpp) */
+    f->step_downdated = false;
     f->step_walk = f->head->walked != 0;
     f->step_collapsed = false;
     const uint32_t walking = walk_noise(f, 1.0);

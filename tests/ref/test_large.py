@@ -65,3 +65,35 @@ def test_large_window_and_forgetting(fkf_run, case):
         for t, (b, ref) in enumerate(zip(out, kf)):
             for key in ("s", "cov_s", "c", "cov_c", "cov_sc"):
                 fr.assert_close(b[key], ref[key], TOL, "block %d %s (augmented KF)" % (t, key))
+
+
+@pytest.mark.parametrize("W", [1000, 5])
+def test_large_snooping_as_if_absent(fkf_run, W):
+    """Moving window with snooping: gross errors (two in one block, so the
+    downdates chain; one on a sensor with a unique h and its own bias,
+    whose low redundancy takes the fresh solve) are rejected, and every
+    block's c, Cov(c), s, Cov(s), Cov(s, c) equal the brute-force window
+    over the blocks without the rows snooping rejected."""
+    mod, blocks = make_problem(65 + W, window=W)
+    mod["snoop_threshold"] = 3.29
+    mod["snoop_max_iter"] = 5
+    planted = []
+    for t, picks in ((10, (2, 5)), (15, (7,)), (18, (-1,)), (21, (-4, 0))):
+        for i in picks:
+            i = i % len(blocks[t])
+            blocks[t][i] = dict(blocks[t][i], value=blocks[t][i]["value"] + 60 * blocks[t][i]["sigma"])
+            planted.append((t, i))
+    out = fkf_run([(mod, blocks)], "large_snoop")[0]["blocks"]
+    reason = fr.ROW_COL["reason"]
+    kept = []
+    for t, b in enumerate(out):
+        assert b["rc"] == fr.OK, "block %d rc %d" % (t, b["rc"])
+        kept.append([r for i, r in enumerate(blocks[t]) if b["rows"][i, reason] != fr.ROW_OUTLIER])
+    for t, i in planted:
+        assert out[t]["rows"][i, reason] == fr.ROW_OUTLIER, "planted outlier %d of block %d kept" % (i, t)
+    bf = fr.bias_free(mod, kept)
+    cal = fr.calibration(mod, bf, window=W)
+    for t, b in enumerate(out):
+        ref = fr.outputs(bf[t], cal[t])
+        for key in ("c", "cov_c", "s", "cov_s", "cov_sc"):
+            fr.assert_close(b[key], ref[key], TOL, "block %d %s" % (t, key))
