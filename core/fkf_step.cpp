@@ -5,11 +5,19 @@
  * whitened measurement rows and forecast rows into [X | G | Y], reduce it
  * with Householder reflections on the n state columns (the orthogonal
  * factorisation of Helmert-Wolf blocking), read off x, C, D from the top
- * rows and the block's calibration information N = G~'G~, b = G~'y~ from
- * the reduced rows, add it to the window and solve for c with a Cholesky
- * factor of the information (square-root information).  Then residuals,
- * redundancy numbers and Baarda's w; the largest outlier is removed and
- * the block solved again, a bounded number of times.
+ * rows and the block's calibration information N = G~'G~, b = G~'y~, add
+ * it to the window and solve for c with a Cholesky factor of the
+ * information (square-root information with forgetting).  Then
+ * residuals, redundancy numbers and Baarda's w; the largest outlier is
+ * removed and the block solved again, a bounded number of times.
+ *
+ * The structure that keeps this O(n m^2 + m^3 / 1.5) rather than
+ * O(r m^2 + 2 m^3): F is a few terms per row, R is diagonal, so
+ * N = F'WF + Gf'Gf - T'T (sparse plus rank n minus rank n, T = Rx D);
+ * with a moving window the p x m reduced block G~ is never formed (the
+ * top rows by the reflections' compact WY form, b by G' Q [0; y~]); S
+ * from the factor by a blocked triangular inverse (fkf_inverse.cpp); a
+ * rejected row leaves a window's S by Sherman-Morrison.
  *
  * Everything is computed into scratch first and copied into the
  * persistent state only at the end, so a step that fails changes nothing.
