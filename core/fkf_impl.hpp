@@ -149,6 +149,8 @@ struct fkf_filter {
     bool step_walk;              /* this step runs on the whole information */
     bool step_collapsed;         /* ... and Gp holds its collapsed prior */
     double chi2_base;            /* chi2_window before this block */
+    bool step_downdated;         /* snooping: Sn already holds S without the
+                                    rejected row (fkf_step.cpp) */
 };
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC
@@ -201,6 +203,10 @@ void window_commit(fkf_filter *f);
 void tri_update(double *T, uint32_t m, double *G, size_t ldg, uint32_t rows, bool staircase,
                 double *work);
 double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy);
+
+/* fkf_inverse.cpp: S = (L L')^-1 from a lower triangular L (m x m, in
+ * Lp, which it destroys) into Sp, full and symmetric. */
+void spd_inverse_lower(double *Lp, uint32_t m, double *Sp);
 
 /* fkf_walk.cpp */
 uint32_t walk_noise(fkf_filter *f, double scale);

@@ -5,11 +5,19 @@
  * whitened measurement rows and forecast rows into [X | G | Y], reduce it
  * with Householder reflections on the n state columns (the orthogonal
  * factorisation of Helmert-Wolf blocking), read off x, C, D from the top
- * rows and the block's calibration information N = G~'G~, b = G~'y~ from
- * the reduced rows, add it to the window and solve for c with a Cholesky
- * factor of the information (square-root information).  Then residuals,
- * redundancy numbers and Baarda's w; the largest outlier is removed and
- * the block solved again, a bounded number of times.
+ * rows and the block's calibration information N = G~'G~, b = G~'y~, add
+ * it to the window and solve for c with a Cholesky factor of the
+ * information (square-root information with forgetting).  Then
+ * residuals, redundancy numbers and Baarda's w; the largest outlier is
+ * removed and the block solved again, a bounded number of times.
+ *
+ * The structure that keeps this O(n m^2 + m^3 / 1.5) rather than
+ * O(r m^2 + 2 m^3): F is a few terms per row, R is diagonal, so
+ * N = F'WF + Gf'Gf - T'T (sparse plus rank n minus rank n, T = Rx D);
+ * with a moving window the p x m reduced block G~ is never formed (the
+ * top rows by the reflections' compact WY form, b by G' Q [0; y~]); S
+ * from the factor by a blocked triangular inverse (fkf_inverse.cpp); a
+ * rejected row leaves a window's S by Sherman-Morrison.
  *
  * Everything is computed into scratch first and copied into the
  * persistent state only at the end, so a step that fails changes nothing.
@@ -233,10 +241,9 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
             return FKF_ENOTPD;
     cn = Tt.col(m);
     R.solveInPlace(cn);
-    Sn.setIdentity();
-    R.solveInPlace(Sn); /* Sn = R^-1, upper triangular */
-    info.noalias() = Sn.triangularView<Upper>() * Sn.transpose();
-    Sn = info;
+    /* S = R^-1 R^-T = (L L')^-1 with L = R' */
+    info.triangularView<Lower>() = Tt.leftCols(m).transpose();
+    spd_inverse_lower(f->info, m, f->Sn);
     return FKF_OK;
 }
 
@@ -275,11 +282,21 @@ static void assemble_block(fkf_filter *f, const fkf_row *rows, uint32_t r, MatMa
  * (Helmert-Wolf blocking as an orthogonal factorisation instead of normal
  * equations): the top n rows become [Rx | Rx D | Rx x], the p - n rows
  * below the reduced calibration rows [G~ | y~].  The reflections stay in
- * M's lower part and f->tau, for the residuals. */
-static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
+ * M's lower part and f->tau, for the residuals.
+ *
+ * full: the reduced rows G~ are formed (the forgetting factor's QR update
+ * consumes them).  Otherwise (a moving window, whose information needs
+ * only T = Rx D and G~'y~: block_information) the reflections are
+ * applied to the state columns and to Y only, and the top rows of G by
+ * their compact WY form, Q = I - V Tw V' (Tw upper triangular, LAPACK's
+ * larft): Q'G's top rows = G_top - V_top Tw' (V'G), where V'G takes the
+ * measurement rows' few terms and the n forecast rows, instead of
+ * filling the p x m block by n rank-one updates.  M's rows below n keep
+ * the unreduced G then. */
+static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t r, uint32_t p, bool full)
 {
-    const uint32_t n = f->n;
-    const uint32_t cols = n + f->m + 1;
+    const uint32_t n = f->n, m = f->m;
+    const uint32_t cols = n + m + 1;
     double rmax = 0;
     for (uint32_t k = 0; k < n; k++) {
         const uint32_t rem = p - k;
@@ -287,9 +304,16 @@ static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
         M.col(k).segment(k, rem).makeHouseholderInPlace(tau, beta);
         M(k, k) = beta;
         f->tau[k] = tau;
-        if (rem > 1 || tau != 0)
-            M.block(k, k + 1, rem, cols - k - 1)
-                .applyHouseholderOnTheLeft(M.col(k).segment(k + 1, rem - 1), tau, f->work);
+        if (rem > 1 || tau != 0) {
+            const auto ess = M.col(k).segment(k + 1, rem - 1);
+            if (full) {
+                M.block(k, k + 1, rem, cols - k - 1).applyHouseholderOnTheLeft(ess, tau, f->work);
+            } else {
+                if (k + 1 < n)
+                    M.block(k, k + 1, rem, n - k - 1).applyHouseholderOnTheLeft(ess, tau, f->work);
+                M.block(k, n + m, rem, 1).applyHouseholderOnTheLeft(ess, tau, f->work);
+            }
+        }
         rmax = std::fmax(rmax, std::fabs(beta));
     }
     /* Static model: H must determine the block's states.  (A dynamic
@@ -298,6 +322,51 @@ static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t p)
         for (uint32_t k = 0; k < n; k++)
             if (!(std::fabs(M(k, k)) > 1e-10 * rmax))
                 return FKF_ESINGULAR;
+    if (full)
+        return FKF_OK;
+
+    /* V (p x n): column k is 0 above row k, 1 at row k, M's column k
+     * below.  Wv = V'G from the original G (the rows' terms, the forecast
+     * rows' f->Gf): M's top rows are overwritten below. */
+    const size_t T = f->max_terms;
+    const auto V = [&M](uint32_t q, uint32_t k) { return q < k ? 0.0 : q == k ? 1.0 : M(q, k); };
+    MatMap Wv(f->U, n, m), Z(f->DSn, n, m), Tw(f->Pm, n, n);
+    Wv.setZero();
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        const double inv = 1.0 / f->rows[i].sigma_used;
+        for (uint32_t t = 0; t < f->rows[i].n_terms; t++) {
+            const uint32_t c = f->term_col[i * T + t];
+            const double g = f->term_coef[i * T + t] * inv;
+            for (uint32_t k = 0; k <= q && k < n; k++)
+                Wv(k, c) += V(q, k) * g;
+        }
+    }
+    if (f->dynamics == FKF_DYNAMIC) {
+        MatMap Vf(f->Rinv, n, n); /* V's forecast rows r..p-1 (scratch) */
+        for (uint32_t k = 0; k < n; k++)
+            for (uint32_t q = 0; q < n; q++)
+                Vf(q, k) = V(r + q, k);
+        Wv.noalias() += Vf.transpose() * MatMap(f->Gf, n, m);
+    }
+    /* Tw: Tw(k, k) = tau_k, Tw(0:k, k) = -tau_k Tw(0:k, 0:k) V(:, 0:k)' v_k */
+    VecMap tmp(f->a, n);
+    Tw.setZero();
+    for (uint32_t k = 0; k < n; k++) {
+        for (uint32_t i = 0; i < k; i++) {
+            double d = V(k, i);
+            for (uint32_t q = k + 1; q < p; q++)
+                d += M(q, i) * M(q, k);
+            tmp[i] = d;
+        }
+        if (k) {
+            Tw.col(k).head(k).noalias() = Tw.topLeftCorner(k, k).triangularView<Upper>() * tmp.head(k);
+            Tw.col(k).head(k) *= -f->tau[k];
+        }
+        Tw(k, k) = f->tau[k];
+    }
+    Z.noalias() = Tw.triangularView<Upper>().transpose() * Wv;
+    M.block(0, n, n, m).noalias() -= M.topLeftCorner(n, n).triangularView<Eigen::UnitLower>() * Z;
     return FKF_OK;
 }
 
@@ -322,7 +391,7 @@ static void bias_free_solution(fkf_filter *f, const MatMap &M)
 /* The block's calibration information from its reduced rows,
  * N~ = G~'G~, b~ = G~'y~ and y~'y~: the contribution window_info adds to
  * the window (or to the forgotten past) and window_commit stores. */
-static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32_t p)
+static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32_t p, bool full)
 {
     const uint32_t n = f->n, m = f->m;
     MatMap Nt(f->Nt, m, m);
@@ -331,11 +400,49 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
     bt.setZero();
     f->blk_yy = 0;
     if (p > n) {
-        const auto Gr = M.block(n, n, p - n, m);
+        const size_t Tm = f->max_terms;
         const auto yr = M.col(n + m).segment(n, p - n);
-        Nt.selfadjointView<Lower>().rankUpdate(Gr.transpose());
-        bt.noalias() = Gr.transpose() * yr;
         f->blk_yy = yr.squaredNorm();
+        if (full) {
+            bt.noalias() = M.block(n, n, p - n, m).transpose() * yr;
+        } else {
+            /* G~'y~ = G' Q [0; y~]: y~ rotated back, against the original
+             * G (the rows' terms and the forecast rows) */
+            VecMap e(f->e, p);
+            e.head(n).setZero();
+            e.tail(p - n) = yr;
+            for (uint32_t k = n; k-- > 0;)
+                e.segment(k, p - k).applyHouseholderOnTheLeft(M.col(k).segment(k + 1, p - k - 1),
+                                                              f->tau[k], f->work);
+            for (uint32_t q = 0; q < r; q++) {
+                const uint32_t i = f->used[q];
+                const double ei = e[q] / f->rows[i].sigma_used;
+                for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+                    bt[f->term_col[i * Tm + t]] += f->term_coef[i * Tm + t] * ei;
+            }
+            if (f->dynamics == FKF_DYNAMIC)
+                bt.noalias() += MatMap(f->Gf, n, m).transpose() * e.segment(r, n);
+        }
+        /* N~ = G~'G~ = G'G - T'T (Q orthogonal: G'G = [T; G~]'[T; G~]),
+         * T = Rx D the top rows: the measurement rows' sparse F'WF, plus
+         * the forecast rows' rank n, minus rank n, instead of a product
+         * over all p - n dense reduced rows. */
+        for (uint32_t q = 0; q < r; q++) {
+            const uint32_t i = f->used[q];
+            const double w = 1.0 / (f->rows[i].sigma_used * f->rows[i].sigma_used);
+            for (uint32_t t = 0; t < f->rows[i].n_terms; t++) {
+                const uint32_t ct = f->term_col[i * Tm + t];
+                const double at = f->term_coef[i * Tm + t] * w;
+                for (uint32_t u = 0; u < f->rows[i].n_terms; u++) {
+                    const uint32_t cu = f->term_col[i * Tm + u];
+                    if (ct >= cu)
+                        Nt(ct, cu) += at * f->term_coef[i * Tm + u];
+                }
+            }
+        }
+        if (f->dynamics == FKF_DYNAMIC)
+            Nt.selfadjointView<Lower>().rankUpdate(MatMap(f->Gf, n, m).transpose());
+        Nt.selfadjointView<Lower>().rankUpdate(M.block(0, n, n, m).transpose(), -1.0);
     }
     f->blk_rows = r;
 }
@@ -352,15 +459,17 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
-    if (f->window) {
+    if (f->window && f->step_downdated) {
+        /* Sn is already the inverse of this info (snoop_downdate) */
+        cn.noalias() = Sn * rhs;
+    } else if (f->window) {
         Eigen::Ref<Eigen::MatrixXd> iref(info);
         Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(iref);
         if (llt.info() != Eigen::Success)
             return FKF_ENOTPD;
         cn = rhs;
         llt.solveInPlace(cn);
-        Sn.setIdentity();
-        llt.solveInPlace(Sn);
+        spd_inverse_lower(f->info, m, f->Sn); /* info is work space from here */
     } else {
         double nis;
         int err = solve_sqrt(f, M, p, &nis);
@@ -369,9 +478,6 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
         if (f->step_walk)
             yy_total = f->forgetting * f->chi2_base + nis;
     }
-    for (uint32_t j = 0; j < m; j++)
-        for (uint32_t i = j + 1; i < m; i++)
-            Sn(i, j) = Sn(j, i) = 0.5 * (Sn(i, j) + Sn(j, i));
     out.dof_window = rows_total;
     if (f->step_walk) {
         /* the running minimum of the objective: a collapse moves no
@@ -505,12 +611,13 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
         return FKF_ESINGULAR;
 
     MatMap M(f->M, p, n + f->m + 1);
+    const bool full = f->window == 0; /* the QR update needs G~ */
     assemble_block(f, rows, r, M);
-    int err = reduce_state_columns(f, M, p);
+    int err = reduce_state_columns(f, M, r, p, full);
     if (err)
         return err;
     bias_free_solution(f, M);
-    block_information(f, M, r, p);
+    block_information(f, M, r, p, full);
     err = solve_calibration(f, M, p, out);
     if (err)
         return err;
@@ -683,6 +790,48 @@ static uint32_t collect_used(fkf_filter *f, uint32_t n_rows)
     return r;
 }
 
+/* Moving window: the information without row i is the one with it minus
+ * v v' / R_jj (the Schur complement of a rank-one downdate of the block's
+ * joint information [X G]'[X G]: v = g_i - D' x_i the row's (RG), R_jj =
+ * 1 - x_i' C x_i), so S without it follows by Sherman-Morrison,
+ * S + (S v)(S v)' / qvv with qvv = R_jj - v' S v the row's redundancy
+ * number: O(n m + m^2) instead of a Cholesky factor and an inverse.  Only
+ * where that is well conditioned (qvv >= SNOOP_DOWNDATE_MIN: at most a
+ * tenfold growth of S's rounding); otherwise, and with forgetting (whose
+ * factor must take the block's rows), the block is solved afresh.
+ * Uses the solution of the block with the row (scratch). */
+static const double SNOOP_DOWNDATE_MIN = 0.1;
+
+static bool snoop_downdate(fkf_filter *f, const fkf_row &row, uint32_t i)
+{
+    const uint32_t n = f->n, m = f->m;
+    const size_t T = f->max_terms;
+    if (!f->window)
+        return false;
+    const double sig = f->rows[i].sigma_used;
+    const CVecMap h(row.h, n);
+    const MatMap Rinv(f->Rinv, n, n), Dn(f->Dn, n, m);
+    MatMap Sn(f->Sn, m, m);
+    VecMap a(f->a, n), v(f->cn, m), Sv(f->rhs, m);
+    a.noalias() = Rinv.transpose() * h;
+    const double Rjj = 1.0 - a.squaredNorm() / (sig * sig);
+    v.noalias() = Dn.transpose() * h;
+    v /= -sig;
+    for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+        v[f->term_col[i * T + t]] += f->term_coef[i * T + t] / sig;
+    Sv.noalias() = Sn * v;
+    const double qvv = Rjj - v.dot(Sv);
+    if (!(qvv >= SNOOP_DOWNDATE_MIN))
+        return false;
+    const double w = 1.0 / qvv;
+    for (uint32_t j = 0; j < m; j++) {
+        const double sj = Sv[j] * w;
+        for (uint32_t k = 0; k < m; k++)
+            Sn(k, j) += Sv[k] * sj;
+    }
+    return true;
+}
+
 /* Data snooping on the solved block in br: reject the used row with the
  * largest |w| over the threshold and solve again, at most snoop_max_iter
  * times.  A row without which the block is not determined is kept (the
@@ -698,9 +847,11 @@ static int snoop(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, BlockResul
             break;
         const uint32_t i = f->used[q];
         const double w = f->row_tmp[i].w;
+        f->step_downdated = snoop_downdate(f, rows[i], i);
         f->rows[i].reason = FKF_ROW_OUTLIER;
         r = collect_used(f, n_rows);
         int err = solve_block(f, rows, r, br);
+        f->step_downdated = false;
         if (err == FKF_ESINGULAR) {
             /* without the row the block is not determined: keep it */
             f->rows[i].reason = FKF_ROW_USED;
@@ -743,6 +894,7 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 
     /* random-walk terms and reopens: collapse their noise into x, C, D
      * and this block's prior for c (fkf_walk.cpp) */
+    f->step_downdated = false;
     f->step_walk = f->head->walked != 0;
     f->step_collapsed = false;
     const uint32_t walking = walk_noise(f, 1.0);
