@@ -657,21 +657,17 @@ std::vector<FkfResult> run_fkf_group(const Problem &p, const std::vector<uint32_
 /* Reference 1: dense augmented-state Kalman filter on [s; c]                 */
 /* ------------------------------------------------------------------------ */
 
-/* Written as a user would: dense Fa, Qa, H = [H_s | F], full P of size n+m,
- * all r rows at once, K via LLT of S, Joseph form update. */
-struct DenseKF {
+/* What both dense references start from: H = [H_s | F] (F: one bias per
+ * sensor), the prior P of [s; c], a = 0, the rows' variances. */
+struct DenseStart {
     int n, m, N;
-    MatrixXd Fa, Qa, H, P;
+    MatrixXd H, P;
     VectorXd a, Rdiag;
-    explicit DenseKF(const Problem &p) : n(p.n), m(p.m), N(p.n + p.m)
+    explicit DenseStart(const Problem &p) : n(p.n), m(p.m), N(p.n + p.m)
     {
-        Fa = MatrixXd::Identity(N, N);
-        Fa.topLeftCorner(n, n) = p.Ae;
-        Qa = MatrixXd::Zero(N, N);
-        Qa.topLeftCorner(n, n) = MatrixXd(p.Q);
         H = MatrixXd::Zero(m, N);
         H.leftCols(n) = MatrixXd(p.H);
-        H.rightCols(m) = MatrixXd::Identity(m, m); /* F: one bias per sensor */
+        H.rightCols(m) = MatrixXd::Identity(m, m);
         P = MatrixXd::Zero(N, N);
         P.topLeftCorner(n, n) = MatrixXd(p.P0);
         a = VectorXd::Zero(N);
@@ -680,6 +676,19 @@ struct DenseKF {
             P(n + k, n + k) = p.c_sigma[size_t(k)] * p.c_sigma[size_t(k)];
             Rdiag(k) = p.sigma[size_t(k)] * p.sigma[size_t(k)];
         }
+    }
+};
+
+/* Written as a user would: dense Fa, Qa, H = [H_s | F], full P of size n+m,
+ * all r rows at once, K via LLT of S, Joseph form update. */
+struct DenseKF : DenseStart {
+    MatrixXd Fa, Qa;
+    explicit DenseKF(const Problem &p) : DenseStart(p)
+    {
+        Fa = MatrixXd::Identity(N, N);
+        Fa.topLeftCorner(n, n) = p.Ae;
+        Qa = MatrixXd::Zero(N, N);
+        Qa.topLeftCorner(n, n) = MatrixXd(p.Q);
     }
     bool step(const VectorXd &z)
     {
@@ -705,25 +714,12 @@ struct DenseKF {
  * + Q, P_sc = A P_sc; P_cc and the zero process noise of the biases are
  * left alone), the update is the plain P - K S K' form (symmetrised).  The
  * fairer dense reference ("dense, constant biases" in the tables). */
-struct DenseKFc {
-    int n, m, N;
-    MatrixXd A, Q, H, P;
-    VectorXd a, Rdiag;
-    explicit DenseKFc(const Problem &p) : n(p.n), m(p.m), N(p.n + p.m)
+struct DenseKFc : DenseStart {
+    MatrixXd A, Q;
+    explicit DenseKFc(const Problem &p) : DenseStart(p)
     {
         A = p.Ae;
         Q = MatrixXd(p.Q);
-        H = MatrixXd::Zero(m, N);
-        H.leftCols(n) = MatrixXd(p.H);
-        H.rightCols(m) = MatrixXd::Identity(m, m);
-        P = MatrixXd::Zero(N, N);
-        P.topLeftCorner(n, n) = MatrixXd(p.P0);
-        a = VectorXd::Zero(N);
-        Rdiag.resize(m);
-        for (int k = 0; k < m; ++k) {
-            P(n + k, n + k) = p.c_sigma[size_t(k)] * p.c_sigma[size_t(k)];
-            Rdiag(k) = p.sigma[size_t(k)] * p.sigma[size_t(k)];
-        }
     }
     bool step(const VectorXd &z)
     {
