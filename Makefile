@@ -178,6 +178,7 @@ $(foreach v,$(ISA_VARIANTS),$(eval $(call isa_variant,$(v))))
 isa_objs = $(if $(filter base,$1),$(CORE_SRC:%.cpp=$(BUILD)/plain/%.o),$(CORE_SRC:%.cpp=$(ISA_DIR)/$1/%.o))
 define isa_link
 $(ISA_DIR)/core-$(1).o: $(call isa_objs,$(1)) tools/isa-variant.sh
+	@mkdir -p $$(@D)
 	tools/isa-variant.sh $(1) $$@ $(call isa_objs,$(1))
 endef
 $(foreach v,base $(ISA_VARIANTS),$(eval $(call isa_link,$(v))))
