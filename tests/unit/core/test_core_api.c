@@ -19,28 +19,6 @@ static fkf *make(scenario *sc)
     return f;
 }
 
-/* The whole persistent state, to compare filters bit for bit. */
-static unsigned char *snapshot(const fkf *f, size_t *size)
-{
-    *size = fkf_checkpoint_size(f);
-    unsigned char *buf = malloc(*size);
-    if (buf && fkf_checkpoint(f, buf, *size, NULL) != FKF_OK) {
-        free(buf);
-        return NULL;
-    }
-    return buf;
-}
-
-static int same_state(const fkf *a, const fkf *b)
-{
-    size_t sa, sb;
-    unsigned char *pa = snapshot(a, &sa), *pb = snapshot(b, &sb);
-    int same = pa && pb && sa == sb && memcmp(pa, pb, sa) == 0;
-    free(pa);
-    free(pb);
-    return same;
-}
-
 static void test_model_validation(void)
 {
     scenario sc;
@@ -264,7 +242,7 @@ static void test_structural_errors_change_nothing(void)
     CHECK(fkf_step(f, rows, 4, NULL) == FKF_EINVAL);
     CHECK(fkf_step(f, NULL, 2, NULL) == FKF_EINVAL);
     CHECK(fkf_step(NULL, rows, 0, NULL) == FKF_EINVAL);
-    CHECK(same_state(f, g) == 0); /* counters differ: step_errors */
+    CHECK(scenario_same_state(f, g) == 0); /* counters differ: step_errors */
     fkf_counters cn;
     fkf_get_counters(f, &cn);
     CHECK(cn.step_errors == 7);
@@ -373,16 +351,16 @@ static void test_checkpoint_roundtrip(void)
     for (int b = 0; b < 23; b++)
         CHECK(fkf_step(f, sc.rows, scenario_block(&sc), NULL) == FKF_OK);
     size_t size;
-    unsigned char *ck = snapshot(f, &size);
+    unsigned char *ck = scenario_checkpoint(f, &size);
     CHECK(ck);
     CHECK(fkf_restore(g, ck, size) == FKF_OK);
-    CHECK(same_state(f, g));
+    CHECK(scenario_same_state(f, g));
     for (int b = 0; b < 15; b++) {
         uint32_t r = scenario_block(&sc);
         CHECK(fkf_step(f, sc.rows, r, NULL) == FKF_OK);
         CHECK(fkf_step(g, sc.rows, r, NULL) == FKF_OK);
     }
-    CHECK(same_state(f, g));
+    CHECK(scenario_same_state(f, g));
 
     size_t w;
     CHECK(fkf_checkpoint(f, ck, size - 1, &w) == FKF_EBUFFER);
@@ -545,7 +523,7 @@ static void test_readmit_checkpoint(void)
     CHECK(fkf_get_sensors(f, rf, sc.k) == FKF_OK);
     CHECK(rf[3].consecutive_rejected == 3 && rf[3].steps == 0);
     size_t size;
-    unsigned char *ck = snapshot(f, &size);
+    unsigned char *ck = scenario_checkpoint(f, &size);
     CHECK(ck && fkf_restore(g, ck, size) == FKF_OK);
     /* rings of another length: another model */
     scenario other = sc;
@@ -564,7 +542,7 @@ static void test_readmit_checkpoint(void)
             found = b;
     }
     CHECK(found == 4); /* the fifth rejected block */
-    CHECK(same_state(f, g));
+    CHECK(scenario_same_state(f, g));
     CHECK(fkf_get_sensors(f, rf, sc.k) == FKF_OK);
     CHECK(rf[3].steps == 1 && rf[3].readmissions == 1 && rf[3].consecutive_rejected == 0);
     CHECK(fabs(rf[3].step_size - 100 * sc.c_sigma[3]) < 5 * sc.c_sigma[3]);

@@ -20,22 +20,11 @@ static fkf *make(const fkf_model *model)
     return f;
 }
 
-static unsigned char *snapshot(const fkf *f, size_t *size)
-{
-    *size = fkf_checkpoint_size(f);
-    unsigned char *buf = malloc(*size);
-    if (buf && fkf_checkpoint(f, buf, *size, NULL) != FKF_OK) {
-        free(buf);
-        return NULL;
-    }
-    return buf;
-}
-
 /* The complete persistent state of f is what it was in `ref`. */
 static int state_is(const fkf *f, const unsigned char *ref, size_t size)
 {
     size_t s;
-    unsigned char *now = snapshot(f, &s);
+    unsigned char *now = scenario_checkpoint(f, &s);
     int same = now && s == size && memcmp(now, ref, size) == 0;
     free(now);
     return same;
@@ -281,7 +270,7 @@ static void test_noop_and_invalid(void)
     for (int b = 0; b < 4; b++)
         CHECK(fkf_step(f, sc.rows, scenario_block(&sc), NULL) == FKF_OK);
     size_t size;
-    unsigned char *ref = snapshot(f, &size);
+    unsigned char *ref = scenario_checkpoint(f, &size);
     CHECK(ref);
     CHECK(fkf_forecast(f, 0) == FKF_OK);
     CHECK(state_is(f, ref, size));
@@ -301,7 +290,7 @@ static void test_noop_and_invalid(void)
     CHECK(f);
     for (int b = 0; b < 4; b++)
         CHECK(fkf_step(f, st.rows, scenario_block(&st), NULL) == FKF_OK);
-    ref = snapshot(f, &size);
+    ref = scenario_checkpoint(f, &size);
     CHECK(ref);
     CHECK(fkf_forecast(f, 1) == FKF_OK);
     CHECK(fkf_forecast(f, 1000) == FKF_OK);
@@ -324,7 +313,7 @@ static void test_failures_change_nothing(void)
     for (int b = 0; b < 3; b++)
         CHECK(fkf_step(f, sc.rows, scenario_block(&sc), NULL) == FKF_OK);
     size_t size;
-    unsigned char *ref = snapshot(f, &size);
+    unsigned char *ref = scenario_checkpoint(f, &size);
     CHECK(ref);
     CHECK(fkf_forecast(f, 1u << 20) == FKF_ENUMERIC);
     CHECK(state_is(f, ref, size));
@@ -339,7 +328,7 @@ static void test_failures_change_nothing(void)
     f = make(&z.model);
     fkf *e = make(&z.model);
     CHECK(f && e);
-    ref = snapshot(f, &size);
+    ref = scenario_checkpoint(f, &size);
     CHECK(ref);
     CHECK(fkf_step(e, NULL, 0, NULL) == FKF_ENOTPD);
     CHECK(fkf_forecast(f, 3) == FKF_ENOTPD);

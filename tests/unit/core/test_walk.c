@@ -15,27 +15,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-static unsigned char *snapshot(const fkf *f, size_t *size)
-{
-    *size = fkf_checkpoint_size(f);
-    unsigned char *buf = malloc(*size);
-    if (buf && fkf_checkpoint(f, buf, *size, NULL) != FKF_OK) {
-        free(buf);
-        return NULL;
-    }
-    return buf;
-}
-
-static int same_state(const fkf *a, const fkf *b)
-{
-    size_t sa, sb;
-    unsigned char *pa = snapshot(a, &sa), *pb = snapshot(b, &sb);
-    int same = pa && pb && sa == sb && memcmp(pa, pb, sa) == 0;
-    free(pa);
-    free(pb);
-    return same;
-}
-
 static void walk_model(scenario *sc, double *walk, double q)
 {
     scenario_init(sc, 31, 2, 5, 0);
@@ -57,15 +36,15 @@ static void pending_reopen(scenario *scp, fkf *a, fkf *b, fkf *c)
     CHECK(fkf_reopen(a, 3, 0.25) == FKF_OK);
     CHECK(fkf_reopen(a, 3, 0.25) == FKF_OK); /* reopens add up */
     size_t size;
-    unsigned char *ck = snapshot(a, &size);
+    unsigned char *ck = scenario_checkpoint(a, &size);
     CHECK(ck && fkf_restore(b, ck, size) == FKF_OK);
     free(ck);
-    CHECK(same_state(a, b));
+    CHECK(scenario_same_state(a, b));
     uint32_t r = scenario_block(&sc);
     CHECK(fkf_step(a, sc.rows, r, NULL) == FKF_OK);
     CHECK(fkf_step(b, sc.rows, r, NULL) == FKF_OK);
     CHECK(fkf_step(c, sc.rows, r, NULL) == FKF_OK);
-    CHECK(same_state(a, b));
+    CHECK(scenario_same_state(a, b));
     /* the reopen mattered: its term's variance is larger than without */
     double sa[SC_MAX_SENSORS], sc_[SC_MAX_SENSORS];
     CHECK(fkf_get_cal_sd(a, sa) == FKF_OK && fkf_get_cal_sd(c, sc_) == FKF_OK);
@@ -113,12 +92,12 @@ static void test_checkpoint_across_walks(void)
         CHECK(fkf_step(a, sc.rows, r, NULL) == FKF_OK);
     }
     size_t size;
-    unsigned char *ck = snapshot(a, &size);
+    unsigned char *ck = scenario_checkpoint(a, &size);
     CHECK(ck && fkf_restore(b, ck, size) == FKF_OK);
     free(ck);
     uint32_t r = scenario_block(&sc);
     CHECK(fkf_step(b, sc.rows, r, NULL) == FKF_OK);
-    ck = snapshot(b, &size);
+    ck = scenario_checkpoint(b, &size);
     CHECK(ck && fkf_restore(a, ck, size) == FKF_OK);
     free(ck);
     r = scenario_block(&sc);
@@ -148,7 +127,7 @@ static void test_reopen_refused(void)
     CHECK(fkf_reopen(a, 0, 1e24) == FKF_OK);
     CHECK(fkf_reopen(a, 0, 1e24) == FKF_EINVAL); /* the sum would exceed the bound */
     CHECK(fkf_reopen(b, 0, 1e24) == FKF_OK);
-    CHECK(same_state(a, b));
+    CHECK(scenario_same_state(a, b));
     fkf_destroy(a);
     a = NULL;
     scenario_init(&sc, 32, 2, 5, 10);
@@ -173,13 +152,13 @@ static void test_failed_step_keeps_reopen(void)
     CHECK(fkf_step(a, sc.rows, r, NULL) == FKF_OK);
     CHECK(fkf_reopen(a, 1, 0.5) == FKF_OK);
     size_t size;
-    unsigned char *before = snapshot(a, &size);
+    unsigned char *before = scenario_checkpoint(a, &size);
     r = scenario_block(&sc);
     sc.rows[0].sensor = 999; /* a caller bug: the step is refused */
     CHECK(fkf_step(a, sc.rows, r, NULL) == FKF_EINVAL);
     sc.rows[0].sensor = 0;
     size_t s2;
-    unsigned char *after = snapshot(a, &s2);
+    unsigned char *after = scenario_checkpoint(a, &s2);
     /* only the step_errors counter moved: compare everything else by
      * stepping a restored copy of `before` and `a` identically */
     fkf *b = NULL;

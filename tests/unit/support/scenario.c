@@ -2,6 +2,7 @@
 #include "scenario.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 static uint64_t splitmix(uint64_t *x)
@@ -68,4 +69,25 @@ uint32_t scenario_block(scenario *sc)
         r->value = sc->truth[sc->state_of[s]] + sc->bias[s] + sc->sigma[s] * scenario_gauss(sc);
     }
     return sc->k;
+}
+
+unsigned char *scenario_checkpoint(const fkf *f, size_t *size)
+{
+    *size = fkf_checkpoint_size(f);
+    unsigned char *buf = malloc(*size);
+    if (buf && fkf_checkpoint(f, buf, *size, NULL) != FKF_OK) {
+        free(buf);
+        return NULL;
+    }
+    return buf;
+}
+
+int scenario_same_state(const fkf *a, const fkf *b)
+{
+    size_t sa, sb;
+    unsigned char *pa = scenario_checkpoint(a, &sa), *pb = scenario_checkpoint(b, &sb);
+    int same = pa && pb && sa == sb && memcmp(pa, pb, sa) == 0;
+    free(pa);
+    free(pb);
+    return same;
 }

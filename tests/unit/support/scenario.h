@@ -36,4 +36,10 @@ void scenario_init(scenario *sc, uint64_t seed, uint32_t n, uint32_t k, uint32_t
 uint32_t scenario_block(scenario *sc);
 double scenario_gauss(scenario *sc);
 
+/* The whole persistent state of f (its checkpoint, malloc'd; NULL if it
+ * cannot be taken), to compare filters bit for bit. */
+unsigned char *scenario_checkpoint(const fkf *f, size_t *size);
+/* a and b hold the same persistent state, bit for bit. */
+int scenario_same_state(const fkf *a, const fkf *b);
+
 #endif
