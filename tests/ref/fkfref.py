@@ -228,6 +228,18 @@ def _walk_var(mod, t, impulses):
     return q
 
 
+def joseph_update(xa, Pa, Ha, z, sig):
+    """One Kalman measurement update of [s; c] in Joseph form (rows Ha,
+    values z, sds sig): the new mean and covariance, and the innovation's
+    normalised squared size (NIS)."""
+    R = np.diag(sig ** 2)
+    Sg = Ha @ Pa @ Ha.T + R
+    K = np.linalg.solve(Sg, Ha @ Pa).T
+    inno = z - Ha @ xa
+    IKH = np.eye(len(xa)) - K @ Ha
+    return xa + K @ inno, IKH @ Pa @ IKH.T + K @ R @ K.T, float(inno @ np.linalg.solve(Sg, inno))
+
+
 def augmented_kf(mod, blocks, impulses=None):
     """Augmented-state Kalman filter on [s; c], Joseph-form update.
     The calibration states are random walks: process noise
@@ -256,15 +268,7 @@ def augmented_kf(mod, blocks, impulses=None):
             lin = [dict(r, terms=[(col, LINEAR, cf * float(r["h"] @ xa[:n]) if kind == GAIN else cf)
                                   for col, kind, cf in r["terms"]]) for r in rows]
             H, F, z, sig = block_arrays(lin, n, m)
-            Ha = np.hstack([H, F])
-            R = np.diag(sig ** 2)
-            Sg = Ha @ Pa @ Ha.T + R
-            K = np.linalg.solve(Sg, Ha @ Pa).T
-            inno = z - Ha @ xa
-            nis = float(inno @ np.linalg.solve(Sg, inno))
-            xa = xa + K @ inno
-            IKH = np.eye(n + m) - K @ Ha
-            Pa = IKH @ Pa @ IKH.T + K @ R @ K.T
+            xa, Pa, nis = joseph_update(xa, Pa, np.hstack([H, F]), z, sig)
         Pa = 0.5 * (Pa + Pa.T)
         out.append({"s": xa[:n].copy(), "cov_s": Pa[:n, :n].copy(),
                     "c": xa[n:].copy(), "cov_c": Pa[n:, n:].copy(),

@@ -46,12 +46,7 @@ def linearised_augmented_kf(mod, blocks):
                     coef *= t[3] @ sp
                 F[j, col] += coef
         if r:
-            Ha = np.hstack([H, F])
-            R = np.diag(sig ** 2)
-            K = np.linalg.solve(Ha @ Pa @ Ha.T + R, Ha @ Pa).T
-            xa = xa + K @ (z - Ha @ xa)
-            IKH = np.eye(n + m) - K @ Ha
-            Pa = IKH @ Pa @ IKH.T + K @ R @ K.T
+            xa, Pa, _ = fr.joseph_update(xa, Pa, np.hstack([H, F]), z, sig)
         Pa = 0.5 * (Pa + Pa.T)
         c, S = xa[n:].copy(), Pa[n:, n:].copy()
         out.append({"s": xa[:n].copy(), "cov_s": Pa[:n, :n].copy(), "c": c, "cov_c": S,

@@ -301,12 +301,7 @@ def _reference_step(mod, blocks, out, upto):
         impulse = 0.0
         keep = [r for j, r in enumerate(blocks[t]) if out[t]["rows"][j, 0] == fr.ROW_USED]
         Hb, Fb, z, sig = fr.block_arrays(keep, n, m)
-        Ha = np.hstack([Hb, Fb])
-        Sg = Ha @ Pa @ Ha.T + np.diag(sig ** 2)
-        K = np.linalg.solve(Sg, Ha @ Pa).T
-        xa = xa + K @ (z - Ha @ xa)
-        IKH = np.eye(n + m) - K @ Ha
-        Pa = IKH @ Pa @ IKH.T + K @ np.diag(sig ** 2) @ K.T
+        xa, Pa, _ = fr.joseph_update(xa, Pa, np.hstack([Hb, Fb]), z, sig)
         Pa = 0.5 * (Pa + Pa.T)
         ref.append((xa.copy(), Pa.copy()))
         # the bad sensor's misclosure against this solution (without it)

@@ -263,12 +263,7 @@ def fading_kf(mod, blocks, lam, impulses=None):
         Pa = np.block([[Cc + D @ Pcc @ D.T, -D @ Pcc], [-Pcc @ D.T, Pcc]])
         if rows:
             H, F, z, sig = fr.block_arrays(rows, n, m)
-            Ha = np.hstack([H, F])
-            R = np.diag(sig ** 2)
-            K = np.linalg.solve(Ha @ Pa @ Ha.T + R, Ha @ Pa).T
-            xa = xa + K @ (z - Ha @ xa)
-            IKH = np.eye(n + m) - K @ Ha
-            Pa = IKH @ Pa @ IKH.T + K @ R @ K.T
+            xa, Pa, _ = fr.joseph_update(xa, Pa, np.hstack([H, F]), z, sig)
         Pa = 0.5 * (Pa + Pa.T)
         out.append({"s": xa[:n], "cov_s": Pa[:n, :n], "c": xa[n:], "cov_c": Pa[n:, n:],
                     "cov_sc": Pa[:n, n:]})
