@@ -131,6 +131,7 @@ struct fkf_filter {
     double *xn, *Cn, *Dn, *Rinv; /* new bias-free state; Rx^-1 */
     double *Nt, *bt;             /* block information and right-hand side */
     double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
+    double *inv_tmp;             /* m x SPD_INVERSE_TMP_COLS: spd_inverse_lower */
     double *e, *v;               /* p: whitened residual work */
     double *Tn, *Tt, *Gp;        /* forgetting: m x (m + 1) factor work */
     double *a;                   /* n */
@@ -206,7 +207,13 @@ double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redund
 
 /* fkf_inverse.cpp: S = (L L')^-1 from a lower triangular L (m x m, in
  * Lp, which it destroys) into Sp, full and symmetric. */
-void spd_inverse_lower(double *Lp, uint32_t m, double *Sp);
+/* The lower Cholesky factor of the symmetric A (its lower triangle) in
+ * place; false if A is not positive definite (fkf_inverse.cpp). */
+bool spd_cholesky_lower(double *Ap, uint32_t m);
+/* S = (L L')^-1 from the Cholesky factor L (fkf_inverse.cpp); tmp holds
+ * m x SPD_INVERSE_TMP_COLS doubles. */
+static const uint32_t SPD_INVERSE_TMP_COLS = 32;
+void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp);
 
 /* fkf_walk.cpp */
 uint32_t walk_noise(fkf_filter *f, double scale);

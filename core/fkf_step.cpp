@@ -243,7 +243,7 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
     R.solveInPlace(cn);
     /* S = R^-1 R^-T = (L L')^-1 with L = R' */
     info.triangularView<Lower>() = Tt.leftCols(m).transpose();
-    spd_inverse_lower(f->info, m, f->Sn);
+    spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp);
     return FKF_OK;
 }
 
@@ -463,13 +463,12 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
         /* Sn is already the inverse of this info (snoop_downdate) */
         cn.noalias() = Sn * rhs;
     } else if (f->window) {
-        Eigen::Ref<Eigen::MatrixXd> iref(info);
-        Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(iref);
-        if (llt.info() != Eigen::Success)
+        if (!spd_cholesky_lower(f->info, m))
             return FKF_ENOTPD;
         cn = rhs;
-        llt.solveInPlace(cn);
-        spd_inverse_lower(f->info, m, f->Sn); /* info is work space from here */
+        info.triangularView<Lower>().solveInPlace(cn);
+        info.triangularView<Lower>().transpose().solveInPlace(cn);
+        spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp); /* info is work space from here */
     } else {
         double nis;
         int err = solve_sqrt(f, M, p, &nis);
