@@ -320,12 +320,17 @@ deps:
 
 VENV_PY := $(BUILD)/venv/bin/python
 
+# The builds make check, demo and bench start run one job per core: every
+# target names what it needs (a fresh clone builds with -j), and on CI's
+# 2 cores it halves the build.  JOBS=1 builds one thing at a time.
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+
 check: deps
-	@$(MAKE) --no-print-directory all
+	@$(MAKE) --no-print-directory -j$(JOBS) all
 	@tools/run-tests.sh $(BUILD)
 
 demo: deps
-	@$(MAKE) --no-print-directory $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim
+	@$(MAKE) --no-print-directory -j$(JOBS) $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim
 	@$(VENV_PY) tools/demo.py --build $(BUILD) $(DEMO_ARGS)
 
 # ---- installing ----------------------------------------------------------
@@ -454,7 +459,7 @@ deb: deb-deps
 # which only knows the libraries once deps has installed them
 # (README, "Benchmark"): the core's tables and plot, then the daemon's.
 bench: deps
-	@$(MAKE) --no-print-directory $(BENCH_BIN) $(PEAK_BIN) $(BENCH_C_BIN) \
+	@$(MAKE) --no-print-directory -j$(JOBS) $(BENCH_BIN) $(PEAK_BIN) $(BENCH_C_BIN) \
 	    $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim $(SOAK_SHIM)
 	@mkdir -p $(BUILD)/bench
 	$(BUILD)/bench/bench/core_bench $(BUILD)/bench $(BENCH_ARGS) $(PEAK_BIN:%=--peak-bin %)

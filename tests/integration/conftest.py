@@ -250,3 +250,33 @@ def close_checked(stack):
                 " when stopped at the test's end" if id(p) in running else "", log[-6000:]))
     if bad:
         pytest.fail("\n".join(bad), pytrace=False)
+
+
+class MadeDeb:
+    """What one `make deb` left: its output, seconds, and the .deb files."""
+
+    def __init__(self, build, result, seconds, debian_before):
+        self.build, self.result, self.seconds = build, result, seconds
+        self.debian_before = debian_before  # debian/'s listing before the build
+
+    def check(self):
+        """The build passed (make deb fails on any lintian error)."""
+        r = self.result
+        assert r.returncode == 0, "make deb: " + r.stdout[-4000:] + r.stderr[-4000:]
+        return r
+
+
+@pytest.fixture(scope="session")
+def made_deb(tmp_path_factory):
+    """`make deb` once for every test that needs the package (test_package
+    checks it, test_systemd installs it on a real systemd): it is the same
+    package, and each building its own took 100 s of CI's 2 cores."""
+    build = tmp_path_factory.mktemp("deb") / "b"
+    debian = os.path.join(plantrun.ROOT, "debian")
+    before = sorted(os.path.relpath(os.path.join(d, n), debian)
+                    for d, dirs, files in os.walk(debian) for n in dirs + files)
+    t0 = time.monotonic()
+    r = subprocess.run(["make", "deb", "BUILD=%s" % build], cwd=plantrun.ROOT,
+                       capture_output=True, text=True, timeout=600)
+    return MadeDeb(build, r, time.monotonic() - t0, before)
+

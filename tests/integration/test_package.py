@@ -201,14 +201,13 @@ def test_install_uninstall_leaves_nothing(tmp_path):
 
 # ---- make deb ------------------------------------------------------------------
 
-def test_make_deb(tmp_path):
+def test_make_deb(tmp_path, made_deb):
     """debhelper builds the package in a copy of the tree; lintian passes
     (make deb fails on any lintian error); the files are where Debian
-    wants them; the debug symbols are in fkfd-dbgsym."""
-    build = tmp_path / "b"
-    debian = tree(os.path.join(ROOT, "debian"))
-    r = run(["make", "deb", "BUILD=%s" % build], cwd=ROOT, timeout=600)
-    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
+    wants them; the debug symbols are in fkfd-dbgsym.  (The build is
+    conftest's made_deb, which test_systemd installs too.)"""
+    build = made_deb.build
+    r = made_deb.check()
     assert "\nE: " not in "\n" + r.stdout + r.stderr
     ver = version()
     arch = run(["dpkg", "--print-architecture"]).stdout.strip()
@@ -216,7 +215,7 @@ def test_make_deb(tmp_path):
     dbg = build / "deb" / ("fkfd-dbgsym_%s_%s.deb" % (ver, arch))
     assert deb.exists() and dbg.exists(), os.listdir(str(build / "deb"))
     # the tree stays clean: debhelper wrote into the copy, not into debian/
-    assert tree(os.path.join(ROOT, "debian")) == debian
+    assert tree(os.path.join(ROOT, "debian")) == made_deb.debian_before
 
     listing = run(["dpkg-deb", "-c", str(deb)]).stdout
     files = {ln.split()[-1].lstrip(".") for ln in listing.splitlines()

@@ -160,14 +160,18 @@ def test_reload(stack, tmp_path):
 
 def test_crash_loop(stack, tmp_path):
     """SIGKILL at random moments, the newest file damaged at random: every
-    restart is up, never with a wrong state, and loses at most one save."""
+    restart is up, never with a wrong state, and loses at most one save.
+    Saves every 0.25 s (2.5 blocks) and kills 0.05 to 0.75 s after the
+    first block: every phase of the save interval is hit, as with a
+    longer interval, in half the time a round."""
     seed = int(os.environ.get("FKFD_CRASH_SEED", "20261215"))
     rounds = int(os.environ.get("FKFD_CRASH_ROUNDS", "100"))
     print("crash loop: seed %d, %d rounds" % (seed, rounds))
     rng = random.Random(seed)
     state = tmp_path / "state"
     state.mkdir()
-    conf, plant, (pa, pb, ps) = write(tmp_path, str(state), save=0.5)
+    save, block = 0.25, 0.1
+    conf, plant, (pa, pb, ps) = write(tmp_path, str(state), save=save)
     stack.serve_plant(conf, plant, (pa, pb))
     last_saved_block = 0
     for i in range(rounds):
@@ -186,7 +190,7 @@ def test_crash_loop(stack, tmp_path):
             assert v["block"] + 1 >= last_saved_block, (seed, i, v["block"], last_saved_block)
             for n in BIASED:
                 assert abs(v["sensor.%s.bias" % n]) < 10, (seed, i, n, v)
-        time.sleep(rng.uniform(0.05, 1.5))
+        time.sleep(rng.uniform(0.05, 0.75))
         last = reader.read_snapshot()["block"]
         reader.close()
         fkfd.stop(signal.SIGKILL)
@@ -194,7 +198,7 @@ def test_crash_loop(stack, tmp_path):
         path = state / "fkfd.state"
         if path.exists():
             # what the next start may restore: this run's last saved block
-            last_saved_block = max(0, last - int(0.5 / 0.1) - 5)
+            last_saved_block = max(0, last - int(save / block) - 5)
             r = rng.random()
             data = path.read_bytes()
             if r < 0.2:

@@ -27,6 +27,7 @@ user-mode Linux or systemd, systemd-run fails with what to install.
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -189,19 +190,19 @@ def plant(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def deb(tmp_path_factory):
-    """make deb (in a folder the boot binds: the machine's /tmp is its
-    own), then one boot that installs it with dpkg -i and uses it."""
+def deb(tmp_path_factory, made_deb):
+    """make deb (conftest's made_deb, copied into a folder the boot binds:
+    the machine's /tmp is its own), then one boot that installs it with
+    dpkg -i and uses it."""
     out = tmp_path_factory.mktemp("systemd-deb")
-    t0 = time.monotonic()
-    r = subprocess.run(["make", "deb", "BUILD=%s" % (out / "b")], cwd=ROOT,
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, "make deb: " + r.stdout[-3000:] + r.stderr[-3000:]
-    made = time.monotonic() - t0
+    made_deb.check()
+    made = made_deb.seconds
     arch = subprocess.run(["dpkg", "--print-architecture"], capture_output=True,
                           text=True).stdout.strip()
-    debs = sorted((out / "b" / "deb").glob("fkfd_*_%s.deb" % arch))
-    assert len(debs) == 1, os.listdir(str(out / "b" / "deb"))
+    built = sorted((made_deb.build / "deb").glob("fkfd_*_%s.deb" % arch))
+    assert len(built) == 1, os.listdir(str(made_deb.build / "deb"))
+    debs = [out / built[0].name]
+    shutil.copyfile(str(built[0]), str(debs[0]))
     rc, so, se, took = systemd_run(["--bind", str(out), "--", PY, SCENARIO, "deb", str(debs[0]),
                                     str(out)], 90)
     under_systemd(se)
