@@ -108,7 +108,7 @@ $(1)_CORE_LIB ?= $$($(1)_CORE_OBJ)
 $(BUILD)/$(1)/libfkfcore.a: $$($(1)_CORE_LIB)
 	@mkdir -p $$(@D)
 	@rm -f $$@
-	$$(AR) rcs $$@ $$^
+	$$(AR) rcs $$@ $$(filter %.o,$$^)
 
 $(BUILD)/$(1)/libfkfd.a: $$($(1)_FKFD_OBJ) $$($(1)_LCM_OBJ)
 	@mkdir -p $$(@D)
@@ -182,6 +182,13 @@ $(ISA_DIR)/core-$(1).o: $(call isa_objs,$(1)) tools/isa-variant.sh
 	tools/isa-variant.sh $(1) $$@ $(call isa_objs,$(1))
 endef
 $(foreach v,base $(ISA_VARIANTS),$(eval $(call isa_link,$(v))))
+# Which variants the plain core holds, in a file rewritten only when
+# ISA_VARIANTS changes: the archive and the dispatch depend on it, so that
+# `make ISA_VARIANTS=...` rebuilds them instead of linking a stale mix.
+ISA_STAMP := $(ISA_DIR)/variants
+$(shell mkdir -p $(ISA_DIR) && [ "$$(cat $(ISA_STAMP) 2>/dev/null)" = "$(strip $(ISA_VARIANTS))" ] || \
+    echo "$(strip $(ISA_VARIANTS))" > $(ISA_STAMP))
+$(BUILD)/plain/libfkfcore.a $(BUILD)/plain/core/dispatch/fkf_dispatch.o: $(ISA_STAMP)
 ifneq ($(strip $(ISA_VARIANTS)),)
 $(BUILD)/plain/core/dispatch/fkf_dispatch.o: CPPFLAGS += $(ISA_VARIANTS:%=-DFKF_ISA_HAVE_%)
 plain_CORE_LIB := $(BUILD)/plain/core/dispatch/fkf_dispatch.o \
