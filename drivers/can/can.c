@@ -39,6 +39,19 @@
 #define NS_PER_S 1000000000LL
 /* frames read per wake-up before looking at the stop flag again */
 #define CAN_BATCH 256
+/* frames taken by one recvmmsg: one system call (and one reading of the
+ * clocks) for what is queued, not three per frame; in user-mode Linux,
+ * where each is a trip through ptrace, that set the frame rate */
+#define CAN_RX_FRAMES 64
+#define CAN_RX_CTRL (CMSG_SPACE(sizeof(struct timespec)) + CMSG_SPACE(sizeof(uint32_t)))
+
+/* recvmmsg's buffers, made once per link (no allocation per frame) */
+typedef struct {
+    struct mmsghdr mh[CAN_RX_FRAMES];
+    struct iovec iov[CAN_RX_FRAMES];
+    struct canfd_frame f[CAN_RX_FRAMES];
+    char ctrl[CAN_RX_FRAMES][CAN_RX_CTRL];
+} can_rx;
 /* state changes logged one by one in a window; more go to the limiter */
 #define CAN_STATE_LINES 10
 #define CAN_STATE_WINDOW_NS (10 * NS_PER_S)
@@ -76,6 +89,7 @@ struct can_link {
     unsigned state_lines;    /* logged in it */
     log_limit err_lim, state_lim, bad_lim;
     link_counters ctr;       /* no timeouts or skipped polls on CAN */
+    can_rx rx;
 };
 
 #define can_log(l, level, fmt, ...) LOG_AT(level, "can %s: " fmt, (l)->name, ##__VA_ARGS__)
@@ -306,58 +320,75 @@ static void data_frame(struct can_link *l, const struct canfd_frame *f, int64_t 
     }
 }
 
-/* Read what is queued.  0, or -1 with errno when the link is lost. */
+/* Samples carry CLOCK_MONOTONIC (sample.h), but the kernel stamps with
+ * CLOCK_REALTIME.  Realtime minus monotonic (off), measured after the
+ * frames were taken (at mono), maps the stamp onto the monotonic clock;
+ * the microseconds since the stamp are too short for the offset to
+ * change, except across a clock step, which then shifts one batch, not
+ * the blocks.  Also takes the overflow count the kernel sends along. */
+static int64_t frame_time(struct can_link *l, struct msghdr *mh, int64_t mono, int64_t off)
+{
+    int64_t t = mono;
+    for (struct cmsghdr *c = CMSG_FIRSTHDR(mh); c; c = CMSG_NXTHDR(mh, c)) {
+        if (c->cmsg_level != SOL_SOCKET)
+            continue;
+        if (c->cmsg_type == SO_TIMESTAMPNS) {
+            struct timespec ts;
+            memcpy(&ts, CMSG_DATA(c), sizeof ts);
+            int64_t k_mono = (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec - off;
+            /* never a time in the future or far past: a bad stamp must
+             * not move a sample into another block */
+            if (k_mono <= mono && k_mono > mono - NS_PER_S)
+                t = k_mono;
+        } else if (c->cmsg_type == SO_RXQ_OVFL) {
+            uint32_t o;
+            memcpy(&o, CMSG_DATA(c), sizeof o);
+            if (o != l->last_ovfl)
+                link_count(&l->ctr.dropped, (uint32_t)(o - l->last_ovfl));
+            l->last_ovfl = o;
+        }
+    }
+    return t;
+}
+
+/* Read what is queued, CAN_RX_FRAMES a system call.  0, or -1 with errno
+ * when the link is lost. */
 static int read_frames(struct can_link *l)
 {
-    for (int k = 0; k < CAN_BATCH; k++) {
-        struct canfd_frame f;
-        char ctrl[CMSG_SPACE(sizeof(struct timespec)) + CMSG_SPACE(sizeof(uint32_t))];
-        struct iovec iov = {&f, sizeof f};
-        struct msghdr mh = {.msg_iov = &iov, .msg_iovlen = 1, .msg_control = ctrl,
-                            .msg_controllen = sizeof ctrl};
-        ssize_t n = recvmsg(l->sock, &mh, 0);
-        if (n < 0) {
+    can_rx *rx = &l->rx;
+    for (int done = 0; done < CAN_BATCH;) {
+        for (int k = 0; k < CAN_RX_FRAMES; k++) {
+            rx->iov[k] = (struct iovec){&rx->f[k], sizeof rx->f[k]};
+            rx->mh[k].msg_hdr = (struct msghdr){.msg_iov = &rx->iov[k], .msg_iovlen = 1,
+                                                .msg_control = rx->ctrl[k],
+                                                .msg_controllen = sizeof rx->ctrl[k]};
+        }
+        int got = recvmmsg(l->sock, rx->mh, CAN_RX_FRAMES, MSG_DONTWAIT, NULL);
+        if (got < 0) {
             if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)
                 return 0;
             return -1;
         }
-        /* Samples carry CLOCK_MONOTONIC (sample.h), but the kernel stamps
-         * with CLOCK_REALTIME.  Realtime minus monotonic, measured now,
-         * maps the stamp onto the monotonic clock; the microseconds since
-         * the stamp are too short for the offset to change, except across
-         * a clock step, which then shifts one sample, not the blocks. */
-        int64_t mono = clock_mono_ns(), t = mono;
-        int64_t off = clock_wall_ns() - mono;
-        for (struct cmsghdr *c = CMSG_FIRSTHDR(&mh); c; c = CMSG_NXTHDR(&mh, c)) {
-            if (c->cmsg_level != SOL_SOCKET)
+        const int64_t mono = clock_mono_ns(), off = clock_wall_ns() - mono;
+        for (int k = 0; k < got; k++) {
+            struct canfd_frame *f = &rx->f[k];
+            const size_t n = rx->mh[k].msg_len;
+            const int64_t t = frame_time(l, &rx->mh[k].msg_hdr, mono, off);
+            link_count(&l->ctr.requests, 1);
+            if (n != CAN_MTU && n != CANFD_MTU) {
+                link_count(&l->ctr.bad_data, 1);
                 continue;
-            if (c->cmsg_type == SO_TIMESTAMPNS) {
-                struct timespec ts;
-                memcpy(&ts, CMSG_DATA(c), sizeof ts);
-                int64_t k_mono = (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec - off;
-                /* never a time in the future or far past: a bad stamp
-                 * must not move a sample into another block */
-                if (k_mono <= mono && k_mono > mono - NS_PER_S)
-                    t = k_mono;
-            } else if (c->cmsg_type == SO_RXQ_OVFL) {
-                uint32_t o;
-                memcpy(&o, CMSG_DATA(c), sizeof o);
-                if (o != l->last_ovfl)
-                    link_count(&l->ctr.dropped, (uint32_t)(o - l->last_ovfl));
-                l->last_ovfl = o;
             }
+            if (n == CAN_MTU && f->len > CAN_MAX_DLEN)
+                f->len = CAN_MAX_DLEN;   /* classic DLC 9..15 still means 8 bytes */
+            if (f->can_id & CAN_ERR_FLAG)
+                error_frame(l, f);
+            else if (!(f->can_id & CAN_RTR_FLAG))
+                data_frame(l, f, t);
         }
-        link_count(&l->ctr.requests, 1);
-        if (n != CAN_MTU && n != CANFD_MTU) {
-            link_count(&l->ctr.bad_data, 1);
-            continue;
-        }
-        if (n == CAN_MTU && f.len > CAN_MAX_DLEN)
-            f.len = CAN_MAX_DLEN;   /* classic DLC 9..15 still means 8 bytes */
-        if (f.can_id & CAN_ERR_FLAG)
-            error_frame(l, &f);
-        else if (!(f.can_id & CAN_RTR_FLAG))
-            data_frame(l, &f, t);
+        if (got < CAN_RX_FRAMES)
+            return 0;   /* the queue is empty: no second call to learn it */
+        done += got;
     }
     return 0;
 }
