@@ -289,6 +289,16 @@ $(BUILD)/bench/bench/%: bench/%.cpp $(BUILD)/plain/libfkfcore.a
 	@mkdir -p $(@D)
 	$(CXX) $(ALL_CXXFLAGS) $(LDFLAGS) -o $@ $< $(BUILD)/plain/libfkfcore.a $(LDLIBS)
 
+# The same benchmark built per instruction-set level (make bench only):
+# its dense references then run that level's Eigen kernels against the
+# FKF core of the same level (core_bench.cpp sets FKF_ISA from the level
+# it is compiled for; on a CPU without the level it says unsupported).
+BENCH_ISA_BIN := $(ISA_VARIANTS:%=$(BUILD)/bench/core_bench_%)
+$(BUILD)/bench/core_bench_%: bench/core_bench.cpp $(BUILD)/plain/libfkfcore.a
+	@mkdir -p $(@D)
+	$(CXX) $(ALL_CXXFLAGS) $(ISA_EIGEN) $(ISA_MARCH_$*) $(LDFLAGS) -o $@ $< \
+	    $(BUILD)/plain/libfkfcore.a $(LDLIBS)
+
 # The machine's peak per instruction-set level (bench/peak/gemm.cpp): one
 # program per level, each a process of its own (Eigen built for two levels
 # in one program would share inline functions across them).
@@ -466,10 +476,16 @@ deb: deb-deps
 # which only knows the libraries once deps has installed them
 # (README, "Benchmark"): the core's tables and plot, then the daemon's.
 bench: deps
-	@$(MAKE) --no-print-directory -j$(JOBS) $(BENCH_BIN) $(PEAK_BIN) $(BENCH_C_BIN) \
+	@$(MAKE) --no-print-directory -j$(JOBS) $(BENCH_BIN) $(BENCH_ISA_BIN) $(PEAK_BIN) $(BENCH_C_BIN) \
 	    $(BUILD)/plain/fkfd $(BUILD)/plain/tools/plantsim $(SOAK_SHIM)
 	@mkdir -p $(BUILD)/bench
 	$(BUILD)/bench/bench/core_bench $(BUILD)/bench $(BENCH_ARGS) $(PEAK_BIN:%=--peak-bin %)
+	@for v in $(ISA_VARIANTS); do for s in 128 512; do \
+	    echo "core_bench built for x86-64-$$v, its FKF core the same (n = 16, $$s sensors):"; \
+	    $(BUILD)/bench/core_bench_$$v $(BUILD)/bench/isa-$$v-$$s --only 16,$$s $(BENCH_ARGS) \
+	        > $(BUILD)/bench/isa-$$v-$$s.txt 2>&1; \
+	    grep -E "unsupported|^ 16 +$$s +600 |TARGET dense/fkf .* sensors=$$s " $(BUILD)/bench/isa-$$v-$$s.txt \
+	        | sed "s/^/  x86-64-$$v: /"; done; done
 	$(VENV_PY) bench/daemon_bench.py --build $(BUILD) --out $(BUILD)/bench $(BENCH_ARGS)
 
 # ---- soak (tools/soak.py): fkfd on 1 ms blocks against the simulated

@@ -24,6 +24,7 @@
  * (forwarding to glibc's __libc_* entry points) and the global operator
  * new/delete in this file; counting is on only around fkf_step.
  */
+#include "cpu_level.h"
 #include "fkf.h"
 
 #include <Eigen/Cholesky>
@@ -1385,10 +1386,22 @@ int bench_main(int argc, char **argv)
     const double lambda = 0.999;
     const double t_begin = now_s();
 
+    /* The dense references are compiled with this program's flags (the
+     * baseline ones, or x86-64-v3/v4 in make bench's builds of it per
+     * level): the FKF they are compared with runs the core of the same
+     * level, unless FKF_ISA says otherwise (left to itself the dispatch
+     * takes the newest variant the CPU has, and every ratio would then
+     * compare instruction sets as much as filters; it did, until this
+     * was set). */
+    const bool isa_given = getenv("FKF_ISA") != nullptr;
+    if (!isa_given) setenv("FKF_ISA", BENCH_LEVEL, 1);
     printf("fkfd core benchmark: seed %llu, memory budget %.0f GiB per filter, "
            "EIGEN_STACK_ALLOCATION_LIMIT=%ld%s\n",
            (unsigned long long)kSeed, double(kMemBudget) / double(1u << 30),
            (long)EIGEN_STACK_ALLOCATION_LIMIT, quick ? " (--quick)" : "");
+    printf("FKF core: %s instruction set (%s); the dense references: this program's flags (%s)\n",
+           fkf_isa(), isa_given ? "FKF_ISA from the environment: the ratios then compare instruction sets too"
+                                : "the references' level: the ratios compare the filters", BENCH_LEVEL);
     printf("load average at start: %s (a shared machine: other work shows as noise; ratios within one run "
            "are what to compare)\n", loadavg().c_str());
     const double peak0 = measure_peak(peak_k);
@@ -1720,6 +1733,10 @@ void *bench_thread(void *p)
 
 int main(int argc, char **argv)
 {
+    if (!bench_level_supported()) {   /* a build for x86-64-v3 or v4 (Makefile) */
+        printf("core_bench (x86-64-%s build): unsupported by this CPU\n", BENCH_LEVEL);
+        return 0;
+    }
     MainArgs a{argc, argv, 1};
     pthread_attr_t attr;
     pthread_attr_init(&attr);

@@ -11,6 +11,8 @@
  * exit 0) before any of its instructions runs: main itself is built for
  * the level, so the check comes first, in a function built without it.
  */
+#include "../cpu_level.h"
+
 #include <Eigen/Core>
 
 #include <cstdio>
@@ -45,22 +47,9 @@ double peak(int k)
 
 } // namespace
 
-__attribute__((target("arch=x86-64"))) static bool supported()
-{
-    __builtin_cpu_init();
-#if defined(__AVX512F__)
-    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
-           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512dq");
-#elif defined(__AVX2__)
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("bmi2");
-#else
-    return true;
-#endif
-}
-
 int main(int argc, char **argv)
 {
-    if (!supported()) {
+    if (!bench_level_supported()) {
         printf("peak %s: unsupported by this CPU\n", PEAK_NAME);
         return 0;
     }

@@ -26,10 +26,17 @@ TARGETS = [
 
 def test_core_bench_quick(tmp_path):
     pr.need(CORE_BENCH)
+    env = {k: v for k, v in os.environ.items() if k != "FKF_ISA"}
     r = subprocess.run([CORE_BENCH, str(tmp_path), "--quick"], capture_output=True, text=True,
-                       timeout=180)
+                       timeout=180, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     lines = r.stdout.splitlines()
+    # the FKF runs the core of the references' own level (this build's:
+    # baseline), not whatever the dispatch would pick: the ratios compare
+    # filters at the same flags (they compared AVX-512 with SSE2 before)
+    core = [l for l in lines if l.startswith("FKF core: ")]
+    assert len(core) == 1 and core[0].startswith("FKF core: baseline instruction set ("), core
+    assert "the dense references: this program's flags (baseline)" in core[0], core
     for t in TARGETS:
         hits = [l for l in lines if l.startswith(t)]
         assert len(hits) == 1, "no single line %r in:\n%s" % (t, r.stdout[-3000:])
