@@ -95,18 +95,19 @@ static void without(char *out, size_t size, const char *parts, const char *key)
 
 /* The plant with the key set to value on its own line; line and path get
  * where the key is and its full name. */
-static void plant(char *text, size_t size, const walk_key *w, const char *value, int *line,
-                  char *path, size_t path_size)
+static void plant_with(char *text, size_t size, const walk_key *w, const char *value,
+                       const char *extra, const char *extra_sensor, int *line, char *path,
+                       size_t path_size)
 {
     const char *name = w->k->name;
     int type = (w->at == AT_LINK || w->at == AT_SENSOR) ? w->type : 0;
-    char slot[256], link[256], sensor[512], eng[256], bus[256];
+    char slot[256], link[256], sensor[640], eng[256], bus[256];
     char top[700] = "", state[300] = "";
     snprintf(slot, sizeof slot, "%s = %s;", name, value);
     snprintf(link, sizeof link, "%s", bases[type].link);
     without(eng, sizeof eng, sensor_base, w->at == AT_SENSOR && !w->group ? name : "");
     without(bus, sizeof bus, bases[type].sensor, w->at == AT_SENSOR && !w->group ? name : "");
-    snprintf(sensor, sizeof sensor, "%s %s", eng, bus);
+    snprintf(sensor, sizeof sensor, "%s %s %s", eng, bus, extra_sensor);
     const char *lslot = "", *sslot = "";
     char nest[600];
     switch (w->at) {
@@ -164,7 +165,29 @@ static void plant(char *text, size_t size, const walk_key *w, const char *value,
              "  %s\n"                                                  /* 10 */
              "} );\n",                                                 /* 11 */
              top, state, bases[type].type, link, lslot, sensor, sslot);
+    if (extra[0]) { /* on line 2 as well: the line numbers stay */
+        char *eol = strchr(text + strlen("# limits\n"), '\n');
+        size_t at = (size_t)(eol - text), len = strlen(extra);
+        if (strlen(text) + len + 2 < size) {
+            memmove(eol + len + 1, eol, strlen(eol) + 1);
+            text[at] = ' ';
+            memcpy(text + at + 1, extra, len);
+        }
+    }
 }
+
+static void plant(char *text, size_t size, const walk_key *w, const char *value, int *line,
+                  char *path, size_t path_size)
+{
+    plant_with(text, size, w, value, "", "", line, path, path_size);
+}
+
+/* A moving window refuses the random-walk keys (a window sums information
+ * about a constant c), and a walk needs the term it walks: their extremes
+ * are tried again without a window and with drift and gain terms, so that
+ * an estimator is built at them too. */
+static const char no_window[] = "calibration = { window = 0; };";
+static const char all_terms[] = "drift = 0.001; gain = 0.001;";
 
 static int is_numeric(const cfg_key *k)
 {
@@ -337,7 +360,7 @@ static void test_accepted_extremes_build_a_working_estimator(void)
 {
     static walk_key keys[256];
     size_t n = collect(keys, sizeof keys / sizeof keys[0]);
-    unsigned accepted = 0, refused = 0, failed = 0;
+    unsigned accepted = 0, refused = 0, failed = 0, windowless = 0;
     char text[2048], path[128], val[64], why[CFG_ERROR_MAX];
     int line;
     for (size_t i = 0; i < n; i++) {
@@ -374,8 +397,15 @@ static void test_accepted_extremes_build_a_working_estimator(void)
                            err);
                     failed++;
                 }
-                refused++;
-                continue;
+                const int in_calibration = keys[i].group && !strcmp(keys[i].group, "calibration");
+                const int walk = strstr(err, "window = 0") || strstr(err, "does not have");
+                plant_with(text, sizeof text, &keys[i], val, no_window, all_terms, &line, path,
+                           sizeof path);
+                if (in_calibration || !walk || load(text) != 0) {
+                    refused++;
+                    continue;
+                }
+                windowless++;
             }
             accepted++;
             if (run_block(why, sizeof why) != 0) {
@@ -385,9 +415,10 @@ static void test_accepted_extremes_build_a_working_estimator(void)
             }
         }
     }
-    printf("    %zu numeric keys: %u extremes accepted and estimated, %u refused by checks "
-           "across keys, %u failures\n",
-           n, accepted, refused, failed);
+    printf("    %zu numeric keys: %u extremes accepted and estimated (%u of them with %s %s), "
+           "%u refused by checks across keys, %u failures\n",
+           n, accepted, windowless, no_window, all_terms, refused, failed);
+    CHECK(windowless >= 3); /* the largest bias_walk, drift_walk, gain_walk at least */
     CHECK(accepted > 2 * n - 20);
     CHECK(failed == 0);
 }
