@@ -132,6 +132,7 @@ struct fkf_filter {
     double *Nt, *bt;             /* block information and right-hand side */
     double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
     double *inv_tmp;             /* m x SPD_INVERSE_TMP_COLS: spd_inverse_lower */
+    double *snoop_tmp;           /* 2 n + 2 m: snooping's row removal */
     double *e, *v;               /* p: whitened residual work */
     double *Tn, *Tt, *Gp;        /* forgetting: m x (m + 1) factor work */
     double *a;                   /* n */
@@ -150,8 +151,7 @@ struct fkf_filter {
     bool step_walk;              /* this step runs on the whole information */
     bool step_collapsed;         /* ... and Gp holds its collapsed prior */
     double chi2_base;            /* chi2_window before this block */
-    bool step_downdated;         /* snooping: Sn already holds S without the
-                                    rejected row (fkf_step.cpp) */
+    uint32_t n_rows_in;          /* this step's rows (snooping's row removal) */
 };
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC

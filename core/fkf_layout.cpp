@@ -178,6 +178,7 @@ void layout(fkf_filter *f, Arena &a)
     f->cn = a.take<double>(m);
     f->Sn = a.take<double>(m * m);
     f->inv_tmp = a.take<double>(m * SPD_INVERSE_TMP_COLS);
+    f->snoop_tmp = a.take<double>(2 * n + 2 * m);
     f->DSn = a.take<double>(n * m);
     f->sn = a.take<double>(n);
     f->covn = a.take<double>(n * n);

@@ -251,6 +251,7 @@ struct BlockResult {
     uint32_t r;          /* measurement rows used */
     uint32_t p;          /* stacked rows */
     double chi2, redundancy, chi2_window, dof_window;
+    double yy_window;    /* the window's y~'y~ (a moving window's snooping updates it) */
 };
 
 /* The block's equations [X | G | Y]: each used measurement row whitened
@@ -371,8 +372,7 @@ static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t r, uint32_t p
 }
 
 /* The bias-free solution from the top rows: x = Rx^-1 (Rx x),
- * D = Rx^-1 (Rx D), C = Rx^-1 Rx^-T.  Rx^-1 stays in f->Rinv: the rows'
- * redundancy numbers need it. */
+ * D = Rx^-1 (Rx D), C = Rx^-1 Rx^-T (Rx^-1 in f->Rinv, scratch). */
 static void bias_free_solution(fkf_filter *f, const MatMap &M)
 {
     const uint32_t n = f->n, m = f->m;
@@ -447,6 +447,17 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
     f->blk_rows = r;
 }
 
+/* The window's objective at its solution: y~'y~ plus the prior's, less
+ * c' rhs (the normal equations' minimum), from cn and rhs. */
+static double window_chi2(const fkf_filter *f, double yy_total)
+{
+    const uint32_t m = f->m;
+    double prior = 0;
+    for (uint32_t j = 0; j < m; j++)
+        prior += f->pc0inv[j] * f->c0[j] * f->c0[j];
+    return std::fmax(0.0, yy_total + prior - VecMap(f->cn, m).dot(VecMap(f->rhs, m)));
+}
+
 /* Calibration c and its covariance S over the window (Cholesky of the
  * summed information) or with forgetting (square-root information, QR
  * update in solve_sqrt, which consumes the reduced rows in M: they are
@@ -459,10 +470,7 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
-    if (f->window && f->step_downdated) {
-        /* Sn is already the inverse of this info (snoop_downdate) */
-        cn.noalias() = Sn * rhs;
-    } else if (f->window) {
+    if (f->window) {
         if (!spd_cholesky_lower(f->info, m))
             return FKF_ENOTPD;
         cn = rhs;
@@ -478,16 +486,14 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
             yy_total = f->forgetting * f->chi2_base + nis;
     }
     out.dof_window = rows_total;
+    out.yy_window = yy_total;
     if (f->step_walk) {
         /* the running minimum of the objective: a collapse moves no
          * minimum, a block adds its innovation chi-square */
         out.chi2_window = yy_total;
         return FKF_OK;
     }
-    double prior = 0;
-    for (uint32_t j = 0; j < m; j++)
-        prior += f->pc0inv[j] * f->c0[j] * f->c0[j];
-    out.chi2_window = std::fmax(0.0, yy_total + prior - cn.dot(rhs));
+    out.chi2_window = window_chi2(f, yy_total);
     return FKF_OK;
 }
 
@@ -495,18 +501,25 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
  * s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S, from the new
  * xn, Cn, Dn, cn, Sn into sn, covn, DSn (and DSD).  fkf_forecast ends
  * with it too. */
-void corrected_state(fkf_filter *f)
+/* The same from D S already in DSn (snooping's rank-one update of it). */
+static void corrected_state_from_DS(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
-    const MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), Sn(f->Sn, m, m);
+    const MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), DSn(f->DSn, n, m);
     const VecMap xn(f->xn, n), cn(f->cn, m);
-    MatMap DSn(f->DSn, n, m), DSD(f->DSD, n, n), covn(f->covn, n, n);
+    MatMap DSD(f->DSD, n, n), covn(f->covn, n, n);
     VecMap sn(f->sn, n);
-    DSn.noalias() = Dn * Sn;
     DSD.noalias() = DSn * Dn.transpose();
     covn = Cn + DSD;
     sn = xn;
     sn.noalias() -= Dn * cn;
+}
+
+void corrected_state(fkf_filter *f)
+{
+    const uint32_t n = f->n, m = f->m;
+    MatMap(f->DSn, n, m).noalias() = MatMap(f->Dn, n, m) * MatMap(f->Sn, m, m);
+    corrected_state_from_DS(f);
 }
 
 /* Whitened residuals v = Q [0; Q2'(Y - G c)] into f->v: the stacked
@@ -555,14 +568,14 @@ static double block_redundancy(const fkf_filter *f, uint32_t p)
 }
 
 /* Baarda's test of each used row into f->row_tmp: its redundancy number
- * Qvv_jj = R_jj - (RG)_j S (RG)_j', with (RG)_j = g_j - x_j' D, its
- * residual in engineering units, w and the minimal detectable bias.
- * Snooping rejects on w. */
+ * Qvv_jj = R_jj - (RG)_j S (RG)_j', with (RG)_j = g_j - x_j' D and R_jj
+ * = 1 - x_j' C x_j, its residual in engineering units, w and the minimal
+ * detectable bias.  Snooping rejects on w. */
 static void row_tests(fkf_filter *f, const fkf_row *rows, uint32_t r)
 {
     const uint32_t n = f->n, m = f->m;
     const size_t T = f->max_terms;
-    const MatMap Rinv(f->Rinv, n, n), DSn(f->DSn, n, m), DSD(f->DSD, n, n);
+    const MatMap Cn(f->Cn, n, n), DSn(f->DSn, n, m), DSD(f->DSD, n, n);
     const MatMap Sn(f->Sn, m, m);
     const VecMap v(f->v, r);
     VecMap a(f->a, n);
@@ -570,9 +583,8 @@ static void row_tests(fkf_filter *f, const fkf_row *rows, uint32_t r)
         const uint32_t i = f->used[q];
         const double sig = f->rows[i].sigma_used;
         const CVecMap h(rows[i].h, n);
-        a.noalias() = Rinv.transpose() * h;
-        a /= sig;
-        const double Rjj = 1.0 - a.squaredNorm();
+        a.noalias() = Cn * h;
+        const double Rjj = 1.0 - h.dot(a) / (sig * sig);
         double gSd = 0;
         for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
             gSd += f->term_coef[i * T + t] * DSn.col(f->term_col[i * T + t]).dot(h);
@@ -789,31 +801,66 @@ static uint32_t collect_used(fkf_filter *f, uint32_t n_rows)
     return r;
 }
 
-/* Moving window: the information without row i is the one with it minus
- * v v' / R_jj (the Schur complement of a rank-one downdate of the block's
- * joint information [X G]'[X G]: v = g_i - D' x_i the row's (RG), R_jj =
- * 1 - x_i' C x_i), so S without it follows by Sherman-Morrison,
- * S + (S v)(S v)' / qvv with qvv = R_jj - v' S v the row's redundancy
- * number: O(n m + m^2) instead of a Cholesky factor and an inverse.  Only
- * where that is well conditioned (qvv >= SNOOP_DOWNDATE_MIN: at most a
- * tenfold growth of S's rounding); otherwise, and with forgetting (whose
- * factor must take the block's rows), the block is solved afresh.
- * Uses the solution of the block with the row (scratch). */
+/* The stacked rows' whitened residuals at the solution (sn, cn) into
+ * f->v, straight from their equations: (y - h' s - F c) / sigma for the
+ * measurement rows, L^-1 (f - s) - L^-1 U c for the forecast rows (what
+ * whitened_residuals gets by projecting with the block's reflections).
+ * Returns their squared norm, the block's chi-square. */
+static double direct_residuals(fkf_filter *f, const fkf_row *rows, uint32_t r)
+{
+    const uint32_t n = f->n, m = f->m;
+    const VecMap sn(f->sn, n), cn(f->cn, m);
+    VecMap v(f->v, r + (f->dynamics == FKF_DYNAMIC ? n : 0));
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        v[q] = (rows[i].value - CVecMap(rows[i].h, n).dot(sn) - row_Fc(f, i, f->cn)) /
+               f->rows[i].sigma_used;
+    }
+    if (f->dynamics == FKF_DYNAMIC) {
+        auto vf = v.segment(r, n);
+        vf = VecMap(f->Yf, n);
+        vf.noalias() -= MatMap(f->Lf, n, n).triangularView<Lower>() * sn;
+        vf.noalias() -= MatMap(f->Gf, n, m) * cn;
+    }
+    return v.squaredNorm();
+}
+
+/* Moving window: the solved block without its row i, by the identities of
+ * removing one row (x = h / sigma, g = F / sigma, y = value / sigma) from
+ * a least-squares problem, instead of solving the block again.  With
+ * k = C x / R_jj, R_jj = 1 - x' C x, v = g - D' x (the row's part of the
+ * block's reduced calibration rows) and e = y - x' x^ (its misclosure
+ * against the bias-free state):
+ *   x^ - k e, D - k v', C + R_jj k k'     the bias-free solution,
+ *   N~ - v v' / R_jj, b~ - v e / R_jj,    the block's information (a
+ *   y~'y~ - e^2 / R_jj                    Schur complement's downdate),
+ *   S + (S v)(S v)' / qvv                 Sherman-Morrison, qvv = R_jj -
+ *                                         v' S v the row's redundancy,
+ *   D S + ((D S v - C x) / qvv) (S v)'    the product of the two,
+ * then c = S rhs and the rows' residuals and tests at the new solution:
+ * O(m^2 + n m + rows n^2), not a reduction, a rank-n information and an
+ * n x m x m product.  Only where that is well conditioned (qvv >=
+ * SNOOP_DOWNDATE_MIN: at most a tenfold growth of S's rounding);
+ * otherwise, and with forgetting (whose factor must take the block's
+ * rows), the block is solved afresh. */
 static const double SNOOP_DOWNDATE_MIN = 0.1;
 
-static bool snoop_downdate(fkf_filter *f, const fkf_row &row, uint32_t i)
+static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t i, BlockResult &br)
 {
     const uint32_t n = f->n, m = f->m;
     const size_t T = f->max_terms;
     if (!f->window)
         return false;
+    const fkf_row &row = rows[i];
     const double sig = f->rows[i].sigma_used;
     const CVecMap h(row.h, n);
-    const MatMap Rinv(f->Rinv, n, n), Dn(f->Dn, n, m);
-    MatMap Sn(f->Sn, m, m);
-    VecMap a(f->a, n), v(f->cn, m), Sv(f->rhs, m);
-    a.noalias() = Rinv.transpose() * h;
-    const double Rjj = 1.0 - a.squaredNorm() / (sig * sig);
+    MatMap Dn(f->Dn, n, m), Cn(f->Cn, n, n), Sn(f->Sn, m, m), Nt(f->Nt, m, m), DSn(f->DSn, n, m);
+    VecMap xn(f->xn, n), bt(f->bt, m), rhs(f->rhs, m), cn(f->cn, m);
+    VecMap Cx(f->snoop_tmp, n), Ds(f->snoop_tmp + n, n);
+    VecMap v(f->snoop_tmp + 2 * n, m), Sv(f->snoop_tmp + 2 * n + m, m);
+    Cx.noalias() = Cn * h;
+    Cx /= sig;
+    const double Rjj = 1.0 - h.dot(Cx) / sig;
     v.noalias() = Dn.transpose() * h;
     v /= -sig;
     for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
@@ -822,12 +869,45 @@ static bool snoop_downdate(fkf_filter *f, const fkf_row &row, uint32_t i)
     const double qvv = Rjj - v.dot(Sv);
     if (!(qvv >= SNOOP_DOWNDATE_MIN))
         return false;
-    const double w = 1.0 / qvv;
+    const double e = (row.value - h.dot(xn)) / sig;
+
+    /* D S's update needs the D with the row; the rank-one updates as
+     * loops (an Eigen outer product of scaled vectors would take a
+     * temporary from the heap) */
+    Ds.noalias() = Dn * Sv;
+    Ds -= Cx;
+    const double iq = 1.0 / qvv, iR = 1.0 / Rjj;
     for (uint32_t j = 0; j < m; j++) {
-        const double sj = Sv[j] * w;
+        const double sj = Sv[j] * iq, vj = v[j] * iR;
         for (uint32_t k = 0; k < m; k++)
             Sn(k, j) += Sv[k] * sj;
+        for (uint32_t k = 0; k < n; k++) {
+            DSn(k, j) += Ds[k] * sj;
+            Dn(k, j) -= Cx[k] * vj;
+        }
     }
+    for (uint32_t j = 0; j < n; j++)
+        for (uint32_t k = 0; k < n; k++)
+            Cn(k, j) += Cx[k] * Cx[j] * iR;
+    xn -= Cx * (e * iR);
+    Nt.selfadjointView<Lower>().rankUpdate(v, -iR);
+    bt -= v * (e * iR);
+    rhs -= v * (e * iR);
+    f->blk_yy -= e * e * iR;
+    f->blk_rows -= 1;
+    cn.noalias() = Sn * rhs;
+
+    f->rows[i].reason = FKF_ROW_OUTLIER;
+    const uint32_t r = collect_used(f, f->n_rows_in);
+    br.r = r;
+    br.p -= 1;
+    br.dof_window -= 1;
+    br.yy_window -= e * e * iR;
+    br.chi2_window = window_chi2(f, br.yy_window);
+    corrected_state_from_DS(f);
+    br.chi2 = direct_residuals(f, rows, r);
+    br.redundancy = block_redundancy(f, br.p);
+    row_tests(f, rows, r);
     return true;
 }
 
@@ -846,11 +926,15 @@ static int snoop(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, BlockResul
             break;
         const uint32_t i = f->used[q];
         const double w = f->row_tmp[i].w;
-        f->step_downdated = snoop_downdate(f, rows[i], i);
+        if (snoop_remove(f, rows, i, br)) {
+            r = br.r;
+            f->rows[i].w_rejected = w;
+            iterations++;
+            continue;
+        }
         f->rows[i].reason = FKF_ROW_OUTLIER;
         r = collect_used(f, n_rows);
         int err = solve_block(f, rows, r, br);
-        f->step_downdated = false;
         if (err == FKF_ESINGULAR) {
             /* without the row the block is not determined: keep it */
             f->rows[i].reason = FKF_ROW_USED;
@@ -893,7 +977,7 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 
     /* random-walk terms and reopens: collapse their noise into x, C, D
      * and this block's prior for c (fkf_walk.cpp) */
-    f->step_downdated = false;
+    f->n_rows_in = n_rows;
     f->step_walk = f->head->walked != 0;
     f->step_collapsed = false;
     const uint32_t walking = walk_noise(f, 1.0);

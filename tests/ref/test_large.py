@@ -93,7 +93,23 @@ def test_large_snooping_as_if_absent(fkf_run, W):
         assert out[t]["rows"][i, reason] == fr.ROW_OUTLIER, "planted outlier %d of block %d kept" % (i, t)
     bf = fr.bias_free(mod, kept)
     cal = fr.calibration(mod, bf, window=W)
+    # the window's objective as the filter fed only the kept rows (no
+    # snooping: every block a plain solve) has it; a rejected row leaves
+    # by rank-one downdates of everything (fkf_step.cpp, snoop_remove)
+    plain = fkf_run([(dict(mod, snoop_threshold=0.0), kept)], "large_snoop_plain")[0]["blocks"]
     for t, b in enumerate(out):
         ref = fr.outputs(bf[t], cal[t])
         for key in ("c", "cov_c", "s", "cov_s", "cov_sc"):
             fr.assert_close(b[key], ref[key], TOL, "block %d %s" % (t, key))
+        st = fr.row_stats(bf[t], cal[t])
+        # whitened sums: an absolute floor of TOL (a block without
+        # redundancy has a chi-square of rounding only)
+        for key, want in (("chi2", st["chi2_all"]), ("redundancy", st["redundancy_all"]),
+                          ("chi2_window", plain[t]["summary"]["chi2_window"]),
+                          ("dof_window", plain[t]["summary"]["dof_window"])):
+            got = b["summary"][key]
+            assert abs(got - want) <= TOL * max(1.0, abs(want)), (t, key, got, want)
+        keep = [i for i in range(len(blocks[t])) if b["rows"][i, reason] != fr.ROW_OUTLIER]
+        for key in ("residual", "redundancy", "w"):
+            fr.assert_close(b["rows"][keep, fr.ROW_COL[key]], st[key], TOL,
+                            "block %d rows' %s" % (t, key))
