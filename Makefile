@@ -301,18 +301,13 @@ $(BUILD)/bench/core_bench_%: bench/core_bench.cpp $(BUILD)/plain/libfkfcore.a
 
 # The machine's peak per instruction-set level (bench/peak/gemm.cpp): one
 # program per level, each a process of its own (Eigen built for two levels
-# in one program would share inline functions across them).
+# in one program would share inline functions across them), with the
+# core variants' flags (ISA_MARCH_*, ISA_EIGEN).
 PEAK_BIN := $(BUILD)/bench/peak_base $(BUILD)/bench/peak_v3 $(BUILD)/bench/peak_v4
-PEAK_MARCH_base :=
-PEAK_MARCH_v3 := -march=x86-64-v3
-PEAK_MARCH_v4 := -march=x86-64-v4
-# GCC 12's own AVX-512 intrinsics (avxintrin.h: __m256d __Y = __Y) trip it
-PEAK_WARN_v4 := -Wno-maybe-uninitialized
-# Eigen as a system header here: its AVX code has an unused variable.
-PEAK_EIGEN := $(patsubst -I%,-isystem %,$(shell pkg-config --cflags-only-I eigen3 2>/dev/null))
 $(BUILD)/bench/peak_%: bench/peak/gemm.cpp
 	@mkdir -p $(@D)
-	$(CXX) $(PEAK_EIGEN) $(ALL_CXXFLAGS) $(PEAK_MARCH_$*) $(PEAK_WARN_$*) -DPEAK_NAME='"$* $(or $(PEAK_MARCH_$*),(default flags))"' \
+	$(CXX) $(ALL_CXXFLAGS) $(ISA_EIGEN) $(ISA_MARCH_$*) \
+	    -DPEAK_NAME='"$* $(or $(firstword $(ISA_MARCH_$*)),(default flags))"' \
 	    $(LDFLAGS) -o $@ $< $(LDLIBS)
 
 # The daemon benchmark's own Modbus peers (bench/daemon_bench.py): a bare

@@ -151,7 +151,6 @@ struct fkf_filter {
     bool step_walk;              /* this step runs on the whole information */
     bool step_collapsed;         /* ... and Gp holds its collapsed prior */
     double chi2_base;            /* chi2_window before this block */
-    uint32_t n_rows_in;          /* this step's rows (snooping's row removal) */
 };
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC
@@ -205,12 +204,11 @@ void tri_update(double *T, uint32_t m, double *G, size_t ldg, uint32_t rows, boo
                 double *work);
 double window_sensor_factor(const fkf_filter *f, uint32_t sensor, double *redundancy);
 
-/* fkf_inverse.cpp: S = (L L')^-1 from a lower triangular L (m x m, in
- * Lp, which it destroys) into Sp, full and symmetric. */
 /* The lower Cholesky factor of the symmetric A (its lower triangle) in
  * place; false if A is not positive definite (fkf_inverse.cpp). */
 bool spd_cholesky_lower(double *Ap, uint32_t m);
-/* S = (L L')^-1 from the Cholesky factor L (fkf_inverse.cpp); tmp holds
+/* S = (L L')^-1, full and symmetric, into Sp from the lower triangular
+ * Cholesky factor L in Lp, which it destroys (fkf_inverse.cpp); tmp holds
  * m x SPD_INVERSE_TMP_COLS doubles. */
 static const uint32_t SPD_INVERSE_TMP_COLS = 32;
 void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp);

@@ -17,7 +17,8 @@
  * with a moving window the p x m reduced block G~ is never formed (the
  * top rows by the reflections' compact WY form, b by G' Q [0; y~]); S
  * from the factor by a blocked triangular inverse (fkf_inverse.cpp); a
- * rejected row leaves a window's S by Sherman-Morrison.
+ * row data snooping rejects leaves a window's solved block by rank-one
+ * downdates (snoop_remove), not a second solve.
  *
  * Everything is computed into scratch first and copied into the
  * persistent state only at the end, so a step that fails changes nothing.
@@ -497,11 +498,10 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     return FKF_OK;
 }
 
-/* The corrected state and the covariances served with it:
- * s = x - D c, Cov(s) = C + D S D', Cov(s, c) = -D S, from the new
- * xn, Cn, Dn, cn, Sn into sn, covn, DSn (and DSD).  fkf_forecast ends
- * with it too. */
-/* The same from D S already in DSn (snooping's rank-one update of it). */
+/* The corrected state and the covariances served with it from D S
+ * already in DSn: s = x - D c, Cov(s) = C + D S D', from the new xn, Cn,
+ * Dn, cn into sn, covn (and DSD).  Snooping's row removal updates DSn
+ * itself. */
 static void corrected_state_from_DS(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
@@ -515,6 +515,8 @@ static void corrected_state_from_DS(fkf_filter *f)
     sn.noalias() -= Dn * cn;
 }
 
+/* The same with Cov(s, c) = -D S formed first, from the new Sn.
+ * fkf_forecast ends with it too. */
 void corrected_state(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
@@ -845,7 +847,8 @@ static double direct_residuals(fkf_filter *f, const fkf_row *rows, uint32_t r)
  * rows), the block is solved afresh. */
 static const double SNOOP_DOWNDATE_MIN = 0.1;
 
-static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t i, BlockResult &br)
+static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, uint32_t i,
+                         BlockResult &br)
 {
     const uint32_t n = f->n, m = f->m;
     const size_t T = f->max_terms;
@@ -898,7 +901,7 @@ static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t i, BlockRe
     cn.noalias() = Sn * rhs;
 
     f->rows[i].reason = FKF_ROW_OUTLIER;
-    const uint32_t r = collect_used(f, f->n_rows_in);
+    const uint32_t r = collect_used(f, n_rows);
     br.r = r;
     br.p -= 1;
     br.dof_window -= 1;
@@ -926,7 +929,7 @@ static int snoop(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, BlockResul
             break;
         const uint32_t i = f->used[q];
         const double w = f->row_tmp[i].w;
-        if (snoop_remove(f, rows, i, br)) {
+        if (snoop_remove(f, rows, n_rows, i, br)) {
             r = br.r;
             f->rows[i].w_rejected = w;
             iterations++;
@@ -977,7 +980,6 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 
     /* random-walk terms and reopens: collapse their noise into x, C, D
      * and this block's prior for c (fkf_walk.cpp) */
-    f->n_rows_in = n_rows;
     f->step_walk = f->head->walked != 0;
     f->step_collapsed = false;
     const uint32_t walking = walk_noise(f, 1.0);

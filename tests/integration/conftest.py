@@ -272,9 +272,7 @@ def made_deb(tmp_path_factory):
     checks it, test_systemd installs it on a real systemd): it is the same
     package, and each building its own took 100 s of CI's 2 cores."""
     build = tmp_path_factory.mktemp("deb") / "b"
-    debian = os.path.join(plantrun.ROOT, "debian")
-    before = sorted(os.path.relpath(os.path.join(d, n), debian)
-                    for d, dirs, files in os.walk(debian) for n in dirs + files)
+    before = plantrun.tree(os.path.join(plantrun.ROOT, "debian"))
     t0 = time.monotonic()
     r = subprocess.run(["make", "deb", "BUILD=%s" % build], cwd=plantrun.ROOT,
                        capture_output=True, text=True, timeout=600)

@@ -33,6 +33,15 @@ def reader_for(conf, port):
     return fkfdrun.reader_for(need(FKFD), conf, port)
 
 
+def tree(root):
+    """Every folder and file below root, relative to it, sorted."""
+    out = []
+    for d, dirs, files in os.walk(root):
+        for n in dirs + files:
+            out.append(os.path.relpath(os.path.join(d, n), root))
+    return sorted(out)
+
+
 # the tank's states moving slowly (a level sine of 0.3 m over 90 s: 2 cm/s
 # at most), for tests whose faults must stand out of the process
 SLOW_TANK_STATES = [

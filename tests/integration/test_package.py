@@ -146,21 +146,13 @@ def test_template_is_the_reference_without_its_line(tmp_path):
 
 # ---- make install / make uninstall ---------------------------------------------
 
-def tree(root):
-    out = []
-    for d, dirs, files in os.walk(root):
-        for n in dirs + files:
-            out.append(os.path.relpath(os.path.join(d, n), root))
-    return sorted(out)
-
-
 def test_install_uninstall_leaves_nothing(tmp_path):
     dest = tmp_path / "root"
     dest.mkdir()
     args = ["make", "-s", "DESTDIR=%s" % dest, "PREFIX=/usr"]
     r = run(args + ["install"], cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
-    files = [f for f in tree(str(dest)) if os.path.isfile(os.path.join(str(dest), f))]
+    files = [f for f in pr.tree(str(dest)) if os.path.isfile(os.path.join(str(dest), f))]
     units = ["etc/systemd/system/" + u for u in ("fkfd.service", "fkfd.socket")
              if os.path.exists(os.path.join(ROOT, "systemd", u))]
     want = ["etc/fkfd/fkfd.conf", "usr/bin/fkfd-spy", "usr/sbin/fkfd",
@@ -187,7 +179,7 @@ def test_install_uninstall_leaves_nothing(tmp_path):
 
     r = run(args + ["uninstall"], cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert tree(str(dest)) == []
+    assert pr.tree(str(dest)) == []
 
     # an edited configuration survives uninstall, and a reinstall
     run(args + ["install"], cwd=ROOT, check=True)
@@ -195,7 +187,7 @@ def test_install_uninstall_leaves_nothing(tmp_path):
     run(args + ["install"], cwd=ROOT, check=True)
     r = run(args + ["uninstall"], cwd=ROOT)
     assert r.returncode == 0 and "keeping" in r.stdout, r.stdout + r.stderr
-    assert tree(str(dest)) == ["etc", "etc/fkfd", "etc/fkfd/fkfd.conf"]
+    assert pr.tree(str(dest)) == ["etc", "etc/fkfd", "etc/fkfd/fkfd.conf"]
     assert (dest / "etc/fkfd/fkfd.conf").read_text() == "# my plant\n"
 
 
@@ -215,7 +207,7 @@ def test_make_deb(tmp_path, made_deb):
     dbg = build / "deb" / ("fkfd-dbgsym_%s_%s.deb" % (ver, arch))
     assert deb.exists() and dbg.exists(), os.listdir(str(build / "deb"))
     # the tree stays clean: debhelper wrote into the copy, not into debian/
-    assert tree(os.path.join(ROOT, "debian")) == made_deb.debian_before
+    assert pr.tree(os.path.join(ROOT, "debian")) == made_deb.debian_before
 
     listing = run(["dpkg-deb", "-c", str(deb)]).stdout
     files = {ln.split()[-1].lstrip(".") for ln in listing.splitlines()
