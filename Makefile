@@ -186,7 +186,8 @@ $(foreach v,base $(ISA_VARIANTS),$(eval $(call isa_link,$(v))))
 # ISA_VARIANTS changes: the archive and the dispatch depend on it, so that
 # `make ISA_VARIANTS=...` rebuilds them instead of linking a stale mix.
 ISA_STAMP := $(ISA_DIR)/variants
-$(shell mkdir -p $(ISA_DIR) && [ "$$(cat $(ISA_STAMP) 2>/dev/null)" = "$(strip $(ISA_VARIANTS))" ] || \
+$(shell mkdir -p $(ISA_DIR) && [ -f $(ISA_STAMP) ] && \
+    [ "$$(cat $(ISA_STAMP))" = "$(strip $(ISA_VARIANTS))" ] || \
     echo "$(strip $(ISA_VARIANTS))" > $(ISA_STAMP))
 $(BUILD)/plain/libfkfcore.a $(BUILD)/plain/core/dispatch/fkf_dispatch.o: $(ISA_STAMP)
 ifneq ($(strip $(ISA_VARIANTS)),)

@@ -435,6 +435,7 @@ struct FkfTiming {
     double med_us = NAN, p99_us = NAN, allocs_per_step = NAN, frees_per_step = NAN;
     double rej_per_step = NAN;
     uint64_t resums = 0;
+    uint64_t low_rank = 0;     /* timed steps whose window solve was a low-rank update */
     double w2_mean = NAN;      /* mean w^2 over testable used rows (1 if Qvv is right) */
     double w_exceed = NAN;     /* fraction of testable rows with |w| > threshold */
 };
@@ -545,6 +546,7 @@ void inst_finish(FkfInst &in)
         t.frees_per_step = double(in.frees[i]) / res.timed;
         t.rej_per_step = double(in.rejected[i]) / res.timed;
         t.resums = c1.resums - in.c0[i].resums;
+        t.low_rank = c1.low_rank - in.c0[i].low_rank;
         if (in.nw[i] > 0) {
             t.w2_mean = in.w2[i] / in.nw[i];
             t.w_exceed = in.nexc[i] / in.nw[i];
@@ -1043,6 +1045,9 @@ std::string row_note(const Row &r)
     if (r.window == 0) add(fmt("lambda=%g", r.lambda));
     if (r.fk.ran && r.fk.plain.resums)
         add(fmt("%llu resums while timed", (unsigned long long)r.fk.plain.resums));
+    if (r.fk.ran && r.window)
+        add(fmt("low-rank update in %llu of %d timed steps", (unsigned long long)r.fk.plain.low_rank,
+                r.fk.timed));
     add(r.bl.note);
     if (r.dk) add(r.dk->note);
     if (r.dc) add(r.dc->note);
@@ -1302,8 +1307,7 @@ const char *mark(bool met) { return met ? "met" : "NOT MET"; }
 /*
  * Three sweeps around the reference size (n = 16 states, 128 sensors each
  * with a bias, W = 600):
- *   sensors  16 .. 1024 at n = 16, W = 600 (the plot; 1024 also at W = 100,
- *            whose ring fits where W = 600's may not)
+ *   sensors  16 .. 1024 at n = 16, W = 600 (the plot)
  *   n        4 .. 64 at 128 sensors, W = 600
  *   W        10 .. 10000 at n = 16 and 128 sensors (and forgetting,
  *            lambda = 0.999), and at 512 sensors
@@ -1367,7 +1371,6 @@ int bench_main(int argc, char **argv)
     }
     std::vector<Pair> pairs;
     for (int s : sweep_s) add_pair(pairs, ref_n, s, ref_w);
-    if (!quick) add_pair(pairs, ref_n, 1024, 100);
     for (int n : sweep_n) add_pair(pairs, n, ref_s, ref_w);
     for (int s : sweep_w_sens)
         for (uint32_t w : sweep_w) add_pair(pairs, ref_n, s, w);

@@ -84,6 +84,31 @@ int fkf_checkpoint(const fkf *f, void *buf, size_t size, size_t *written)
     return FKF_OK;
 }
 
+/* A window ring's slots are safe to rebuild from: each slot's used rows
+ * within max_rows and their terms' columns within m (form_info writes
+ * there).  payload: the checkpoint's copy of the persistent range. */
+static bool ring_restorable(const fkf *f, const unsigned char *payload)
+{
+    if (!f->window)
+        return true;
+    const unsigned char *rows = payload + (reinterpret_cast<const unsigned char *>(f->ring_rows) - f->persist);
+    const unsigned char *cols = payload + (reinterpret_cast<const unsigned char *>(f->ring_col) - f->persist);
+    const size_t RT = size_t(f->max_rows) * f->max_terms;
+    for (uint32_t slot = 0; slot < f->window; slot++) {
+        double r;
+        std::memcpy(&r, rows + slot * sizeof r, sizeof r);
+        if (!(r >= 0 && r <= f->max_rows) || r != std::floor(r))
+            return false;
+        for (size_t q = 0; q < size_t(r) * f->max_terms; q++) {
+            uint32_t c;
+            std::memcpy(&c, cols + (slot * RT + q) * sizeof c, sizeof c);
+            if (c >= f->m)
+                return false;
+        }
+    }
+    return true;
+}
+
 int fkf_restore(fkf *f, const void *buf, size_t size)
 {
     if (!f || !buf)
@@ -111,7 +136,7 @@ int fkf_restore(fkf *f, const void *buf, size_t size)
     const PersistHead *h = reinterpret_cast<const PersistHead *>(p + sizeof hdr);
     if ((f->window && (h->ring_head >= f->window || h->fresh_count >= f->window)) ||
         h->last_rows > f->max_rows || h->walked > 1 || (f->window && h->walked) ||
-        !readmit_restorable(f, p + sizeof hdr))
+        !readmit_restorable(f, p + sizeof hdr) || !ring_restorable(f, p + sizeof hdr))
         return FKF_EFORMAT;
     if (f->reopen) {
         /* pending reopens: variances (the buffer need not be aligned) */

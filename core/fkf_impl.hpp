@@ -77,9 +77,23 @@ struct RowWork {
     double w_rejected;   /* w at which snooping rejected the row */
 };
 
+/* One block's calibration information N~ = F'WF + Gf'Gf - T'T in the
+ * form the window ring keeps (fkf-math.md): the used rows' terms as
+ * rows x max_terms entries (column, coefficient / sigma; unused entries
+ * 0), and X = [Gf; T] (lr_rows x m: the n whitened forecast rows of a
+ * dynamic model, then the n top rows T = Rx D).  W (m + 2 n m) numbers
+ * for a window, not W m^2 / 2. */
+struct BlockForm {
+    double *X;
+    double *g;
+    uint32_t *col;
+};
+
 struct fkf_filter {
     /* model (copied) */
     uint32_t n, m, k, max_rows, max_terms;
+    uint32_t lr_rows;            /* rows of a BlockForm's X: 2 n dynamic, n static */
+    size_t lr_stride;            /* doubles per ring slot of X (lr_rows m, padded) */
     uint32_t dynamics;           /* enum fkf_dynamics */
     uint32_t window;             /* 0: forgetting */
     double forgetting;
@@ -113,7 +127,11 @@ struct fkf_filter {
                                     triangular square-root information) */
     double *zD;                  /* forgetting: the data's z, R_D' z = b */
     Accum fresh;                 /* window only: exact re-summation */
-    double *ring_N;              /* window only: W packed lower triangles */
+    /* window only, per block: the information in its structured form
+     * (BlockForm: W x (lr_rows x m) low-rank rows, W x max_rows x
+     * max_terms weighted terms), b, objective, rows, sensor statistics */
+    double *ring_X, *ring_g;
+    uint32_t *ring_col;
     double *ring_b, *ring_yy, *ring_rows, *ring_sv2, *ring_sr;
     SensorState *sensors;
     double *rm_ring;             /* k x L x RM_FIELDS misclosures (L > 0) */
@@ -130,6 +148,16 @@ struct fkf_filter {
     double *s_fc;                /* gain linearisation point (n) */
     double *xn, *Cn, *Dn, *Rinv; /* new bias-free state; Rx^-1 */
     double *Nt, *bt;             /* block information and right-hand side */
+    BlockForm blk;               /* Nt's structured form (window and forgetting) */
+    bool blk_stale;              /* snooping changed Nt after blk was written */
+    double *Nold;                /* window only, m x m: the leaving block's Nt */
+    /* low-rank window update (fkf_lowrank.cpp; lr_max 0: never) */
+    uint32_t lr_max;             /* columns it takes at most */
+    double *lr_U, *lr_Y, *lr_X;  /* m x lr_max, m x lr_max, lr_max x m */
+    double *lr_K, *lr_sign;      /* lr_max x lr_max, lr_max */
+    uint32_t *lr_perm;           /* lr_max */
+    double *lr_probe;            /* 3 m */
+    bool step_lowrank;           /* this step's window solve was one */
     double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
     double *inv_tmp;             /* m x SPD_INVERSE_TMP_COLS: spd_inverse_lower */
     double *snoop_tmp;           /* 2 n + 2 m: snooping's row removal */
@@ -197,7 +225,11 @@ void layout(fkf_filter *f, Arena &arena);
 void reset_state(fkf_filter *f, const fkf_model *model);
 
 /* fkf_window.cpp */
-size_t packed_size(uint32_t m);
+BlockForm ring_slot(const fkf_filter *f, uint32_t slot);
+/* N~ (lower triangle, m x m into Np) of a block in the form b, whose
+ * terms fill its first `rows` rows. */
+void form_info(const fkf_filter *f, const BlockForm &b, uint32_t rows, double *Np);
+void window_begin(fkf_filter *f);
 void window_info(const fkf_filter *f, double *yy, double *rows);
 void window_commit(fkf_filter *f);
 void tri_update(double *T, uint32_t m, double *G, size_t ldg, uint32_t rows, bool staircase,
@@ -212,6 +244,14 @@ bool spd_cholesky_lower(double *Ap, uint32_t m);
  * m x SPD_INVERSE_TMP_COLS doubles. */
 static const uint32_t SPD_INVERSE_TMP_COLS = 32;
 void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp);
+
+/* fkf_lowrank.cpp: Sn and cn of a moving window from the last block's S
+ * by low-rank updates, where few directions of its information changed;
+ * false (nothing usable written) where the caller must solve afresh. */
+static const uint32_t LOWRANK_FRACTION = 6; /* at most m / 6 columns */
+static const uint64_t LOWRANK_REFRESH = 32; /* a fresh solve every 32 blocks */
+static const double LOWRANK_RESIDUAL_MAX = 1e-11;
+bool lowrank_window_solve(fkf_filter *f);
 
 /* fkf_walk.cpp */
 uint32_t walk_noise(fkf_filter *f, double scale);

@@ -113,6 +113,8 @@ void layout(fkf_filter *f, Arena &a)
     const size_t n = f->n, m = f->m, k = f->k, R = f->max_rows, T = f->max_terms;
     const size_t W = f->window;
     const size_t p = R + n;
+    f->lr_rows = uint32_t(f->dynamics == FKF_DYNAMIC ? 2 * n : n);
+    f->lr_stride = (size_t(f->lr_rows) * m + 7) & ~size_t(7); /* slots 64-byte aligned */
 
     f->A = a.take<double>(n * n);
     f->Q = a.take<double>(n * n);
@@ -139,7 +141,9 @@ void layout(fkf_filter *f, Arena &a)
     f->zD = a.take<double>(m);
     if (W) {
         take_accum(f->fresh, a, f->m, f->k);
-        f->ring_N = a.take<double>(W * packed_size(f->m));
+        f->ring_X = a.take<double>(W * f->lr_stride);
+        f->ring_g = a.take<double>(W * R * T);
+        f->ring_col = a.take<uint32_t>(W * R * T);
         f->ring_b = a.take<double>(W * m);
         f->ring_yy = a.take<double>(W);
         f->ring_rows = a.take<double>(W);
@@ -147,7 +151,9 @@ void layout(fkf_filter *f, Arena &a)
         f->ring_sr = a.take<double>(W * k);
     } else {
         f->fresh = Accum{};
-        f->ring_N = f->ring_b = f->ring_yy = f->ring_rows = f->ring_sv2 = f->ring_sr = nullptr;
+        f->ring_X = f->ring_g = nullptr;
+        f->ring_col = nullptr;
+        f->ring_b = f->ring_yy = f->ring_rows = f->ring_sv2 = f->ring_sr = nullptr;
     }
     f->sensors = a.take<SensorState>(k);
     /* a moving window cannot re-open a term: no step search, no ring */
@@ -173,6 +179,22 @@ void layout(fkf_filter *f, Arena &a)
     f->Rinv = a.take<double>(n * n);
     f->Nt = a.take<double>(m * m);
     f->bt = a.take<double>(m);
+    f->blk.X = a.take<double>(f->lr_rows * m);
+    f->blk.g = a.take<double>(R * T);
+    f->blk.col = a.take<uint32_t>(R * T);
+    f->Nold = W ? a.take<double>(m * m) : nullptr;
+    /* the smallest change has 2 lr_rows columns: below that, never */
+    f->lr_max = W ? uint32_t(m / LOWRANK_FRACTION) : 0;
+    if (f->lr_max < 2 * f->lr_rows)
+        f->lr_max = 0;
+    const size_t K = f->lr_max;
+    f->lr_U = K ? a.take<double>(m * K) : nullptr;
+    f->lr_Y = K ? a.take<double>(m * K) : nullptr;
+    f->lr_X = K ? a.take<double>(K * m) : nullptr;
+    f->lr_K = K ? a.take<double>(K * K) : nullptr;
+    f->lr_sign = K ? a.take<double>(K) : nullptr;
+    f->lr_perm = K ? a.take<uint32_t>(K) : nullptr;
+    f->lr_probe = K ? a.take<double>(3 * m) : nullptr;
     f->info = a.take<double>(m * m);
     f->rhs = a.take<double>(m);
     f->cn = a.take<double>(m);

@@ -389,15 +389,33 @@ static void bias_free_solution(fkf_filter *f, const MatMap &M)
     Cn.noalias() = Rinv.triangularView<Upper>() * Rinv.transpose();
 }
 
+/* The used rows' terms, coefficient / sigma, into the block's form (all
+ * zero when the block has no reduced rows: it then adds no information
+ * and its form must rebuild none). */
+static void block_terms(fkf_filter *f, uint32_t r, bool reduced)
+{
+    const size_t T = f->max_terms;
+    for (uint32_t q = 0; q < r; q++) {
+        const uint32_t i = f->used[q];
+        const double inv = 1.0 / f->rows[i].sigma_used;
+        for (uint32_t t = 0; t < T; t++) {
+            const bool has = reduced && t < f->rows[i].n_terms;
+            f->blk.g[q * T + t] = has ? f->term_coef[i * T + t] * inv : 0.0;
+            f->blk.col[q * T + t] = has ? f->term_col[i * T + t] : 0;
+        }
+    }
+}
+
 /* The block's calibration information from its reduced rows,
  * N~ = G~'G~, b~ = G~'y~ and y~'y~: the contribution window_info adds to
  * the window (or to the forgotten past) and window_commit stores. */
 static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32_t p, bool full)
 {
     const uint32_t n = f->n, m = f->m;
-    MatMap Nt(f->Nt, m, m);
     VecMap bt(f->bt, m);
-    Nt.setZero();
+    if (p <= n)
+        MatMap(f->Nt, m, m).setZero(); /* else form_info writes it */
+    MatMap(f->blk.X, f->lr_rows, m).setZero();
     bt.setZero();
     f->blk_yy = 0;
     if (p > n) {
@@ -427,24 +445,17 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
         /* N~ = G~'G~ = G'G - T'T (Q orthogonal: G'G = [T; G~]'[T; G~]),
          * T = Rx D the top rows: the measurement rows' sparse F'WF, plus
          * the forecast rows' rank n, minus rank n, instead of a product
-         * over all p - n dense reduced rows. */
-        for (uint32_t q = 0; q < r; q++) {
-            const uint32_t i = f->used[q];
-            const double w = 1.0 / (f->rows[i].sigma_used * f->rows[i].sigma_used);
-            for (uint32_t t = 0; t < f->rows[i].n_terms; t++) {
-                const uint32_t ct = f->term_col[i * Tm + t];
-                const double at = f->term_coef[i * Tm + t] * w;
-                for (uint32_t u = 0; u < f->rows[i].n_terms; u++) {
-                    const uint32_t cu = f->term_col[i * Tm + u];
-                    if (ct >= cu)
-                        Nt(ct, cu) += at * f->term_coef[i * Tm + u];
-                }
-            }
-        }
+         * over all p - n dense reduced rows; made from the block's form,
+         * which the window ring keeps */
+        MatMap X(f->blk.X, f->lr_rows, m);
         if (f->dynamics == FKF_DYNAMIC)
-            Nt.selfadjointView<Lower>().rankUpdate(MatMap(f->Gf, n, m).transpose());
-        Nt.selfadjointView<Lower>().rankUpdate(M.block(0, n, n, m).transpose(), -1.0);
+            X.topRows(n) = MatMap(f->Gf, n, m);
+        X.bottomRows(n) = M.block(0, n, n, m);
     }
+    block_terms(f, r, p > n);
+    if (p > n)
+        form_info(f, f->blk, r, f->Nt);
+    f->blk_stale = false;
     f->blk_rows = r;
 }
 
@@ -471,14 +482,15 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
-    if (f->window) {
+    f->step_lowrank = f->window && lowrank_window_solve(f);
+    if (f->window && !f->step_lowrank) {
         if (!spd_cholesky_lower(f->info, m))
             return FKF_ENOTPD;
         cn = rhs;
         info.triangularView<Lower>().solveInPlace(cn);
         info.triangularView<Lower>().transpose().solveInPlace(cn);
         spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp); /* info is work space from here */
-    } else {
+    } else if (!f->window) {
         double nis;
         int err = solve_sqrt(f, M, p, &nis);
         if (err)
@@ -735,6 +747,8 @@ static void commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, const Bl
     }
 
     window_commit(f);
+    if (f->step_lowrank)
+        h.counters.low_rank++;
     if (f->step_walk) {
         /* from now on sum.N / zD (set by window_commit) are the whole
          * information and sum.yy the running chi2_window */
@@ -901,6 +915,7 @@ static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, ui
     cn.noalias() = Sn * rhs;
 
     f->rows[i].reason = FKF_ROW_OUTLIER;
+    f->blk_stale = true;
     const uint32_t r = collect_used(f, n_rows);
     br.r = r;
     br.p -= 1;
@@ -911,6 +926,32 @@ static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, ui
     br.chi2 = direct_residuals(f, rows, r);
     br.redundancy = block_redundancy(f, br.p);
     row_tests(f, rows, r);
+    return true;
+}
+
+/* After rank-one removals the block's form still holds the removed
+ * rows: rewritten for the rows kept (their terms; T with T'T = D' C^-1 D
+ * from the new C and D, by a Cholesky factor L_C of C: T = L_C^-1 D) and
+ * N~ made from it, so that the window later takes out exactly what it
+ * put in.  False if rounding left C not positive definite. */
+static bool reform_block(fkf_filter *f, uint32_t r, uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m;
+    MatMap Lc(f->Rinv, n, n); /* scratch */
+    Lc = MatMap(f->Cn, n, n);
+    Eigen::Ref<Eigen::MatrixXd> Lref(Lc);
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(Lref);
+    if (llt.info() != Eigen::Success)
+        return false;
+    MatMap X(f->blk.X, f->lr_rows, m);
+    auto T = X.bottomRows(n);
+    T = MatMap(f->Dn, n, m);
+    Lc.triangularView<Lower>().solveInPlace(T);
+    block_terms(f, r, p > n);
+    MatMap(f->Nt, m, m).setZero();
+    if (p > n)
+        form_info(f, f->blk, r, f->Nt);
+    f->blk_stale = false;
     return true;
 }
 
@@ -952,6 +993,8 @@ static int snoop(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, BlockResul
         f->rows[i].w_rejected = w;
         iterations++;
     }
+    if (f->blk_stale && !reform_block(f, br.r, br.p))
+        return solve_block(f, rows, br.r, br);
     return FKF_OK;
 }
 
@@ -999,6 +1042,7 @@ int step(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
     }
     effective_terms(f, rows, n_rows);
 
+    window_begin(f);
     BlockResult br{};
     uint32_t iterations = 0;
     err = solve_block(f, rows, collect_used(f, n_rows), br);

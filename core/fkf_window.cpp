@@ -2,13 +2,16 @@
  * fkf_window.cpp - the calibration information over a moving window of W
  * blocks, or with a forgetting factor.
  *
- * Window: a ring of the last W blocks' contributions (information packed
- * as a lower triangle, right-hand side, objective, rows, per-sensor
- * statistics) and a running sum updated by adding the new block and
- * subtracting the one that leaves.  Subtraction accumulates rounding, so a
- * second accumulator sums the blocks afresh; every W blocks it holds
- * exactly the window and replaces the running sum.  Cost per block is
- * O(m^2) whatever W is, with no periodic spike.
+ * Window: a ring of the last W blocks' contributions (information in
+ * its structured form, BlockForm: the rows' few terms and the 2n rows
+ * [Gf; T], so the ring grows as W (m + 2 n m) instead of W m^2 / 2;
+ * right-hand side, objective, rows, per-sensor statistics) and a running
+ * sum updated by adding the new block and subtracting the one that
+ * leaves, whose N~ window_begin rebuilds from its form with the same
+ * code (form_info) that made the one added.  Subtraction accumulates
+ * rounding, so a second accumulator sums the blocks afresh; every W
+ * blocks it holds exactly the window and replaces the running sum.  Cost
+ * per block is O(n m^2) whatever W is, with no periodic spike.
  *
  * Forgetting: square-root information.  The data's upper triangular
  * factor [R | z] is scaled by sqrt(lambda) and updated with the block's
@@ -25,17 +28,49 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 namespace fkf_core {
 
-size_t packed_size(uint32_t m)
+using Eigen::Lower;
+
+BlockForm ring_slot(const fkf_filter *f, uint32_t slot)
 {
-    return size_t(m) * (size_t(m) + 1) / 2;
+    const size_t RT = size_t(f->max_rows) * f->max_terms;
+    return BlockForm{f->ring_X + slot * f->lr_stride, f->ring_g + slot * RT,
+                     f->ring_col + slot * RT};
 }
 
-static const double *slot_N(const fkf_filter *f, uint32_t slot)
+void form_info(const fkf_filter *f, const BlockForm &b, uint32_t rows, double *Np)
 {
-    return f->ring_N + size_t(slot) * packed_size(f->m);
+    const uint32_t n = f->n, m = f->m, T = f->max_terms;
+    MatMap N(Np, m, m);
+    N.setZero();
+    for (uint32_t q = 0; q < rows; q++) {
+        const double *g = b.g + size_t(q) * T;
+        const uint32_t *col = b.col + size_t(q) * T;
+        for (uint32_t t = 0; t < T; t++) {
+            if (g[t] == 0)
+                continue;
+            for (uint32_t u = 0; u < T; u++)
+                if (col[t] >= col[u])
+                    N(col[t], col[u]) += g[t] * g[u];
+        }
+    }
+    const CMatMap X(b.X, f->lr_rows, m);
+    if (f->lr_rows > n)
+        N.selfadjointView<Lower>().rankUpdate(X.topRows(n).transpose());
+    N.selfadjointView<Lower>().rankUpdate(X.bottomRows(n).transpose(), -1.0);
+}
+
+/* The information of the block this step's one replaces (zero while the
+ * window fills: the ring starts zeroed) into f->Nold. */
+void window_begin(fkf_filter *f)
+{
+    if (!f->window)
+        return;
+    const uint32_t slot = f->head->ring_head;
+    form_info(f, ring_slot(f, slot), uint32_t(f->ring_rows[slot]), f->Nold);
 }
 
 /* rhs = P_c0^-1 c0 + b over the window with this block, its objective and
@@ -52,12 +87,11 @@ void window_info(const fkf_filter *f, double *yy, double *rows)
 
     if (f->window) {
         const uint32_t slot = f->head->ring_head;
-        const double *old = slot_N(f, slot);
+        const MatMap old(f->Nold, m, m);
         const double *oldb = f->ring_b + size_t(slot) * m;
-        size_t q = 0;
         for (uint32_t j = 0; j < m; j++)
-            for (uint32_t i = j; i < m; i++, q++)
-                info(i, j) = sumN(i, j) - old[q] + Nt(i, j);
+            for (uint32_t i = j; i < m; i++)
+                info(i, j) = sumN(i, j) - old(i, j) + Nt(i, j);
         for (uint32_t j = 0; j < m; j++) {
             info(j, j) += f->pc0inv[j];
             rhs[j] = sumb[j] - oldb[j] + bt[j];
@@ -170,18 +204,19 @@ void window_commit(fkf_filter *f)
     }
 
     const uint32_t slot = f->head->ring_head;
-    double *old = f->ring_N + size_t(slot) * packed_size(m);
     double *oldb = f->ring_b + size_t(slot) * m;
     double *oldsv2 = f->ring_sv2 + size_t(slot) * k;
     double *oldsr = f->ring_sr + size_t(slot) * k;
     MatMap N(sum.N, m, m);
-    const MatMap Nt(f->Nt, m, m);
-    size_t q = 0;
+    const MatMap Nt(f->Nt, m, m), old(f->Nold, m, m);
     for (uint32_t j = 0; j < m; j++)
-        for (uint32_t i = j; i < m; i++, q++) {
-            N(i, j) += Nt(i, j) - old[q];
-            old[q] = Nt(i, j);
-        }
+        for (uint32_t i = j; i < m; i++)
+            N(i, j) += Nt(i, j) - old(i, j);
+    const BlockForm to = ring_slot(f, slot);
+    const size_t RT = size_t(f->max_rows) * f->max_terms;
+    std::memcpy(to.X, f->blk.X, size_t(f->lr_rows) * m * sizeof(double));
+    std::memcpy(to.g, f->blk.g, RT * sizeof(double));
+    std::memcpy(to.col, f->blk.col, RT * sizeof(uint32_t));
     for (uint32_t j = 0; j < m; j++) {
         sum.b[j] += f->bt[j] - oldb[j];
         oldb[j] = f->bt[j];

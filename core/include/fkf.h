@@ -255,6 +255,8 @@ typedef struct fkf_counters {
     uint64_t rows_reason[FKF_ROW_REASONS];
     uint64_t step_errors;      /* steps refused with an error code */
     uint64_t resums;           /* exact window re-summations */
+    uint64_t low_rank;         /* blocks whose moving-window solve was a
+                                  low-rank update of the last block's */
 } fkf_counters;
 
 typedef struct fkf fkf;
@@ -344,7 +346,8 @@ int fkf_get_summary(const fkf *f, fkf_summary *summary);
 int fkf_get_counters(const fkf *f, fkf_counters *counters);
 
 /* Checkpoint: the complete filter state, versioned and checksummed. */
-#define FKF_CHECKPOINT_VERSION 2 /* 2: random-walk terms, pending reopens, re-admission rings (issue 11) */
+#define FKF_CHECKPOINT_VERSION 3 /* 2: random-walk terms, pending reopens, re-admission rings (issue 11);
+                                   3: the window ring in structured form (issue 12) */
 size_t fkf_checkpoint_size(const fkf *f);
 /* The same for a filter of this model, before one is made (0 if the model
  * is invalid): what a caller sizes its capture buffers by, and counts in

@@ -149,8 +149,8 @@ static void print_block(const fkf *f, size_t n, size_t m, size_t k)
            (unsigned long long)cnt.rows);
     for (int i = 0; i < FKF_ROW_REASONS; i++)
         printf(" %llu", (unsigned long long)cnt.rows_reason[i]);
-    printf(" %llu %llu\n", (unsigned long long)cnt.step_errors,
-           (unsigned long long)cnt.resums);
+    printf(" %llu %llu %llu\n", (unsigned long long)cnt.step_errors,
+           (unsigned long long)cnt.resums, (unsigned long long)cnt.low_rank);
     puts("end");
 
     free(s); free(cs); free(c); free(cc); free(csd); free(csc); free(D);

@@ -35,7 +35,7 @@ SENSOR_FIELDS = ("variance_factor", "redundancy_window", "consecutive_rejected",
                  "faulty", "rows_used", "rows_rejected", "rows_skipped",
                  "readmitted", "step", "step_size", "step_sd", "readmissions", "steps")
 COUNTER_FIELDS = ("blocks", "rows", "reason0", "reason1", "reason2", "reason3",
-                  "reason4", "step_errors", "resums")
+                  "reason4", "step_errors", "resums", "low_rank")
 ROW_COL = {k: i for i, k in enumerate(ROW_FIELDS)}
 SENSOR_COL = {k: i for i, k in enumerate(SENSOR_FIELDS)}
 

@@ -14,13 +14,16 @@ import fkfref as fr
 TOL = 1e-9
 
 
-def make_problem(seed, T=24, n=5, **opt):
+def make_problem(seed, T=24, n=5, p_missing=0.25, drift=True, **opt):
     rng = np.random.default_rng(seed)
     sensors = [fr.sensor(sigma=rng.uniform(0.05, 0.5))]      # a reference
     m = 83
     for j in range(40):                                      # bias + drift
-        sensors.append(fr.sensor(bias=2 * j, drift=2 * j + 1,
-                                 sigma=rng.uniform(0.05, 0.5)))
+        if drift:
+            sensors.append(fr.sensor(bias=2 * j, drift=2 * j + 1,
+                                     sigma=rng.uniform(0.05, 0.5)))
+        else:                                                # or two biases
+            sensors += [fr.sensor(bias=2 * j + i, sigma=rng.uniform(0.05, 0.5)) for i in (0, 1)]
     for j in range(3):                                       # bias only
         sensors.append(fr.sensor(bias=80 + j, sigma=rng.uniform(0.05, 0.5)))
     sensors.append(fr.sensor(bias=82, sigma=0.2))            # shares ...
@@ -35,7 +38,7 @@ def make_problem(seed, T=24, n=5, **opt):
                    c0=0.3 * rng.standard_normal(m),
                    c_sigma=rng.uniform(0.5, 2.0, m), snoop_threshold=0.0, **opt)
     blocks, _, _ = fr.simulate(rng, mod, sensors, T, dt=0.1, t_ref=1.2,
-                               p_missing=0.25, empty=(6,))
+                               p_missing=p_missing, empty=(6,))
     blocks[9] = blocks[9][:3]          # fewer rows than states
     return mod, blocks
 
@@ -113,3 +116,54 @@ def test_large_snooping_as_if_absent(fkf_run, W):
         for key in ("residual", "redundancy", "w"):
             fr.assert_close(b["rows"][keep, fr.ROW_COL[key]], st[key], TOL,
                             "block %d rows' %s" % (t, key))
+
+
+@pytest.mark.parametrize("case", [
+    dict(seed=66, W=8),
+    dict(seed=67, W=8, spiky=True),
+    dict(seed=68, W=8, outlier=True),
+], ids=lambda c: "w%d%s" % (c["W"], "_spiky" if c.get("spiky") else "_outlier" if c.get("outlier") else ""))
+def test_low_rank_window_update(fkf_run, case):
+    """n = 2 states and m = 83 bias terms with the same rows in every block:
+    once the window is full the information changes by rank 4 n = 8 per
+    block (plus the rows that do not repeat: the short block 9, the empty
+    block 5), so S comes from the last block's by Woodbury updates
+    (core/fkf_lowrank.cpp) in most blocks, with a fresh solve every 32
+    blocks.  Every block equals the brute-force window recomputation, also
+    with blocks of 100 times the information in the window (one entering
+    as another leaves) and when snooping takes an outlier out
+    of a low-rank block by rank-one downdates."""
+    W, T = case["W"], 70
+    mod, blocks = make_problem(case["seed"], T=T, n=2, p_missing=0.0, drift=False, window=W)
+    blocks[20] = blocks[20][:-2]       # two rows short: each side's own columns
+    if case.get("spiky"):              # precise rows entering as the same leave
+        for t in (30, 30 + W):
+            blocks[t] = [dict(r, sigma=r["sigma"] * 0.1) for r in blocks[t]]
+    clean = [list(b) for b in blocks]
+    tb, bad = 40, 5
+    if case.get("outlier"):
+        mod["snoop_threshold"] = 5.0      # no false alarm in 6000 rows
+        del clean[tb][bad]
+        blocks[tb][bad] = dict(blocks[tb][bad], value=blocks[tb][bad]["value"] + 60 * blocks[tb][bad]["sigma"])
+    out = fkf_run([(mod, blocks)], "low_rank")[0]["blocks"]
+    bf = fr.bias_free(mod, clean)
+    cal = fr.calibration(mod, bf, window=W)
+    for t, b in enumerate(out):
+        assert b["rc"] == fr.OK, "block %d rc %d" % (t, b["rc"])
+        ref = fr.outputs(bf[t], cal[t])
+        for key in ("c", "cov_c", "s", "cov_s", "cov_sc"):
+            fr.assert_close(b[key], ref[key], TOL, "block %d %s" % (t, key))
+    if case.get("outlier"):
+        assert out[tb]["summary"]["rows_rejected"] == 1
+        assert out[-1]["summary"]["rows_rejected"] == 0
+    low = [b["counters"]["low_rank"] for b in out]
+    took = [t for t in range(1, T) if low[t] > low[t - 1]]
+    # not while the window fills (but the empty block: no rows either
+    # side), nor where 32 divides the block count
+    assert all((t >= W or t == 5) and t % 32 != 0 for t in took), took
+    assert len(took) >= T - W - 12, "low-rank in %d of %d blocks" % (len(took), T)
+    assert 20 in took and 20 + W in took
+    if case.get("spiky"):
+        # the precise block leaving as another enters: an update too (the
+        # pairs' form keeps its rounding that of the change)
+        assert 30 + W in took

@@ -122,6 +122,35 @@ def test_snooping_dynamic(fkf_run):
                     "w of the kept rows")
 
 
+def test_snooped_block_leaves_window(fkf_run):
+    """A block whose outlier snooping took out (by rank-one downdates, not a
+    second solve) later leaves a moving window: the window loses exactly
+    that block's information without the row.  Every block equals the
+    moving-window reference on the data without it: before, while and
+    after the block is in the window, and across re-summations."""
+    W, tb, bad = 5, 3, 2
+    mod, blocks = _dynamic_problem(64, T=4 * W)
+    mod = dict(mod, window=W)
+    clean = [list(b) for b in blocks]
+    del clean[tb][bad]
+    blocks[tb][bad] = dict(blocks[tb][bad], value=blocks[tb][bad]["value"] + 40 * blocks[tb][bad]["sigma"])
+    out = fkf_run([(mod, blocks)], "snoop_leaves")[0]["blocks"]
+    bf = fr.bias_free(mod, clean)
+    cal = fr.calibration(mod, bf, window=W)
+    assert out[tb]["summary"]["rows_rejected"] == 1
+    for t, b in enumerate(out):
+        assert b["rc"] == fr.OK
+        exp = [fr.ROW_USED] * len(blocks[t])
+        if t == tb:
+            exp[bad] = fr.ROW_OUTLIER
+        assert list(b["rows"][:, 0].astype(int)) == exp, "block %d reasons" % t
+        ref = fr.outputs(bf[t], cal[t])
+        for key in ("c", "cov_c", "s", "cov_s", "cov_sc"):
+            fr.assert_close(b[key], ref[key], 1e-9, "block %d %s" % (t, key))
+        assert b["summary"]["dof_window"] == sum(len(r) for r in clean[max(0, t - W + 1):t + 1])
+    assert out[-1]["counters"]["resums"] >= 2
+
+
 def test_faulty_sensor(fkf_run):
     """A sensor rejected in fault_blocks consecutive blocks is marked faulty."""
     mod, blocks = _dynamic_problem(62)

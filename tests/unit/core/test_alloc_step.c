@@ -129,8 +129,8 @@ static void test_static_no_allocation(void)
     CHECK(steps_allocations(&sc, 40, 1, 0, 0) == 0);
 }
 
-/* Large enough that Eigen switches to its blocked level-3 kernels;
- * walk: forgetting with a few random-walk terms (the collapse's LLT and
+/* Large enough that Eigen switches to its blocked level-3 kernels (and
+ * a moving window to its low-rank update); walk: forgetting with a few random-walk terms (the collapse's LLT and
  * triangular solves of m x m). */
 static void large_model(int walk)
 {
@@ -178,6 +178,11 @@ static void large_model(int walk)
         counting = 0;
         total += allocations;
     }
+    /* the window's low-rank update ran (blocks 4 and 5: the same rows as
+     * the blocks leaving, rank 4 n = 32 <= 200 / 6) */
+    fkf_counters cn;
+    CHECK(fkf_get_counters(f, &cn) == FKF_OK);
+    CHECK(walk || cn.low_rank == 2);
     counting = 1;
     allocations = 0;
     int err = fkf_forecast(f, 123457);

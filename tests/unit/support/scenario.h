@@ -10,7 +10,7 @@
 #include <stdint.h>
 
 #define SC_MAX_STATES 8
-#define SC_MAX_SENSORS 16
+#define SC_MAX_SENSORS 32
 
 typedef struct scenario {
     uint64_t seed, rng;
