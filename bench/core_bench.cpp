@@ -1155,8 +1155,10 @@ void write_csv(const std::string &path, const std::vector<Row> &rows)
  * about the filters.  Here an FKF (snooping off, window W) and both dense
  * filters take turns on the same blocks: FKF step, dense step, constant-
  * bias dense step, round after round, and each ratio is of medians over
- * the same rounds.  Warm-up bounded (warm_s): the FKF's step does not
- * depend on how full its window is (the flat-in-W target). */
+ * the same rounds.  The window is filled first (bounded by warm_s): in
+ * steady state, rows repeating those of the block that leaves, a large
+ * FKF takes its low-rank update (core/fkf_lowrank.cpp), which a window
+ * still filling cannot. */
 struct Interleaved {
     bool ran = false;
     std::string note;
@@ -1190,6 +1192,8 @@ Interleaved run_interleaved(const Problem &p, uint32_t window, double warm_s, do
         if (fkf_step(f, rows.rows.data(), uint32_t(p.m), &sum) != FKF_OK) break;
         ++res.warm;
     }
+    if (res.warm < int(window))
+        res.note = fmt("window not full (%d of %u blocks before timing)", res.warm, window);
     std::vector<double> tf, td, tc;
     t0 = now_s();
     for (int k = 0; k < max_rounds && (k < 5 || now_s() - t0 < budget_s); ++k) {
@@ -1468,7 +1472,7 @@ int bench_main(int argc, char **argv)
             if (only_n && (only_n != ref_n || only_s != ss[i])) continue;
             if (quick && i == 1) continue;
             Problem p = make_problem(ref_n, ss[i]);
-            inter[i] = run_interleaved(p, ref_w, quick ? 0.5 : 5.0, quick ? 1.0 : 8.0, quick ? 100 : 400);
+            inter[i] = run_interleaved(p, ref_w, quick ? 0.5 : 30.0, quick ? 1.0 : 8.0, quick ? 100 : 400);
             fprintf(stderr, "[%6.1f s] interleaved n=%d sensors=%d W=%u: %d rounds, fkf %.1f us, dense %.1f us, "
                     "constant-bias dense %.1f us%s\n", now_s() - t_begin, ref_n, ss[i], ref_w, inter[i].rounds,
                     inter[i].fkf_us, inter[i].dkf_us, inter[i].dkfc_us,

@@ -33,29 +33,38 @@ namespace fkf_core {
 
 using Eigen::Lower;
 
-/* Same rows in the two forms' slots q: same columns, bit-identical
- * coefficients (then their F'WF cancel exactly). */
-static bool same_row(const fkf_filter *f, const BlockForm &a, const BlockForm &b, uint32_t q)
-{
-    const size_t T = f->max_terms, at = q * T;
-    return std::memcmp(a.g + at, b.g + at, T * sizeof(double)) == 0 &&
-           std::memcmp(a.col + at, b.col + at, T * sizeof(uint32_t)) == 0;
-}
-
-/* Row q of a form as a column of U (zero elsewhere). */
-static void row_column(const fkf_filter *f, const BlockForm &b, uint32_t q, double *u)
+/* Row qa of form a and row qb of form b are the same: same columns,
+ * bit-identical coefficients (their F'WF then cancel exactly). */
+static bool same_row(const fkf_filter *f, const BlockForm &a, uint32_t qa, const BlockForm &b,
+                     uint32_t qb)
 {
     const size_t T = f->max_terms;
-    std::memset(u, 0, f->m * sizeof(double));
-    for (size_t t = 0; t < T; t++)
-        u[b.col[q * T + t]] += b.g[q * T + t];
+    return std::memcmp(a.g + qa * T, b.g + qb * T, T * sizeof(double)) == 0 &&
+           std::memcmp(a.col + qa * T, b.col + qb * T, T * sizeof(uint32_t)) == 0;
 }
 
-static bool zero_row(const fkf_filter *f, const BlockForm &b, uint32_t q)
+/* A row's order in a block: its first term's column (the assembler emits
+ * rows by sensor, so by column); a row without terms carries nothing. */
+static uint32_t row_key(const fkf_filter *f, const BlockForm &b, uint32_t q)
 {
     for (uint32_t t = 0; t < f->max_terms; t++)
         if (b.g[q * f->max_terms + t] != 0)
-            return false;
+            return b.col[q * f->max_terms + t];
+    return UINT32_MAX;
+}
+
+/* Appends row q of form b to U as a signed column (zero but its terms);
+ * false once U holds f->lr_max columns. */
+static bool add_row(fkf_filter *f, const BlockForm &b, uint32_t q, double sign, uint32_t *c)
+{
+    const size_t T = f->max_terms, m = f->m;
+    if (*c >= f->lr_max)
+        return false;
+    double *u = f->lr_U + *c * m;
+    std::memset(u, 0, m * sizeof(double));
+    for (size_t t = 0; t < T; t++)
+        u[b.col[q * T + t]] += b.g[q * T + t];
+    f->lr_sign[(*c)++] = sign;
     return true;
 }
 
@@ -67,26 +76,21 @@ static bool zero_row(const fkf_filter *f, const BlockForm &b, uint32_t q)
  * a a' - b b' = p d' + d p' (C's off-diagonal identity blocks: when the
  * block repeats, d is small and so is the update's rounding, where a a'
  * and b b' apart could be far larger than the change); then one signed
- * column per row that does not repeat (C's diagonal). */
+ * column per row that does not repeat (C's diagonal), the two blocks'
+ * rows merged in their order so that a row missing from one of them
+ * costs one column, not all the rows after it. */
 static uint32_t change_columns(fkf_filter *f, uint32_t *pairs)
 {
-    const uint32_t n = f->n, m = f->m, K = f->lr_max;
+    const uint32_t n = f->n, m = f->m;
     const uint32_t slot = f->head->ring_head;
     const BlockForm &nw = f->blk;
     const BlockForm old = ring_slot(f, slot);
     const uint32_t rn = uint32_t(f->blk_rows), ro = uint32_t(f->ring_rows[slot]);
-    const uint32_t common = rn < ro ? rn : ro;
     const bool dyn = f->lr_rows > n;
     const uint32_t P = dyn ? 2 * n : n;
-    uint32_t k = 2 * P;
-    for (uint32_t q = 0; q < rn || q < ro; q++) {
-        const bool same = q < common && same_row(f, nw, old, q);
-        k += !same && q < rn && !zero_row(f, nw, q);
-        k += !same && q < ro && !zero_row(f, old, q);
-    }
-    if (k > K)
+    if (2 * P > f->lr_max)
         return 0;
-    MatMap U(f->lr_U, m, k);
+    MatMap U(f->lr_U, m, 2 * P);
     const CMatMap Xn(nw.X, f->lr_rows, m), Xo(old.X, f->lr_rows, m);
     const double h = std::sqrt(0.5);
     const auto pair = [&](uint32_t at, const auto &a, const auto &b) {
@@ -96,21 +100,22 @@ static uint32_t change_columns(fkf_filter *f, uint32_t *pairs)
     if (dyn)
         pair(n, Xn.topRows(n), Xo.topRows(n));
     pair(0, Xo.bottomRows(n), Xn.bottomRows(n));
-    uint32_t c = 2 * P;
-    for (uint32_t q = 0; q < rn || q < ro; q++) {
-        if (q < common && same_row(f, nw, old, q))
+    uint32_t c = 2 * P, i = 0, j = 0;
+    while (i < rn || j < ro) {
+        if (i < rn && j < ro && same_row(f, nw, i, old, j)) {
+            i++, j++;
             continue;
-        if (q < rn && !zero_row(f, nw, q)) {
-            f->lr_sign[c] = 1.0;
-            row_column(f, nw, q, &U(0, c++));
         }
-        if (q < ro && !zero_row(f, old, q)) {
-            f->lr_sign[c] = -1.0;
-            row_column(f, old, q, &U(0, c++));
-        }
+        const uint32_t ki = i < rn ? row_key(f, nw, i) : UINT32_MAX;
+        const uint32_t kj = j < ro ? row_key(f, old, j) : UINT32_MAX;
+        const bool take_new = j >= ro || (i < rn && ki <= kj);
+        const BlockForm &b = take_new ? nw : old;
+        const uint32_t q = take_new ? i++ : j++;
+        if ((take_new ? ki : kj) != UINT32_MAX && !add_row(f, b, q, take_new ? 1.0 : -1.0, &c))
+            return 0;
     }
     *pairs = P;
-    return k;
+    return c;
 }
 
 /* LU with partial pivoting of the k x k K in place (K = P' L U, L unit

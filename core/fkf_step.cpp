@@ -16,9 +16,10 @@
  * N = F'WF + Gf'Gf - T'T (sparse plus rank n minus rank n, T = Rx D);
  * with a moving window the p x m reduced block G~ is never formed (the
  * top rows by the reflections' compact WY form, b by G' Q [0; y~]); S
- * from the factor by a blocked triangular inverse (fkf_inverse.cpp); a
- * row data snooping rejects leaves a window's solved block by rank-one
- * downdates (snoop_remove), not a second solve.
+ * from the factor by a blocked triangular inverse (fkf_inverse.cpp), or
+ * in a large window's steady state from the last block's S by a low-rank
+ * update (fkf_lowrank.cpp); a row data snooping rejects leaves a window's
+ * solved block by rank-one downdates (snoop_remove), not a second solve.
  *
  * Everything is computed into scratch first and copied into the
  * persistent state only at the end, so a step that fails changes nothing.

@@ -136,6 +136,7 @@ def test_low_rank_window_update(fkf_run, case):
     W, T = case["W"], 70
     mod, blocks = make_problem(case["seed"], T=T, n=2, p_missing=0.0, drift=False, window=W)
     blocks[20] = blocks[20][:-2]       # two rows short: each side's own columns
+    del blocks[25][10]                 # a row missing between the others
     if case.get("spiky"):              # precise rows entering as the same leave
         for t in (30, 30 + W):
             blocks[t] = [dict(r, sigma=r["sigma"] * 0.1) for r in blocks[t]]
@@ -162,7 +163,7 @@ def test_low_rank_window_update(fkf_run, case):
     # side), nor where 32 divides the block count
     assert all((t >= W or t == 5) and t % 32 != 0 for t in took), took
     assert len(took) >= T - W - 12, "low-rank in %d of %d blocks" % (len(took), T)
-    assert 20 in took and 20 + W in took
+    assert 20 in took and 20 + W in took and 25 in took and 25 + W in took
     if case.get("spiky"):
         # the precise block leaving as another enters: an update too (the
         # pairs' form keeps its rounding that of the change)
