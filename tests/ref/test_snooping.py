@@ -86,6 +86,16 @@ def _dynamic_problem(seed, T=30):
     return mod, blocks
 
 
+def _assert_only_outlier(out, blocks, tb, bad):
+    """Every block solved, every row used but row bad of block tb."""
+    for t, b in enumerate(out):
+        assert b["rc"] == fr.OK
+        exp = [fr.ROW_USED] * len(blocks[t])
+        if t == tb:
+            exp[bad] = fr.ROW_OUTLIER
+        assert list(b["rows"][:, 0].astype(int)) == exp, "block %d reasons" % t
+
+
 def test_snooping_dynamic(fkf_run):
     """Gross error in one row of block 15: its w before rejection equals the
     whitened block formulation; it is rejected; every block equals the
@@ -107,13 +117,9 @@ def test_snooping_dynamic(fkf_run):
     assert np.argmax(np.abs(w_pre)) == bad and abs(w_pre[bad]) > THR
 
     out = fkf_run([(mod, blocks)], "snoop_dyn")[0]["blocks"]
+    _assert_only_outlier(out, blocks, tb, bad)
     kf = fr.augmented_kf(mod, clean)
     for t, b in enumerate(out):
-        assert b["rc"] == fr.OK
-        exp = [fr.ROW_USED] * len(blocks[t])
-        if t == tb:
-            exp[bad] = fr.ROW_OUTLIER
-        assert list(b["rows"][:, 0].astype(int)) == exp, "block %d reasons" % t
         for key in ("s", "cov_s", "c", "cov_c", "cov_sc"):
             fr.assert_close(b[key], kf[t][key], 1e-9, "block %d %s" % (t, key))
     fr.assert_close(out[tb]["rows"][bad, fr.ROW_COL["w"]], w_pre[bad], 1e-9, "w of the rejected row")
@@ -138,12 +144,8 @@ def test_snooped_block_leaves_window(fkf_run):
     bf = fr.bias_free(mod, clean)
     cal = fr.calibration(mod, bf, window=W)
     assert out[tb]["summary"]["rows_rejected"] == 1
+    _assert_only_outlier(out, blocks, tb, bad)
     for t, b in enumerate(out):
-        assert b["rc"] == fr.OK
-        exp = [fr.ROW_USED] * len(blocks[t])
-        if t == tb:
-            exp[bad] = fr.ROW_OUTLIER
-        assert list(b["rows"][:, 0].astype(int)) == exp, "block %d reasons" % t
         ref = fr.outputs(bf[t], cal[t])
         for key in ("c", "cov_c", "s", "cov_s", "cov_sc"):
             fr.assert_close(b[key], ref[key], 1e-9, "block %d %s" % (t, key))
