@@ -122,7 +122,8 @@ def test_large_snooping_as_if_absent(fkf_run, W):
     dict(seed=66, W=8),
     dict(seed=67, W=8, spiky=True),
     dict(seed=68, W=8, outlier=True),
-], ids=lambda c: "w%d%s" % (c["W"], "_spiky" if c.get("spiky") else "_outlier" if c.get("outlier") else ""))
+    dict(seed=69, W=8, static=True),
+], ids=lambda c: "w%d%s" % (c["W"], "".join("_" + k for k in ("spiky", "outlier", "static") if c.get(k))))
 def test_low_rank_window_update(fkf_run, case):
     """n = 2 states and m = 83 bias terms with the same rows in every block:
     once the window is full the information changes by rank 4 n = 8 per
@@ -131,10 +132,14 @@ def test_low_rank_window_update(fkf_run, case):
     (core/fkf_lowrank.cpp) in most blocks, with a fresh solve every 32
     blocks.  Every block equals the brute-force window recomputation, also
     with blocks of 100 times the information in the window (one entering
-    as another leaves) and when snooping takes an outlier out
-    of a low-rank block by rank-one downdates."""
+    as another leaves), when snooping takes an outlier out of a low-rank
+    block by rank-one downdates, and with a static model (n x m top rows
+    only, no forecast rows)."""
     W, T = case["W"], 70
-    mod, blocks = make_problem(case["seed"], T=T, n=2, p_missing=0.0, drift=False, window=W)
+    static = dict(dynamics=fr.STATIC) if case.get("static") else {}
+    mod, blocks = make_problem(case["seed"], T=T, n=2, p_missing=0.0, drift=False, window=W, **static)
+    if static:                         # a static block must determine its states
+        blocks[5], blocks[9] = list(blocks[4]), list(blocks[8])
     blocks[20] = blocks[20][:-2]       # two rows short: each side's own columns
     del blocks[25][10]                 # a row missing between the others
     if case.get("spiky"):              # precise rows entering as the same leave
