@@ -50,13 +50,15 @@ def total_mib(stdout):
     return float(m.group(1)) * {"KiB": 1 / 1024, "MiB": 1, "GiB": 1024, "TiB": 1024 ** 2}[m.group(2)]
 
 
-# 200 sensors, 597 calibration terms: a window of 1e7 blocks is 13 TiB,
-# one of 12000 blocks 17 GB (the two of the issue)
+# 200 sensors, 597 calibration terms: a window of 1e7 blocks (the longest
+# calibration.window takes) is 365 GiB, one of 60000 blocks 2.1 GiB.  (The
+# issue's two were 13 TiB and 17 GB, when the window ring kept W m^2 / 2
+# numbers; it keeps W (m + 2 n m) since issue 12.)
 ALL_TERMS = "bias = 0.5; drift = 0.001; gain = 0.01;"
 
 
-def test_check_refuses_terabytes_and_gigabytes(tmp_path):
-    for window, size in ((10000000, "TiB"), (12000, "GiB")):
+def test_check_refuses_hundreds_of_gigabytes_and_a_few(tmp_path):
+    for window, size in ((10000000, "365.03 GiB"), (60000, "GiB")):
         conf = write(tmp_path, plant_conf(200, window, terms=ALL_TERMS)[0])
         r = check(conf)
         assert r.returncode == 1, (window, r.stdout, r.stderr)
@@ -194,13 +196,14 @@ def run_briefly(argv, log_path, timeout=20):
         return rc, log.read()
 
 
-def test_start_refuses_terabytes_before_allocating(tmp_path):
-    """13 TiB: refused as a configuration error (exit 1: systemd does not
-    restart it) naming memory_budget, not an "out of memory" at run time."""
+def test_start_refuses_hundreds_of_gigabytes_before_allocating(tmp_path):
+    """730 GiB (the estimator and its state captures): refused as a
+    configuration error (exit 1: systemd does not restart it) naming
+    memory_budget, not an "out of memory" at run time."""
     conf = write(tmp_path, plant_conf(200, 10000000, terms=ALL_TERMS)[0])
     rc, out = run_briefly([pr.need(pr.FKFD), "-c", conf], str(tmp_path / "fkfd.log"))
     assert rc == 1, (rc, out)
-    assert conf + ": memory_budget: fkfd would fix 26.12 TiB at start-up" in out, out
+    assert conf + ": memory_budget: fkfd would fix 730.04 GiB at start-up" in out, out
 
 
 def test_start_and_replay_refuse_what_check_refuses(tmp_path):
