@@ -86,10 +86,7 @@ static uint32_t change_columns(fkf_filter *f, uint32_t *pairs)
     const BlockForm &nw = f->blk;
     const BlockForm old = ring_slot(f, slot);
     const uint32_t rn = uint32_t(f->blk_rows), ro = uint32_t(f->ring_rows[slot]);
-    const bool dyn = f->lr_rows > n;
-    const uint32_t P = dyn ? 2 * n : n;
-    if (2 * P > f->lr_max)
-        return 0;
+    const uint32_t P = f->lr_rows; /* layout: lr_max >= 2 lr_rows */
     MatMap U(f->lr_U, m, 2 * P);
     const CMatMap Xn(nw.X, f->lr_rows, m), Xo(old.X, f->lr_rows, m);
     const double h = std::sqrt(0.5);
@@ -97,7 +94,7 @@ static uint32_t change_columns(fkf_filter *f, uint32_t *pairs)
         U.middleCols(at, n) = h * (a + b).transpose();
         U.middleCols(P + at, n) = h * (a - b).transpose();
     };
-    if (dyn)
+    if (P > n) /* dynamic: the forecast rows */
         pair(n, Xn.topRows(n), Xo.topRows(n));
     pair(0, Xo.bottomRows(n), Xn.bottomRows(n));
     uint32_t c = 2 * P, i = 0, j = 0;

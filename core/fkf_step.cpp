@@ -407,6 +407,19 @@ static void block_terms(fkf_filter *f, uint32_t r, bool reduced)
     }
 }
 
+/* N~ from the block's form (its X already written) with the terms of
+ * its r used rows: zero when it has no reduced rows (p <= n). */
+static void block_form_info(fkf_filter *f, uint32_t r, uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m;
+    block_terms(f, r, p > n);
+    if (p > n)
+        form_info(f, f->blk, r, f->Nt);
+    else
+        MatMap(f->Nt, m, m).setZero();
+    f->blk_stale = false;
+}
+
 /* The block's calibration information from its reduced rows,
  * N~ = G~'G~, b~ = G~'y~ and y~'y~: the contribution window_info adds to
  * the window (or to the forgotten past) and window_commit stores. */
@@ -414,8 +427,6 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
 {
     const uint32_t n = f->n, m = f->m;
     VecMap bt(f->bt, m);
-    if (p <= n)
-        MatMap(f->Nt, m, m).setZero(); /* else form_info writes it */
     MatMap(f->blk.X, f->lr_rows, m).setZero();
     bt.setZero();
     f->blk_yy = 0;
@@ -453,10 +464,7 @@ static void block_information(fkf_filter *f, const MatMap &M, uint32_t r, uint32
             X.topRows(n) = MatMap(f->Gf, n, m);
         X.bottomRows(n) = M.block(0, n, n, m);
     }
-    block_terms(f, r, p > n);
-    if (p > n)
-        form_info(f, f->blk, r, f->Nt);
-    f->blk_stale = false;
+    block_form_info(f, r, p);
     f->blk_rows = r;
 }
 
@@ -940,19 +948,13 @@ static bool reform_block(fkf_filter *f, uint32_t r, uint32_t p)
     const uint32_t n = f->n, m = f->m;
     MatMap Lc(f->Rinv, n, n); /* scratch */
     Lc = MatMap(f->Cn, n, n);
-    Eigen::Ref<Eigen::MatrixXd> Lref(Lc);
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Lower> llt(Lref);
-    if (llt.info() != Eigen::Success)
+    if (!spd_cholesky_lower(f->Rinv, n))
         return false;
     MatMap X(f->blk.X, f->lr_rows, m);
     auto T = X.bottomRows(n);
     T = MatMap(f->Dn, n, m);
     Lc.triangularView<Lower>().solveInPlace(T);
-    block_terms(f, r, p > n);
-    MatMap(f->Nt, m, m).setZero();
-    if (p > n)
-        form_info(f, f->blk, r, f->Nt);
-    f->blk_stale = false;
+    block_form_info(f, r, p);
     return true;
 }
 
