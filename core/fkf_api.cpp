@@ -247,8 +247,23 @@ int fkf_get_cal(const fkf *f, double *c, double *cov_c)
         return FKF_EINVAL;
     if (c)
         std::memcpy(c, f->c, f->m * sizeof(double));
-    if (cov_c)
+    if (cov_c && f->head->cov_factor)
+        tri_gram_lower(f->S, f->m, cov_c); /* symmetric: either order */
+    else if (cov_c)
         out_matrix(cov_c, f->S, f->m, f->m);
+    return FKF_OK;
+}
+
+int fkf_get_cal_cov(const fkf *f, const uint32_t *cols, uint32_t n_cols, double *cov)
+{
+    if (!f || (n_cols && (!cols || !cov)))
+        return FKF_EINVAL;
+    for (uint32_t a = 0; a < n_cols; a++)
+        if (cols[a] >= f->m)
+            return FKF_EINVAL;
+    for (uint32_t a = 0; a < n_cols; a++)
+        for (uint32_t b = 0; b < n_cols; b++)
+            cov[size_t(a) * n_cols + b] = cov_entry(f->S, f->m, f->head->cov_factor, cols[a], cols[b]);
     return FKF_OK;
 }
 
@@ -257,7 +272,7 @@ int fkf_get_cal_sd(const fkf *f, double *c_sd)
     if (!f || !c_sd)
         return FKF_EINVAL;
     for (uint32_t j = 0; j < f->m; j++)
-        c_sd[j] = std::sqrt(f->S[size_t(j) * f->m + j]);
+        c_sd[j] = std::sqrt(cov_entry(f->S, f->m, f->head->cov_factor, j, j));
     return FKF_OK;
 }
 

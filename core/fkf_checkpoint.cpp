@@ -136,6 +136,7 @@ int fkf_restore(fkf *f, const void *buf, size_t size)
     const PersistHead *h = reinterpret_cast<const PersistHead *>(p + sizeof hdr);
     if ((f->window && (h->ring_head >= f->window || h->fresh_count >= f->window)) ||
         h->last_rows > f->max_rows || h->walked > 1 || (f->window && h->walked) ||
+        h->cov_factor > 1 || (h->cov_factor && !cov_factor_form(f)) ||
         !readmit_restorable(f, p + sizeof hdr) || !ring_restorable(f, p + sizeof hdr))
         return FKF_EFORMAT;
     if (f->reopen) {

@@ -118,7 +118,11 @@ int forecast_gap(fkf_filter *f, uint64_t blocks)
      * covariance Pi = S + g Qc, whose factor walk_collapse left in Gp) */
     MatMap Sn(f->Sn, m, m);
     VecMap(f->cn, m) = VecMap(f->c, m);
-    Sn = MatMap(f->S, m, m);
+    if (f->head->cov_factor)
+        tri_gram_lower(f->S, m, f->Sn);
+    else
+        Sn = MatMap(f->S, m, m);
+    f->Sn_factor = false;
     for (uint32_t q = 0; q < walking; q++)
         Sn(f->walk_col[q], f->walk_col[q]) += f->qc[f->walk_col[q]];
     corrected_state(f);
@@ -136,6 +140,7 @@ int forecast_gap(fkf_filter *f, uint64_t blocks)
     if (walking) {
         /* the gap's collapsed prior is the information from now on */
         std::memcpy(f->S, f->Sn, size_t(m) * m * sizeof(double));
+        f->head->cov_factor = 0;
         if (!f->head->walked)
             *f->sum.yy = f->head->summary.chi2_window;
         MatMap(f->sum.N, m, m) = MatMap(f->Gp, m, m);

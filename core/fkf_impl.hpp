@@ -34,6 +34,9 @@ struct PersistHead {
                                 then on sum.N / zD hold the whole square-
                                 root information of c, prior included,
                                 and sum.yy the running chi2_window */
+    uint32_t cov_factor;     /* 1: S holds Cov(c)'s inverse Cholesky
+                                factor Li (lower, Cov(c) = Li' Li), not
+                                Cov(c) itself (cov_entry) */
 };
 
 struct SensorState {
@@ -159,6 +162,8 @@ struct fkf_filter {
     double *lr_probe;            /* 3 m */
     bool step_lowrank;           /* this step's window solve was one */
     double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
+    bool Sn_factor;              /* Sn holds Li, not Cov(c) (cov_entry) */
+    double *cov_tmp;             /* 2 n x m: D L^-T and Gf L^-T (factor form) */
     double *inv_tmp;             /* m x SPD_INVERSE_TMP_COLS: spd_inverse_lower */
     double *snoop_tmp;           /* 2 n + 2 m: snooping's row removal */
     double *e, *v;               /* p: whitened residual work */
@@ -180,6 +185,13 @@ struct fkf_filter {
     bool step_collapsed;         /* ... and Gp holds its collapsed prior */
     double chi2_base;            /* chi2_window before this block */
 };
+
+/* A step may keep Cov(c) in factor form: a moving window that never
+ * takes the low-rank update (which needs all of the last block's S). */
+inline bool cov_factor_form(const fkf_filter *f)
+{
+    return f->window && f->lr_max == 0;
+}
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC
 /* Build flavour with Eigen's guard: any heap allocation inside a step
@@ -244,6 +256,14 @@ bool spd_cholesky_lower(double *Ap, uint32_t m);
  * m x SPD_INVERSE_TMP_COLS doubles. */
 static const uint32_t SPD_INVERSE_TMP_COLS = 32;
 void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp);
+/* Its two halves: L := L^-1 in place (strict upper triangle zeroed; tmp
+ * as above), and S = Li' Li from such an Li into Sp. */
+void tri_inverse_lower(double *Lp, uint32_t m, double *tmp);
+void tri_gram_lower(const double *Lip, uint32_t m, double *Sp);
+/* Entry (a, b) of a covariance S (m x m) kept as itself or, factor, as
+ * its inverse Cholesky factor Li (S = Li' Li): the dot product of Li's
+ * columns a and b from row max(a, b) down. */
+double cov_entry(const double *S, uint32_t m, bool factor, uint32_t a, uint32_t b);
 
 /* fkf_lowrank.cpp: Sn and cn of a moving window from the last block's S
  * by low-rank updates, where few directions of its information changed;

@@ -22,6 +22,12 @@
  *   S = L^-T L^-1 by rank updates with row blocks of L^-1, each only over
  *     the leading columns where it is nonzero (m^3 / 3), then mirrored.
  * The same numbers to rounding.
+ *
+ * Where nothing in a step needs all of S (a moving window solved
+ * afresh: fkf-math.md, "Cov(c) in factor form"), the step stops after
+ * L^-1 and keeps it as Cov(c): its entries are dot products of two of
+ * its columns (cov_entry), D S = (D L^-T) L^-1 two triangular products,
+ * and S itself is formed (tri_gram_lower) only when asked for.
  */
 #include "fkf_impl.hpp"
 
@@ -80,12 +86,11 @@ bool spd_cholesky_lower(double *Ap, uint32_t m)
     return true;
 }
 
-/* S = (L L')^-1 into Sp, from the lower triangular L in Lp (m x m,
- * leading dimension m; destroyed: it becomes L^-1, then work space).
- * tmp: m x TRTRI_BLOCK doubles (their first (m - TRTRI_BLOCK) x TRTRI_BLOCK). */
-void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp)
+/* L := L^-1 in place (strict upper triangle zeroed).  tmp: m x
+ * TRTRI_BLOCK doubles (their first (m - TRTRI_BLOCK) x TRTRI_BLOCK). */
+void tri_inverse_lower(double *Lp, uint32_t m, double *tmp)
 {
-    MatMap L(Lp, m, m), S(Sp, m, m);
+    MatMap L(Lp, m, m);
     const uint32_t blocks = (m + TRTRI_BLOCK - 1) / TRTRI_BLOCK;
     for (uint32_t jb = blocks; jb-- > 0;) {
         const uint32_t j0 = jb * TRTRI_BLOCK, b = std::min(TRTRI_BLOCK, m - j0);
@@ -101,17 +106,40 @@ void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp)
         }
         invert_diagonal_block(L.block(j0, j0, b, b), b);
     }
-    /* S = sum over row blocks of Li' Li, lower triangle; row block
-     * [k0, k0 + b) of Li is zero right of column k0 + b, and within the
-     * block above its diagonal (where the caller's L had anything) */
     L.triangularView<Eigen::StrictlyUpper>().setZero();
+}
+
+/* S = Li' Li, full and symmetric, into Sp from the lower triangular Li
+ * (strict upper triangle zero): the sum over row blocks of Li' Li; row
+ * block [k0, k0 + b) of Li is zero right of column k0 + b. */
+void tri_gram_lower(const double *Lip, uint32_t m, double *Sp)
+{
+    const CMatMap Li(Lip, m, m);
+    MatMap S(Sp, m, m);
     S.setZero();
     for (uint32_t k0 = 0; k0 < m; k0 += PRODUCT_BLOCK) {
         const uint32_t b = std::min(PRODUCT_BLOCK, m - k0), c = k0 + b;
         S.topLeftCorner(c, c).selfadjointView<Eigen::Lower>().rankUpdate(
-            L.block(k0, 0, b, c).transpose());
+            Li.block(k0, 0, b, c).transpose());
     }
     S.triangularView<Eigen::StrictlyUpper>() = S.transpose();
+}
+
+void spd_inverse_lower(double *Lp, uint32_t m, double *Sp, double *tmp)
+{
+    tri_inverse_lower(Lp, m, tmp);
+    tri_gram_lower(Lp, m, Sp);
+}
+
+double cov_entry(const double *S, uint32_t m, bool factor, uint32_t a, uint32_t b)
+{
+    if (!factor)
+        return S[size_t(b) * m + a];
+    const double *ca = S + size_t(a) * m, *cb = S + size_t(b) * m;
+    double s = 0;
+    for (uint32_t i = std::max(a, b); i < m; i++)
+        s += ca[i] * cb[i];
+    return s;
 }
 
 } // namespace fkf_core

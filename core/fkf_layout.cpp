@@ -205,6 +205,7 @@ void layout(fkf_filter *f, Arena &a)
     f->sn = a.take<double>(n);
     f->covn = a.take<double>(n * n);
     f->DSD = a.take<double>(n * n);
+    f->cov_tmp = cov_factor_form(f) ? a.take<double>(2 * n * m) : nullptr;
     f->e = a.take<double>(p);
     f->v = a.take<double>(p);
     if (!W) {
@@ -271,6 +272,7 @@ void reset_state(fkf_filter *f, const fkf_model *model)
     S.setZero();
     for (uint32_t j = 0; j < m; j++)
         S(j, j) = 1.0 / f->pc0inv[j];
+    f->head->cov_factor = 0;
     MatMap(f->DS, n, m).setZero();
     VecMap(f->s, n) = VecMap(f->x0, n);
     MatMap(f->cov_s, n, n) = MatMap(f->P0, n, n);

@@ -39,7 +39,7 @@ static void misclosure_var(fkf_filter *f, const fkf_row &row, uint32_t i, double
 {
     const uint32_t n = f->n, m = f->m;
     const size_t T = f->max_terms;
-    const MatMap Cn(f->Cn, n, n), Sn(f->Sn, m, m);
+    const MatMap Cn(f->Cn, n, n);
     const MatMap DS(f->DSn, n, m), DSD(f->DSD, n, n);
     const CVecMap h(row.h, n);
     VecMap a(f->a, n); /* scratch: a product must not allocate */
@@ -54,7 +54,8 @@ static void misclosure_var(fkf_filter *f, const fkf_row &row, uint32_t i, double
         const uint32_t ca = f->term_col[i * T + t];
         FSDh += a * DS.col(ca).dot(h);
         for (uint32_t u = 0; u < f->rows[i].n_terms; u++)
-            FSF += a * f->term_coef[i * T + u] * Sn(ca, f->term_col[i * T + u]);
+            FSF += a * f->term_coef[i * T + u] *
+                   cov_entry(f->Sn, m, f->Sn_factor, ca, f->term_col[i * T + u]);
     }
     *cal = std::fmax(0.0, FSF - 2 * FSDh + hDSDh);
 }

@@ -174,15 +174,16 @@ static double row_Fc(const fkf_filter *f, uint32_t i, const double *c)
     return s;
 }
 
-/* F_i S F_i' (engineering units). */
-static double row_FSF(const fkf_filter *f, uint32_t i, const MatMap &S)
+/* F_i S F_i' (engineering units) with this step's S (Sn, either form). */
+static double row_FSF(const fkf_filter *f, uint32_t i)
 {
     const size_t T = f->max_terms;
     double s = 0;
     for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
         for (uint32_t u = 0; u < f->rows[i].n_terms; u++)
             s += f->term_coef[i * T + t] * f->term_coef[i * T + u] *
-                 S(f->term_col[i * T + t], f->term_col[i * T + u]);
+                 cov_entry(f->Sn, f->m, f->Sn_factor, f->term_col[i * T + t],
+                           f->term_col[i * T + u]);
     return s;
 }
 
@@ -491,6 +492,7 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     window_info(f, &yy_total, &rows_total);
     MatMap info(f->info, m, m), Sn(f->Sn, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
+    f->Sn_factor = false;
     f->step_lowrank = f->window && lowrank_window_solve(f);
     if (f->window && !f->step_lowrank) {
         if (!spd_cholesky_lower(f->info, m))
@@ -498,7 +500,15 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
         cn = rhs;
         info.triangularView<Lower>().solveInPlace(cn);
         info.triangularView<Lower>().transpose().solveInPlace(cn);
-        spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp); /* info is work space from here */
+        if (cov_factor_form(f)) {
+            /* Cov(c) as L^-1 (fkf_inverse.cpp): S is formed only where
+             * all of it is asked for */
+            Sn.triangularView<Lower>() = info.triangularView<Lower>();
+            tri_inverse_lower(f->Sn, m, f->inv_tmp);
+            f->Sn_factor = true;
+        } else {
+            spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp); /* info is work space from here */
+        }
     } else if (!f->window) {
         double nis;
         int err = solve_sqrt(f, M, p, &nis);
@@ -536,13 +546,34 @@ static void corrected_state_from_DS(fkf_filter *f)
     sn.noalias() -= Dn * cn;
 }
 
-/* The same with Cov(s, c) = -D S formed first, from the new Sn.
- * fkf_forecast ends with it too. */
+/* The same with Cov(s, c) = -D S formed first, from the new Sn (in
+ * factor form D S = (D Li') Li, D Li' kept in cov_tmp).  fkf_forecast
+ * ends with it too. */
 void corrected_state(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
-    MatMap(f->DSn, n, m).noalias() = MatMap(f->Dn, n, m) * MatMap(f->Sn, m, m);
+    const MatMap Dn(f->Dn, n, m), Sn(f->Sn, m, m);
+    MatMap DSn(f->DSn, n, m);
+    if (f->Sn_factor) {
+        MatMap DLt(f->cov_tmp, n, m);
+        DLt.noalias() = Dn * Sn.triangularView<Lower>().transpose();
+        DSn.noalias() = DLt * Sn.triangularView<Lower>();
+    } else {
+        DSn.noalias() = Dn * Sn;
+    }
     corrected_state_from_DS(f);
+}
+
+/* S = Li' Li into Sn where it is in factor form (snooping's rank-one
+ * removals update all of it); info is work space then. */
+static void full_Sn(fkf_filter *f)
+{
+    if (!f->Sn_factor)
+        return;
+    const uint32_t m = f->m;
+    MatMap(f->info, m, m) = MatMap(f->Sn, m, m);
+    tri_gram_lower(f->info, m, f->Sn);
+    f->Sn_factor = false;
 }
 
 /* Whitened residuals v = Q [0; Q2'(Y - G c)] into f->v: the stacked
@@ -575,11 +606,43 @@ static double whitened_residuals(fkf_filter *f, const fkf_row *rows, const MatMa
     return chi2;
 }
 
+/* trace(S N~) with S in factor form, from the block's form (solve_block
+ * wrote it: N~ = sum g g' + Gf'Gf - T'T): the rows' terms g S g', plus
+ * |Gf Li'|^2 for a dynamic model, less trace(T S T') = trace(Rx (D S D')
+ * Rx'), since T = Rx D (n^3 from DSD) instead of a product with T. */
+static double trace_S_info_factor(fkf_filter *f, uint32_t p)
+{
+    const uint32_t n = f->n, m = f->m, T = f->max_terms;
+    const MatMap Sn(f->Sn, m, m), DSD(f->DSD, n, n);
+    double tr = 0;
+    for (uint32_t q = 0; q < uint32_t(f->blk_rows); q++) {
+        const double *g = f->blk.g + size_t(q) * T;
+        const uint32_t *col = f->blk.col + size_t(q) * T;
+        for (uint32_t t = 0; t < T; t++)
+            for (uint32_t u = 0; u < T; u++)
+                if (g[t] != 0 && g[u] != 0)
+                    tr += g[t] * g[u] * cov_entry(f->Sn, m, true, col[t], col[u]);
+    }
+    if (f->dynamics == FKF_DYNAMIC) {
+        MatMap GLt(f->cov_tmp + size_t(n) * m, n, m);
+        GLt.noalias() = MatMap(f->Gf, n, m) * Sn.triangularView<Lower>().transpose();
+        tr += GLt.squaredNorm();
+    }
+    const MatMap M(f->M, p, n + m + 1); /* Rx: its upper triangle */
+    for (uint32_t i = 0; i < n; i++)
+        for (uint32_t j = i; j < n; j++)
+            for (uint32_t k = i; k < n; k++)
+                tr -= M(i, j) * DSD(j, k) * M(i, k);
+    return tr;
+}
+
 /* Redundancy of the block, trace(Qvv) = (p - n) - trace(S N~): the
  * degrees of freedom the block's chi-square is tested against. */
-static double block_redundancy(const fkf_filter *f, uint32_t p)
+static double block_redundancy(fkf_filter *f, uint32_t p)
 {
     const uint32_t n = f->n, m = f->m;
+    if (f->Sn_factor)
+        return std::fmax(0.0, double(p - n) - (p > n ? trace_S_info_factor(f, p) : 0.0));
     const MatMap Sn(f->Sn, m, m), Nt(f->Nt, m, m);
     double trSN = 0;
     for (uint32_t j = 0; j < m; j++) {
@@ -599,7 +662,6 @@ static void row_tests(fkf_filter *f, const fkf_row *rows, uint32_t r)
     const uint32_t n = f->n, m = f->m;
     const size_t T = f->max_terms;
     const MatMap Cn(f->Cn, n, n), DSn(f->DSn, n, m), DSD(f->DSD, n, n);
-    const MatMap Sn(f->Sn, m, m);
     const VecMap v(f->v, r);
     VecMap a(f->a, n);
     for (uint32_t q = 0; q < r; q++) {
@@ -612,7 +674,7 @@ static void row_tests(fkf_filter *f, const fkf_row *rows, uint32_t r)
         for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
             gSd += f->term_coef[i * T + t] * DSn.col(f->term_col[i * T + t]).dot(h);
         gSd /= sig * sig;
-        const double gSg = row_FSF(f, i, Sn) / (sig * sig);
+        const double gSg = row_FSF(f, i) / (sig * sig);
         double dSd = 0;
         for (uint32_t c = 0; c < n; c++)
             dSd += h[c] * DSD.col(c).dot(h);
@@ -664,7 +726,6 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
 
 static void fill_unused_rows(fkf_filter *f, const fkf_row *rows, uint32_t n_rows)
 {
-    const MatMap Sn(f->Sn, f->m, f->m);
     for (uint32_t i = 0; i < n_rows; i++) {
         fkf_row_result &res = f->row_tmp[i];
         res.reason = f->rows[i].reason;
@@ -685,7 +746,7 @@ static void fill_unused_rows(fkf_filter *f, const fkf_row *rows, uint32_t n_rows
             res.corrected = rows[i].value - row_Fc(f, i, f->cn);
             res.residual = res.corrected - hs;
             const double sig = f->rows[i].sigma_used;
-            res.corrected_sd = std::sqrt(sig * sig + row_FSF(f, i, Sn));
+            res.corrected_sd = std::sqrt(sig * sig + row_FSF(f, i));
         }
     }
     for (uint32_t i = 0; i < n_rows; i++) {
@@ -694,7 +755,7 @@ static void fill_unused_rows(fkf_filter *f, const fkf_row *rows, uint32_t n_rows
             continue;
         const double sig = f->rows[i].sigma_used;
         res.corrected = rows[i].value - row_Fc(f, i, f->cn);
-        res.corrected_sd = std::sqrt(sig * sig + row_FSF(f, i, Sn));
+        res.corrected_sd = std::sqrt(sig * sig + row_FSF(f, i));
     }
 }
 
@@ -771,6 +832,7 @@ static void commit(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, const Bl
     std::memcpy(f->D, f->Dn, n * m * sizeof(double));
     std::memcpy(f->c, f->cn, m * sizeof(double));
     std::memcpy(f->S, f->Sn, m * m * sizeof(double));
+    h.cov_factor = f->Sn_factor;
     std::memcpy(f->DS, f->DSn, n * m * sizeof(double));
     std::memcpy(f->s, f->sn, n * sizeof(double));
     std::memcpy(f->cov_s, f->covn, n * n * sizeof(double));
@@ -877,6 +939,7 @@ static bool snoop_remove(fkf_filter *f, const fkf_row *rows, uint32_t n_rows, ui
     const size_t T = f->max_terms;
     if (!f->window)
         return false;
+    full_Sn(f);
     const fkf_row &row = rows[i];
     const double sig = f->rows[i].sigma_used;
     const CVecMap h(row.h, n);

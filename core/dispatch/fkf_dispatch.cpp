@@ -37,6 +37,8 @@
     X(int, get_state, (const fkf *f, double *s, double *cov_s), (f, s, cov_s))                     \
     X(int, get_cal, (const fkf *f, double *c, double *cov_c), (f, c, cov_c))                       \
     X(int, get_cal_sd, (const fkf *f, double *c_sd), (f, c_sd))                                    \
+    X(int, get_cal_cov, (const fkf *f, const uint32_t *cols, uint32_t n_cols, double *cov),       \
+      (f, cols, n_cols, cov))                                                                      \
     X(int, get_cross, (const fkf *f, double *cov_sc), (f, cov_sc))                                 \
     X(int, get_sensitivity, (const fkf *f, double *D), (f, D))                                     \
     X(int, get_bias_free, (const fkf *f, double *x, double *C), (f, x, C))                         \

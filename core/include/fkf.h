@@ -337,6 +337,12 @@ int fkf_forecast(fkf *f, uint64_t blocks);
 int fkf_get_state(const fkf *f, double *s, double *cov_s /* n x n */);
 int fkf_get_cal(const fkf *f, double *c, double *cov_c /* m x m */);
 int fkf_get_cal_sd(const fkf *f, double *c_sd /* m */);
+/* Cov(c) at the columns cols[0..n_cols) (n_cols x n_cols, row-major):
+ * what one sensor's terms need, without forming all of Cov(c) (a moving
+ * window keeps it as a factor: fkf_get_cal then makes the m x m matrix,
+ * m^3 / 3 flops).  A column >= m: FKF_EINVAL. */
+int fkf_get_cal_cov(const fkf *f, const uint32_t *cols, uint32_t n_cols,
+                    double *cov /* n_cols x n_cols */);
 int fkf_get_cross(const fkf *f, double *cov_sc /* n x m: Cov(s, c) */);
 int fkf_get_sensitivity(const fkf *f, double *D /* n x m */);
 int fkf_get_bias_free(const fkf *f, double *x, double *C /* n x n */);
@@ -346,8 +352,9 @@ int fkf_get_summary(const fkf *f, fkf_summary *summary);
 int fkf_get_counters(const fkf *f, fkf_counters *counters);
 
 /* Checkpoint: the complete filter state, versioned and checksummed. */
-#define FKF_CHECKPOINT_VERSION 3 /* 2: random-walk terms, pending reopens, re-admission rings (issue 11);
-                                   3: the window ring in structured form (issue 12) */
+#define FKF_CHECKPOINT_VERSION 4 /* 2: random-walk terms, pending reopens, re-admission rings (issue 11);
+                                   3: the window ring in structured form (issue 12);
+                                   4: Cov(c) kept in factor form (issue 12) */
 size_t fkf_checkpoint_size(const fkf *f);
 /* The same for a filter of this model, before one is made (0 if the model
  * is invalid): what a caller sizes its capture buffers by, and counts in

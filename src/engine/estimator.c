@@ -46,7 +46,7 @@ struct estimator {
     fkf_term *terms;          /* max_terms per row */
     fkf_row_result *results;
     fkf_sensor_result *sres;
-    double *c, *cov_c, *c_sd; /* m, m x m, m */
+    double *c, *cov_c, *c_sd; /* m; m x m, only the sensors' term entries after a block (sensor_cal_cov); m */
     uint32_t *row_flags;      /* k: this block's SENSOR_* bits */
     int32_t *last_row;        /* k: index of its last row in the block, -1 */
     sensor_track *track;
@@ -483,6 +483,26 @@ static void failed_block(estimator *e, const asm_block *b, uint32_t r, double wa
     }
 }
 
+/* Cov(c) at each sensor's term columns into cov_c (those entries only):
+ * all that correct_last, offset_now and est_save read of it, so that the
+ * core need not form all of Cov(c) each block (fkf_get_cal_cov). */
+static void sensor_cal_cov(estimator *e)
+{
+    for (uint32_t i = 0; i < e->k; i++) {
+        fkf_term term[TERMS_MAX];
+        uint32_t cols[TERMS_MAX];
+        double sub[TERMS_MAX * TERMS_MAX];
+        const uint32_t nt = terms_of(e->cfg, &e->cfg->sensors[i], 0.0, term);
+        for (uint32_t a = 0; a < nt; a++)
+            cols[a] = term[a].col;
+        if (fkf_get_cal_cov(e->core, cols, nt, sub) != FKF_OK)
+            continue; /* columns from the model the core was built with: never */
+        for (uint32_t a = 0; a < nt; a++)
+            for (uint32_t b = 0; b < nt; b++)
+                e->cov_c[(size_t)cols[a] * e->m + cols[b]] = sub[a * nt + b];
+    }
+}
+
 int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot *snap)
 {
     const double t = drift_time(e, b->index);
@@ -496,7 +516,8 @@ int est_block(estimator *e, const asm_block *b, double wall_time, fkfd_snapshot 
     }
     fkf_get_rows(e->core, e->results, r);
     fkf_get_sensors(e->core, e->sres, e->k);
-    fkf_get_cal(e->core, e->c, e->cov_c);
+    fkf_get_cal(e->core, e->c, NULL);
+    sensor_cal_cov(e);
     fkf_get_cal_sd(e->core, e->c_sd);
     fkf_get_state(e->core, snap->s, snap->cov_s);
 

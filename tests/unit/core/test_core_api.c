@@ -563,6 +563,62 @@ static void test_readmit_checkpoint(void)
     CHECK(fkf_model_check(&m) == FKF_OK);
 }
 
+/* Cov(c) at columns cols[0..4) (fkf_get_cal_cov) against the entries
+ * of the whole matrix (fkf_get_cal), the sd's squares against its
+ * diagonal; a column out of range refused. */
+static void check_cov_at(const fkf *f, uint32_t m)
+{
+    double S[SC_MAX_SENSORS * SC_MAX_SENSORS], sd[SC_MAX_SENSORS], sub[16];
+    const uint32_t cols[4] = {m - 1, 0, m - 1, 2}; /* repeated, unordered */
+    CHECK(fkf_get_cal(f, NULL, S) == FKF_OK && fkf_get_cal_sd(f, sd) == FKF_OK);
+    CHECK(fkf_get_cal_cov(f, cols, 4, sub) == FKF_OK);
+    for (uint32_t a = 0; a < 4; a++)
+        for (uint32_t b = 0; b < 4; b++) {
+            const double want = S[cols[a] * m + cols[b]];
+            const double scale = sqrt(S[cols[a] * m + cols[a]] * S[cols[b] * m + cols[b]]);
+            CHECK(fabs(sub[a * 4 + b] - want) <= 1e-12 * scale);
+        }
+    for (uint32_t j = 0; j < m; j++) {
+        CHECK(fabs(sd[j] * sd[j] - S[j * m + j]) <= 1e-12 * S[j * m + j]);
+        for (uint32_t i = 0; i < m; i++)
+            CHECK(S[i * m + j] == S[j * m + i]);
+    }
+    const uint32_t bad[2] = {0, m};
+    CHECK(fkf_get_cal_cov(f, bad, 2, sub) == FKF_EINVAL);
+    CHECK(fkf_get_cal_cov(f, cols, 1, NULL) == FKF_EINVAL);
+    CHECK(fkf_get_cal_cov(f, NULL, 0, NULL) == FKF_OK);
+}
+
+/* fkf_get_cal_cov, for a moving window (which keeps Cov(c) as its
+ * inverse factor) and with forgetting (as itself): through a block whose
+ * outlier snooping removes (the window then forms all of S) and a
+ * forecast over a gap. */
+static void test_cal_cov_at_columns(void)
+{
+    for (int forget = 0; forget < 2; forget++) {
+        scenario sc;
+        scenario_init(&sc, 41, 2, 8, forget ? 0 : 5);
+        if (forget)
+            sc.model.forgetting = 0.95;
+        fkf *f = make(&sc);
+        CHECK(f);
+        for (int b = 0; b < 12; b++) {
+            const uint32_t r = scenario_block(&sc);
+            if (b == 7)
+                sc.rows[3].value += 50 * sc.sigma[3];
+            CHECK(fkf_step(f, sc.rows, r, NULL) == FKF_OK);
+            if (b == 7) {
+                fkf_row_result res[SC_MAX_SENSORS];
+                CHECK(fkf_get_rows(f, res, r) == FKF_OK && res[3].reason == FKF_ROW_OUTLIER);
+            }
+            if (b == 9)
+                CHECK(fkf_forecast(f, 3) == FKF_OK);
+            check_cov_at(f, sc.k);
+        }
+        fkf_destroy(f);
+    }
+}
+
 int main(void)
 {
     UNIT_RUN(test_model_validation);
@@ -582,5 +638,6 @@ int main(void)
     UNIT_RUN(test_window_resummation);
     UNIT_RUN(test_biases_found);
     UNIT_RUN(test_readmit_checkpoint);
+    UNIT_RUN(test_cal_cov_at_columns);
     return unit_summary("test_core_api");
 }

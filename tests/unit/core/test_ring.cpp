@@ -3,7 +3,9 @@
  * 12): its memory grows per block as m + 2 n m numbers (the rows' terms
  * and [Gf; T]), not m^2 / 2; a checkpoint whose ring would make the
  * filter write outside its matrices is refused, checksum or not; the
- * low-rank update from the last block's S checks what it takes.
+ * low-rank update from the last block's S checks what it takes; a
+ * window without it keeps Cov(c) as its inverse factor, and a checkpoint
+ * claiming that form where the filter makes none is refused.
  * White-box: it reads the filter's layout (fkf_impl.hpp) to find the
  * ring in a checkpoint.
  */
@@ -159,10 +161,71 @@ static void test_low_rank_refuses_a_wrong_S(void)
     fkf_destroy(g);
 }
 
+/* Which form the committed Cov(c) is in: a window that never takes the
+ * low-rank update keeps the inverse factor (cov_factor 1), forgetting
+ * and a low-rank window all of S.  A checkpoint with another form than
+ * its filter makes is refused; one in factor form continues bit for bit. */
+static void test_cov_factor_form(void)
+{
+    scenario sc;
+    scenario_init(&sc, 8, 2, 6, 4); /* m = 6: no low-rank update */
+    fkf *f = nullptr, *g = nullptr, *fg = nullptr, *lr = nullptr;
+    CHECK(fkf_create(&sc.model, nullptr, 0, &f) == FKF_OK);
+    CHECK(fkf_create(&sc.model, nullptr, 0, &g) == FKF_OK);
+    CHECK(f->head->cov_factor == 0); /* the prior: diagonal S */
+    for (int b = 0; b < 6; b++)
+        CHECK(fkf_step(f, sc.rows, scenario_block(&sc), nullptr) == FKF_OK);
+    CHECK(f->head->cov_factor == 1);
+    /* Li lower triangular: its strict upper triangle zero */
+    for (uint32_t j = 1; j < f->m; j++)
+        for (uint32_t i = 0; i < j; i++)
+            CHECK(f->S[size_t(j) * f->m + i] == 0);
+    const size_t at = reinterpret_cast<unsigned char *>(&f->head->cov_factor) - f->persist;
+    size_t size;
+    const uint32_t two = 2, zero = 0, one = 1;
+    unsigned char *ck = tampered(f, at, &two, sizeof two, &size);
+    CHECK(ck && fkf_restore(g, ck, size) == FKF_EFORMAT);
+    std::free(ck);
+    ck = tampered(f, at, &one, sizeof one, &size);
+    CHECK(ck && fkf_restore(g, ck, size) == FKF_OK);
+    std::free(ck);
+    for (int b = 0; b < 3; b++) {
+        const uint32_t r = scenario_block(&sc);
+        CHECK(fkf_step(f, sc.rows, r, nullptr) == FKF_OK);
+        CHECK(fkf_step(g, sc.rows, r, nullptr) == FKF_OK);
+    }
+    CHECK(scenario_same_state(f, g));
+
+    scenario_init(&sc, 8, 2, 6, 0);
+    sc.model.forgetting = 0.9;
+    CHECK(fkf_create(&sc.model, nullptr, 0, &fg) == FKF_OK);
+    for (int b = 0; b < 3; b++)
+        CHECK(fkf_step(fg, sc.rows, scenario_block(&sc), nullptr) == FKF_OK);
+    CHECK(fg->head->cov_factor == 0);
+    ck = tampered(fg, at, &one, sizeof one, &size);
+    CHECK(ck && fkf_restore(fg, ck, size) == FKF_EFORMAT);
+    std::free(ck);
+    ck = tampered(fg, at, &zero, sizeof zero, &size);
+    CHECK(ck && fkf_restore(fg, ck, size) == FKF_OK);
+    std::free(ck);
+
+    scenario_init(&sc, 7, 1, 30, 4); /* as test_low_rank_refuses_a_wrong_S */
+    sc.model.max_terms = 1;
+    CHECK(fkf_create(&sc.model, nullptr, 0, &lr) == FKF_OK);
+    for (int b = 0; b < 10; b++)
+        CHECK(fkf_step(lr, sc.rows, scenario_block(&sc), nullptr) == FKF_OK);
+    CHECK(lr->lr_max > 0 && lr->head->cov_factor == 0);
+    fkf_destroy(f);
+    fkf_destroy(g);
+    fkf_destroy(fg);
+    fkf_destroy(lr);
+}
+
 int main(void)
 {
     UNIT_RUN(test_ring_memory_per_block);
     UNIT_RUN(test_ring_restore_checks_slots);
     UNIT_RUN(test_low_rank_refuses_a_wrong_S);
+    UNIT_RUN(test_cov_factor_form);
     return unit_summary("core ring");
 }
