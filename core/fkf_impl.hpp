@@ -163,7 +163,7 @@ struct fkf_filter {
     bool step_lowrank;           /* this step's window solve was one */
     double *info, *rhs, *cn, *Sn, *DSn, *sn, *covn, *DSD;
     bool Sn_factor;              /* Sn holds Li, not Cov(c) (cov_entry) */
-    double *cov_tmp;             /* 2 n x m: D L^-T and Gf L^-T (factor form) */
+    double *cov_tmp;             /* 4 n x m: [D; Gf] and [D; Gf] L^-T (factor form) */
     double *inv_tmp;             /* m x SPD_INVERSE_TMP_COLS: spd_inverse_lower */
     double *snoop_tmp;           /* 2 n + 2 m: snooping's row removal */
     double *e, *v;               /* p: whitened residual work */

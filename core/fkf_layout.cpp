@@ -205,7 +205,7 @@ void layout(fkf_filter *f, Arena &a)
     f->sn = a.take<double>(n);
     f->covn = a.take<double>(n * n);
     f->DSD = a.take<double>(n * n);
-    f->cov_tmp = cov_factor_form(f) ? a.take<double>(2 * n * m) : nullptr;
+    f->cov_tmp = cov_factor_form(f) ? a.take<double>(4 * n * m) : nullptr;
     f->e = a.take<double>(p);
     f->v = a.take<double>(p);
     if (!W) {

@@ -260,24 +260,30 @@ struct BlockResult {
 /* The block's equations [X | G | Y]: each used measurement row whitened
  * by its sigma (its calibration terms summed into G), then for a dynamic
  * model the whitened forecast rows L^-1 [I | U | f] below them, so that
- * one reduction treats data and forecast alike (fkf-math.md, step 2). */
-static void assemble_block(fkf_filter *f, const fkf_row *rows, uint32_t r, MatMap &M)
+ * one reduction treats data and forecast alike (fkf-math.md, step 2).
+ * Without `full` the reduction reads only G's top n rows
+ * (reduce_state_columns), so only those are written: the p x m block
+ * would be a memset of (p - n) m doubles per block for nothing. */
+static void assemble_block(fkf_filter *f, const fkf_row *rows, uint32_t r, MatMap &M, bool full)
 {
-    const uint32_t n = f->n, m = f->m;
+    const uint32_t n = f->n, m = f->m, p = uint32_t(M.rows());
+    const uint32_t g_rows = full ? p : std::min(n, p);
     const size_t T = f->max_terms;
-    M.setZero();
+    M.block(0, n, g_rows, m).setZero(); /* X and Y: every entry written below */
     for (uint32_t q = 0; q < r; q++) {
         const uint32_t i = f->used[q];
         const double inv = 1.0 / f->rows[i].sigma_used;
         for (uint32_t j = 0; j < n; j++)
             M(q, j) = rows[i].h[j] * inv;
-        for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
-            M(q, n + f->term_col[i * T + t]) += f->term_coef[i * T + t] * inv;
+        if (q < g_rows)
+            for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
+                M(q, n + f->term_col[i * T + t]) += f->term_coef[i * T + t] * inv;
         M(q, n + m) = rows[i].value * inv;
     }
     if (f->dynamics == FKF_DYNAMIC) {
         M.block(r, 0, n, n) = MatMap(f->Lf, n, n);
-        M.block(r, n, n, m) = MatMap(f->Gf, n, m);
+        if (r < g_rows)
+            M.block(r, n, g_rows - r, m) = MatMap(f->Gf, n, m).topRows(g_rows - r);
         M.block(r, n + m, n, 1) = VecMap(f->Yf, n);
     }
 }
@@ -547,7 +553,7 @@ static void corrected_state_from_DS(fkf_filter *f)
 }
 
 /* The same with Cov(s, c) = -D S formed first, from the new Sn (in
- * factor form D S = (D Li') Li, D Li' kept in cov_tmp).  fkf_forecast
+ * factor form D S = (D Li') Li, with Gf Li' for block_redundancy).  fkf_forecast
  * ends with it too. */
 void corrected_state(fkf_filter *f)
 {
@@ -555,9 +561,15 @@ void corrected_state(fkf_filter *f)
     const MatMap Dn(f->Dn, n, m), Sn(f->Sn, m, m);
     MatMap DSn(f->DSn, n, m);
     if (f->Sn_factor) {
-        MatMap DLt(f->cov_tmp, n, m);
-        DLt.noalias() = Dn * Sn.triangularView<Lower>().transpose();
-        DSn.noalias() = DLt * Sn.triangularView<Lower>();
+        /* [D; Gf] L^-T in one product (trace_S_info_factor takes the
+         * second half), then D S = (D L^-T) L^-1 */
+        const uint32_t rows = f->dynamics == FKF_DYNAMIC ? 2 * n : n;
+        MatMap A(f->cov_tmp, rows, m), E(f->cov_tmp + size_t(rows) * m, rows, m);
+        A.topRows(n) = Dn;
+        if (rows > n)
+            A.bottomRows(n) = MatMap(f->Gf, n, m);
+        E.noalias() = A * Sn.triangularView<Lower>().transpose();
+        DSn.noalias() = E.topRows(n) * Sn.triangularView<Lower>();
     } else {
         DSn.noalias() = Dn * Sn;
     }
@@ -608,7 +620,7 @@ static double whitened_residuals(fkf_filter *f, const fkf_row *rows, const MatMa
 
 /* trace(S N~) with S in factor form, from the block's form (solve_block
  * wrote it: N~ = sum g g' + Gf'Gf - T'T): the rows' terms g S g', plus
- * |Gf Li'|^2 for a dynamic model, less trace(T S T') = trace(Rx (D S D')
+ * |Gf Li'|^2 for a dynamic model (corrected_state made Gf Li'), less trace(T S T') = trace(Rx (D S D')
  * Rx'), since T = Rx D (n^3 from DSD) instead of a product with T. */
 static double trace_S_info_factor(fkf_filter *f, uint32_t p)
 {
@@ -623,11 +635,8 @@ static double trace_S_info_factor(fkf_filter *f, uint32_t p)
                 if (g[t] != 0 && g[u] != 0)
                     tr += g[t] * g[u] * cov_entry(f->Sn, m, true, col[t], col[u]);
     }
-    if (f->dynamics == FKF_DYNAMIC) {
-        MatMap GLt(f->cov_tmp + size_t(n) * m, n, m);
-        GLt.noalias() = MatMap(f->Gf, n, m) * Sn.triangularView<Lower>().transpose();
-        tr += GLt.squaredNorm();
-    }
+    if (f->dynamics == FKF_DYNAMIC) /* corrected_state left [D; Gf] L^-T */
+        tr += MatMap(f->cov_tmp + size_t(2 * n) * m, 2 * n, m).bottomRows(n).squaredNorm();
     const MatMap M(f->M, p, n + m + 1); /* Rx: its upper triangle */
     for (uint32_t i = 0; i < n; i++)
         for (uint32_t j = i; j < n; j++)
@@ -708,7 +717,7 @@ static int solve_block(fkf_filter *f, const fkf_row *rows, uint32_t r, BlockResu
 
     MatMap M(f->M, p, n + f->m + 1);
     const bool full = f->window == 0; /* the QR update needs G~ */
-    assemble_block(f, rows, r, M);
+    assemble_block(f, rows, r, M, full);
     int err = reduce_state_columns(f, M, r, p, full);
     if (err)
         return err;

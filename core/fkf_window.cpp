@@ -142,14 +142,11 @@ void tri_update(double *Tp, uint32_t m, double *Gp, size_t ldg, uint32_t rows, b
     }
 }
 
+/* The block's contribution to acc, all but the information (which
+ * window_commit adds in the same pass as the running sum's). */
 static void accum_add(const fkf_filter *f, Accum &acc)
 {
     const uint32_t m = f->m, k = f->k;
-    MatMap N(acc.N, m, m);
-    const MatMap Nt(f->Nt, m, m);
-    for (uint32_t j = 0; j < m; j++)
-        for (uint32_t i = j; i < m; i++)
-            N(i, j) += Nt(i, j);
     for (uint32_t j = 0; j < m; j++)
         acc.b[j] += f->bt[j];
     *acc.yy += f->blk_yy;
@@ -207,11 +204,13 @@ void window_commit(fkf_filter *f)
     double *oldb = f->ring_b + size_t(slot) * m;
     double *oldsv2 = f->ring_sv2 + size_t(slot) * k;
     double *oldsr = f->ring_sr + size_t(slot) * k;
-    MatMap N(sum.N, m, m);
+    MatMap N(sum.N, m, m), Nf(f->fresh.N, m, m);
     const MatMap Nt(f->Nt, m, m), old(f->Nold, m, m);
     for (uint32_t j = 0; j < m; j++)
-        for (uint32_t i = j; i < m; i++)
+        for (uint32_t i = j; i < m; i++) {
             N(i, j) += Nt(i, j) - old(i, j);
+            Nf(i, j) += Nt(i, j);
+        }
     const BlockForm to = ring_slot(f, slot);
     const size_t RT = size_t(f->max_rows) * f->max_terms;
     std::memcpy(to.X, f->blk.X, size_t(f->lr_rows) * m * sizeof(double));
