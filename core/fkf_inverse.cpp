@@ -41,20 +41,20 @@ static const uint32_t PRODUCT_BLOCK = 16; /* 16 to 64 measured within 10 % at m 
 
 /* The b x b lower triangular block D := D^-1 in place (LAPACK's trti2):
  * by columns from the last, [d 0; v D22]^-1 = [1/d 0; -D22^-1 v / d
- * D22^-1], where D22^-1 is in place already; within the column from the
- * bottom up, so that the v(k), k <= i, that row i needs are not yet
- * overwritten. */
+ * D22^-1], where D22^-1 is in place already: a triangular
+ * matrix-vector product per column (into tmp, b doubles). */
 template <typename Block>
-static void invert_diagonal_block(Block D, uint32_t b)
+static void invert_diagonal_block(Block D, uint32_t b, double *tmp)
 {
     for (uint32_t j = b; j-- > 0;) {
         const double d = 1.0 / D(j, j);
         D(j, j) = d;
-        for (uint32_t i = b; --i > j;) {
-            double s = 0;
-            for (uint32_t k = j + 1; k <= i; k++)
-                s += D(i, k) * D(k, j);
-            D(i, j) = -d * s;
+        const uint32_t rest = b - j - 1;
+        if (rest) {
+            VecMap t(tmp, rest);
+            t.noalias() = D.bottomRightCorner(rest, rest).template triangularView<Eigen::Lower>() *
+                          D.col(j).tail(rest);
+            D.col(j).tail(rest) = -d * t;
         }
     }
 }
@@ -104,7 +104,7 @@ void tri_inverse_lower(double *Lp, uint32_t m, double *tmp)
             L.block(j0, j0, b, b).triangularView<Eigen::Lower>().solveInPlace<Eigen::OnTheRight>(T);
             L.block(r0, j0, q, b) = -T;
         }
-        invert_diagonal_block(L.block(j0, j0, b, b), b);
+        invert_diagonal_block(L.block(j0, j0, b, b), b, tmp);
     }
     L.triangularView<Eigen::StrictlyUpper>().setZero();
 }

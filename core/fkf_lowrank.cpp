@@ -205,7 +205,7 @@ bool lowrank_window_solve(fkf_filter *f)
     K.triangularView<Eigen::UnitLower>().solveInPlace(X);
     K.triangularView<Eigen::Upper>().solveInPlace(X);
     /* symmetric: the lower triangle, then its mirror */
-    Sn = S;
+    Sn.triangularView<Lower>() = S;
     Sn.triangularView<Lower>() -= Y * X;
     Sn.triangularView<Eigen::StrictlyUpper>() = Sn.transpose();
     VecMap(f->cn, m).noalias() = Sn * VecMap(f->rhs, m);

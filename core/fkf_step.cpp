@@ -423,7 +423,7 @@ static void block_form_info(fkf_filter *f, uint32_t r, uint32_t p)
     if (p > n)
         form_info(f, f->blk, r, f->Nt);
     else
-        MatMap(f->Nt, m, m).setZero();
+        MatMap(f->Nt, m, m).triangularView<Lower>().setZero();
     f->blk_stale = false;
 }
 

@@ -45,7 +45,7 @@ void form_info(const fkf_filter *f, const BlockForm &b, uint32_t rows, double *N
 {
     const uint32_t n = f->n, m = f->m, T = f->max_terms;
     MatMap N(Np, m, m);
-    N.setZero();
+    N.triangularView<Lower>().setZero(); /* every reader takes the lower triangle */
     for (uint32_t q = 0; q < rows; q++) {
         const double *g = b.g + size_t(q) * T;
         const uint32_t *col = b.col + size_t(q) * T;
