@@ -363,12 +363,8 @@ static int reduce_state_columns(fkf_filter *f, MatMap &M, uint32_t r, uint32_t p
     VecMap tmp(f->a, n);
     Tw.setZero();
     for (uint32_t k = 0; k < n; k++) {
-        for (uint32_t i = 0; i < k; i++) {
-            double d = V(k, i);
-            for (uint32_t q = k + 1; q < p; q++)
-                d += M(q, i) * M(q, k);
-            tmp[i] = d;
-        }
+        for (uint32_t i = 0; i < k; i++)
+            tmp[i] = V(k, i) + M.col(i).tail(p - k - 1).dot(M.col(k).tail(p - k - 1));
         if (k) {
             Tw.col(k).head(k).noalias() = Tw.topLeftCorner(k, k).triangularView<Upper>() * tmp.head(k);
             Tw.col(k).head(k) *= -f->tau[k];
@@ -665,30 +661,24 @@ static double block_redundancy(fkf_filter *f, uint32_t p)
 /* Baarda's test of each used row into f->row_tmp: its redundancy number
  * Qvv_jj = R_jj - (RG)_j S (RG)_j', with (RG)_j = g_j - x_j' D and R_jj
  * = 1 - x_j' C x_j, its residual in engineering units, w and the minimal
- * detectable bias.  Snooping rejects on w. */
+ * detectable bias.  Snooping rejects on w.  x' C x + x' D S D' x is
+ * x' Cov(s) x (covn = C + D S D'): one n x n product per row. */
 static void row_tests(fkf_filter *f, const fkf_row *rows, uint32_t r)
 {
     const uint32_t n = f->n, m = f->m;
     const size_t T = f->max_terms;
-    const MatMap Cn(f->Cn, n, n), DSn(f->DSn, n, m), DSD(f->DSD, n, n);
+    const MatMap covn(f->covn, n, n), DSn(f->DSn, n, m);
     const VecMap v(f->v, r);
     VecMap a(f->a, n);
     for (uint32_t q = 0; q < r; q++) {
         const uint32_t i = f->used[q];
         const double sig = f->rows[i].sigma_used;
         const CVecMap h(rows[i].h, n);
-        a.noalias() = Cn * h;
-        const double Rjj = 1.0 - h.dot(a) / (sig * sig);
+        a.noalias() = covn * h;
         double gSd = 0;
         for (uint32_t t = 0; t < f->rows[i].n_terms; t++)
             gSd += f->term_coef[i * T + t] * DSn.col(f->term_col[i * T + t]).dot(h);
-        gSd /= sig * sig;
-        const double gSg = row_FSF(f, i) / (sig * sig);
-        double dSd = 0;
-        for (uint32_t c = 0; c < n; c++)
-            dSd += h[c] * DSD.col(c).dot(h);
-        dSd /= sig * sig;
-        double qvv = Rjj - (gSg - 2 * gSd + dSd);
+        double qvv = 1.0 - (h.dot(a) + row_FSF(f, i) - 2 * gSd) / (sig * sig);
         qvv = std::fmin(1.0, std::fmax(0.0, qvv));
         fkf_row_result &res = f->row_tmp[i];
         res.residual = v[q] * sig;
