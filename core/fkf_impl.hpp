@@ -186,11 +186,11 @@ struct fkf_filter {
     double chi2_base;            /* chi2_window before this block */
 };
 
-/* A step may keep Cov(c) in factor form: a moving window that never
- * takes the low-rank update (which needs all of the last block's S). */
+/* A step may keep Cov(c) in factor form unless it may take the moving
+ * window's low-rank update (which needs all of the last block's S). */
 inline bool cov_factor_form(const fkf_filter *f)
 {
-    return f->window && f->lr_max == 0;
+    return f->lr_max == 0;
 }
 
 #ifdef EIGEN_RUNTIME_NO_MALLOC

@@ -244,9 +244,15 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
             return FKF_ENOTPD;
     cn = Tt.col(m);
     R.solveInPlace(cn);
-    /* S = R^-1 R^-T = (L L')^-1 with L = R' */
-    info.triangularView<Lower>() = Tt.leftCols(m).transpose();
-    spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp);
+    /* S = R^-1 R^-T = (L L')^-1 with L = R', kept as L^-1 where it may */
+    if (cov_factor_form(f)) {
+        Sn.triangularView<Lower>() = Tt.leftCols(m).transpose();
+        tri_inverse_lower(f->Sn, m, f->inv_tmp);
+        f->Sn_factor = true;
+    } else {
+        info.triangularView<Lower>() = Tt.leftCols(m).transpose();
+        spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp);
+    }
     return FKF_OK;
 }
 

@@ -59,7 +59,10 @@ int walk_collapse(fkf_filter *f, uint32_t walking, bool states)
     VecMap zp(f->Gp + size_t(m) * m, m);
     MatMap Pc(f->Nt, m, m);    /* columns of Pi^-1 of the walking terms */
 
-    Pi = S;
+    if (f->head->cov_factor)
+        tri_gram_lower(f->S, m, f->info); /* S from its factor, into Pi */
+    else
+        Pi = S;
     for (uint32_t q = 0; q < w; q++)
         Pi(f->walk_col[q], f->walk_col[q]) += f->qc[f->walk_col[q]];
     /* Pi = U U' with U upper triangular, from the Cholesky factor of the

@@ -162,9 +162,10 @@ static void test_low_rank_refuses_a_wrong_S(void)
 }
 
 /* Which form the committed Cov(c) is in: a window that never takes the
- * low-rank update keeps the inverse factor (cov_factor 1), forgetting
- * and a low-rank window all of S.  A checkpoint with another form than
- * its filter makes is refused; one in factor form continues bit for bit. */
+ * low-rank update, and forgetting, keep the inverse factor (cov_factor
+ * 1), a low-rank window all of S.  A checkpoint claiming the factor where
+ * the filter makes none is refused; one in factor form continues bit for
+ * bit. */
 static void test_cov_factor_form(void)
 {
     scenario sc;
@@ -201,13 +202,7 @@ static void test_cov_factor_form(void)
     CHECK(fkf_create(&sc.model, nullptr, 0, &fg) == FKF_OK);
     for (int b = 0; b < 3; b++)
         CHECK(fkf_step(fg, sc.rows, scenario_block(&sc), nullptr) == FKF_OK);
-    CHECK(fg->head->cov_factor == 0);
-    ck = tampered(fg, at, &one, sizeof one, &size);
-    CHECK(ck && fkf_restore(fg, ck, size) == FKF_EFORMAT);
-    std::free(ck);
-    ck = tampered(fg, at, &zero, sizeof zero, &size);
-    CHECK(ck && fkf_restore(fg, ck, size) == FKF_OK);
-    std::free(ck);
+    CHECK(fg->head->cov_factor == 1);
 
     scenario_init(&sc, 7, 1, 30, 4); /* as test_low_rank_refuses_a_wrong_S */
     sc.model.max_terms = 1;
@@ -215,6 +210,12 @@ static void test_cov_factor_form(void)
     for (int b = 0; b < 10; b++)
         CHECK(fkf_step(lr, sc.rows, scenario_block(&sc), nullptr) == FKF_OK);
     CHECK(lr->lr_max > 0 && lr->head->cov_factor == 0);
+    ck = tampered(lr, at, &one, sizeof one, &size);
+    CHECK(ck && fkf_restore(lr, ck, size) == FKF_EFORMAT);
+    std::free(ck);
+    ck = tampered(lr, at, &zero, sizeof zero, &size);
+    CHECK(ck && fkf_restore(lr, ck, size) == FKF_OK);
+    std::free(ck);
     fkf_destroy(f);
     fkf_destroy(g);
     fkf_destroy(fg);
