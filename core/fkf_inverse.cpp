@@ -24,10 +24,11 @@
  * The same numbers to rounding.
  *
  * Where nothing in a step needs all of S (a moving window solved
- * afresh: fkf-math.md, "Cov(c) in factor form"), the step stops after
- * L^-1 and keeps it as Cov(c): its entries are dot products of two of
- * its columns (cov_entry), D S = (D L^-T) L^-1 two triangular products,
- * and S itself is formed (tri_gram_lower) only when asked for.
+ * afresh, the forgetting factor: fkf-math.md, "Cov(c) in factor form";
+ * not a window's low-rank update, which starts from S), the step stops
+ * after L^-1 and keeps it as Cov(c): its entries are dot products of two
+ * of its columns (cov_entry), D S = (D L^-T) L^-1 two triangular
+ * products, and S itself is formed (tri_gram_lower) only when asked for.
  */
 #include "fkf_impl.hpp"
 

@@ -555,8 +555,8 @@ static void corrected_state_from_DS(fkf_filter *f)
 }
 
 /* The same with Cov(s, c) = -D S formed first, from the new Sn (in
- * factor form D S = (D Li') Li, with Gf Li' for block_redundancy).  fkf_forecast
- * ends with it too. */
+ * factor form D S = (D Li') Li, with Gf Li' for block_redundancy).
+ * fkf_forecast ends with it too. */
 void corrected_state(fkf_filter *f)
 {
     const uint32_t n = f->n, m = f->m;
@@ -622,12 +622,13 @@ static double whitened_residuals(fkf_filter *f, const fkf_row *rows, const MatMa
 
 /* trace(S N~) with S in factor form, from the block's form (solve_block
  * wrote it: N~ = sum g g' + Gf'Gf - T'T): the rows' terms g S g', plus
- * |Gf Li'|^2 for a dynamic model (corrected_state made Gf Li'), less trace(T S T') = trace(Rx (D S D')
- * Rx'), since T = Rx D (n^3 from DSD) instead of a product with T. */
+ * |Gf Li'|^2 for a dynamic model (corrected_state made Gf Li'), less
+ * trace(T S T') = trace(Rx (D S D') Rx'), since T = Rx D (n^3 from DSD)
+ * instead of a product with T. */
 static double trace_S_info_factor(fkf_filter *f, uint32_t p)
 {
     const uint32_t n = f->n, m = f->m, T = f->max_terms;
-    const MatMap Sn(f->Sn, m, m), DSD(f->DSD, n, n);
+    const MatMap DSD(f->DSD, n, n);
     double tr = 0;
     for (uint32_t q = 0; q < uint32_t(f->blk_rows); q++) {
         const double *g = f->blk.g + size_t(q) * T;

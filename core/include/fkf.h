@@ -338,9 +338,10 @@ int fkf_get_state(const fkf *f, double *s, double *cov_s /* n x n */);
 int fkf_get_cal(const fkf *f, double *c, double *cov_c /* m x m */);
 int fkf_get_cal_sd(const fkf *f, double *c_sd /* m */);
 /* Cov(c) at the columns cols[0..n_cols) (n_cols x n_cols, row-major):
- * what one sensor's terms need, without forming all of Cov(c) (a moving
- * window keeps it as a factor: fkf_get_cal then makes the m x m matrix,
- * m^3 / 3 flops).  A column >= m: FKF_EINVAL. */
+ * what one sensor's terms need, without forming all of Cov(c) (the core
+ * keeps it as its inverse Cholesky factor, except in a window large
+ * enough for the low-rank update: fkf_get_cal then makes the m x m
+ * matrix, m^3 / 3 flops).  A column >= m: FKF_EINVAL. */
 int fkf_get_cal_cov(const fkf *f, const uint32_t *cols, uint32_t n_cols,
                     double *cov /* n_cols x n_cols */);
 int fkf_get_cross(const fkf *f, double *cov_sc /* n x m: Cov(s, c) */);
