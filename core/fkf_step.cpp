@@ -200,6 +200,22 @@ static void prior_rows(const fkf_filter *f, MatMap &G, double w)
     }
 }
 
+/* Cov(c) from the lower Cholesky factor L of the window's or the
+ * forgetting's information (info's lower triangle): L^-1 into Sn where
+ * the filter keeps the factor form (fkf_inverse.cpp), else all of S;
+ * info is work space from here. */
+static void covariance_from_factor(fkf_filter *f)
+{
+    const uint32_t m = f->m;
+    if (cov_factor_form(f)) {
+        MatMap(f->Sn, m, m).triangularView<Lower>() = MatMap(f->info, m, m).triangularView<Lower>();
+        tri_inverse_lower(f->Sn, m, f->inv_tmp);
+        f->Sn_factor = true;
+    } else {
+        spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp);
+    }
+}
+
 /* Forgetting: [R | z] <- qr([sqrt(lambda) [R_D | z_D]; [G~ | y~]]) into Tn,
  * then the prior rows merged into a copy (Tt) for the solve:
  * c = R^-1 z, S = R^-1 R^-T.  Once terms walk (step_walk), [R_D | z_D]
@@ -215,7 +231,7 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
 {
     const uint32_t n = f->n, m = f->m;
     MatMap Tn(f->Tn, m, m + 1), Tt(f->Tt, m, m + 1), Gp(f->Gp, m, m + 1);
-    MatMap Sn(f->Sn, m, m), info(f->info, m, m);
+    MatMap info(f->info, m, m);
     VecMap cn(f->cn, m);
     const double sl = std::sqrt(f->forgetting);
     if (f->step_collapsed) {
@@ -244,15 +260,9 @@ static int solve_sqrt(fkf_filter *f, MatMap &M, uint32_t p, double *nis)
             return FKF_ENOTPD;
     cn = Tt.col(m);
     R.solveInPlace(cn);
-    /* S = R^-1 R^-T = (L L')^-1 with L = R', kept as L^-1 where it may */
-    if (cov_factor_form(f)) {
-        Sn.triangularView<Lower>() = Tt.leftCols(m).transpose();
-        tri_inverse_lower(f->Sn, m, f->inv_tmp);
-        f->Sn_factor = true;
-    } else {
-        info.triangularView<Lower>() = Tt.leftCols(m).transpose();
-        spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp);
-    }
+    /* S = R^-1 R^-T = (L L')^-1 with L = R' */
+    info.triangularView<Lower>() = Tt.leftCols(m).transpose();
+    covariance_from_factor(f);
     return FKF_OK;
 }
 
@@ -498,7 +508,7 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
     const uint32_t m = f->m;
     double yy_total, rows_total;
     window_info(f, &yy_total, &rows_total);
-    MatMap info(f->info, m, m), Sn(f->Sn, m, m);
+    MatMap info(f->info, m, m);
     VecMap rhs(f->rhs, m), cn(f->cn, m);
     f->Sn_factor = false;
     f->step_lowrank = f->window && lowrank_window_solve(f);
@@ -508,15 +518,7 @@ static int solve_calibration(fkf_filter *f, MatMap &M, uint32_t p, BlockResult &
         cn = rhs;
         info.triangularView<Lower>().solveInPlace(cn);
         info.triangularView<Lower>().transpose().solveInPlace(cn);
-        if (cov_factor_form(f)) {
-            /* Cov(c) as L^-1 (fkf_inverse.cpp): S is formed only where
-             * all of it is asked for */
-            Sn.triangularView<Lower>() = info.triangularView<Lower>();
-            tri_inverse_lower(f->Sn, m, f->inv_tmp);
-            f->Sn_factor = true;
-        } else {
-            spd_inverse_lower(f->info, m, f->Sn, f->inv_tmp); /* info is work space from here */
-        }
+        covariance_from_factor(f);
     } else if (!f->window) {
         double nis;
         int err = solve_sqrt(f, M, p, &nis);
@@ -554,6 +556,14 @@ static void corrected_state_from_DS(fkf_filter *f)
     sn.noalias() -= Dn * cn;
 }
 
+/* [D; Gf] L^-T (n x m without forecast rows: [D] L^-T) in factor form:
+ * corrected_state writes it, trace_S_info_factor reads its Gf part. */
+static MatMap factor_products(const fkf_filter *f)
+{
+    const uint32_t rows = f->dynamics == FKF_DYNAMIC ? 2 * f->n : f->n;
+    return MatMap(f->cov_tmp + size_t(rows) * f->m, rows, f->m);
+}
+
 /* The same with Cov(s, c) = -D S formed first, from the new Sn (in
  * factor form D S = (D Li') Li, with Gf Li' for block_redundancy).
  * fkf_forecast ends with it too. */
@@ -565,10 +575,9 @@ void corrected_state(fkf_filter *f)
     if (f->Sn_factor) {
         /* [D; Gf] L^-T in one product (trace_S_info_factor takes the
          * second half), then D S = (D L^-T) L^-1 */
-        const uint32_t rows = f->dynamics == FKF_DYNAMIC ? 2 * n : n;
-        MatMap A(f->cov_tmp, rows, m), E(f->cov_tmp + size_t(rows) * m, rows, m);
+        MatMap E = factor_products(f), A(f->cov_tmp, E.rows(), m);
         A.topRows(n) = Dn;
-        if (rows > n)
+        if (E.rows() > n)
             A.bottomRows(n) = MatMap(f->Gf, n, m);
         E.noalias() = A * Sn.triangularView<Lower>().transpose();
         DSn.noalias() = E.topRows(n) * Sn.triangularView<Lower>();
@@ -625,7 +634,7 @@ static double whitened_residuals(fkf_filter *f, const fkf_row *rows, const MatMa
  * |Gf Li'|^2 for a dynamic model (corrected_state made Gf Li'), less
  * trace(T S T') = trace(Rx (D S D') Rx'), since T = Rx D (n^3 from DSD)
  * instead of a product with T. */
-static double trace_S_info_factor(fkf_filter *f, uint32_t p)
+static double trace_S_info_factor(const fkf_filter *f, uint32_t p)
 {
     const uint32_t n = f->n, m = f->m, T = f->max_terms;
     const MatMap DSD(f->DSD, n, n);
@@ -638,8 +647,8 @@ static double trace_S_info_factor(fkf_filter *f, uint32_t p)
                 if (g[t] != 0 && g[u] != 0)
                     tr += g[t] * g[u] * cov_entry(f->Sn, m, true, col[t], col[u]);
     }
-    if (f->dynamics == FKF_DYNAMIC) /* corrected_state left [D; Gf] L^-T */
-        tr += MatMap(f->cov_tmp + size_t(2 * n) * m, 2 * n, m).bottomRows(n).squaredNorm();
+    if (f->dynamics == FKF_DYNAMIC)
+        tr += factor_products(f).bottomRows(n).squaredNorm();
     const MatMap M(f->M, p, n + m + 1); /* Rx: its upper triangle */
     for (uint32_t i = 0; i < n; i++)
         for (uint32_t j = i; j < n; j++)
@@ -650,7 +659,7 @@ static double trace_S_info_factor(fkf_filter *f, uint32_t p)
 
 /* Redundancy of the block, trace(Qvv) = (p - n) - trace(S N~): the
  * degrees of freedom the block's chi-square is tested against. */
-static double block_redundancy(fkf_filter *f, uint32_t p)
+static double block_redundancy(const fkf_filter *f, uint32_t p)
 {
     const uint32_t n = f->n, m = f->m;
     if (f->Sn_factor)
